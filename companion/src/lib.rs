@@ -1,0 +1,13 @@
+//! companion: flies a subsweep plan on an ArduSub vehicle over MAVLink with the paper's
+//! prescribed-performance controller and reference modification.
+//!
+//! `link` (vehicle connection and state) · `ppc` (controller, a pure function of state,
+//! time and setpoint) · `guidance` (waypoint sequencing / moving target) · `run` (the
+//! control loop) · `report` (logs, tlog, report.json/svg).
+
+pub mod guidance;
+pub mod link;
+pub mod params;
+pub mod ppc;
+pub mod report;
+pub mod run;

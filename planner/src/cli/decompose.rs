@@ -1,0 +1,6 @@
+//! `planner decompose` (under construction).
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+pub fn run(_a: Args) -> anyhow::Result<()> {
+    anyhow::bail!("decompose: under construction")
+}

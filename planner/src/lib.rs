@@ -1,0 +1,20 @@
+//! subsweep coverage planner: workspace → minimum-turn decomposition → sweeps →
+//! obstacle-aware transitions → generalized TSP → one coverage path.
+//!
+//! Each stage is one module with one trait; [`pipeline::plan`] composes them in one
+//! visible place. Plain data types live in [`types`].
+
+pub mod cli;
+pub mod coverage;
+pub mod decompose;
+pub mod freespace;
+pub mod gtsp;
+pub mod pipeline;
+pub mod svg;
+pub mod sweep;
+pub mod transition;
+pub mod types;
+pub mod width;
+pub mod workspace;
+
+pub use types::*;

@@ -1,0 +1,173 @@
+//! Plain data types of the planner, with no logic beyond trivial accessors.
+//! Coordinates are metres in a local frame: by default the vehicle's local NED
+//! frame (x north, y east), the frame of LOCAL_POSITION_NED.
+
+use geo::{Coord, Polygon};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// A point in the workspace frame, metres (x north, y east).
+pub type Point = Coord<f64>;
+
+/// Geodetic origin of the local frame, used when the workspace came from GeoJSON.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GeoOrigin {
+    pub lat_deg: f64,
+    pub lon_deg: f64,
+}
+
+/// A validated workspace: exterior boundary with obstacle holes, normalised
+/// (exterior counter-clockwise in (x, y), holes clockwise, closed rings, no repeated vertices).
+#[derive(Debug, Clone)]
+pub struct Workspace {
+    pub name: String,
+    /// Sensor footprint diameter, metres: sweeps are this far apart.
+    pub footprint_m: f64,
+    /// Exterior = boundary ring, interiors = obstacles.
+    pub polygon: Polygon<f64>,
+    /// Set when the workspace was projected from GeoJSON lon/lat.
+    pub origin: Option<GeoOrigin>,
+    /// Where it came from (file path), for error messages and reports.
+    pub source: String,
+}
+
+/// One cell of a decomposition, swept in its own best direction.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Cell {
+    /// Cell polygon (may have holes).
+    #[serde(with = "polygon_serde")]
+    pub polygon: Polygon<f64>,
+    /// Sweep direction (direction of travel along the sweeps), radians, measured in the
+    /// (x, y) plane from the x axis towards the y axis; in [0, π).
+    pub sweep_dir_rad: f64,
+    /// Minimum generalized width of the cell (at `sweep_dir_rad`), metres.
+    pub min_width_m: f64,
+}
+
+/// One straight sweep segment R_k; the planner may traverse it either way.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sweep {
+    pub a: Point,
+    pub b: Point,
+    /// Index of the cell it covers.
+    pub cell: usize,
+}
+
+impl Sweep {
+    pub fn length_m(&self) -> f64 {
+        ((self.b.x - self.a.x).powi(2) + (self.b.y - self.a.y).powi(2)).sqrt()
+    }
+    /// Start and end point when traversed in `dir` (Forward = a→b).
+    pub fn endpoints(&self, dir: SweepDir) -> (Point, Point) {
+        match dir {
+            SweepDir::Forward => (self.a, self.b),
+            SweepDir::Reverse => (self.b, self.a),
+        }
+    }
+}
+
+/// One of the two traversal directions of a sweep (the two nodes of its GTSP cluster).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum SweepDir {
+    Forward,
+    Reverse,
+}
+
+/// A decomposition of a workspace into cells and the sweeps that fill them.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Decomposition {
+    pub cells: Vec<Cell>,
+    pub sweeps: Vec<Sweep>,
+}
+
+/// What one stretch of the coverage path is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LegKind {
+    Sweep,
+    Transition,
+}
+
+/// One stretch of `Plan::path`: waypoints `start..=end` (indices into `path`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Leg {
+    pub kind: LegKind,
+    pub start: usize,
+    pub end: usize,
+    /// For a sweep leg: the sweep index and the direction flown.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub sweep: Option<usize>,
+    pub length_m: f64,
+}
+
+/// Workspace geometry as written into plan.json, so that consumers (the companion's
+/// coverage report) need not re-read the input file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct WorkspaceGeometry {
+    pub name: String,
+    pub footprint_m: f64,
+    pub boundary: Vec<[f64; 2]>,
+    pub obstacles: Vec<Vec<[f64; 2]>>,
+}
+
+/// The complete coverage plan: what `planner plan` writes as plan.json and the
+/// companion flies.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Plan {
+    pub workspace: WorkspaceGeometry,
+    pub decomposition: String,
+    pub transitions: String,
+    pub num_sweeps: usize,
+    pub num_turns: usize,
+    pub sweep_length_m: f64,
+    pub transition_length_m: f64,
+    pub path_length_m: f64,
+    /// Ordered waypoints of the whole path `[[x, y], ...]`, metres in the workspace frame.
+    pub path: Vec<[f64; 2]>,
+    pub legs: Vec<Leg>,
+    pub cells: Vec<Cell>,
+    pub sweeps: Vec<[[f64; 2]; 2]>,
+    /// Area of free water within half a footprint of the path over the free-water area.
+    pub planned_coverage: f64,
+    pub transitions_leaving_free_water: usize,
+    pub closed: bool,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub origin: Option<GeoOrigin>,
+    pub timings_ms: BTreeMap<String, f64>,
+}
+
+/// serde for `geo::Polygon` as `{ "exterior": [[x,y],..], "holes": [[[x,y],..],..] }`.
+pub mod polygon_serde {
+    use geo::{LineString, Polygon};
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    #[derive(Serialize, Deserialize)]
+    struct Rings {
+        exterior: Vec<[f64; 2]>,
+        holes: Vec<Vec<[f64; 2]>>,
+    }
+
+    pub fn ring_to_vec(r: &LineString<f64>) -> Vec<[f64; 2]> {
+        r.0.iter().map(|c| [c.x, c.y]).collect()
+    }
+
+    pub fn vec_to_ring(v: &[[f64; 2]]) -> LineString<f64> {
+        LineString::from(v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>())
+    }
+
+    pub fn serialize<S: Serializer>(p: &Polygon<f64>, s: S) -> Result<S::Ok, S::Error> {
+        Rings {
+            exterior: ring_to_vec(p.exterior()),
+            holes: p.interiors().iter().map(ring_to_vec).collect(),
+        }
+        .serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Polygon<f64>, D::Error> {
+        let r = Rings::deserialize(d)?;
+        Ok(Polygon::new(
+            vec_to_ring(&r.exterior),
+            r.holes.iter().map(|h| vec_to_ring(h)).collect(),
+        ))
+    }
+}
