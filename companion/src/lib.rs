@@ -6,6 +6,7 @@
 //! control loop) · `report` (logs, tlog, report.json/svg).
 
 pub mod guidance;
+pub mod invariants;
 pub mod link;
 pub mod params;
 pub mod ppc;

@@ -1,1 +1,424 @@
-//! (module under construction)
+//! What a path really covers: the area of free water within a radius (half the
+//! footprint) of a path, and the area covered more than once.
+//!
+//! Used by the planner for `planned_coverage` and by the companion for the flown
+//! trajectory.
+//!
+//! # Method
+//! A raster of square cells over the water's bounding box, one sample a cell (jittered
+//! per row, see `row_sample`, so that no edge direction aliases):
+//! a cell is water when its sample is in the polygon (boundary minus obstacle holes),
+//! covered when its sample is within `radius_m` of some segment of the path (the path
+//! swept by a disc, each segment a capsule rasterised row by row in closed form).
+//! The default cell is `radius_m / 10` (coarser if the raster would exceed
+//! [`CoverageOptions::max_cells`]). The jittered samples make the count unbiased; its
+//! noise is about √(perimeter / cell / 6) cells, so e.g. ±0.2 % of a 20 m strip of
+//! 1 m footprint, and less on whole workspaces (see the tests).
+//!
+//! # Redundant coverage, precisely
+//! A covered cell is covered *again* when a later segment covers it after the path has
+//! left it: some whole segment in between lies farther than `2 · radius_m` from the
+//! cell's sample (hysteresis of one radius beyond the footprint, so that the dense samples
+//! of one pass, a pass wiggling along the edge of the footprint, or the natural overlap
+//! of a U-turn with the sweep ends it joins do not count; an adjacent sweep overlapping
+//! its neighbour's strip or a transition re-crossing covered water do count).
+//! `redundant_coverage` is the area of such cells over the free-water area.
+
+use geo::{Area, BoundingRect, Coord, Polygon};
+
+/// Results of [`coverage`]; ratios are over the free-water area.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CoverageStats {
+    /// Covered free water / free water, in [0, 1].
+    pub coverage: f64,
+    /// Free water covered more than once (see the module doc) / free water.
+    pub redundant_coverage: f64,
+    /// `coverage · free_area_m2`, square metres.
+    pub covered_area_m2: f64,
+    /// Exact area of the water polygon (boundary minus holes), square metres.
+    pub free_area_m2: f64,
+}
+
+/// Raster settings of [`coverage_with`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CoverageOptions {
+    /// Cell size, metres; `None` = `radius_m / 10`.
+    pub cell_m: Option<f64>,
+    /// Upper bound on the number of cells (memory: 4 bytes a cell); the cell grows to
+    /// respect it. Default 2^24 (64 MB), e.g. a 400 m × 250 m workspace at 8 cm.
+    pub max_cells: usize,
+}
+
+impl Default for CoverageOptions {
+    fn default() -> Self {
+        Self {
+            cell_m: None,
+            max_cells: 1 << 24,
+        }
+    }
+}
+
+/// Coverage of `water` by a disc of `radius_m` swept along `path` (see the module doc).
+///
+/// # Units
+/// Coordinates and `radius_m` in metres; areas in square metres.
+///
+/// # Examples
+/// ```
+/// use geo::{coord, Rect};
+/// use planner::coverage::coverage;
+/// let water = Rect::new(coord! { x: 0.0, y: 0.0 }, coord! { x: 10.0, y: 2.0 }).to_polygon();
+/// let path = [coord! { x: 0.0, y: 0.5 }, coord! { x: 10.0, y: 0.5 }, coord! { x: 10.0, y: 1.5 }, coord! { x: 0.0, y: 1.5 }];
+/// let s = coverage(&water, &path, 0.5);
+/// assert!(s.coverage > 0.99 && s.redundant_coverage < 0.01);
+/// ```
+pub fn coverage(water: &Polygon<f64>, path: &[Coord<f64>], radius_m: f64) -> CoverageStats {
+    coverage_with(water, path, radius_m, &CoverageOptions::default())
+}
+
+/// Cell states kept in the two top bits of a cell word; the low 30 bits hold the last
+/// segment (index + 1) that came within 2·radius of the cell.
+const NOT_WATER: u32 = 0;
+const WATER: u32 = 1 << 30;
+const COVERED: u32 = 2 << 30;
+const REDUNDANT: u32 = 3 << 30;
+const STATE_MASK: u32 = 3 << 30;
+const SEG_MASK: u32 = (1 << 30) - 1;
+
+/// [`coverage`] with explicit raster settings.
+pub fn coverage_with(
+    water: &Polygon<f64>,
+    path: &[Coord<f64>],
+    radius_m: f64,
+    opts: &CoverageOptions,
+) -> CoverageStats {
+    let free_area_m2 = water.unsigned_area();
+    let Some(bbox) = water.bounding_rect() else {
+        return CoverageStats::default();
+    };
+    if !(radius_m > 0.0 && radius_m.is_finite()) || free_area_m2 <= 0.0 {
+        return CoverageStats {
+            free_area_m2,
+            ..CoverageStats::default()
+        };
+    }
+    let (w, h) = (bbox.width(), bbox.height());
+    let mut cell = opts.cell_m.unwrap_or(radius_m / 10.0);
+    let max_cells = opts.max_cells.max(1) as f64;
+    if (w / cell).ceil() * (h / cell).ceil() > max_cells {
+        cell = (w * h / max_cells).sqrt() * 1.01;
+    }
+    let nx = ((w / cell).ceil() as usize).max(1);
+    let ny = ((h / cell).ceil() as usize).max(1);
+    let x0 = bbox.min().x;
+    let y0 = bbox.min().y;
+    let mut grid = vec![NOT_WATER; nx * ny];
+
+    // Water mask: even-odd scanline over all rings at each row's sample line.
+    let rings: Vec<&geo::LineString<f64>> = std::iter::once(water.exterior())
+        .chain(water.interiors().iter())
+        .collect();
+    let mut xs: Vec<f64> = Vec::new();
+    let mut water_cells: u64 = 0;
+    for j in 0..ny {
+        let (y, xoff) = row_sample(j, y0, cell);
+        xs.clear();
+        for ring in &rings {
+            for l in ring.lines() {
+                let (a, b) = (l.start, l.end);
+                if (a.y <= y) != (b.y <= y) {
+                    xs.push(a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x));
+                }
+            }
+        }
+        xs.sort_by(f64::total_cmp);
+        let row = &mut grid[j * nx..(j + 1) * nx];
+        for pair in xs.chunks_exact(2) {
+            let (i0, i1) = cell_range(pair[0], pair[1], x0, xoff, cell, nx);
+            for c in &mut row[i0..i1] {
+                *c = WATER;
+            }
+            water_cells += (i1 - i0) as u64;
+        }
+    }
+    if water_cells == 0 {
+        return CoverageStats {
+            free_area_m2,
+            ..CoverageStats::default()
+        };
+    }
+
+    // Sweep the path segment by segment (a single point is a zero-length segment).
+    let pts: Vec<Coord<f64>> = path
+        .iter()
+        .copied()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .collect();
+    let segs: Vec<(Coord<f64>, Coord<f64>)> = match pts.len() {
+        0 => Vec::new(),
+        1 => vec![(pts[0], pts[0])],
+        _ => pts.windows(2).map(|w| (w[0], w[1])).collect(),
+    };
+    let near_r = 2.0 * radius_m;
+    let mut covered: u64 = 0;
+    let mut redundant: u64 = 0;
+    for (k, &(a, b)) in segs.iter().enumerate() {
+        // Segment ids 1..=SEG_MASK, wrapping for absurdly long paths (ids only need to
+        // distinguish "previous segment" from "earlier").
+        let id = (k as u32 % SEG_MASK) + 1;
+        let prev = if id == 1 { SEG_MASK } else { id - 1 };
+        let ylo = a.y.min(b.y) - near_r;
+        let yhi = a.y.max(b.y) + near_r;
+        // Rows whose sample line may fall in [ylo, yhi] (offsets are within the cell).
+        let j0 = ((ylo - y0) / cell - 1.0).floor().max(0.0) as usize;
+        let j1 = (((yhi - y0) / cell + 1.0).ceil().max(0.0) as usize).min(ny);
+        for j in j0..j1 {
+            let (y, xoff) = row_sample(j, y0, cell);
+            let row = &mut grid[j * nx..(j + 1) * nx];
+            // Cover first (within r), judged against the state before this segment.
+            if let Some((xa, xb)) = capsule_row(a, b, radius_m, y) {
+                let (i0, i1) = cell_range(xa, xb, x0, xoff, cell, nx);
+                for c in &mut row[i0..i1] {
+                    let state = *c & STATE_MASK;
+                    let last = *c & SEG_MASK;
+                    match state {
+                        WATER => {
+                            *c = COVERED | last;
+                            covered += 1;
+                        }
+                        COVERED if last != prev && last != id => {
+                            *c = REDUNDANT | last;
+                            redundant += 1;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            if let Some((xa, xb)) = capsule_row(a, b, near_r, y) {
+                let (i0, i1) = cell_range(xa, xb, x0, xoff, cell, nx);
+                for c in &mut row[i0..i1] {
+                    if *c & STATE_MASK != NOT_WATER {
+                        *c = (*c & STATE_MASK) | id;
+                    }
+                }
+            }
+        }
+    }
+    let coverage = covered as f64 / water_cells as f64;
+    CoverageStats {
+        coverage,
+        redundant_coverage: redundant as f64 / water_cells as f64,
+        covered_area_m2: coverage * free_area_m2,
+        free_area_m2,
+    }
+}
+
+/// The sample line of row `j` and the x offset of its samples (fractions of a cell):
+/// each row is sampled at a pseudo-random height inside it, and its samples shifted by
+/// a pseudo-random fraction, so that the sample set is no lattice and edges at 45° (or
+/// any rational slope) do not alias into a biased count. Deterministic in `j`.
+#[inline]
+fn row_sample(j: usize, y0: f64, cell: f64) -> (f64, f64) {
+    let mut z = (j as u64).wrapping_add(0x9E37_79B9_7F4A_7C15);
+    let mut next = || {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut x = z;
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        x ^= x >> 31;
+        (x >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let u = next();
+    let v = next();
+    (y0 + (j as f64 + u) * cell, v)
+}
+
+/// Cells of a row whose samples lie in [xa, xb]: index range `i0..i1`.
+#[inline]
+fn cell_range(xa: f64, xb: f64, x0: f64, xoff: f64, cell: f64, nx: usize) -> (usize, usize) {
+    // Sample of cell i is at x0 + (i + xoff) cell.
+    let i0 = ((xa - x0) / cell - xoff).ceil().max(0.0);
+    let i1 = ((xb - x0) / cell - xoff).floor() + 1.0;
+    let i0 = (i0 as usize).min(nx);
+    let i1 = (i1.max(0.0) as usize).min(nx);
+    (i0, i1.max(i0))
+}
+
+/// The x-interval of the horizontal line at `y` within `r` of segment ab (a capsule,
+/// convex, so one interval): the union of the two end discs and the band between.
+#[inline]
+fn capsule_row(a: Coord<f64>, b: Coord<f64>, r: f64, y: f64) -> Option<(f64, f64)> {
+    let mut lo = f64::INFINITY;
+    let mut hi = f64::NEG_INFINITY;
+    for c in [a, b] {
+        let dy = y - c.y;
+        let s = r * r - dy * dy;
+        if s >= 0.0 {
+            let h = s.sqrt();
+            lo = lo.min(c.x - h);
+            hi = hi.max(c.x + h);
+        }
+    }
+    let d = b - a;
+    let len = (d.x * d.x + d.y * d.y).sqrt();
+    if len > 0.0 {
+        // Points p = (x, y) with 0 ≤ (p−a)·u ≤ len and |(p−a)×u| ≤ r, u = d/len.
+        let (ux, uy) = (d.x / len, d.y / len);
+        let dy = y - a.y;
+        // Along: (x−ax) ux + dy uy ∈ [0, len]; across: (x−ax) uy − dy ux ∈ [−r, r].
+        let mut blo = f64::NEG_INFINITY;
+        let mut bhi = f64::INFINITY;
+        let mut ok = true;
+        for (coef, offset, min, max) in [(ux, dy * uy, 0.0, len), (uy, -dy * ux, -r, r)] {
+            // coef·t + offset ∈ [min, max], t = x − ax.
+            if coef.abs() < 1e-15 {
+                if offset < min || offset > max {
+                    ok = false;
+                }
+            } else {
+                let t1 = (min - offset) / coef;
+                let t2 = (max - offset) / coef;
+                blo = blo.max(t1.min(t2));
+                bhi = bhi.min(t1.max(t2));
+            }
+        }
+        if ok && blo <= bhi {
+            lo = lo.min(a.x + blo);
+            hi = hi.max(a.x + bhi);
+        }
+    }
+    (lo <= hi).then_some((lo, hi))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use geo::{LineString, Rect, coord};
+
+    fn rect(w: f64, h: f64) -> Polygon<f64> {
+        Rect::new(coord! { x: 0.0, y: 0.0 }, coord! { x: w, y: h }).to_polygon()
+    }
+
+    #[test]
+    fn straight_line_covers_a_capsule() {
+        let water = rect(40.0, 20.0);
+        let (r, l) = (0.5, 20.0);
+        let path = [coord! { x: 10.0, y: 10.0 }, coord! { x: 30.0, y: 10.0 }];
+        let s = coverage(&water, &path, r);
+        let exact = (2.0 * r * l + std::f64::consts::PI * r * r) / 800.0;
+        assert!(
+            (s.coverage - exact).abs() / exact < 0.005,
+            "{s:?} vs {exact}"
+        );
+        assert_eq!(s.redundant_coverage, 0.0);
+        assert!((s.free_area_m2 - 800.0).abs() < 1e-9);
+        // Densely resampled (a flown trajectory): the same area, still no redundancy.
+        let dense: Vec<_> = (0..=2000)
+            .map(|k| coord! { x: 10.0 + k as f64 * 0.01, y: 10.0 })
+            .collect();
+        let d = coverage(&water, &dense, r);
+        assert!(
+            (d.coverage - s.coverage).abs() < 1e-3 && d.redundant_coverage == 0.0,
+            "{d:?}"
+        );
+        // Diagonal line: same capsule area, whatever the orientation.
+        let diag = [
+            coord! { x: 5.0, y: 5.0 },
+            coord! { x: 5.0 + l / 2f64.sqrt(), y: 5.0 + l / 2f64.sqrt() },
+        ];
+        let g = coverage(&water, &diag, r);
+        assert!((g.coverage - exact).abs() / exact < 0.01, "{g:?}");
+    }
+
+    /// A boustrophedon with sweeps one footprint apart covers a rectangle fully.
+    #[test]
+    fn lawnmower_covers_the_rectangle() {
+        let water = rect(20.0, 10.0);
+        let mut path = Vec::new();
+        for k in 0..10 {
+            let y = 0.5 + k as f64;
+            let (xa, xb) = if k % 2 == 0 { (0.5, 19.5) } else { (19.5, 0.5) };
+            path.push(coord! { x: xa, y: y });
+            path.push(coord! { x: xb, y: y });
+        }
+        let s = coverage(&water, &path, 0.5);
+        // Corners of the rectangle outside the end discs are missed: 4·(1 − π/4)·r² per
+        // sweep end pair at most, well under 1 %.
+        assert!(s.coverage > 0.99, "{s:?}");
+        // Adjacent sweeps only touch; U-turns re-join their own sweep ends.
+        assert!(s.redundant_coverage < 0.01, "{s:?}");
+        assert!((s.covered_area_m2 - s.coverage * 200.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn flying_a_line_twice_is_redundant() {
+        let water = rect(40.0, 20.0);
+        let path = [
+            coord! { x: 10.0, y: 10.0 },
+            coord! { x: 30.0, y: 10.0 },
+            coord! { x: 30.0, y: 15.0 },
+            coord! { x: 10.0, y: 15.0 },
+            coord! { x: 10.0, y: 10.0 },
+            coord! { x: 30.0, y: 10.0 },
+        ];
+        let s = coverage(&water, &path, 0.5);
+        // The strip y = 10 ± 0.5 over x in [10, 30] (20 m², plus end caps partly) again.
+        let strip = 20.0 / 800.0;
+        assert!(
+            s.redundant_coverage > 0.9 * strip && s.redundant_coverage < 1.2 * strip,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn obstacles_are_not_water() {
+        let hole = LineString::from(vec![
+            (10.0, 5.0),
+            (10.0, 15.0),
+            (30.0, 15.0),
+            (30.0, 5.0),
+            (10.0, 5.0),
+        ]);
+        let water = Polygon::new(rect(40.0, 20.0).exterior().clone(), vec![hole]);
+        assert!((water.unsigned_area() - 600.0).abs() < 1e-9);
+        // A line straight through the obstacle covers only its parts in water.
+        let path = [coord! { x: 0.0, y: 10.0 }, coord! { x: 40.0, y: 10.0 }];
+        let s = coverage(&water, &path, 0.5);
+        let exact = 20.0 / 600.0;
+        assert!((s.coverage - exact).abs() / exact < 0.01, "{s:?}");
+        assert!((s.free_area_m2 - 600.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn degenerate_inputs() {
+        let water = rect(10.0, 10.0);
+        assert_eq!(coverage(&water, &[], 0.5).coverage, 0.0);
+        let one = coverage(&water, &[coord! { x: 5.0, y: 5.0 }], 1.0);
+        let exact = std::f64::consts::PI / 100.0;
+        // 314 cells, about 60 on the edge: a few cells of sampling noise.
+        assert!((one.coverage - exact).abs() / exact < 0.03, "{one:?}");
+        // Outside the water: nothing.
+        assert_eq!(
+            coverage(
+                &water,
+                &[coord! { x: 50.0, y: 5.0 }, coord! { x: 60.0, y: 5.0 }],
+                0.5
+            )
+            .coverage,
+            0.0
+        );
+        // A cell cap coarsens instead of allocating without bound.
+        let opts = CoverageOptions {
+            cell_m: None,
+            max_cells: 1000,
+        };
+        let c = coverage_with(
+            &water,
+            &[coord! { x: 0.0, y: 5.0 }, coord! { x: 10.0, y: 5.0 }],
+            0.5,
+            &opts,
+        );
+        // About three rows of 0.32 m cells across a 1 m strip: coarse, but bounded and sane.
+        assert!((c.coverage - 0.1).abs() < 0.05, "{c:?}");
+    }
+}
