@@ -5,9 +5,11 @@
 //! time and setpoint) · `guidance` (waypoint sequencing / moving target) · `run` (the
 //! control loop) · `report` (logs, tlog, report.json/svg).
 
+pub mod csvlog;
 pub mod guidance;
 pub mod link;
 pub mod params;
 pub mod ppc;
 pub mod report;
 pub mod run;
+pub mod tlog;
