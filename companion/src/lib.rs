@@ -5,6 +5,7 @@
 //! time and setpoint) · `guidance` (waypoint sequencing / moving target) · `run` (the
 //! control loop) · `report` (logs, tlog, report.json/svg).
 
+pub mod csvlog;
 pub mod guidance;
 pub mod invariants;
 pub mod link;
@@ -12,3 +13,4 @@ pub mod params;
 pub mod ppc;
 pub mod report;
 pub mod run;
+pub mod tlog;
