@@ -1,1 +1,62 @@
-fn main() {}
+//! Benchmarks of the emulator.
+//!
+//! Group `physics`: one fixed-step RK4 physics step of the BlueROV2 model (19 states,
+//! thrusters included) on one core; criterion reports steps per second as throughput.
+//! Target: at least 1,000,000 steps/s in a release build.
+//! Run: `cargo bench -p vehicle-emu --bench emu -- physics`.
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use nalgebra::{UnitQuaternion, Vector3, Vector6};
+use vehicle_emu::environment::EnvSample;
+use vehicle_emu::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
+use vehicle_emu::params::VehicleParams;
+use vehicle_emu::physics::{self, Model, VehicleState};
+
+fn physics_group(c: &mut Criterion) {
+    let p = VehicleParams::default();
+    let model = Model::new(&p);
+    let dt = model.dt_s();
+    let env = EnvSample {
+        current_ned_mps: Vector3::new(0.2, -0.1, 0.0),
+        ..EnvSample::still(50.0)
+    };
+    let pwm = mix(
+        &AxisDemand {
+            forward: 0.5,
+            yaw: 0.2,
+            throttle: -0.1,
+            ..Default::default()
+        },
+        &MixerParams::default(),
+    )
+    .map(output_to_pwm);
+    let start = VehicleState {
+        pos_ned_m: Vector3::new(0.0, 0.0, 5.0),
+        att: UnitQuaternion::from_euler_angles(0.02, -0.01, 0.3),
+        vel_body: Vector6::new(0.4, 0.05, 0.01, 0.0, 0.0, 0.3),
+        thrust_n: [0.0; 6],
+    };
+
+    let mut g = c.benchmark_group("physics");
+    g.throughput(Throughput::Elements(1));
+    // A chain of steps (each depends on the last), as in the simulation loop.
+    g.bench_function("model_step", |b| {
+        let mut s = start;
+        b.iter(|| {
+            s = model.step(black_box(&s), black_box(&pwm), black_box(&env), dt);
+        });
+    });
+    // The convenience free function, which rebuilds the Model (and inverts M) each call.
+    g.bench_function("free_step", |b| {
+        let mut s = start;
+        b.iter(|| {
+            s = physics::step(black_box(&s), black_box(&pwm), black_box(&p), &env, dt);
+        });
+    });
+    g.finish();
+}
+
+criterion_group!(benches, physics_group);
+criterion_main!(benches);
