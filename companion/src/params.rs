@@ -45,6 +45,20 @@ pub struct PpcParams {
     /// τ_i,max, saturation level of eq. 3 as a normalised thrust demand (1.0 = full
     /// authority of the axis, 1900 µs on the RC channel). Paper: 0.3 surge, 0.5 sway.
     pub tau_max: [f64; 2],
+    /// b̂_i, an upper estimate of the acceleration one unit of τ gives on the axis
+    /// (full-authority thrust over mass plus added mass), m/s². Not in the paper: it is
+    /// used only to evaluate eqs. 8–9 at the end of the sample interval (implicit
+    /// discretisation, see `ppc`), which removes the chattering of the high-gain law at
+    /// 20 Hz; 0 gives the paper's explicit law. Overestimating is safe (a softer velocity
+    /// loop); underestimating by more than 2× brings chattering back. Default 8: about
+    /// twice our BlueROV2's (130 N / 18 kg ≈ 7 at full thrust, 3–4 at small τ).
+    pub accel_per_tau_mps2: [f64; 2],
+    /// L, the actuation lag the law looks ahead by, seconds: eq. 7 uses the position
+    /// error predicted L ahead (e + v L) and eqs. 8–9 the velocity predicted over h + L.
+    /// Not in the paper (its SITL thrusters respond at once): with our T200 model's
+    /// 0.1 s lag, L = 0 lets the 20 rad/s position loop at ρ_p∞ = 0.1 m oscillate out of
+    /// its funnel; 0.1 (the thrusters' time constant) holds it. 0 = the paper's law.
+    pub lead_s: f64,
 }
 
 impl Default for PpcParams {
@@ -60,6 +74,8 @@ impl Default for PpcParams {
             k_p: [1.0; 2],
             k_v: [1.0; 2],
             tau_max: [0.3, 0.5],
+            accel_per_tau_mps2: [8.0, 8.0],
+            lead_s: 0.1,
         }
     }
 }
@@ -88,6 +104,19 @@ impl PpcParams {
                         axis(i)
                     ));
                 }
+            }
+            if !(self.accel_per_tau_mps2[i].is_finite() && self.accel_per_tau_mps2[i] >= 0.0) {
+                return Err(format!(
+                    "ppc.accel_per_tau_mps2[{i}] ({}) must be >= 0, got {}",
+                    axis(i),
+                    self.accel_per_tau_mps2[i]
+                ));
+            }
+            if i == 0 && !(self.lead_s.is_finite() && (0.0..=2.0).contains(&self.lead_s)) {
+                return Err(format!(
+                    "ppc.lead_s must be in [0, 2] s, got {}",
+                    self.lead_s
+                ));
             }
             if !(self.beta[i].is_finite() && self.beta[i] >= 0.0) {
                 return Err(format!(
@@ -181,7 +210,7 @@ impl Default for GuidanceParams {
             funnel_margin: 0.7,
             acceptance_radius_m: None,
             cruise_speed_mps: 0.3,
-            cruise_accel_mps2: 0.05,
+            cruise_accel_mps2: 0.1,
             corner_angle_deg: 45.0,
             reset_at_corners: true,
             slow_error_ratio: 0.3,

@@ -17,17 +17,27 @@
 //! - sat(τ) at ±τ_max (eq. 3) is what is sent;
 //! - v̇_mod = −β v_mod + (sat(τ) − τ) (eq. 5).
 //!
-//! # Discretisation of eq. 5
-//! Δτ depends on v_mod itself through ξ_v, steeply (T'·T grows without bound near
-//! ξ = ±1), so a forward-Euler step overshoots and can oscillate with growing
-//! amplitude. Over a step of length dt we integrate the decay exactly and the coupling
-//! implicitly, with v, v_d and ρ_v frozen at the sample:
-//! v_mod⁺ = e^{−β dt} v_mod + (1 − e^{−β dt})/β · Δτ(v_mod⁺).
-//! The right-hand side is monotone in v_mod⁺, so the root is unique; it is found by
-//! Newton's method on ξ_v, which converges monotonically here (the residual is concave
-//! on the bracket). The scheme is unconditionally stable for any dt, never overshoots
-//! the equilibrium, and keeps the paper's property that v_mod only changes by decay
-//! while τ is not saturated.
+//! # Sampled-data implementation (implicit discretisation)
+//! The law is high-gain near the funnel floor: around ξ_v = 0, τ ≈ −4 k_v (v − …)/ρ_v²,
+//! i.e. 100 per m/s at ρ_v∞ = 0.2. Sampled at 20 Hz on a vehicle accelerating at a few
+//! m/s² per unit τ, the explicit law chatters between ±τ_max, and the chattering winds
+//! up v_mod until it cancels v_d and the position funnel breaks. As in the implicit
+//! discretisation of sliding-mode control (Acary & Brogliato 2010), both the law and
+//! the modification are therefore evaluated at the end of the coming interval h (the
+//! last sample interval), with v, v_d and ρ_v frozen at the sample:
+//! - eq. 5, decay exact and coupling implicit:
+//!   v_mod⁺ = e^{−β dt} v_mod + (1 − e^{−β dt})/β · Δτ⁺;
+//! - eq. 8 on the predicted velocity: ξ_v⁺ = (v + b̂ h sat(τ⁺) − v_d − v_mod⁺)/ρ_v, with
+//!   b̂ = `accel_per_tau_mps2`, an upper estimate of the acceleration per unit τ;
+//! - eq. 9: τ⁺ = −k_v (1/ρ_v) T'(ξ_v⁺) T(ξ_v⁺);
+//! - and, for the thrusters' lag L = `lead_s`, eq. 7 on the error predicted L ahead,
+//!   v_d = −k_p T((e + v L)/ρ_p), and b̂ (h + L) as the lead of the velocity.
+//!
+//! These form one scalar equation in ξ_v⁺ per axis whose residual is strictly monotone,
+//! so the root is unique and found by safeguarded Newton. The result is stable for any
+//! sample interval and any gain (the per-step velocity correction is at most the
+//! b/b̂ share of the error), reduces to the paper's law as h → 0 or with b̂ = 0, and keeps
+//! the property that v_mod only changes by decay while τ is not saturated.
 //!
 //! # Broken funnels
 //! Where ξ would leave (−1, 1) (the saturation condition (10) fails, or a target starts
@@ -38,6 +48,12 @@ use crate::params::PpcParams;
 
 /// Distance from ±1 at which ξ is held when a funnel is broken.
 pub const XI_LIMIT_EPS: f64 = 1e-6;
+
+/// Longest sample interval used as the prediction horizon of the implicit law, seconds.
+pub const MAX_HORIZON_S: f64 = 0.2;
+
+/// Sample interval assumed before two samples were seen, seconds (20 Hz).
+pub const DEFAULT_SAMPLE_INTERVAL_S: f64 = 0.05;
 
 /// One odometry sample, local NED frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,6 +104,8 @@ pub struct PpcState {
     pub saturated_steps: [u64; 2],
     /// Samples rejected because the measurement or target was not finite.
     pub invalid_inputs: u64,
+    /// Last sample interval (bounded by [`MAX_HORIZON_S`]): the prediction horizon h.
+    pub sample_interval_s: f64,
 }
 
 impl PpcState {
@@ -103,6 +121,7 @@ impl PpcState {
             velocity_funnel_breaks: [0; 2],
             saturated_steps: [0; 2],
             invalid_inputs: 0,
+            sample_interval_s: DEFAULT_SAMPLE_INTERVAL_S,
         }
     }
 
@@ -136,8 +155,10 @@ pub struct PpcOutput {
     pub rho_p: [f64; 2],
     /// Velocity funnel ρ_v, m/s.
     pub rho_v: [f64; 2],
-    /// Normalised position error (eq. 6), held inside (−1, 1).
+    /// Normalised position error e/ρ_p (eq. 6) as measured, held inside (−1, 1).
     pub xi_p: [f64; 2],
+    /// (e + v L)/ρ_p, the normalised error predicted `lead_s` ahead that eq. 7 uses.
+    pub xi_p_lead: [f64; 2],
     /// Normalised modified velocity error (eq. 8), held inside (−1, 1).
     pub xi_v: [f64; 2],
     /// Virtual velocity v_d (eq. 7), m/s.
@@ -200,32 +221,54 @@ fn demand(x: f64, kv_over_rho: f64) -> (f64, f64) {
     (kv_over_rho * tp * t, kv_over_rho * (tpp * t + tp * tp))
 }
 
-/// Solves the implicit modification step on one axis. `x_a` = |ξ_v| with v_mod only
-/// decayed, `gain` = (1 − e^{−β dt})/β. Returns |ξ_v| after the modification.
+/// Solves the implicit step on one axis for ξ_v (see the module doc). `xi_a` is ξ_v
+/// with v_mod only decayed, `gain` = (1 − e^{−β dt})/β, `lead` = b̂ h (m/s per unit τ).
 ///
-/// Residual h(x) = (x_a − x) ρ_v − gain · max(0, f(x) − τ_max): v_mod moves by
-/// (x_a − x) ρ_v towards reducing |ξ_v| and that move must equal gain · Δτ. h is concave
-/// and decreasing on [0, x_a], positive where τ is unsaturated, so Newton from the
-/// right end converges monotonically to the root.
-fn solve_modification(x_a: f64, rho_v: f64, kv: f64, tau_max: f64, gain: f64) -> f64 {
+/// Residual R(ξ) = ρ_v (ξ − ξ_a) − lead · sat(τ(ξ)) + gain · Δτ(ξ), τ(ξ) of eq. 9: the
+/// velocity error ρ_v ξ must equal what is measured, plus what the applied thrust adds
+/// over the next interval, minus the modification's move. R is strictly increasing, so
+/// the root is unique; safeguarded Newton (bisection when Newton leaves the bracket).
+/// Returns ξ_v held inside ±(1 − ε).
+fn solve_implicit(xi_a: f64, rho_v: f64, kv: f64, tau_max: f64, gain: f64, lead: f64) -> f64 {
     let kr = kv / rho_v;
     let lim = 1.0 - XI_LIMIT_EPS;
-    let mut x = x_a.min(lim);
-    let (f, _) = demand(x, kr);
-    if f <= tau_max || gain <= 0.0 {
-        return x;
+    // R and R' at ξ (odd symmetric demand f(|ξ|)).
+    let eval = |xi: f64| -> (f64, f64) {
+        let (f, df) = demand(xi.abs(), kr);
+        let tau = -f.copysign(xi);
+        let (sat, dtau) = if f > tau_max {
+            (tau_max.copysign(tau), tau_max.copysign(tau) - tau)
+        } else {
+            (tau, 0.0)
+        };
+        let r = rho_v * (xi - xi_a) - lead * sat + gain * dtau;
+        let dr = rho_v + if f > tau_max { gain * df } else { lead * df };
+        (r, dr)
+    };
+    let (mut lo, mut hi) = (-lim, lim);
+    if eval(lo).0 >= 0.0 {
+        return lo;
     }
-    for _ in 0..100 {
-        let (f, df) = demand(x, kr);
-        let h = (x_a - x) * rho_v - gain * (f - tau_max).max(0.0);
-        if h >= 0.0 {
-            break;
+    if eval(hi).0 <= 0.0 {
+        return hi;
+    }
+    let mut x = xi_a.clamp(lo, hi);
+    for _ in 0..200 {
+        let (r, dr) = eval(x);
+        if r == 0.0 {
+            return x;
         }
-        let dh = -rho_v - gain * df;
-        let next = (x - h / dh).max(0.0);
-        if (x - next).abs() <= 1e-13 * x.max(1e-3) {
-            x = next;
-            break;
+        if r < 0.0 {
+            lo = x;
+        } else {
+            hi = x;
+        }
+        let mut next = x - r / dr;
+        if !(next > lo && next < hi) {
+            next = 0.5 * (lo + hi);
+        }
+        if (next - x).abs() <= 1e-14 || hi - lo <= 1e-14 {
+            return next;
         }
         x = next;
     }
@@ -288,6 +331,11 @@ pub fn step(
     // A repeated or out-of-order sample integrates nothing.
     let dt = (meas.t_s - state.t_last_s).max(0.0);
     next.t_last_s = state.t_last_s.max(meas.t_s);
+    // The interval this τ will act over is not known yet: take the last one (bounded).
+    if dt > 0.0 {
+        next.sample_interval_s = dt.min(MAX_HORIZON_S);
+    }
+    let horizon_s = next.sample_interval_s;
 
     let e_ned = [
         meas.pos_ned_m[0] - target.pos_ned_m[0],
@@ -320,7 +368,9 @@ pub fn step(
             t_rel,
         );
         let (xi_p, broken_p) = hold_inside(e_body[i] / rho_p);
-        let v_d = -params.k_p[i] * transform(xi_p);
+        // The law acts on the error predicted L ahead (actuation lag); see the module doc.
+        let (xi_p_lead, _) = hold_inside((e_body[i] + v_body[i] * params.lead_s) / rho_p);
+        let v_d = -params.k_p[i] * transform(xi_p_lead);
 
         // Eq. 5 over dt: exact decay, implicit coupling (see the module doc).
         let beta = params.beta[i];
@@ -333,9 +383,12 @@ pub fn step(
         let v_mod_a = state.v_mod_mps[i] * decay;
         let xi_a = (v_body[i] - v_d - v_mod_a) / rho_v;
         let broken_v = xi_a.is_nan() || xi_a.abs() >= 1.0;
-        let sign = if xi_a < 0.0 { -1.0 } else { 1.0 };
-        let x = solve_modification(xi_a.abs(), rho_v, params.k_v[i], params.tau_max[i], gain);
-        let (xi_v, _) = hold_inside(sign * x);
+        let lead = params.accel_per_tau_mps2[i] * (horizon_s + params.lead_s);
+        let xi_v = if xi_a.is_nan() {
+            0.0
+        } else {
+            solve_implicit(xi_a, rho_v, params.k_v[i], params.tau_max[i], gain, lead)
+        };
 
         let tau = -params.k_v[i] / rho_v * transform_deriv(xi_v) * transform(xi_v);
         let tau_max = params.tau_max[i];
@@ -350,6 +403,7 @@ pub fn step(
         out.rho_p[i] = rho_p;
         out.rho_v[i] = rho_v;
         out.xi_p[i] = xi_p;
+        out.xi_p_lead[i] = xi_p_lead;
         out.xi_v[i] = xi_v;
         out.v_d[i] = v_d;
         out.v_mod[i] = v_mod;
@@ -473,8 +527,7 @@ pub(crate) mod tests {
     use crate::invariants::{assert_inside_funnel, assert_within_saturation};
 
     /// One horizontal axis pair of a vehicle: m v̇ = sat(τ) F_max − d v − d2 |v| v + F_dist,
-    /// in the body frame of a vehicle with constant heading. Roughly a BlueROV2 at
-    /// τ_max = 0.3: about 0.6 m/s in surge.
+    /// in the body frame of a vehicle with constant heading. Roughly our emulated BlueROV2.
     #[derive(Clone, Copy)]
     pub(crate) struct Plant {
         pub mass_kg: [f64; 2],
@@ -483,6 +536,11 @@ pub(crate) mod tests {
         pub drag_quad: [f64; 2],
         /// Constant disturbance force, NED, newtons.
         pub dist_ned_n: [f64; 2],
+        /// Thruster first-order lag, seconds (0 = none), and dead band in |τ| (thrust
+        /// rescaled beyond it), as our emulator's T200 model (0.1 s, 25 µs = 0.0625).
+        pub lag_s: f64,
+        pub dead_band: f64,
+        pub thrust: [f64; 2],
         pub yaw_rad: f64,
         pub pos_ned_m: [f64; 2],
         pub vel_ned_mps: [f64; 2],
@@ -492,15 +550,29 @@ pub(crate) mod tests {
     impl Plant {
         pub(crate) fn bluerov(yaw_rad: f64) -> Self {
             Self {
-                mass_kg: [17.0, 22.0],
-                f_max_n: [60.0, 60.0],
-                drag_lin: [4.0, 6.0],
-                drag_quad: [40.0, 60.0],
+                // params/vehicle/bluerov2.toml: mass + added mass, damping; F_max such
+                // that τ = 0.3 gives 0.5 m/s in surge and τ = 0.5 gives 0.65 m/s in sway.
+                mass_kg: [17.9, 18.6],
+                f_max_n: [52.0, 76.0],
+                drag_lin: [5.07, 6.2],
+                drag_quad: [52.2, 80.3],
                 dist_ned_n: [0.0; 2],
+                lag_s: 0.0,
+                dead_band: 0.0,
+                thrust: [0.0; 2],
                 yaw_rad,
                 pos_ned_m: [0.0; 2],
                 vel_ned_mps: [0.0; 2],
                 t_s: 0.0,
+            }
+        }
+
+        /// With the emulator's thruster lag and dead band.
+        pub(crate) fn realistic(yaw_rad: f64) -> Self {
+            Self {
+                lag_s: 0.1,
+                dead_band: 0.0625,
+                ..Self::bluerov(yaw_rad)
             }
         }
 
@@ -523,7 +595,15 @@ pub(crate) mod tests {
                 let vb = ned_to_body(self.vel_ned_mps, self.yaw_rad);
                 let mut acc_b = [0.0; 2];
                 for i in 0..2 {
-                    let f = tau_body[i].clamp(-1.0, 1.0) * self.f_max_n[i]
+                    let t = tau_body[i].clamp(-1.0, 1.0);
+                    let c =
+                        ((t.abs() - self.dead_band).max(0.0) / (1.0 - self.dead_band)).copysign(t);
+                    if self.lag_s > 0.0 {
+                        self.thrust[i] += (c - self.thrust[i]) * (h / self.lag_s).min(1.0);
+                    } else {
+                        self.thrust[i] = c;
+                    }
+                    let f = self.thrust[i] * self.f_max_n[i]
                         - self.drag_lin[i] * vb[i]
                         - self.drag_quad[i] * vb[i].abs() * vb[i]
                         + dist_body[i];
@@ -626,14 +706,14 @@ pub(crate) mod tests {
         }
     }
 
-    /// The paper's τ_max = [0.3, 0.5] with a 0.1 m/s-equivalent current: still inside.
+    /// The paper's parameters, on a plant with the emulator's thruster lag and dead band,
+    /// sampled at 20 Hz, against a current (drag at about 0.15 m/s): inside for 200 s.
     #[test]
     fn paper_parameters_hold_the_funnel_against_a_current() {
         let p = PpcParams::default();
-        let mut plant = Plant::bluerov(0.4);
-        // Drag at 0.1 m/s through the water: a steady push of a few newtons.
-        plant.dist_ned_n = [-0.8, 0.6];
-        let run = fly(&mut plant, &p, Target::waypoint([1.2, 0.9]), 80.0, 0.05);
+        let mut plant = Plant::realistic(0.4);
+        plant.dist_ned_n = [-2.0, 1.5];
+        let run = fly(&mut plant, &p, Target::waypoint([1.2, 0.9]), 200.0, 0.05);
         for i in 0..2 {
             assert_inside_funnel(
                 &format!("axis {i}"),
