@@ -3,10 +3,16 @@
 //! Group `physics`: one fixed-step RK4 physics step of the BlueROV2 model (19 states,
 //! thrusters included) on one core; criterion reports steps per second as throughput.
 //! Target: at least 1,000,000 steps/s in a release build.
+//! The `physics` group measures the benchmark thread's CPU time (CLOCK_THREAD_CPUTIME_ID),
+//! not wall time: "steps per second on one core" stays meaningful on a loaded machine where
+//! the thread is often descheduled. Groups that measure real-time behaviour should use
+//! criterion's default wall-clock measurement in their own `criterion_group!`.
 //! Run: `cargo bench -p vehicle-emu --bench emu -- physics`.
 
 use std::hint::black_box;
+use std::time::Duration;
 
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use vehicle_emu::environment::EnvSample;
@@ -14,7 +20,48 @@ use vehicle_emu::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
 use vehicle_emu::params::VehicleParams;
 use vehicle_emu::physics::{self, Model, VehicleState};
 
-fn physics_group(c: &mut Criterion) {
+/// CPU time consumed by the calling thread.
+fn thread_cpu_time() -> Duration {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes into the timespec we own; the clock id is a constant
+    // supported on Linux.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut ts) };
+    assert_eq!(rc, 0, "clock_gettime(CLOCK_THREAD_CPUTIME_ID) failed");
+    Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32)
+}
+
+/// criterion measurement: CPU time of the benchmark thread, reported like wall time.
+struct ThreadCpuTime;
+
+static WALL: WallTime = WallTime;
+
+impl Measurement for ThreadCpuTime {
+    type Intermediate = Duration;
+    type Value = Duration;
+    fn start(&self) -> Duration {
+        thread_cpu_time()
+    }
+    fn end(&self, start: Duration) -> Duration {
+        thread_cpu_time().saturating_sub(start)
+    }
+    fn add(&self, a: &Duration, b: &Duration) -> Duration {
+        *a + *b
+    }
+    fn zero(&self) -> Duration {
+        Duration::ZERO
+    }
+    fn to_f64(&self, v: &Duration) -> f64 {
+        v.as_nanos() as f64
+    }
+    fn formatter(&self) -> &dyn ValueFormatter {
+        WALL.formatter()
+    }
+}
+
+fn physics_group(c: &mut Criterion<ThreadCpuTime>) {
     let p = VehicleParams::default();
     let model = Model::new(&p);
     let dt = model.dt_s();
@@ -58,5 +105,9 @@ fn physics_group(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, physics_group);
-criterion_main!(benches);
+criterion_group! {
+    name = physics;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = physics_group
+}
+criterion_main!(physics);

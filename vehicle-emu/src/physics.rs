@@ -255,8 +255,18 @@ impl Model {
     /// attitude and depth of the body origin below the surface.
     #[inline]
     pub fn restoring(&self, att: &UnitQuaternion<f64>, depth_below_surface_m: f64) -> Vector6<f64> {
-        let down_body = att.inverse_transform_vector(&Vector3::z());
-        let depth_cb = depth_below_surface_m + (att * self.r_b).z;
+        self.restoring_r(
+            &att.to_rotation_matrix().into_inner(),
+            depth_below_surface_m,
+        )
+    }
+
+    /// `restoring` with the body → NED rotation matrix.
+    #[inline(always)]
+    fn restoring_r(&self, r: &Matrix3<f64>, depth_below_surface_m: f64) -> Vector6<f64> {
+        // Earth "down" in the body frame is the third row of R.
+        let down_body = Vector3::new(r[(2, 0)], r[(2, 1)], r[(2, 2)]);
+        let depth_cb = depth_below_surface_m + down_body.dot(&self.r_b);
         let b = self.buoyancy_n * immersion_fraction(depth_cb, self.height_m);
         let f_g = down_body * self.weight_n;
         let f_b = -down_body * b;
@@ -276,17 +286,20 @@ impl Model {
         self.derivative(&x, &s.thrust_n, env).nu
     }
 
-    #[inline]
+    #[inline(always)]
     fn derivative(&self, x: &X, steady_n: &[f64; 6], env: &EnvSample) -> X {
-        let att = UnitQuaternion::new_normalize(x.q);
+        // Body → NED rotation of the normalised quaternion (RK4 stages drift off unit norm).
+        let r = UnitQuaternion::new_unchecked(x.q / x.q.norm())
+            .to_rotation_matrix()
+            .into_inner();
         let v = Vector3::new(x.nu[0], x.nu[1], x.nu[2]);
         let w = Vector3::new(x.nu[3], x.nu[4], x.nu[5]);
-        let vc = att.inverse_transform_vector(&env.current_ned_mps);
+        let vc = r.tr_mul(&env.current_ned_mps);
         let vr = v - vc;
         let nu_r = Vector6::new(vr.x, vr.y, vr.z, w.x, w.y, w.z);
 
         let tau = self.allocation * Vector6::from(x.t);
-        let g = self.restoring(&att, x.p.z - env.surface_z_m);
+        let g = self.restoring_r(&r, x.p.z - env.surface_z_m);
 
         // Rigid-body Coriolis, linear-velocity-independent form (Fossen eq. 3.57).
         let m = self.mass_kg;
@@ -313,7 +326,7 @@ impl Model {
         let rhs = Vector6::new(f.x, f.y, f.z, mo.x, mo.y, mo.z) - d - g;
         let nu_dot = self.mass_inv * rhs;
 
-        let p_dot = att * v;
+        let p_dot = r * v;
         let q_dot = x.q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
         let inv_tc = 1.0 / self.t200.time_constant_s;
         let mut t_dot = [0.0; 6];
