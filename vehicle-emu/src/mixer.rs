@@ -299,4 +299,34 @@ mod tests {
         assert_eq!(output_to_pwm(f64::NAN), 1500);
         assert_eq!(output_to_pwm(0.1075), 1543);
     }
+
+    proptest::proptest! {
+        #[test]
+        fn outputs_stay_in_range_and_small_demands_mix_linearly(
+            d in proptest::array::uniform6(-1.5f64..1.5),
+            k in 0.0f64..2.0,
+        ) {
+            let m = MixerParams { fv_coupling_k: k, ..MixerParams::default() };
+            let demand = AxisDemand {
+                roll: d[0], pitch: d[1], yaw: d[2], throttle: d[3], forward: d[4], lateral: d[5],
+            };
+            for o in mix(&demand, &m) {
+                proptest::prop_assert!((-1.0..=1.0).contains(&o));
+                let pwm = output_to_pwm(o);
+                proptest::prop_assert!((1100..=1900).contains(&pwm));
+            }
+            // Without throttle nothing is coupled, and demands whose sums stay inside ±1 are
+            // mixed exactly by the table.
+            let small = AxisDemand {
+                roll: d[0] / 4.0, pitch: d[1] / 4.0, yaw: d[2] / 4.0, throttle: 0.0,
+                forward: d[4] / 4.0, lateral: d[5] / 4.0,
+            };
+            let out = mix(&small, &m);
+            let a = [small.roll, small.pitch, small.yaw, 0.0, small.forward, small.lateral];
+            for (motor, o) in out.iter().enumerate() {
+                let expected: f64 = (0..6).map(|axis| a[axis] * AP_TABLE[motor][axis]).sum();
+                proptest::prop_assert!((o - expected).abs() < 1e-12);
+            }
+        }
+    }
 }

@@ -558,3 +558,89 @@ fn forward_motion_keeps_the_vehicle_level() {
         s.euler_rad()
     );
 }
+
+#[test]
+fn surge_transients_are_of_the_order_seen_in_sitl() {
+    // SITL at x = 500: 90 % of the steady 0.516 m/s after 0.6 s; released, the speed decays
+    // under quadratic drag to 30 % after 1 s, 17 % after 2 s and 7 % after 6 s. Our heavier
+    // model (added mass, lower drag) is slower, but must stay of the same order.
+    let p = VehicleParams::default();
+    let model = Model::new(&p);
+    let dt = model.dt_s();
+    let pwm = pwm_for(AxisDemand {
+        forward: 0.25,
+        ..Default::default()
+    });
+    let mut s = deep(10.0);
+    let steady = run(&model, s, &pwm, &env(), 30.0, dt).vel_body[0];
+    let mut t = 0.0;
+    while s.vel_body[0] < 0.9 * steady {
+        s = model.step(&s, &pwm, &env(), dt);
+        t += dt;
+    }
+    let s = run(&model, s, &pwm, &env(), 30.0, dt);
+    let after = |secs: f64| run(&model, s, &IDLE, &env(), secs, dt).vel_body[0] / steady;
+    let (d1, d2, d6) = (after(1.0), after(2.0), after(6.0));
+    eprintln!("t90 {t:.2} s; released: {d1:.2} after 1 s, {d2:.2} after 2 s, {d6:.3} after 6 s");
+    assert!(t > 0.3 && t < 2.0, "t90 {t}");
+    assert!(d1 > 0.2 && d1 < 0.8, "{d1}");
+    assert!(d2 < d1 && d2 > 0.1 && d2 < 0.6, "{d2}");
+    assert!(d6 < 0.15, "{d6}");
+}
+
+#[test]
+fn descent_at_throttle_balances_thrust_minus_buoyancy_against_heave_damping() {
+    // SITL: z = 250 at gain 0.5 (throttle −0.25, verticals 1600 µs) sinks at 0.290 m/s.
+    let p = VehicleParams::default();
+    let model = Model::new(&p);
+    let pwm = pwm_for(AxisDemand {
+        throttle: -0.25,
+        ..Default::default()
+    });
+    assert_eq!(pwm, [1500, 1500, 1500, 1500, 1600, 1600]);
+    let s = run(&model, deep(5.0), &pwm, &env(), 20.0, model.dt_s());
+    let wrench = model.thrust_wrench(&model.steady_thrusts_n(&pwm));
+    assert!(
+        wrench[3].abs() < 1e-9 && wrench[4].abs() < 1e-9,
+        "verticals tilt it: {wrench:?}"
+    );
+    let (b, w) = model.buoyancy_and_weight_n();
+    let net_down = wrench[2] - (b - w);
+    let h = &p.hydrodynamics;
+    let expected = balance(h.linear_damping[2], h.quadratic_damping[2], net_down);
+    let got = s.vel_ned_mps().z;
+    eprintln!("descent at 1600 µs: {got:.3} m/s (analytic {expected:.3})");
+    assert!((got / expected - 1.0).abs() < 5e-3, "{got} vs {expected}");
+}
+
+#[test]
+fn random_commands_keep_the_state_finite_and_within_thrust_limits() {
+    // Invariant checker for any command sequence: unit quaternion, delivered thrust within
+    // the T200 limits, speed below what full thrust can sustain, never below the floor.
+    use rand::{Rng, SeedableRng};
+    let p = VehicleParams::default();
+    let model = Model::new(&p);
+    let e = EnvSample::still(8.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut s = deep(4.0);
+    let mut pwm = IDLE;
+    for i in 0..40_000 {
+        if i % 200 == 0 {
+            pwm = std::array::from_fn(|_| rng.gen_range(1000..=2000));
+        }
+        s = model.step(&s, &pwm, &e, model.dt_s());
+        assert!((s.att.quaternion().norm() - 1.0).abs() < 1e-12);
+        for t in s.thrust_n {
+            assert!(t <= p.t200.max_forward_thrust_n + 1e-9);
+            assert!(t >= -p.t200.max_reverse_thrust_n - 1e-9);
+        }
+        assert!(s.vel_body_mps().norm() < 2.5, "step {i}: {:?}", s.vel_body);
+        assert!(
+            s.rate_body_rps().norm() < 20.0,
+            "step {i}: {:?}",
+            s.vel_body
+        );
+        assert!(s.pos_ned_m.z <= 8.0 - 0.5 * p.rigid_body.height_m + 1e-12);
+        assert!(s.pos_ned_m.iter().all(|x| x.is_finite()));
+    }
+}
