@@ -318,8 +318,8 @@ mod tests {
             // Without throttle nothing is coupled, and demands whose sums stay inside ±1 are
             // mixed exactly by the table.
             let small = AxisDemand {
-                roll: d[0] / 4.0, pitch: d[1] / 4.0, yaw: d[2] / 4.0, throttle: 0.0,
-                forward: d[4] / 4.0, lateral: d[5] / 4.0,
+                roll: d[0] / 5.0, pitch: d[1] / 5.0, yaw: d[2] / 5.0, throttle: 0.0,
+                forward: d[4] / 5.0, lateral: d[5] / 5.0,
             };
             let out = mix(&small, &m);
             let a = [small.roll, small.pitch, small.yaw, 0.0, small.forward, small.lateral];
