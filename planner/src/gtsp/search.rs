@@ -1,0 +1,419 @@
+//! Adaptive large-neighbourhood search for the GTSP (GLNS-style).
+//!
+//! Each iteration removes some clusters from the current tour (random, a segment, a set of
+//! related clusters, or the costliest ones), re-inserts them (each at its best node and
+//! position; random order, cheapest first, or farthest first), applies local search with
+//! cluster optimisation, and accepts the result by simulated annealing. Heuristics are
+//! chosen with adaptive weights; the search restarts from the best tour at the end of each
+//! annealing cycle. All randomness comes from one seeded ChaCha generator, so a run is a
+//! function of the seed unless the time limit cuts it short.
+
+use super::cluster_opt::optimise_nodes;
+use super::local::{Ctx, Scratch, local_search, tol};
+use super::{GtspInstance, SolveOptions, Tour, TourSolver};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::time::Instant;
+
+/// The default GTSP solver.
+#[derive(Debug, Clone, Default)]
+pub struct AlnsSolver {
+    /// Stop after this many consecutive iterations without a new best tour; `None` derives
+    /// it from the number of clusters (generous: the time limit usually ends hard runs).
+    pub stall_iterations: Option<usize>,
+}
+
+const REMOVALS: usize = 5;
+const INSERTIONS: usize = 3;
+
+impl TourSolver for AlnsSolver {
+    fn solve(&self, inst: &GtspInstance, opts: &SolveOptions) -> Tour {
+        if let Err(e) = inst.validate() {
+            panic!("AlnsSolver::solve: invalid instance {}: {e}", inst.name);
+        }
+        let start = Instant::now();
+        let m = inst.clusters.len();
+        let ctx = Ctx::new(inst);
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        if m <= 3 {
+            return finish(&ctx, exhaustive(inst));
+        }
+        let stall_limit = self.stall_iterations.unwrap_or(2000 + 40 * m).max(1);
+        let reached = |c: f64| opts.target_cost.is_some_and(|t| c <= t + tol(t));
+        let pb = opts.progress.then(|| {
+            let pb = indicatif::ProgressBar::new_spinner();
+            pb.set_message(format!("GTSP {}", inst.name));
+            pb
+        });
+
+        let mut scratch = Scratch::default();
+        let mut cur = construct(&ctx, &mut rng);
+        let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch);
+        let mut best = cur.clone();
+        let mut best_cost = cur_cost;
+
+        let mut w_rm = [1.0f64; REMOVALS];
+        let mut w_ins = [1.0f64; INSERTIONS];
+        let mut score_rm = [(0.0f64, 0u32); REMOVALS];
+        let mut score_ins = [(0.0f64, 0u32); INSERTIONS];
+        let cycle = 300 + 3 * m;
+        let t0 = 0.05;
+        let mut since_best = 0usize;
+        let mut it = 0usize;
+        let mut last_draw = start;
+        while !reached(best_cost) && since_best < stall_limit && start.elapsed() < opts.time_limit {
+            it += 1;
+            let phase = (it % cycle) as f64 / cycle as f64;
+            if it.is_multiple_of(cycle) {
+                cur.clone_from(&best);
+                cur_cost = best_cost;
+            }
+            let rm = pick(&w_rm, &mut rng);
+            let ins = pick(&w_ins, &mut rng);
+            let mut cand = cur.clone();
+            let kmax = (m / 4).clamp(3, 30).min(m - 2);
+            let k = rng.gen_range(1..=kmax);
+            if rm == 4 {
+                double_bridge(&mut cand, &mut rng);
+            } else {
+                let removed = remove(&ctx, &mut cand, rm, k, &mut rng);
+                insert(&ctx, &mut cand, removed, ins, &mut rng);
+            }
+            let c = local_search(&ctx, &mut cand, &mut scratch);
+            let mut score = 0.0;
+            if c < best_cost - tol(best_cost) {
+                best.clone_from(&cand);
+                best_cost = c;
+                since_best = 0;
+                score = 3.0;
+            } else {
+                since_best += 1;
+            }
+            let temp = t0 * (1.0 - phase) * best_cost / m as f64;
+            if c < cur_cost - tol(cur_cost) {
+                score = f64::max(score, 1.0);
+                cur = cand;
+                cur_cost = c;
+            } else if temp > 0.0 && rng.r#gen::<f64>() < (-(c - cur_cost) / temp).exp() {
+                score = f64::max(score, 0.3);
+                cur = cand;
+                cur_cost = c;
+            }
+            score_rm[rm].0 += score;
+            score_rm[rm].1 += 1;
+            score_ins[ins].0 += score;
+            score_ins[ins].1 += 1;
+            if it.is_multiple_of(100) {
+                adapt(&mut w_rm, &mut score_rm);
+                adapt(&mut w_ins, &mut score_ins);
+            }
+            if let Some(pb) = &pb
+                && last_draw.elapsed().as_millis() > 100
+            {
+                last_draw = Instant::now();
+                pb.set_message(format!(
+                    "GTSP {}: best {best_cost} after {it} iterations",
+                    inst.name
+                ));
+                pb.tick();
+            }
+        }
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        tracing::debug!(
+            instance = inst.name,
+            iterations = it,
+            cost = best_cost,
+            secs = start.elapsed().as_secs_f64(),
+            "GTSP search finished"
+        );
+        finish(&ctx, (best, best_cost))
+    }
+}
+
+/// Rotates the tour to start in cluster 0 and packs it.
+fn finish(ctx: &Ctx, (mut nodes, _): (Vec<usize>, f64)) -> Tour {
+    if let Some(i) = nodes.iter().position(|&v| ctx.owner[v] == 0) {
+        nodes.rotate_left(i);
+    }
+    let cost = ctx.inst.tour_cost(&nodes);
+    Tour { nodes, cost }
+}
+
+/// All cyclic orders of up to three clusters, each with its exact node choice.
+fn exhaustive(inst: &GtspInstance) -> (Vec<usize>, f64) {
+    let m = inst.clusters.len();
+    let mut orders = vec![(0..m).collect::<Vec<_>>()];
+    if m == 3 {
+        orders.push(vec![0, 2, 1]);
+    }
+    orders
+        .iter()
+        .map(|o| optimise_nodes(inst, o))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("at least one order")
+}
+
+fn pick(w: &[f64], rng: &mut ChaCha8Rng) -> usize {
+    let total: f64 = w.iter().sum();
+    let mut r = rng.r#gen::<f64>() * total;
+    for (i, &x) in w.iter().enumerate() {
+        if r < x {
+            return i;
+        }
+        r -= x;
+    }
+    w.len() - 1
+}
+
+fn adapt(w: &mut [f64], score: &mut [(f64, u32)]) {
+    for (wi, s) in w.iter_mut().zip(score.iter_mut()) {
+        if s.1 > 0 {
+            *wi = (0.8 * *wi + 0.2 * (s.0 / s.1 as f64)).max(0.05);
+        }
+        *s = (0.0, 0);
+    }
+}
+
+/// Random-order insertion of all clusters into an empty tour.
+fn construct(ctx: &Ctx, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let m = ctx.inst.clusters.len();
+    let mut order: Vec<usize> = (0..m).collect();
+    order.shuffle(rng);
+    let first = &ctx.inst.clusters[order[0]];
+    let mut t = vec![first[rng.gen_range(0..first.len())]];
+    for &c in &order[1..] {
+        let (_, pos, x) = best_insertion(ctx, &t, c);
+        t.insert(pos + 1, x);
+    }
+    t
+}
+
+/// Cheapest way to insert cluster `c` into `t`: (cost increase, insert after index, node).
+fn best_insertion(ctx: &Ctx, t: &[usize], c: usize) -> (f64, usize, usize) {
+    let len = t.len();
+    let nodes = &ctx.inst.clusters[c];
+    let mut best = (f64::INFINITY, 0, nodes[0]);
+    for k in 0..len {
+        let (u, w) = (t[k], t[(k + 1) % len]);
+        let duw = ctx.inst.d(u, w);
+        for &x in nodes {
+            let cst = ctx.inst.d(u, x) + ctx.inst.d(x, w) - duw;
+            if cst < best.0 {
+                best = (cst, k, x);
+            }
+        }
+    }
+    best
+}
+
+/// Removes `k` clusters from `t` by heuristic `how`; returns their cluster ids.
+fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let m = t.len();
+    let k = k.min(m - 2);
+    let mut out = vec![false; m];
+    match how {
+        // Random positions.
+        0 => {
+            for i in rand::seq::index::sample(rng, m, k) {
+                out[i] = true;
+            }
+        }
+        // A segment.
+        1 => {
+            let s = rng.gen_range(0..m);
+            for q in 0..k {
+                out[(s + q) % m] = true;
+            }
+        }
+        // Related: the nodes closest to a random seed node (Shaw removal), biased pick.
+        2 => {
+            let s = t[rng.gen_range(0..m)];
+            let mut by: Vec<(f64, usize)> = (0..m)
+                .map(|i| {
+                    let v = t[i];
+                    (ctx.inst.d(s, v).min(ctx.inst.d(v, s)), i)
+                })
+                .collect();
+            by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            biased_pick(&by, k, rng, &mut out);
+        }
+        // Worst: the largest savings from removal, biased pick.
+        _ => {
+            let mut by: Vec<(f64, usize)> = (0..m)
+                .map(|i| {
+                    let (p, v, nx) = (t[(i + m - 1) % m], t[i], t[(i + 1) % m]);
+                    let gain = ctx.inst.d(p, v) + ctx.inst.d(v, nx) - ctx.inst.d(p, nx);
+                    (-gain, i)
+                })
+                .collect();
+            by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            biased_pick(&by, k, rng, &mut out);
+        }
+    }
+    let mut removed = Vec::with_capacity(k);
+    let mut kept = Vec::with_capacity(m);
+    for (i, &v) in t.iter().enumerate() {
+        if out[i] {
+            removed.push(ctx.owner[v]);
+        } else {
+            kept.push(v);
+        }
+    }
+    *t = kept;
+    removed
+}
+
+/// Marks `k` entries of the sorted list `by`, preferring its front (index ⌊len · r³⌋).
+fn biased_pick(by: &[(f64, usize)], k: usize, rng: &mut ChaCha8Rng, out: &mut [bool]) {
+    let mut left: Vec<usize> = by.iter().map(|x| x.1).collect();
+    for _ in 0..k {
+        let r: f64 = rng.r#gen();
+        let j = ((left.len() as f64) * r * r * r) as usize;
+        out[left.remove(j.min(left.len() - 1))] = true;
+    }
+}
+
+/// Re-inserts `removed` clusters by heuristic `how`.
+fn insert(
+    ctx: &Ctx,
+    t: &mut Vec<usize>,
+    mut removed: Vec<usize>,
+    how: usize,
+    rng: &mut ChaCha8Rng,
+) {
+    match how {
+        0 => {
+            removed.shuffle(rng);
+            for c in removed {
+                let (_, pos, x) = best_insertion(ctx, t, c);
+                t.insert(pos + 1, x);
+            }
+        }
+        _ => {
+            // Cheapest (1) or farthest (2) first, each at its best place.
+            while !removed.is_empty() {
+                let mut pickd = (0usize, 0usize, 0usize);
+                let mut key = if how == 1 {
+                    f64::INFINITY
+                } else {
+                    f64::NEG_INFINITY
+                };
+                for (ri, &c) in removed.iter().enumerate() {
+                    let (cst, pos, x) = best_insertion(ctx, t, c);
+                    let noisy = cst * (1.0 + 0.1 * (rng.r#gen::<f64>() - 0.5));
+                    if (how == 1 && noisy < key) || (how != 1 && noisy > key) {
+                        key = noisy;
+                        pickd = (ri, pos, x);
+                    }
+                }
+                removed.swap_remove(pickd.0);
+                t.insert(pickd.1 + 1, pickd.2);
+            }
+        }
+    }
+}
+
+/// The double-bridge kick of iterated Lin-Kernighan: cut into A B C D, join as A C B D.
+fn double_bridge(t: &mut Vec<usize>, rng: &mut ChaCha8Rng) {
+    let m = t.len();
+    if m < 8 {
+        return;
+    }
+    let mut cuts = rand::seq::index::sample(rng, m - 1, 3).into_vec();
+    cuts.iter_mut().for_each(|c| *c += 1);
+    cuts.sort_unstable();
+    let (a, b, c) = (cuts[0], cuts[1], cuts[2]);
+    let mut nt = Vec::with_capacity(m);
+    nt.extend_from_slice(&t[..a]);
+    nt.extend_from_slice(&t[b..c]);
+    nt.extend_from_slice(&t[a..b]);
+    nt.extend_from_slice(&t[c..]);
+    *t = nt;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gtsp::test_support::{brute_force, random_instance};
+    use std::time::Duration;
+
+    fn opts(seed: u64) -> SolveOptions {
+        SolveOptions {
+            seed,
+            time_limit: Duration::from_secs(60),
+            target_cost: None,
+            progress: false,
+        }
+    }
+
+    fn quick() -> AlnsSolver {
+        AlnsSolver {
+            stall_iterations: Some(300),
+        }
+    }
+
+    #[test]
+    fn finds_the_brute_force_optimum_on_small_instances() {
+        for seed in 0..24 {
+            let m = 1 + seed as usize % 7;
+            let inst = random_instance(seed, m, 3, seed % 3 == 0);
+            let tour = quick().solve(&inst, &opts(seed));
+            inst.check_tour(&tour.nodes).unwrap();
+            assert_eq!(inst.cluster_of()[tour.nodes[0]], 0);
+            assert!((tour.cost - inst.tour_cost(&tour.nodes)).abs() < 1e-6);
+            let want = brute_force(&inst);
+            assert!(
+                (tour.cost - want).abs() < 1e-6,
+                "seed {seed} m {m}: {} vs optimum {want}",
+                tour.cost
+            );
+        }
+    }
+
+    #[test]
+    fn same_seed_same_tour_and_every_cluster_once() {
+        for asym in [false, true] {
+            let inst = random_instance(7, 40, 4, asym);
+            let a = quick().solve(&inst, &opts(3));
+            let b = quick().solve(&inst, &opts(3));
+            assert_eq!(a, b);
+            inst.check_tour(&a.nodes).unwrap();
+        }
+    }
+
+    #[test]
+    fn forbidden_arcs_are_avoided_when_possible() {
+        // An open path 0 → 1 → … modelled as a closed tour: only the arc from the end
+        // cluster back to the start is free, all other arcs into the start are forbidden.
+        let inst = random_instance(11, 25, 2, true);
+        let n = inst.n;
+        let mut inst = inst;
+        let start = inst.clusters[0][0];
+        let end = inst.clusters[1][0];
+        inst.clusters[0].truncate(1);
+        inst.clusters[1].truncate(1);
+        let mut dist = inst.dist.clone();
+        for a in 0..n {
+            dist[a * n + start] = super::super::FORBIDDEN;
+            dist[end * n + a] = super::super::FORBIDDEN;
+        }
+        dist[end * n + start] = 0.0;
+        for a in 0..n {
+            for b in 0..n {
+                if dist[a * n + b] >= super::super::FORBIDDEN && b != start && a != end {
+                    dist[a * n + b] = 500.0;
+                }
+            }
+        }
+        inst.dist = dist;
+        let inst = GtspInstance::new("open", n, inst.clusters, inst.dist).unwrap();
+        let tour = quick().solve(&inst, &opts(1));
+        inst.check_tour(&tour.nodes).unwrap();
+        assert!(tour.cost < super::super::FORBIDDEN, "cost {}", tour.cost);
+        assert_eq!(tour.nodes[0], start);
+        assert_eq!(*tour.nodes.last().unwrap(), end);
+    }
+}
