@@ -1,1 +1,252 @@
-fn main() {}
+//! `vehicle-emu`: an ArduSub-equivalent BlueROV2 on MAVLink UDP.
+//!
+//! ```text
+//! vehicle-emu [--out udpout:127.0.0.1:14550] [--out udpin:0.0.0.0:14551] [--speedup 10]
+//!             [--params params/vehicle/bluerov2.toml] [--current 0.2,-0.1] [--seed 1]
+//!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
+//! vehicle-emu bench [--sim-seconds 120]
+//! ```
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use vehicle_emu::link::Endpoint;
+use vehicle_emu::server::{self, EmuConfig};
+
+#[derive(Parser, Debug)]
+#[command(name = "vehicle-emu", version, about = "ArduSub-equivalent BlueROV2 emulator (MAVLink 2 over UDP)")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Measure the speed-up reached as fast as possible while streaming full telemetry
+    /// (ArduSub's default rates) to one client on loopback that decodes every datagram.
+    Bench {
+        /// Simulated seconds to run.
+        #[arg(long, default_value_t = 120.0)]
+        sim_seconds: f64,
+    },
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    /// Endpoint, repeatable: udpout:HOST:PORT (send to a GCS) or udpin:ADDR:PORT (listen,
+    /// reply to the last sender). Default udpout:127.0.0.1:14550.
+    #[arg(long = "out", value_name = "ENDPOINT")]
+    out: Vec<Endpoint>,
+    /// MAVLink system id (SYSID_THISMAV).
+    #[arg(long, default_value_t = 1)]
+    sysid: u8,
+    /// MAVLink component id.
+    #[arg(long, default_value_t = 1)]
+    compid: u8,
+    /// Simulated seconds per wall second; 0 or "max" = as fast as possible.
+    #[arg(long, default_value = "1", value_parser = parse_speedup)]
+    speedup: f64,
+    /// Vehicle parameter file (TOML); default: built-in BlueROV2 values (same as
+    /// params/vehicle/bluerov2.toml).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Water current north,east[,down] in m/s (overrides the parameter file).
+    #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
+    current: Option<[f64; 3]>,
+    /// Seed of the current variation and odometry noise.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Origin of LOCAL_POSITION_NED as lat,lon in degrees.
+    #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
+    origin: Option<(f64, f64)>,
+    /// Depth of the vehicle at boot, m.
+    #[arg(long, default_value_t = 0.0)]
+    home_depth: f64,
+    /// Seconds after boot before LOCAL_POSITION_NED is sent (SIM_POS_DELAY; ArduSub SITL ~41).
+    #[arg(long)]
+    pos_delay: Option<f64>,
+    /// Stop after this many simulated seconds and print a JSON summary.
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Set a parameter at boot, NAME=VALUE (repeatable), e.g. --set FS_PILOT_TIMEOUT=1.5.
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    set: Vec<(String, f32)>,
+}
+
+fn parse_speedup(s: &str) -> Result<f64, String> {
+    if s.eq_ignore_ascii_case("max") {
+        return Ok(f64::INFINITY);
+    }
+    let v: f64 = s.parse().map_err(|_| format!("speed-up {s:?} is not a number"))?;
+    if !v.is_finite() || v < 0.0 {
+        return Err(format!("speed-up {s:?} must be >= 0"));
+    }
+    Ok(if v == 0.0 { f64::INFINITY } else { v })
+}
+
+fn parse_floats(s: &str, what: &str) -> Result<Vec<f64>, String> {
+    s.split(',')
+        .map(|p| {
+            p.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("{what} {s:?}: {p:?} is not a number"))
+        })
+        .collect()
+}
+
+fn parse_current(s: &str) -> Result<[f64; 3], String> {
+    match parse_floats(s, "current")?.as_slice() {
+        [n, e] => Ok([*n, *e, 0.0]),
+        [n, e, d] => Ok([*n, *e, *d]),
+        _ => Err(format!("current {s:?}: expected N,E or N,E,D in m/s")),
+    }
+}
+
+fn parse_origin(s: &str) -> Result<(f64, f64), String> {
+    match parse_floats(s, "origin")?.as_slice() {
+        [lat, lon] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok((*lat, *lon)),
+        [_, _] => Err(format!("origin {s:?}: latitude within ±90, longitude within ±180")),
+        _ => Err(format!("origin {s:?}: expected LAT,LON in degrees")),
+    }
+}
+
+fn parse_set(s: &str) -> Result<(String, f32), String> {
+    let (name, value) = s
+        .split_once('=')
+        .ok_or_else(|| format!("--set {s:?}: expected NAME=VALUE"))?;
+    let v: f32 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("--set {s:?}: {value:?} is not a number"))?;
+    Ok((name.trim().to_string(), v))
+}
+
+fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
+    let mut cfg = EmuConfig::default();
+    if !a.out.is_empty() {
+        cfg.endpoints = a.out.clone();
+    }
+    if let Some(p) = &a.params {
+        cfg.vehicle = vehicle_emu::params::load(p)
+            .with_context(|| format!("loading vehicle parameters {}", p.display()))?;
+    }
+    if let Some(c) = a.current {
+        cfg.vehicle.environment.current_ned_mps = c;
+    }
+    if let Some(s) = a.seed {
+        cfg.vehicle.environment.seed = s;
+    }
+    cfg.speedup = a.speedup;
+    cfg.sim.sysid = a.sysid;
+    cfg.sim.compid = a.compid;
+    if let Some((lat, lon)) = a.origin {
+        cfg.sim.origin_lat_deg = lat;
+        cfg.sim.origin_lon_deg = lon;
+    }
+    anyhow::ensure!(
+        a.home_depth.is_finite() && a.home_depth >= 0.0,
+        "--home-depth {} must be a depth >= 0 m",
+        a.home_depth
+    );
+    cfg.sim.home_depth_m = a.home_depth;
+    if let Some(d) = a.pos_delay {
+        anyhow::ensure!(d.is_finite() && d >= 0.0, "--pos-delay {d} must be >= 0 s");
+        cfg.sim.pos_delay_s = d;
+    }
+    cfg.sim.unix_start_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    cfg.max_sim_time_s = a.duration;
+    cfg.param_overrides = a.set.clone();
+    Ok(cfg)
+}
+
+async fn bench(mut cfg: EmuConfig, sim_seconds: f64) -> anyhow::Result<()> {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+    use std::sync::Arc;
+    let client = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    client.set_read_timeout(Some(std::time::Duration::from_millis(50)))?;
+    cfg.endpoints = vec![Endpoint::udpout(client.local_addr()?)];
+    cfg.speedup = f64::INFINITY;
+    cfg.max_sim_time_s = Some(sim_seconds);
+    let done = Arc::new(AtomicBool::new(false));
+    let decoded = Arc::new(AtomicU64::new(0));
+    let reader = {
+        let (done, decoded) = (done.clone(), decoded.clone());
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 2048];
+            let mut c = vehicle_emu::link::TrafficCounters::default();
+            while !done.load(Ordering::Relaxed) {
+                if let Ok((n, _)) = client.recv_from(&mut buf) {
+                    let k = vehicle_emu::link::decode_datagram(&buf[..n], &mut c).len();
+                    decoded.fetch_add(k as u64, Ordering::Relaxed);
+                }
+            }
+        })
+    };
+    let s = server::run(cfg, std::future::pending()).await?;
+    done.store(true, Ordering::Relaxed);
+    let _ = reader.join();
+    let got = decoded.load(Ordering::Relaxed);
+    println!(
+        "{}",
+        serde_json::json!({
+            "sim_time_s": s.sim_time_s,
+            "wall_time_s": s.wall_time_s,
+            "speedup": s.speedup,
+            "physics_steps_per_s": s.physics_steps as f64 / s.wall_time_s,
+            "messages_sent": s.traffic.messages_out,
+            "messages_per_sim_s": s.traffic.messages_out as f64 / s.sim_time_s,
+            "messages_decoded_by_client": got,
+        })
+    );
+    Ok(())
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+        Ok(rt) => rt,
+        Err(e) => {
+            eprintln!("vehicle-emu: tokio runtime: {e}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    let result = rt.block_on(async {
+        let cfg = config(&cli.run)?;
+        match cli.cmd {
+            Some(Cmd::Bench { sim_seconds }) => bench(cfg, sim_seconds).await,
+            None => {
+                let duration = cfg.max_sim_time_s;
+                let summary = server::run(cfg, async {
+                    let _ = tokio::signal::ctrl_c().await;
+                    tracing::info!("Ctrl-C: stopping");
+                })
+                .await?;
+                if duration.is_some() {
+                    println!("{}", serde_json::to_string(&summary)?);
+                }
+                Ok(())
+            }
+        }
+    });
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("vehicle-emu: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -1,1 +1,542 @@
-//! (module under construction)
+//! The edge of the emulator: UDP sockets and the wall clock.
+//!
+//! [`run`] binds the endpoints, then paces the [`Sim`] so that simulated time advances
+//! `speedup` times faster than the wall clock (or as fast as the CPU allows), feeding it
+//! each datagram as it arrives and sending what it queues. Nothing here decides vehicle
+//! behaviour; physics (400 Hz), failsafe checks (50 Hz / 3 Hz) and streams are timed inside
+//! the sim on simulated time, so the outcome does not depend on the speed-up.
+//!
+//! Embedding: [`spawn`] runs the emulator on its own thread and returns an [`EmuHandle`]
+//! with the bound local addresses, a live [`EmuStatus`], and `stop()`.
+
+use crate::link::{self, Endpoint, EndpointKind, TrafficCounters};
+use crate::params::VehicleParams;
+use crate::sim::{Sim, SimConfig};
+use anyhow::Context;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tokio::net::UdpSocket;
+use tokio::sync::mpsc;
+
+/// Default endpoint, as ArduSub SITL with `--serial0 udpclient:` and BlueOS.
+pub const DEFAULT_ENDPOINT: &str = "udpout:127.0.0.1:14550";
+
+/// How to run the emulator.
+#[derive(Debug, Clone)]
+pub struct EmuConfig {
+    /// Endpoints (at least one; link n uses `SRn_*`).
+    pub endpoints: Vec<Endpoint>,
+    /// Simulated seconds per wall second; `f64::INFINITY` (or ≤ 0) = as fast as possible.
+    pub speedup: f64,
+    pub sim: SimConfig,
+    pub vehicle: VehicleParams,
+    /// Stop after this much simulated time (tests, benchmarks); None = until shutdown.
+    pub max_sim_time_s: Option<f64>,
+    /// (name, value) parameters set at boot, as if by PARAM_SET (clamped).
+    pub param_overrides: Vec<(String, f32)>,
+}
+
+impl Default for EmuConfig {
+    fn default() -> Self {
+        EmuConfig {
+            endpoints: vec![DEFAULT_ENDPOINT.parse().expect("default endpoint")],
+            speedup: 1.0,
+            sim: SimConfig::default(),
+            vehicle: VehicleParams::default(),
+            max_sim_time_s: None,
+            param_overrides: Vec::new(),
+        }
+    }
+}
+
+impl EmuConfig {
+    fn as_fast_as_possible(&self) -> bool {
+        !(self.speedup.is_finite() && self.speedup > 0.0)
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct EmuSummary {
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    /// Achieved simulated seconds per wall second.
+    pub speedup: f64,
+    pub physics_steps: u64,
+    pub traffic: TrafficCounters,
+    pub armed: bool,
+    pub mode: u32,
+}
+
+/// Live view of a running emulator, refreshed every pacing batch.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct EmuStatus {
+    pub time_boot_ms: u32,
+    pub armed: bool,
+    pub mode: u32,
+    pub pos_ned_m: [f64; 3],
+    pub traffic: TrafficCounters,
+}
+
+struct LinkSocket {
+    socket: Arc<UdpSocket>,
+    kind: EndpointKind,
+    /// Where to send: the fixed address (udpout) or the last sender (udpin).
+    dest: Option<SocketAddr>,
+    sequence: u8,
+}
+
+/// Sockets bound for a configuration, before the loop starts.
+pub struct Bound {
+    links: Vec<LinkSocket>,
+    /// Local address of each endpoint's socket, in endpoint order.
+    pub local_addrs: Vec<SocketAddr>,
+}
+
+/// Binds every endpoint: udpin on its address, udpout on an ephemeral port of the
+/// matching address family.
+pub async fn bind(endpoints: &[Endpoint]) -> anyhow::Result<Bound> {
+    anyhow::ensure!(!endpoints.is_empty(), "no endpoint given");
+    let mut links = Vec::new();
+    let mut local_addrs = Vec::new();
+    for e in endpoints {
+        let (bind_addr, dest) = match e.kind {
+            EndpointKind::UdpIn => (e.addr, None),
+            EndpointKind::UdpOut => {
+                let any: SocketAddr = if e.addr.is_ipv4() {
+                    "0.0.0.0:0".parse()?
+                } else {
+                    "[::]:0".parse()?
+                };
+                (any, Some(e.addr))
+            }
+        };
+        let socket = UdpSocket::bind(bind_addr)
+            .await
+            .with_context(|| format!("endpoint {e}: cannot bind {bind_addr}"))?;
+        let local = socket.local_addr()?;
+        tracing::info!(endpoint = %e, local = %local, "MAVLink endpoint");
+        local_addrs.push(local);
+        links.push(LinkSocket {
+            socket: Arc::new(socket),
+            kind: e.kind,
+            dest,
+            sequence: 0,
+        });
+    }
+    Ok(Bound { links, local_addrs })
+}
+
+/// Builds the sim for a configuration (parameter overrides applied).
+pub fn build_sim(cfg: &EmuConfig) -> anyhow::Result<Sim> {
+    let mut sim_cfg = cfg.sim.clone();
+    sim_cfg.n_links = cfg.endpoints.len().max(1);
+    sim_cfg.speedup = if cfg.as_fast_as_possible() {
+        0.0
+    } else {
+        cfg.speedup
+    };
+    let mut sim = Sim::new(sim_cfg, cfg.vehicle.clone());
+    for (name, value) in &cfg.param_overrides {
+        sim.set_param(name, *value)
+            .with_context(|| format!("--set {name}={value}"))?;
+    }
+    Ok(sim)
+}
+
+/// Runs the emulator until `shutdown` resolves (or `max_sim_time_s` is reached).
+pub async fn run(
+    cfg: EmuConfig,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+) -> anyhow::Result<EmuSummary> {
+    let bound = bind(&cfg.endpoints).await?;
+    run_bound(cfg, bound, shutdown, None).await
+}
+
+/// Maximum simulated time stepped between two looks at the sockets, µs: bounds the input
+/// latency in simulated time when running flat out.
+const MAX_BATCH_US: u64 = 50_000;
+
+async fn run_bound(
+    cfg: EmuConfig,
+    bound: Bound,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    status: Option<Arc<Mutex<EmuStatus>>>,
+) -> anyhow::Result<EmuSummary> {
+    let mut sim = build_sim(&cfg)?;
+    let mut links = bound.links;
+    let afap = cfg.as_fast_as_possible();
+    let max_us = cfg.max_sim_time_s.map(|s| (s * 1e6) as u64);
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (stop_tx, mut stop_rx) = mpsc::channel::<()>(1);
+    {
+        let stop = stop.clone();
+        tokio::spawn(async move {
+            shutdown.await;
+            stop.store(true, Ordering::SeqCst);
+            let _ = stop_tx.send(()).await;
+        });
+    }
+
+    // One receive task per socket; datagrams reach the loop whole, with their sender.
+    let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Vec<u8>, SocketAddr)>();
+    let mut recv_tasks = Vec::new();
+    for (i, l) in links.iter().enumerate() {
+        let socket = l.socket.clone();
+        let tx = tx.clone();
+        recv_tasks.push(tokio::spawn(async move {
+            let mut buf = vec![0u8; 65_536];
+            loop {
+                match socket.recv_from(&mut buf).await {
+                    Ok((n, peer)) => {
+                        if tx.send((i, buf[..n].to_vec(), peer)).is_err() {
+                            break;
+                        }
+                    }
+                    // ICMP port unreachable from an earlier send and the like: keep going.
+                    Err(e) => {
+                        tracing::trace!(link = i, error = %e, "recv error");
+                        tokio::time::sleep(Duration::from_millis(1)).await;
+                    }
+                }
+            }
+        }));
+    }
+    drop(tx);
+
+    let mut link_counters = TrafficCounters::default();
+    let mut out_buf = Vec::with_capacity(512);
+    let wall_start = Instant::now();
+    let sim_start_us = sim.time_us();
+    let mut steps: u64 = 0;
+    let mut last_bad_logged = 0u64;
+    let mut last_report = Instant::now();
+
+    'outer: loop {
+        // Incoming first, so input applies at the current simulated time.
+        while let Ok((i, bytes, peer)) = rx.try_recv() {
+            handle_datagram(&mut sim, &mut links, &mut link_counters, i, &bytes, peer);
+        }
+        if stop.load(Ordering::SeqCst) {
+            break;
+        }
+        let target_us = if afap {
+            sim.time_us() + MAX_BATCH_US
+        } else {
+            let wall = wall_start.elapsed().as_secs_f64();
+            let t = sim_start_us + (wall * cfg.speedup * 1e6) as u64;
+            t.min(sim.time_us() + MAX_BATCH_US.max((cfg.speedup * 2_000.0) as u64))
+        };
+        while sim.time_us() + sim.dt_us() <= target_us {
+            sim.step();
+            steps += 1;
+            flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
+            if max_us.is_some_and(|m| sim.time_us() >= m) {
+                break 'outer;
+            }
+        }
+        if let Some(st) = &status {
+            let mut s = st.lock().expect("status lock");
+            s.time_boot_ms = sim.time_boot_ms();
+            s.armed = sim.autopilot.armed;
+            s.mode = sim.autopilot.mode.number();
+            let p = sim.state.pos_ned_m;
+            s.pos_ned_m = [p.x, p.y, p.z];
+            s.traffic = link_counters;
+            s.traffic.add(&sim.counters);
+        }
+        let bad = link_counters.bad_total() + sim.counters.bad_total();
+        if bad != last_bad_logged && last_report.elapsed() > Duration::from_secs(5) {
+            let mut t = link_counters;
+            t.add(&sim.counters);
+            tracing::warn!(?t, "bad MAVLink traffic so far");
+            last_bad_logged = bad;
+            last_report = Instant::now();
+        }
+        if afap {
+            tokio::task::yield_now().await;
+        } else {
+            // Sleep until the next physics step is due on the wall clock, or input arrives.
+            let next_sim_s = (sim.time_us() + sim.dt_us() - sim_start_us) as f64 * 1e-6;
+            let due = wall_start + Duration::from_secs_f64(next_sim_s / cfg.speedup);
+            let due = tokio::time::Instant::from_std(due);
+            tokio::select! {
+                _ = tokio::time::sleep_until(due) => {}
+                got = rx.recv() => {
+                    if let Some((i, bytes, peer)) = got {
+                        handle_datagram(&mut sim, &mut links, &mut link_counters, i, &bytes, peer);
+                    }
+                }
+                _ = stop_rx.recv() => {}
+            }
+        }
+    }
+    for t in recv_tasks {
+        t.abort();
+    }
+    let wall = wall_start.elapsed().as_secs_f64();
+    let sim_s = (sim.time_us() - sim_start_us) as f64 * 1e-6;
+    let mut traffic = link_counters;
+    traffic.add(&sim.counters);
+    let summary = EmuSummary {
+        sim_time_s: sim_s,
+        wall_time_s: wall,
+        speedup: if wall > 0.0 { sim_s / wall } else { 0.0 },
+        physics_steps: steps,
+        traffic,
+        armed: sim.autopilot.armed,
+        mode: sim.autopilot.mode.number(),
+    };
+    tracing::info!(
+        sim_s = format!("{sim_s:.1}"),
+        wall_s = format!("{wall:.2}"),
+        speedup = format!("{:.1}", summary.speedup),
+        ?traffic,
+        "emulator stopped"
+    );
+    Ok(summary)
+}
+
+fn handle_datagram(
+    sim: &mut Sim,
+    links: &mut [LinkSocket],
+    counters: &mut TrafficCounters,
+    i: usize,
+    bytes: &[u8],
+    peer: SocketAddr,
+) {
+    if links[i].kind == EndpointKind::UdpIn {
+        if links[i].dest != Some(peer) {
+            tracing::info!(link = i, %peer, "udpin peer");
+        }
+        links[i].dest = Some(peer);
+    }
+    for (h, m) in link::decode_datagram(bytes, counters) {
+        sim.handle(i, &h, &m);
+    }
+}
+
+fn flush(
+    sim: &mut Sim,
+    links: &mut [LinkSocket],
+    counters: &mut TrafficCounters,
+    buf: &mut Vec<u8>,
+) {
+    let mut header = sim.header();
+    for o in sim.drain_outbox() {
+        for (i, l) in links.iter_mut().enumerate() {
+            if o.link.is_some_and(|k| k != i) {
+                continue;
+            }
+            let Some(dest) = l.dest else { continue };
+            header.sequence = l.sequence;
+            l.sequence = l.sequence.wrapping_add(1);
+            buf.clear();
+            link::encode_v2(header, &o.msg, buf);
+            match l.socket.try_send_to(buf, dest) {
+                Ok(_) => counters.messages_out += 1,
+                Err(e) => {
+                    counters.send_errors += 1;
+                    tracing::trace!(link = i, error = %e, "send failed");
+                }
+            }
+        }
+    }
+}
+
+/// A running emulator on its own thread.
+pub struct EmuHandle {
+    /// Local address of each endpoint's socket, in endpoint order (for udpin: where to
+    /// send; for udpout: where the vehicle's datagrams come from).
+    pub local_addrs: Vec<SocketAddr>,
+    status: Arc<Mutex<EmuStatus>>,
+    stop_tx: Option<tokio::sync::oneshot::Sender<()>>,
+    thread: Option<std::thread::JoinHandle<anyhow::Result<EmuSummary>>>,
+}
+
+impl EmuHandle {
+    /// Latest status (refreshed every pacing batch).
+    pub fn status(&self) -> EmuStatus {
+        self.status.lock().expect("status lock").clone()
+    }
+
+    /// Whether the emulator has stopped on its own (max_sim_time_s reached, or an error).
+    pub fn is_finished(&self) -> bool {
+        self.thread.as_ref().is_none_or(|t| t.is_finished())
+    }
+
+    /// Stops the emulator and returns its summary.
+    pub fn stop(mut self) -> anyhow::Result<EmuSummary> {
+        self.stop_inner()
+    }
+
+    fn stop_inner(&mut self) -> anyhow::Result<EmuSummary> {
+        if let Some(tx) = self.stop_tx.take() {
+            let _ = tx.send(());
+        }
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .map_err(|_| anyhow::anyhow!("emulator thread panicked"))?,
+            None => anyhow::bail!("emulator already stopped"),
+        }
+    }
+}
+
+impl Drop for EmuHandle {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.stop_inner();
+        }
+    }
+}
+
+/// Starts the emulator on a background thread (its own single-threaded tokio runtime) and
+/// returns once the sockets are bound.
+pub fn spawn(cfg: EmuConfig) -> anyhow::Result<EmuHandle> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("tokio runtime")?;
+    let bound = rt.block_on(bind(&cfg.endpoints))?;
+    let local_addrs = bound.local_addrs.clone();
+    let status = Arc::new(Mutex::new(EmuStatus::default()));
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let st = status.clone();
+    let thread = std::thread::Builder::new()
+        .name("vehicle-emu".into())
+        .spawn(move || {
+            rt.block_on(run_bound(
+                cfg,
+                bound,
+                async move {
+                    let _ = stop_rx.await;
+                },
+                Some(st),
+            ))
+        })
+        .context("spawning the emulator thread")?;
+    Ok(EmuHandle {
+        local_addrs,
+        status,
+        stop_tx: Some(stop_tx),
+        thread: Some(thread),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::*;
+
+    fn recv_all(sock: &std::net::UdpSocket, until: Instant) -> Vec<(MavHeader, MavMessage)> {
+        let mut out = Vec::new();
+        let mut buf = [0u8; 2048];
+        let mut c = TrafficCounters::default();
+        while Instant::now() < until {
+            if let Ok((n, _)) = sock.recv_from(&mut buf) {
+                out.extend(link::decode_datagram(&buf[..n], &mut c));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn udpout_streams_heartbeats_in_sim_time_at_speedup() {
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: 20.0,
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let msgs = recv_all(&client, Instant::now() + Duration::from_millis(600));
+        let summary = emu.stop().unwrap();
+        let hb: Vec<_> = msgs
+            .iter()
+            .filter(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+            .collect();
+        // ~12 s of simulated time in 0.6 s: about 11 heartbeats (the first at 1 s).
+        assert!(
+            (8..=13).contains(&hb.len()),
+            "{} heartbeats, {summary:?}",
+            hb.len()
+        );
+        assert!(hb.iter().all(|(h, _)| h.system_id == 1 && h.component_id == 1));
+        let att_times: Vec<u32> = msgs
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::ATTITUDE(a) => Some(a.time_boot_ms),
+                _ => None,
+            })
+            .collect();
+        assert!(att_times.windows(2).all(|w| w[1] > w[0]));
+        assert!(summary.speedup > 15.0 && summary.speedup < 25.0, "{summary:?}");
+    }
+
+    #[test]
+    fn udpin_replies_to_the_last_sender_only_after_it_spoke() {
+        let cfg = EmuConfig {
+            endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
+            speedup: 50.0,
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let addr = emu.local_addrs[0];
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let silent = recv_all(&client, Instant::now() + Duration::from_millis(150));
+        assert!(silent.is_empty(), "nothing before the GCS speaks");
+        let mut buf = Vec::new();
+        link::encode_v2(
+            MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: 0,
+            },
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            &mut buf,
+        );
+        // Garbage first: must not delay the heartbeat behind it.
+        client.send_to(&[0xFD, 0xFF, 0x00], addr).unwrap();
+        client.send_to(&buf, addr).unwrap();
+        let msgs = recv_all(&client, Instant::now() + Duration::from_millis(300));
+        assert!(
+            msgs.iter()
+                .any(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+        );
+        let st = emu.status();
+        assert_eq!(st.traffic.garbage_datagrams, 1);
+        let summary = emu.stop().unwrap();
+        assert_eq!(summary.traffic.messages_in, 1);
+    }
+
+    #[test]
+    fn stops_at_max_sim_time_as_fast_as_possible() {
+        let cfg = EmuConfig {
+            endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
+            speedup: f64::INFINITY,
+            max_sim_time_s: Some(30.0),
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let t0 = Instant::now();
+        while !emu.is_finished() {
+            assert!(t0.elapsed() < Duration::from_secs(20));
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let s = emu.stop().unwrap();
+        assert!((s.sim_time_s - 30.0).abs() < 0.01, "{s:?}");
+        assert_eq!(s.physics_steps, 12_000);
+    }
+}
