@@ -151,6 +151,29 @@ pub enum ButtonAction {
     GainDec,
 }
 
+/// One MANUAL_CONTROL: x forward, y lateral, r yaw in −1000..1000, z throttle 0..1000
+/// (500 neutral), 16 buttons.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Sticks {
+    pub x: i16,
+    pub y: i16,
+    pub z: i16,
+    pub r: i16,
+    pub buttons: u32,
+}
+
+impl Sticks {
+    pub fn new(x: i16, y: i16, z: i16, r: i16, buttons: u32) -> Self {
+        Sticks {
+            x,
+            y,
+            z,
+            r,
+            buttons,
+        }
+    }
+}
+
 /// ArduSub's joystick: MANUAL_CONTROL to RC overrides, the pilot gain, buttons and trims.
 #[derive(Debug, Clone)]
 pub struct Joystick {
@@ -195,15 +218,18 @@ impl Joystick {
     /// the actions to carry out are returned, with any STATUSTEXT in `texts`.
     pub fn transform(
         &mut self,
-        x: i16,
-        y: i16,
-        z: i16,
-        r: i16,
-        buttons: u32,
+        sticks: Sticks,
         now_ms: u64,
         params: &ParamTable,
         texts: &mut Vec<Text>,
     ) -> ([u16; N_CHANNELS], Vec<ButtonAction>) {
+        let Sticks {
+            x,
+            y,
+            z,
+            r,
+            buttons,
+        } = sticks;
         let rpy_scale = 0.4 * self.gain as f32;
         let throttle_scale = 0.8 * self.gain as f32 * params.get(P::JsThrGain);
         let throttle_base = (1500.0 - 500.0 * throttle_scale) as i32;
@@ -477,7 +503,10 @@ impl Autopilot {
             return false;
         }
         self.armed = false;
-        texts.push(Text::new(MavSeverity::MAV_SEVERITY_INFO, "Disarming motors"));
+        texts.push(Text::new(
+            MavSeverity::MAV_SEVERITY_INFO,
+            "Disarming motors",
+        ));
         tracing::info!("disarmed");
         true
     }
@@ -602,10 +631,9 @@ impl Autopilot {
         } else {
             self.climbing = true;
             self.depth_target_m -= climb_mps * dt_s;
-            self.depth_target_m = self.depth_target_m.clamp(
-                est.depth_m - g.depth_leash_m,
-                est.depth_m + g.depth_leash_m,
-            );
+            self.depth_target_m = self
+                .depth_target_m
+                .clamp(est.depth_m - g.depth_leash_m, est.depth_m + g.depth_leash_m);
         }
         // The surface is as high as a depth target goes.
         self.depth_target_m = self.depth_target_m.max(0.0);
@@ -690,15 +718,20 @@ mod tests {
         let mut js = Joystick::new(&p);
         assert_eq!(js.gain, 0.5);
         let mut t = Vec::new();
-        let (c, _) = js.transform(500, 0, 500, 0, 0, 0, &p, &mut t);
+        let (c, _) = js.transform(Sticks::new(500, 0, 500, 0, 0), 0, &p, &mut t);
         assert_eq!(c, [1500, 1500, 1500, 1500, 1600, 1500]);
-        let (c, _) = js.transform(1000, -1000, 250, 500, 0, 0, &p, &mut t);
+        let (c, _) = js.transform(Sticks::new(1000, -1000, 250, 500, 0), 0, &p, &mut t);
         assert_eq!(c, [1500, 1500, 1400, 1600, 1700, 1300]);
-        let (c, _) = js.transform(0, 0, 0, 0, 0, 0, &p, &mut t);
+        let (c, _) = js.transform(Sticks::new(0, 0, 0, 0, 0), 0, &p, &mut t);
         assert_eq!(c[ch::THROTTLE], 1300);
         // Channels never leave 1100..1900 whatever the gain and input.
         js.gain = 1.0;
-        let (c, _) = js.transform(i16::MAX, i16::MIN, i16::MAX, i16::MIN, 0, 0, &p, &mut t);
+        let (c, _) = js.transform(
+            Sticks::new(i16::MAX, i16::MIN, i16::MAX, i16::MIN, 0),
+            0,
+            &p,
+            &mut t,
+        );
         assert!(c.iter().all(|&v| (1100..=1900).contains(&v)), "{c:?}");
         assert_eq!(c[ch::FORWARD], 1900);
         assert_eq!(c[ch::LATERAL], 1100);
@@ -712,24 +745,29 @@ mod tests {
         let b11 = 1 << 11;
         // Held for many messages: one step only (0.5 → 0.75).
         for i in 0..10 {
-            js.transform(0, 0, 500, 0, b11, i * 200, &p, &mut texts);
+            js.transform(Sticks::new(0, 0, 500, 0, b11), i * 200, &p, &mut texts);
         }
         assert!((js.gain - 0.75).abs() < 1e-9, "{}", js.gain);
         assert_eq!(texts.len(), 1);
         assert_eq!(texts[0].text, "#Gain is 75%");
-        js.transform(0, 0, 500, 0, 0, 3000, &p, &mut texts);
-        js.transform(0, 0, 500, 0, b11, 3200, &p, &mut texts);
-        js.transform(0, 0, 500, 0, 0, 3400, &p, &mut texts);
-        js.transform(0, 0, 500, 0, b11, 3600, &p, &mut texts);
+        js.transform(Sticks::new(0, 0, 500, 0, 0), 3000, &p, &mut texts);
+        js.transform(Sticks::new(0, 0, 500, 0, b11), 3200, &p, &mut texts);
+        js.transform(Sticks::new(0, 0, 500, 0, 0), 3400, &p, &mut texts);
+        js.transform(Sticks::new(0, 0, 500, 0, b11), 3600, &p, &mut texts);
         assert_eq!(js.gain, 1.0, "clamped at JS_GAIN_MAX");
         let b12 = 1 << 12;
         for k in 0..5 {
-            js.transform(0, 0, 500, 0, b12, 4000 + k * 400, &p, &mut texts);
-            js.transform(0, 0, 500, 0, 0, 4200 + k * 400, &p, &mut texts);
+            js.transform(
+                Sticks::new(0, 0, 500, 0, b12),
+                4000 + k * 400,
+                &p,
+                &mut texts,
+            );
+            js.transform(Sticks::new(0, 0, 500, 0, 0), 4200 + k * 400, &p, &mut texts);
         }
         assert_eq!(js.gain, 0.25, "clamped at JS_GAIN_MIN");
         // Higher gain, larger channel offset.
-        let (c, _) = js.transform(1000, 0, 500, 0, 0, 9000, &p, &mut texts);
+        let (c, _) = js.transform(Sticks::new(1000, 0, 500, 0, 0), 9000, &p, &mut texts);
         assert_eq!(c[ch::FORWARD], 1600);
     }
 
@@ -738,21 +776,30 @@ mod tests {
         let p = params();
         let mut js = Joystick::new(&p);
         let mut t = Vec::new();
-        let (_, a) = js.transform(0, 0, 500, 0, 1 << 6, 0, &p, &mut t);
+        let (_, a) = js.transform(Sticks::new(0, 0, 500, 0, 1 << 6), 0, &p, &mut t);
         assert_eq!(a, vec![ButtonAction::Arm]);
         // Within the 100 ms debounce: ignored.
-        let (_, a) = js.transform(0, 0, 500, 0, 1 << 4, 50, &p, &mut t);
+        let (_, a) = js.transform(Sticks::new(0, 0, 500, 0, 1 << 4), 50, &p, &mut t);
         assert!(a.is_empty());
-        let (_, a) = js.transform(0, 0, 500, 0, 1 << 4, 200, &p, &mut t);
+        let (_, a) = js.transform(Sticks::new(0, 0, 500, 0, 1 << 4), 200, &p, &mut t);
         assert_eq!(a, vec![ButtonAction::Disarm]);
-        let (_, a) = js.transform(0, 0, 500, 0, 1 << 2, 400, &p, &mut t);
+        let (_, a) = js.transform(Sticks::new(0, 0, 500, 0, 1 << 2), 400, &p, &mut t);
         assert_eq!(a, vec![ButtonAction::ModeDepthHold]);
         // Shift + 11 trims pitch instead of changing the gain.
-        let (c, a) = js.transform(0, 0, 500, 0, (1 << 5) | (1 << 11), 600, &p, &mut t);
+        let (c, a) = js.transform(
+            Sticks::new(0, 0, 500, 0, (1 << 5) | (1 << 11)),
+            600,
+            &p,
+            &mut t,
+        );
         assert!(a.is_empty());
         assert_eq!(js.gain, 0.5);
-        let (c2, _) = js.transform(0, 0, 500, 0, 0, 800, &p, &mut t);
-        assert_eq!(c[ch::PITCH], 1490, "buttons act before the channels are built");
+        let (c2, _) = js.transform(Sticks::new(0, 0, 500, 0, 0), 800, &p, &mut t);
+        assert_eq!(
+            c[ch::PITCH],
+            1490,
+            "buttons act before the channels are built"
+        );
         assert_eq!(c2[ch::PITCH], 1490, "and the trim stays");
     }
 
@@ -804,7 +851,8 @@ mod tests {
         let chans = [1500, 1500, 1600, 1500, 1700, 1400];
         let d = ap.update(0, &chans, &est, 0.5, &p, 0.0025);
         assert_eq!(d, AxisDemand::default());
-        ap.arm(5000, false, true, &p, &est, &mut Vec::new()).unwrap();
+        ap.arm(5000, false, true, &p, &est, &mut Vec::new())
+            .unwrap();
         let d = ap.update(5000, &chans, &est, 0.5, &p, 0.0025);
         assert!((d.forward - 0.5).abs() < 1e-12);
         assert!((d.lateral + 0.25).abs() < 1e-12);

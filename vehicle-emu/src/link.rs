@@ -147,9 +147,9 @@ const STX_V2: u8 = 0xFD;
 
 /// Message id of a frame starting at `b[0]`, if the header is complete.
 fn frame_msgid(b: &[u8]) -> Option<u32> {
-    match b.first()? {
-        &STX_V2 if b.len() >= 10 => Some(u32::from_le_bytes([b[7], b[8], b[9], 0])),
-        &STX_V1 if b.len() >= 6 => Some(b[5] as u32),
+    match *b.first()? {
+        STX_V2 if b.len() >= 10 => Some(u32::from_le_bytes([b[7], b[8], b[9], 0])),
+        STX_V1 if b.len() >= 6 => Some(b[5] as u32),
         _ => None,
     }
 }

@@ -14,7 +14,11 @@ use vehicle_emu::link::Endpoint;
 use vehicle_emu::server::{self, EmuConfig};
 
 #[derive(Parser, Debug)]
-#[command(name = "vehicle-emu", version, about = "ArduSub-equivalent BlueROV2 emulator (MAVLink 2 over UDP)")]
+#[command(
+    name = "vehicle-emu",
+    version,
+    about = "ArduSub-equivalent BlueROV2 emulator (MAVLink 2 over UDP)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Option<Cmd>,
@@ -79,7 +83,9 @@ fn parse_speedup(s: &str) -> Result<f64, String> {
     if s.eq_ignore_ascii_case("max") {
         return Ok(f64::INFINITY);
     }
-    let v: f64 = s.parse().map_err(|_| format!("speed-up {s:?} is not a number"))?;
+    let v: f64 = s
+        .parse()
+        .map_err(|_| format!("speed-up {s:?} is not a number"))?;
     if !v.is_finite() || v < 0.0 {
         return Err(format!("speed-up {s:?} must be >= 0"));
     }
@@ -109,7 +115,9 @@ fn parse_current(s: &str) -> Result<[f64; 3], String> {
 fn parse_origin(s: &str) -> Result<(f64, f64), String> {
     match parse_floats(s, "origin")?.as_slice() {
         [lat, lon] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok((*lat, *lon)),
-        [_, _] => Err(format!("origin {s:?}: latitude within ±90, longitude within ±180")),
+        [_, _] => Err(format!(
+            "origin {s:?}: latitude within ±90, longitude within ±180"
+        )),
         _ => Err(format!("origin {s:?}: expected LAT,LON in degrees")),
     }
 }
@@ -167,8 +175,8 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
 }
 
 async fn bench(mut cfg: EmuConfig, sim_seconds: f64) -> anyhow::Result<()> {
-    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
     let client = std::net::UdpSocket::bind("127.0.0.1:0")?;
     client.set_read_timeout(Some(std::time::Duration::from_millis(50)))?;
     cfg.endpoints = vec![Endpoint::udpout(client.local_addr()?)];
@@ -215,9 +223,13 @@ fn main() -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
-    let rt = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+    let rt = match tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+    {
         Ok(rt) => rt,
         Err(e) => {
             eprintln!("vehicle-emu: tokio runtime: {e}");

@@ -329,7 +329,11 @@ mod tests {
         for (i, d) in PARAMS.iter().enumerate() {
             assert_eq!(t.index_of(d.name), Some(i), "{}", d.name);
             assert!(d.min <= d.default && d.default <= d.max, "{}", d.name);
-            assert!(d.name.len() <= 16, "{} longer than a MAVLink param id", d.name);
+            assert!(
+                d.name.len() <= 16,
+                "{} longer than a MAVLink param id",
+                d.name
+            );
         }
         assert_eq!(t.len(), PARAMS.len() + 2 * Stream::ALL.len());
         let mut names: Vec<_> = (0..t.len()).map(|i| t.def(i).unwrap().name).collect();

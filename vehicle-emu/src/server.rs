@@ -470,7 +470,10 @@ mod tests {
             "{} heartbeats, {summary:?}",
             hb.len()
         );
-        assert!(hb.iter().all(|(h, _)| h.system_id == 1 && h.component_id == 1));
+        assert!(
+            hb.iter()
+                .all(|(h, _)| h.system_id == 1 && h.component_id == 1)
+        );
         let att_times: Vec<u32> = msgs
             .iter()
             .filter_map(|(_, m)| match m {
@@ -479,7 +482,10 @@ mod tests {
             })
             .collect();
         assert!(att_times.windows(2).all(|w| w[1] > w[0]));
-        assert!(summary.speedup > 15.0 && summary.speedup < 25.0, "{summary:?}");
+        assert!(
+            summary.speedup > 15.0 && summary.speedup < 25.0,
+            "{summary:?}"
+        );
     }
 
     #[test]

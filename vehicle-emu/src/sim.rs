@@ -8,7 +8,7 @@
 
 use crate::autopilot::{
     Autopilot, ButtonAction, Estimate, FORCE_ARM_MAGIC, Joystick, N_CHANNELS, NEUTRAL_CHANNELS,
-    PWM_TRIM, Text,
+    PWM_TRIM, Sticks, Text,
 };
 use crate::environment::Environment;
 use crate::failsafe::{Failsafe, FailsafeAction, GCS_CHECK_PERIOD_MS, PILOT_CHECK_PERIOD_MS};
@@ -272,14 +272,9 @@ impl Sim {
         let dt_s = self.dt_us as f64 * 1e-6;
         let chans = self.channels();
         let est = self.estimate();
-        let demand = self.autopilot.update(
-            now_ms,
-            &chans,
-            &est,
-            self.joystick.gain,
-            &self.params,
-            dt_s,
-        );
+        let demand =
+            self.autopilot
+                .update(now_ms, &chans, &est, self.joystick.gain, &self.params, dt_s);
         self.pwm = if self.autopilot.armed {
             mixer::mix(&demand, mixer_params(&self.vehicle)).map(mixer::output_to_pwm)
         } else {
@@ -311,9 +306,12 @@ impl Sim {
         }
         if now_us >= self.next_gcs_check_us {
             self.next_gcs_check_us = now_us + GCS_CHECK_PERIOD_MS * 1000;
-            let actions =
-                self.failsafe
-                    .check_gcs(now_ms, self.autopilot.armed, &self.params, &mut self.texts);
+            let actions = self.failsafe.check_gcs(
+                now_ms,
+                self.autopilot.armed,
+                &self.params,
+                &mut self.texts,
+            );
             self.apply_failsafe(&actions);
         }
         if now_us >= self.next_heartbeat_us {
@@ -406,7 +404,11 @@ impl Sim {
             && (target_component == 0 || target_component == self.cfg.compid);
         if !ok {
             self.counters.wrong_target += 1;
-            tracing::debug!(target_system, target_component, "message for another vehicle");
+            tracing::debug!(
+                target_system,
+                target_component,
+                "message for another vehicle"
+            );
         }
         ok
     }
@@ -431,10 +433,8 @@ impl Sim {
             return;
         }
         match msg {
-            MavMessage::HEARTBEAT(_) => {
-                if header.system_id == mygcs {
-                    self.failsafe.gcs_seen(now_ms);
-                }
+            MavMessage::HEARTBEAT(_) if header.system_id == mygcs => {
+                self.failsafe.gcs_seen(now_ms);
             }
             MavMessage::MANUAL_CONTROL(m) => {
                 if header.system_id != mygcs {
@@ -453,11 +453,7 @@ impl Sim {
                     self.counters.out_of_range += 1;
                 }
                 let (chans, actions) = self.joystick.transform(
-                    m.x,
-                    m.y,
-                    m.z,
-                    m.r,
-                    m.buttons as u32,
+                    Sticks::new(m.x, m.y, m.z, m.r, m.buttons as u32),
                     now_ms,
                     &self.params,
                     &mut self.texts,
@@ -698,8 +694,7 @@ impl Sim {
 
     fn arm(&mut self, check: bool) -> bool {
         let est = self.estimate();
-        let ok = self
-            .autopilot
+        self.autopilot
             .arm(
                 self.now_ms(),
                 check,
@@ -708,8 +703,7 @@ impl Sim {
                 &est,
                 &mut self.texts,
             )
-            .is_ok();
-        ok
+            .is_ok()
     }
 
     fn button(&mut self, a: ButtonAction) {
@@ -904,11 +898,11 @@ mod tests {
         let mut out = Vec::new();
         while sim.time_us() < end {
             let t = sim.time_us();
-            if t % 1_000_000 == 0 {
+            if t.is_multiple_of(1_000_000) {
                 sim.handle(0, &gcs(), &hb());
             }
             if let Some((x, z)) = input
-                && t % 100_000 == 0
+                && t.is_multiple_of(100_000)
             {
                 sim.handle(0, &gcs(), &manual(x, z));
             }
@@ -928,7 +922,10 @@ mod tests {
             "no heartbeat before ~1 s"
         );
         let out = fly(&mut sim, 1.1, None);
-        assert!(out.iter().any(|o| matches!(o.msg, MavMessage::HEARTBEAT(_))));
+        assert!(
+            out.iter()
+                .any(|o| matches!(o.msg, MavMessage::HEARTBEAT(_)))
+        );
         // Arming at 2.1 s: refused with the battery reason.
         sim.handle(0, &gcs(), &arm_cmd());
         let out: Vec<_> = sim.drain_outbox().collect();
@@ -999,7 +996,10 @@ mod tests {
             }
         }
         let fired = fired_ms.expect("failsafe fired") - last_input_ms;
-        assert!((3000..=3025).contains(&fired), "fired {fired} ms after input");
+        assert!(
+            (3000..=3025).contains(&fired),
+            "fired {fired} ms after input"
+        );
         assert_eq!(disarm_ms, fired_ms, "disarmed in the same check");
         assert!(disarm_ms.unwrap() - last_input_ms <= 3025);
         assert!(!sim.autopilot.armed);
@@ -1030,7 +1030,10 @@ mod tests {
         while sim.time_us() < 12_000_000 {
             sim.step();
             let out: Vec<_> = sim.drain_outbox().collect();
-            if texts(&out).iter().any(|s| s == "MYGCS: 255, heartbeat lost") {
+            if texts(&out)
+                .iter()
+                .any(|s| s == "MYGCS: 255, heartbeat lost")
+            {
                 lost = Some(sim.time_boot_ms() as u64);
                 assert!(texts(&out).contains(&"Disarming motors".to_string()));
             }

@@ -4,6 +4,10 @@
 //! Message builders read the [`Sim`] and stamp simulated time (`time_boot_ms`,
 //! `time_usec`); they never read a clock of their own.
 
+// Struct literals end in `..Default::default()` so that they compile with and without
+// mavlink's `mav2-message-extensions` feature (fact sheet A7).
+#![allow(clippy::needless_update)]
+
 use crate::autopilot::Text;
 use crate::param_table::Stream;
 use crate::sim::Sim;
@@ -356,8 +360,7 @@ pub fn build(id: u32, sim: &mut Sim) -> Option<MavMessage> {
         SCALED_PRESSURE2_DATA::ID => MavMessage::SCALED_PRESSURE2(SCALED_PRESSURE2_DATA {
             // The external depth sensor (Bar30).
             time_boot_ms: t_ms,
-            press_abs: (SURFACE_PRESSURE_HPA + WATER_RHO_G * est.depth_m.max(0.0) / 100.0)
-                as f32,
+            press_abs: (SURFACE_PRESSURE_HPA + WATER_RHO_G * est.depth_m.max(0.0) / 100.0) as f32,
             press_diff: 0.0,
             temperature: 1500,
             ..Default::default()
