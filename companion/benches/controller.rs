@@ -25,11 +25,16 @@ fn bench_step(c: &mut Criterion) {
     c.bench_function("ppc_step_tracking", |b| {
         b.iter(|| step(black_box(&s_tracking), &p, black_box(&tracking), &target))
     });
+    // 10 s into a waypoint, 0.4 m off (ρ_p ≈ 0.52 m) and drifting away: above τ_max.
     let far = Measurement {
-        t_s: 0.05,
-        pos_ned_m: [8.7, 5.9],
-        vel_ned_mps: [0.3, -0.4],
+        t_s: 10.0,
+        pos_ned_m: [9.65, 5.2],
+        vel_ned_mps: [-0.4, 0.4],
         ..tracking
+    };
+    let s = PpcState {
+        t_last_s: 9.95,
+        ..s
     };
     let (_, out) = step(&s, &p, &far, &target);
     assert!(

@@ -245,14 +245,26 @@ fn solve_implicit(xi_a: f64, rho_v: f64, kv: f64, tau_max: f64, gain: f64, lead:
         let dr = rho_v + if f > tau_max { gain * df } else { lead * df };
         (r, dr)
     };
-    let (mut lo, mut hi) = (-lim, lim);
-    if eval(lo).0 >= 0.0 {
+    // R(0) = −ρ_v ξ_a and R(ξ_a) has the sign of ξ_a: the root lies between 0 and ξ_a.
+    let (mut lo, mut hi) = if xi_a >= 0.0 {
+        (0.0, xi_a.min(lim))
+    } else {
+        (xi_a.max(-lim), 0.0)
+    };
+    if xi_a.abs() > lim {
+        // Beyond the clamp: the root may be past it (broken funnel, zero-length step).
+        let edge = lim.copysign(xi_a);
+        let r = eval(edge).0;
+        if (xi_a > 0.0 && r <= 0.0) || (xi_a < 0.0 && r >= 0.0) {
+            return edge;
+        }
+    }
+    if hi - lo <= 0.0 {
         return lo;
     }
-    if eval(hi).0 <= 0.0 {
-        return hi;
-    }
-    let mut x = xi_a.clamp(lo, hi);
+    // First guess: the linearised law around ξ = 0 (exact while unsaturated and small).
+    let (_, df0) = demand(0.0, kr);
+    let mut x = (rho_v * xi_a / (rho_v + lead * df0)).clamp(lo, hi);
     for _ in 0..200 {
         let (r, dr) = eval(x);
         if r == 0.0 {
@@ -263,12 +275,13 @@ fn solve_implicit(xi_a: f64, rho_v: f64, kv: f64, tau_max: f64, gain: f64, lead:
         } else {
             hi = x;
         }
-        let mut next = x - r / dr;
+        let step = r / dr;
+        if step.abs() <= 1e-13 || hi - lo <= 1e-12 {
+            return (x - step).clamp(lo, hi);
+        }
+        let mut next = x - step;
         if !(next > lo && next < hi) {
             next = 0.5 * (lo + hi);
-        }
-        if (next - x).abs() <= 1e-14 || hi - lo <= 1e-14 {
-            return next;
         }
         x = next;
     }
