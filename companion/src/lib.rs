@@ -7,6 +7,7 @@
 
 pub mod csvlog;
 pub mod guidance;
+pub mod invariants;
 pub mod link;
 pub mod params;
 pub mod ppc;
