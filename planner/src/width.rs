@@ -105,18 +105,46 @@ pub fn generalized_width_events(poly: &Polygon<f64>, sweep_dir_rad: f64) -> f64 
 /// assert!((w - 20.0).abs() < 1e-12 && dir.abs() < 1e-12);
 /// ```
 pub fn min_width(poly: &Polygon<f64>) -> (f64, f64) {
-    let dirs = edge_directions(poly);
-    if dirs.is_empty() {
+    // Edges as vectors e' of angle θ' ∈ [0, π), sorted by θ'. For φ ∈ [0, π),
+    // e' × d = |e'|·sin(φ − θ') is ≥ 0 exactly when θ' ≤ φ, so
+    // A(φ) = ½ [(S_≤ − S_>) × d] with S_≤, S_> the sums of e' on either side of φ:
+    // all candidate directions in O(n log n) with prefix sums.
+    let mut es: Vec<(f64, f64, f64)> = Vec::new();
+    for ring in rings(poly) {
+        for w in ring.0.windows(2) {
+            let (ex, ey) = (w[1].x - w[0].x, w[1].y - w[0].y);
+            let len = ex.hypot(ey);
+            if len > 0.0 {
+                let a = normalize_dir(ey.atan2(ex));
+                es.push((a, len * a.cos(), len * a.sin()));
+            }
+        }
+    }
+    if es.is_empty() {
         return (0.0, 0.0);
     }
+    es.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let (tx, ty) = es.iter().fold((0.0, 0.0), |(x, y), e| (x + e.1, y + e.2));
     let mut best = (f64::INFINITY, 0.0);
-    for &phi in &dirs {
-        let a = generalized_width(poly, phi);
+    let (mut px, mut py) = (0.0, 0.0);
+    let mut i = 0;
+    while i < es.len() {
+        let phi = es[i].0;
+        // The group of edges parallel to φ contributes nothing; put it on the ≤ side.
+        while i < es.len() && es[i].0 - phi < 1e-12 {
+            px += es[i].1;
+            py += es[i].2;
+            i += 1;
+        }
+        let (sn, cs) = phi.sin_cos();
+        let (dx, dy) = (px - (tx - px), py - (ty - py));
+        let a = 0.5 * (dx * sn - dy * cs);
         if a < best.0 * (1.0 - 1e-9) - 1e-12 {
             best = (a, phi);
         }
     }
-    best
+    // Exact value at the chosen direction by the closed form.
+    (generalized_width(poly, best.1), best.1)
 }
 
 /// Distinct edge directions of all rings, reduced to [0, π) and sorted.
@@ -292,6 +320,20 @@ pub(crate) mod tests {
             }
             // Across x lines (φ = 0): height plus the hole's height (two intervals there).
             assert!((generalized_width(&poly, 0.0) - (hgt + 2.0)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn prefix_sum_minimum_equals_evaluating_every_edge_direction() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..200 {
+            let poly = random_polygon(&mut rng, 3);
+            let (best, _) = min_width(&poly);
+            let direct = edge_directions(&poly)
+                .into_iter()
+                .map(|phi| generalized_width(&poly, phi))
+                .fold(f64::INFINITY, f64::min);
+            assert!((best - direct).abs() < 1e-9 * direct, "{best} vs {direct}");
         }
     }
 

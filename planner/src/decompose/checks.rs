@@ -80,6 +80,39 @@ pub(crate) fn test_workspaces(n_random: usize, seed: u64) -> Vec<Workspace> {
     out
 }
 
+#[derive(serde::Deserialize)]
+struct SeedFile {
+    name: String,
+    footprint_m: f64,
+    boundary: Vec<[f64; 2]>,
+    #[serde(default)]
+    obstacles: Vec<Vec<[f64; 2]>>,
+}
+
+/// A seed workspace of params/workspaces/ (read directly, oriented exterior
+/// counter-clockwise, holes clockwise, as the validated loader would give it).
+pub(crate) fn seed_workspace(name: &str) -> Workspace {
+    let path = format!(
+        "{}/../params/workspaces/{name}.toml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let f: SeedFile = toml::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
+    let ring =
+        |v: &[[f64; 2]]| LineString::from(v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>());
+    let poly = Polygon::new(
+        ring(&f.boundary),
+        f.obstacles.iter().map(|o| ring(o)).collect(),
+    );
+    let poly = geo::orient::Orient::orient(&poly, geo::orient::Direction::Default);
+    let mut ws = workspace(&f.name, poly, f.footprint_m);
+    ws.source = path;
+    ws
+}
+
+/// The small seed workspaces (the bay is for the benchmark).
+pub(crate) const SEEDS: [&str; 3] = ["fig8-left", "fig8-right", "fig5"];
+
 /// All invariants except coverage (see [`check_coverage`]).
 pub(crate) fn check_all(ws: &Workspace, d: &Decomposition) {
     check_partition(ws, &d.cells);
@@ -230,8 +263,15 @@ pub(crate) fn check_no_overlap(ws: &Workspace, cells: &[Cell], sweeps: &[Sweep])
             let (l1, l2) = (Line::new(p.a, p.b), Line::new(q.a, q.b));
             if let Some(x) = geo::line_intersection::line_intersection(l1, l2) {
                 match x {
-                    geo::line_intersection::LineIntersection::SinglePoint { is_proper, .. } => {
-                        assert!(!is_proper, "{}: sweeps {i} and {j} cross", ws.name)
+                    geo::line_intersection::LineIntersection::SinglePoint {
+                        intersection, ..
+                    } => {
+                        // Sweeps of neighbouring cells may meet end to end on their cut.
+                        let x = geo::Point::from(intersection);
+                        let near_end = [p.a, p.b, q.a, q.b]
+                            .iter()
+                            .any(|&e| Euclidean.distance(&x, &geo::Point::from(e)) < 1e-6);
+                        assert!(near_end, "{}: sweeps {i} and {j} cross at {x:?}", ws.name);
                     }
                     geo::line_intersection::LineIntersection::Collinear { intersection } => {
                         let len = Euclidean.distance(
@@ -285,5 +325,9 @@ pub(crate) fn check_coverage(ws: &Workspace, d: &Decomposition, max_dist_footpri
             p
         );
     }
-    assert!(checked >= 100, "{}: only {checked} coverage samples", ws.name);
+    assert!(
+        checked >= 100,
+        "{}: only {checked} coverage samples",
+        ws.name
+    );
 }

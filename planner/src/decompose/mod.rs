@@ -6,7 +6,10 @@
 //! [`decompose`] runs a strategy and then the sweep generator: it is what the command line
 //! and the pipeline call.
 
+pub mod greedy_convex;
+pub mod min_turn;
 pub mod none;
+mod subdivision;
 
 #[cfg(test)]
 pub(crate) mod checks;
@@ -62,8 +65,8 @@ impl DecompositionKind {
     pub fn decomposer(self) -> Box<dyn Decomposer> {
         match self {
             DecompositionKind::None => Box::new(none::NoDecomposition),
-            DecompositionKind::GreedyConvex => Box::new(Pending("greedy-convex")),
-            DecompositionKind::MinTurn => Box::new(Pending("min-turn")),
+            DecompositionKind::GreedyConvex => Box::new(greedy_convex::GreedyConvex),
+            DecompositionKind::MinTurn => Box::new(min_turn::MinTurn::default()),
         }
     }
 
@@ -80,21 +83,6 @@ impl DecompositionKind {
 impl std::fmt::Display for DecompositionKind {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
-    }
-}
-
-/// Placeholder for a strategy still being written: fails with a clear error.
-struct Pending(&'static str);
-
-impl Decomposer for Pending {
-    fn name(&self) -> &'static str {
-        self.0
-    }
-    fn decompose(&self, ws: &Workspace) -> Result<Vec<Cell>, DecomposeError> {
-        Err(DecomposeError::Unavailable {
-            name: ws.name.clone(),
-            strategy: self.0,
-        })
     }
 }
 
