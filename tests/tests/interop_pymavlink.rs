@@ -1,0 +1,186 @@
+//! Interop with real pymavlink: the `vehicle-emu` binary as a separate process, sending to a
+//! pymavlink `udpin` GCS (tests/python/emu_interop.py) that paces itself on the vehicle's
+//! `time_boot_ms`. Each test runs the emulator at a speed-up so that a minute of simulated
+//! time takes a few seconds of wall time; all assertions are on simulated time.
+
+mod common;
+
+use common::{ChildGuard, bin, free_udp_port, params, python, repo_root};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read};
+use std::process::{Command, Stdio};
+
+/// Starts the Python scenario, waits until its socket is bound, then starts the emulator
+/// sending to it; returns the scenario's JSON.
+fn run_scenario(scenario: &str, speedup: f64, extra: &[&str]) -> Value {
+    let port = free_udp_port();
+    let script = repo_root().join("tests/python/emu_interop.py");
+    let mut py = Command::new(python())
+        .arg(&script)
+        .arg(scenario)
+        .arg(port.to_string())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start python");
+    let mut py_err = BufReader::new(py.stderr.take().unwrap());
+    let mut py_out = py.stdout.take().unwrap();
+    let py = ChildGuard(py);
+    let mut line = String::new();
+    loop {
+        line.clear();
+        let n = py_err.read_line(&mut line).expect("python stderr");
+        assert!(n > 0, "python exited before it was ready");
+        if line.trim() == "READY" {
+            break;
+        }
+    }
+    let emu = Command::new(bin("vehicle-emu"))
+        .args(["--out", &format!("udpout:127.0.0.1:{port}")])
+        .args(["--speedup", &speedup.to_string()])
+        .arg("--params")
+        .arg(params("vehicle/bluerov2.toml"))
+        .args(extra)
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("start vehicle-emu");
+    let _emu = ChildGuard(emu);
+    let mut out = String::new();
+    py_out.read_to_string(&mut out).expect("python stdout");
+    let mut rest = String::new();
+    let _ = py_err.read_to_string(&mut rest);
+    let mut py = py;
+    let status = py.0.wait().expect("python wait");
+    let v: Value = serde_json::from_str(out.trim())
+        .unwrap_or_else(|e| panic!("bad JSON from {scenario}: {e}: {out:?}\n{rest}"));
+    assert!(
+        status.success() && v.get("error").is_none(),
+        "{scenario} failed: {v}\n{rest}"
+    );
+    v
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("{key} missing in {v}"))
+}
+
+#[test]
+fn flight_arm_alt_hold_forward_then_pilot_failsafe() {
+    let v = run_scenario("flight", 20.0, &[]);
+    // Seen as a submarine ArduPilot vehicle, MANUAL, disarmed, MAVLink 2.
+    let hb = &v["first_heartbeat"];
+    assert_eq!(hb["type"], 12, "{v}");
+    assert_eq!(hb["autopilot"], 3);
+    assert_eq!(hb["custom_mode"], 19);
+    assert_eq!(hb["base_mode"], 81);
+    assert_eq!(
+        (hb["sysid"].as_u64(), hb["compid"].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert_eq!(hb["mavlink2"], true);
+    // Arming refused at boot with ArduSub's reason, then accepted.
+    let refusals = v["refusals"].as_array().unwrap();
+    assert!(!refusals.is_empty(), "arming at boot must be refused: {v}");
+    assert!(
+        v["refusal_texts"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .all(|t| t == "Arm: Battery 1 unhealthy"),
+        "{v}"
+    );
+    let armed_ms = f(&v, "armed_ms");
+    assert!((2500.0..6000.0).contains(&armed_ms), "{v}");
+    assert_eq!(v["arm_text"], true);
+    // ALT_HOLD accepted and reported; armed base_mode 209.
+    assert_eq!(v["mode_result"], 0);
+    assert_eq!(v["mode_after"], 2);
+    assert_eq!(v["armed_base_mode"], 209);
+    // LOCAL_POSITION_NED only once the position is available (SITL: ~41 s).
+    let first_lpn = f(&v, "first_lpn_ms");
+    assert!((41_000.0..41_500.0).contains(&first_lpn), "{v}");
+    // Forward at full stick, gain 0.5: a plausible BlueROV2 speed (SITL: 1.03 m/s).
+    assert!(f(&v, "n_samples") >= 40.0, "3 Hz over 15 s: {v}");
+    let speed = f(&v, "forward_speed_mps");
+    assert!(
+        (0.5..1.3).contains(&speed),
+        "forward speed {speed} m/s: {v}"
+    );
+    assert!(f(&v, "forward_distance_m") > 7.0, "{v}");
+    assert!(f(&v, "lateral_drift_m").abs() < 0.5, "{v}");
+    // Depth held: descended under the stick, then within 10 cm while moving forward.
+    let d0 = f(&v, "depth_start_m");
+    assert!(d0 > f(&v, "surface_depth_m") + 1.5, "descended: {v}");
+    assert!(f(&v, "depth_max_m") - d0 < 0.10, "{v}");
+    assert!(d0 - f(&v, "depth_min_m") < 0.10, "{v}");
+    // Pilot input stops: failsafe at 3.0 s, CRITICAL, disarm with it, heartbeat shows it.
+    let lost = f(&v, "lost_after_ms");
+    assert!(
+        (2900.0..=3400.0).contains(&lost),
+        "lost after {lost} ms: {v}"
+    );
+    assert_eq!(v["lost_severity"], 2);
+    let disarming = f(&v, "disarming_after_ms");
+    assert!((2900.0..=3400.0).contains(&disarming), "{v}");
+    assert!(f(&v, "disarmed_heartbeat_after_ms") <= 4200.0, "{v}");
+    assert_eq!(v["status_after"], 5, "CRITICAL after a failsafe disarm");
+}
+
+#[test]
+fn parameter_protocol_with_pymavlink() {
+    let v = run_scenario("params", 10.0, &[]);
+    let val = |k: &str| v[k]["value"].as_f64().unwrap_or_else(|| panic!("{k}: {v}"));
+    assert_eq!(val("JS_GAIN_DEFAULT"), 0.5);
+    assert_eq!(val("FS_PILOT_TIMEOUT"), 3.0);
+    assert_eq!(val("FS_GCS_ENABLE"), 2.0);
+    assert_eq!(val("SYSID_MYGCS"), 255.0);
+    assert_eq!(val("SR0_POSITION"), 3.0);
+    assert_eq!(val("SIM_POS_DELAY"), 41.0);
+    assert_eq!(v["JS_GAIN_DEFAULT"]["type"], 9, "REAL32");
+    assert_eq!(v["FS_GCS_ENABLE"]["type"], 2, "INT8");
+    assert!(v["missing"].is_null(), "unknown names get no reply: {v}");
+    assert_eq!(f(&v, "set_timeout_1_5"), 1.5);
+    assert_eq!(f(&v, "set_timeout_10_clamped"), 3.0, "clamped to 0.1..3");
+    assert_eq!(f(&v, "set_speedup_read_only"), 10.0, "read only: unchanged");
+    assert_eq!(v["readback_timeout"]["value"], 3.0);
+    let count = f(&v, "list_count");
+    assert!(count > 30.0, "{v}");
+    assert_eq!(f(&v, "list_received"), count, "every parameter once: {v}");
+    assert_eq!(v["list_has_sr0"], true);
+}
+
+#[test]
+fn set_message_interval_changes_local_position_rate() {
+    let v = run_scenario("interval", 20.0, &["--pos-delay", "5"]);
+    let hz = |k: &str| f(&v, k);
+    assert!((2.5..3.5).contains(&hz("before_hz")), "default 3 Hz: {v}");
+    assert_eq!(v["fast_result"], 0);
+    assert!((18.0..22.0).contains(&hz("fast_hz")), "20 Hz: {v}");
+    assert_eq!(v["off_result"], 0);
+    assert_eq!(hz("off_hz"), 0.0, "disabled: {v}");
+    assert_eq!(v["default_result"], 0);
+    assert!((2.5..3.5).contains(&hz("default_hz")), "restored: {v}");
+    assert_eq!(v["request_message_result"], 0);
+    assert_eq!(v["autopilot_version"], true);
+    assert!(
+        (9.0..11.0).contains(&hz("stream10_hz")),
+        "REQUEST_DATA_STREAM: {v}"
+    );
+}
+
+#[test]
+fn garbage_datagrams_neither_stop_nor_delay_the_emulator() {
+    let v = run_scenario("garbage", 10.0, &[]);
+    assert!(f(&v, "sent_junk") > 50.0, "{v}");
+    assert_eq!(f(&v, "lost_manual_control"), 0.0, "input kept flowing: {v}");
+    assert_eq!(v["still_armed"], true);
+    assert!(f(&v, "n_acks") >= 3.0, "{v}");
+    assert_eq!(v["ack_results"], serde_json::json!([0]));
+    // A command right behind a 3-byte partial header is answered at once (a stream parser
+    // over UDP would hold it ~1 s).
+    assert!(f(&v, "max_ack_wall_s") < 0.25, "{v}");
+}
