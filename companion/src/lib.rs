@@ -9,8 +9,11 @@ pub mod csvlog;
 pub mod guidance;
 pub mod invariants;
 pub mod link;
+pub mod mission;
 pub mod params;
 pub mod ppc;
 pub mod report;
 pub mod run;
+#[cfg(test)]
+mod testkit;
 pub mod tlog;

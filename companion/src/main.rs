@@ -1,1 +1,268 @@
-fn main() {}
+//! `companion`: fly a subsweep plan on an ArduSub vehicle (`run`).
+//!
+//! Exit codes: 0 mission completed; 1 could not start (bad input, no vehicle, no position,
+//! arming refused); 2 aborted in flight (failsafe, pilot took over); 130 Ctrl-C.
+
+use anyhow::{Context, Result, anyhow};
+use clap::{Parser, Subcommand, ValueEnum};
+use companion::link::{Endpoint, LinkConfig, SetpointKind};
+use companion::mission;
+use companion::params::{ControllerConfig, GuidanceMode};
+use companion::report::{self, ReportContext};
+use companion::run::{self, Ending, RunOptions, Timeouts};
+use planner::Plan;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use tracing::{error, info, warn};
+
+#[derive(Parser)]
+#[command(
+    name = "companion",
+    version,
+    about = "Prescribed-performance coverage control of an ArduSub vehicle over MAVLink"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum GuidanceArg {
+    /// The paper's: waypoints, the funnel re-initialised at each one (slow).
+    Waypoint,
+    /// A target moving along the path at the cruise speed (default of ppc.toml).
+    Cruise,
+}
+
+#[derive(clap::Args, Clone)]
+struct FlyArgs {
+    /// MAVLink endpoint of the vehicle: udpin:ADDR:PORT (BlueOS and ArduSub SITL send to
+    /// 14550) or udpout:HOST:PORT.
+    #[arg(long)]
+    connect: Option<String>,
+    /// Controller parameters ([ppc], [guidance]).
+    #[arg(long)]
+    controller: Option<PathBuf>,
+    /// Setpoint message.
+    #[arg(long, value_enum)]
+    setpoint: Option<SetpointKind>,
+    /// Guidance mode (overrides the controller file).
+    #[arg(long, value_enum)]
+    guidance: Option<GuidanceArg>,
+    /// Output folder; default runs/<timestamp>/.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Dive to this depth (m) first.
+    #[arg(long)]
+    depth: Option<f64>,
+    /// Our GCS system id (ArduSub's SYSID_MYGCS).
+    #[arg(long)]
+    gcs_sysid: Option<u8>,
+    /// Control rate requested from the vehicle, Hz.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Wait this long for the vehicle's position estimate, s.
+    #[arg(long)]
+    position_timeout: Option<f64>,
+    /// Wait this long for the vehicle's first HEARTBEAT, s.
+    #[arg(long, default_value_t = 15.0)]
+    vehicle_timeout: f64,
+    /// Abort the mission after this much wall time, s.
+    #[arg(long)]
+    max_time: Option<f64>,
+    /// No progress line.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Fly a plan (plan.json from `planner plan`).
+    Run {
+        #[arg(long)]
+        plan: PathBuf,
+        #[command(flatten)]
+        fly: FlyArgs,
+    },
+}
+
+fn default_out_dir() -> PathBuf {
+    let stamp = chrono::Local::now().format("%Y%m%d-%H%M%S");
+    let mut dir = PathBuf::from("runs").join(stamp.to_string());
+    let mut i = 1;
+    while dir.exists() {
+        dir = PathBuf::from("runs").join(format!("{stamp}-{i}"));
+        i += 1;
+    }
+    dir
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .init();
+    let cli = Cli::parse();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .expect("tokio runtime");
+    let code = match rt.block_on(real_main(cli)) {
+        Ok(code) => code,
+        Err(e) => {
+            error!("{e:#}");
+            eprintln!("companion: {e:#}");
+            1
+        }
+    };
+    drop(rt);
+    std::process::exit(code);
+}
+
+struct Flight {
+    plan: Plan,
+    controller: ControllerConfig,
+    endpoint: Endpoint,
+    setpoint: SetpointKind,
+    depth_m: Option<f64>,
+    gcs_sysid: u8,
+    rate_hz: f64,
+    position_timeout_s: f64,
+    speedup: Option<f64>,
+    current: Option<[f64; 2]>,
+}
+
+async fn real_main(cli: Cli) -> Result<i32> {
+    match cli.cmd {
+        Cmd::Run { plan, fly } => {
+            let text = std::fs::read_to_string(&plan)
+                .with_context(|| format!("cannot read plan {}", plan.display()))?;
+            let plan_v: Plan = serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a subsweep plan.json", plan.display()))?;
+            let controller_path = fly
+                .controller
+                .clone()
+                .unwrap_or_else(|| mission::repo_root().join("params/controller/ppc.toml"));
+            let mut controller = companion::params::load(&controller_path)?;
+            apply_guidance(&mut controller, fly.guidance);
+            let endpoint: Endpoint = fly
+                .connect
+                .as_deref()
+                .unwrap_or("udpin:0.0.0.0:14550")
+                .parse()
+                .map_err(|e: String| anyhow!(e))?;
+            let flight = Flight {
+                plan: plan_v,
+                controller,
+                endpoint,
+                setpoint: fly.setpoint.unwrap_or_default(),
+                depth_m: fly.depth,
+                gcs_sysid: fly.gcs_sysid.unwrap_or(255),
+                rate_hz: fly.rate.unwrap_or(20.0),
+                position_timeout_s: fly.position_timeout.unwrap_or(120.0),
+                speedup: None,
+                current: None,
+            };
+            execute(flight, &fly).await
+        }
+    }
+}
+
+fn apply_guidance(c: &mut ControllerConfig, g: Option<GuidanceArg>) {
+    match g {
+        Some(GuidanceArg::Waypoint) => c.guidance.mode = GuidanceMode::Waypoint,
+        Some(GuidanceArg::Cruise) => c.guidance.mode = GuidanceMode::Cruise,
+        None => {}
+    }
+}
+
+async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
+    let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+    info!(out = %out_dir.display(), endpoint = %f.endpoint, "flying");
+    let mut opts = RunOptions::new(f.endpoint, f.controller.clone(), out_dir.clone());
+    opts.link = LinkConfig {
+        gcs_sysid: f.gcs_sysid,
+        ..LinkConfig::default()
+    };
+    opts.setpoint = f.setpoint;
+    opts.control_rate_hz = f.rate_hz;
+    opts.depth_m = f.depth_m;
+    opts.timeouts = Timeouts {
+        vehicle_s: fly.vehicle_timeout,
+        position_s: f.position_timeout_s,
+        mission_s: fly.max_time,
+        ..Timeouts::default()
+    };
+    opts.progress = !fly.quiet;
+    opts.coverage_water = Some((
+        report::water_polygon(&f.plan),
+        f.plan.workspace.footprint_m / 2.0,
+    ));
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    {
+        let flag = interrupted.clone();
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                warn!("Ctrl-C: stopping (neutral setpoints, disarm, writing outputs)");
+                flag.store(true, Ordering::SeqCst);
+            }
+        });
+    }
+    // Plan copy first, so that even a failed start leaves a record.
+    write_plan(&out_dir, &f.plan)?;
+    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await?;
+    let ctx = ReportContext {
+        guidance: format!("{:?}", f.controller.guidance.mode).to_lowercase(),
+        setpoint: match f.setpoint {
+            SetpointKind::ManualControl => "manual-control".into(),
+            SetpointKind::RcOverride => "rc-override".into(),
+        },
+        cruise_speed_mps: f.controller.guidance.cruise_speed_mps,
+        tau_max: f.controller.ppc.tau_max,
+        endpoint: f.endpoint.to_string(),
+        speedup: f.speedup,
+        current_ned_mps: f.current,
+    };
+    let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
+    report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
+        .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
+    println!(
+        "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}",
+        rep.workspace,
+        match &rep.ending {
+            Ending::Completed => "completed".to_string(),
+            Ending::Interrupted => "interrupted".to_string(),
+            Ending::Aborted(r) => format!("ABORTED ({r})"),
+        },
+        rep.mission_time_s,
+        rep.coverage,
+        rep.planned_coverage,
+        rep.redundant_coverage,
+        rep.max_error_ratio,
+        rep.funnel_violations,
+        out_dir.display()
+    );
+    Ok(match outcome.ending {
+        Ending::Completed => 0,
+        Ending::Interrupted => 130,
+        Ending::Aborted(reason) => {
+            eprintln!("companion: mission aborted: {reason}");
+            2
+        }
+    })
+}
+
+fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
+    let p = out_dir.join("plan.json");
+    std::fs::write(&p, serde_json::to_string_pretty(plan)?)
+        .with_context(|| format!("cannot write {}", p.display()))
+}

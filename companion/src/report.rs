@@ -1,1 +1,318 @@
-//! (module under construction)
+//! What a mission produced: report.json (coverage of the flown trajectory, funnel and
+//! saturation figures, timing) and report.svg (workspace, planned path, flown trajectory,
+//! covered area), beside control.csv, telemetry.tlog and plan.json.
+
+use crate::link::{LinkStats, StatusText};
+use crate::run::{Ending, FlightOutcome};
+use geo::{Coord, LineString, Polygon};
+use planner::Plan;
+use serde::Serialize;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// report.json.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub completed: bool,
+    pub ending: Ending,
+    /// Vehicle time from the first control step to the end, seconds.
+    pub mission_time_s: f64,
+    /// Waypoints (targets) of the guidance, and how many were reached.
+    pub waypoints: usize,
+    pub waypoints_done: usize,
+    /// Free water within half a footprint of the flown trajectory / free water.
+    pub coverage: f64,
+    /// The same for the planned path (from plan.json).
+    pub planned_coverage: f64,
+    /// Free water covered more than once by the flown trajectory / free water.
+    pub redundant_coverage: f64,
+    pub covered_area_m2: f64,
+    pub free_area_m2: f64,
+    /// max over the mission and both axes of |e_i| / ρ_p,i.
+    pub max_error_ratio: f64,
+    /// Per axis `[surge, sway]`.
+    pub max_error_ratio_axis: [f64; 2],
+    /// Control steps where the position error reached its funnel on some axis.
+    pub funnel_violations: u64,
+    pub velocity_funnel_breaks: u64,
+    /// Fraction of control steps at the saturation limit, `[surge, sway]`.
+    pub saturated_fraction: [f64; 2],
+    /// Largest |sat(τ)| sent, `[surge, sway]` (normalised thrust).
+    pub max_abs_tau: [f64; 2],
+    /// Largest |τ| the control law asked for before saturation.
+    pub max_abs_tau_unsaturated: [f64; 2],
+    pub tau_max: [f64; 2],
+    /// τ_max that the vehicle's pilot gain cannot deliver through MANUAL_CONTROL.
+    pub tau_max_unreachable: [bool; 2],
+    pub pilot_gain: Option<f64>,
+    pub distance_travelled_m: f64,
+    pub guidance: String,
+    pub setpoint: String,
+    pub path_length_m: f64,
+    pub cruise_speed_mps: f64,
+    /// The cruise-speed lower bound on the mission time, for comparison.
+    pub path_length_over_cruise_speed_s: f64,
+    pub control_steps: u64,
+    pub odometry_rate_hz: Option<f64>,
+    pub funnel_resets: u64,
+    pub odometry_losses: u64,
+    pub clipped_setpoints: u64,
+    pub workspace: String,
+    pub footprint_m: f64,
+    pub endpoint: String,
+    /// Embedded emulator only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speedup: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub current_ned_mps: Option<[f64; 2]>,
+    pub link: LinkStats,
+    pub vehicle_messages: Vec<StatusText>,
+    pub files: ReportFiles,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ReportFiles {
+    pub control_csv: PathBuf,
+    pub telemetry_tlog: PathBuf,
+    pub plan_json: PathBuf,
+    pub report_svg: PathBuf,
+}
+
+/// Context of the run that the outcome does not carry.
+#[derive(Debug, Clone)]
+pub struct ReportContext {
+    pub guidance: String,
+    pub setpoint: String,
+    pub cruise_speed_mps: f64,
+    pub tau_max: [f64; 2],
+    pub endpoint: String,
+    pub speedup: Option<f64>,
+    pub current_ned_mps: Option<[f64; 2]>,
+}
+
+/// Free water of a plan: its boundary with the obstacles as holes.
+pub fn water_polygon(plan: &Plan) -> Polygon<f64> {
+    let ring =
+        |v: &[[f64; 2]]| LineString::from(v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>());
+    Polygon::new(
+        ring(&plan.workspace.boundary),
+        plan.workspace.obstacles.iter().map(|o| ring(o)).collect(),
+    )
+}
+
+/// Drops trajectory samples closer than `min_step_m` to the last kept one (the raster
+/// does not need 20 Hz samples of a slow vehicle), always keeping the last.
+pub fn decimate(traj: &[[f64; 2]], min_step_m: f64) -> Vec<Coord<f64>> {
+    let mut out: Vec<Coord<f64>> = Vec::with_capacity(traj.len() / 4 + 2);
+    for p in traj {
+        let c = Coord { x: p[0], y: p[1] };
+        if out
+            .last()
+            .is_none_or(|l| (l.x - c.x).hypot(l.y - c.y) >= min_step_m)
+        {
+            out.push(c);
+        }
+    }
+    if let (Some(last), Some(kept)) = (traj.last(), out.last())
+        && (kept.x != last[0] || kept.y != last[1])
+    {
+        out.push(Coord {
+            x: last[0],
+            y: last[1],
+        });
+    }
+    out
+}
+
+/// Coverage of the flown trajectory (radius = half a footprint).
+pub fn flown_coverage(plan: &Plan, traj: &[[f64; 2]]) -> planner::coverage::CoverageStats {
+    let water = water_polygon(plan);
+    let r = plan.workspace.footprint_m / 2.0;
+    let pts = decimate(traj, r / 10.0);
+    planner::coverage::coverage(&water, &pts, r)
+}
+
+/// Builds the report from the outcome; `out_dir` holds the files.
+pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir: &Path) -> Report {
+    let m = &outcome.metrics;
+    let cov = flown_coverage(plan, &m.trajectory);
+    let steps = m.steps.max(1) as f64;
+    Report {
+        completed: outcome.ending == Ending::Completed,
+        ending: outcome.ending.clone(),
+        mission_time_s: m.mission_time_s,
+        waypoints: m.waypoints_total,
+        waypoints_done: m.waypoints_done,
+        coverage: cov.coverage,
+        planned_coverage: plan.planned_coverage,
+        redundant_coverage: cov.redundant_coverage,
+        covered_area_m2: cov.covered_area_m2,
+        free_area_m2: cov.free_area_m2,
+        max_error_ratio: m.max_error_ratio,
+        max_error_ratio_axis: m.max_error_ratio_axis,
+        funnel_violations: m.funnel_violations,
+        velocity_funnel_breaks: m.velocity_funnel_breaks,
+        saturated_fraction: [
+            m.saturated_steps[0] as f64 / steps,
+            m.saturated_steps[1] as f64 / steps,
+        ],
+        max_abs_tau: m.max_abs_tau,
+        max_abs_tau_unsaturated: m.max_abs_tau_unsaturated,
+        tau_max: ctx.tau_max,
+        tau_max_unreachable: m.tau_max_unreachable,
+        pilot_gain: m.pilot_gain,
+        distance_travelled_m: m.distance_travelled_m,
+        guidance: ctx.guidance.clone(),
+        setpoint: ctx.setpoint.clone(),
+        path_length_m: plan.path_length_m,
+        cruise_speed_mps: ctx.cruise_speed_mps,
+        path_length_over_cruise_speed_s: plan.path_length_m / ctx.cruise_speed_mps.max(1e-9),
+        control_steps: m.steps,
+        odometry_rate_hz: m.odometry_rate_hz,
+        funnel_resets: m.funnel_resets,
+        odometry_losses: m.odometry_losses,
+        clipped_setpoints: m.clipped_setpoints,
+        workspace: plan.workspace.name.clone(),
+        footprint_m: plan.workspace.footprint_m,
+        endpoint: ctx.endpoint.clone(),
+        speedup: ctx.speedup,
+        current_ned_mps: ctx.current_ned_mps,
+        link: outcome.link,
+        vehicle_messages: outcome.statustexts.clone(),
+        files: ReportFiles {
+            control_csv: outcome.csv_path.clone(),
+            telemetry_tlog: outcome.tlog_path.clone(),
+            plan_json: out_dir.join("plan.json"),
+            report_svg: out_dir.join("report.svg"),
+        },
+    }
+}
+
+/// Writes plan.json, report.json and report.svg into `out_dir`.
+pub fn write_all(
+    out_dir: &Path,
+    plan: &Plan,
+    report: &Report,
+    trajectory: &[[f64; 2]],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    std::fs::write(
+        out_dir.join("plan.json"),
+        serde_json::to_string_pretty(plan).map_err(std::io::Error::other)?,
+    )?;
+    std::fs::write(
+        out_dir.join("report.json"),
+        serde_json::to_string_pretty(report).map_err(std::io::Error::other)?,
+    )?;
+    std::fs::write(out_dir.join("report.svg"), svg(plan, report, trajectory))?;
+    Ok(())
+}
+
+/// report.svg: north up, east right (x north, y east in the data), 1 m = `scale` px.
+pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
+    let ws = &plan.workspace;
+    let all = ws
+        .boundary
+        .iter()
+        .chain(plan.path.iter())
+        .chain(trajectory.iter());
+    let (mut min_n, mut max_n, mut min_e, mut max_e) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in all {
+        min_n = min_n.min(p[0]);
+        max_n = max_n.max(p[0]);
+        min_e = min_e.min(p[1]);
+        max_e = max_e.max(p[1]);
+    }
+    if min_n > max_n {
+        (min_n, max_n, min_e, max_e) = (0.0, 1.0, 0.0, 1.0);
+    }
+    let pad = ws.footprint_m.max(1.0);
+    let span = (max_n - min_n).max(max_e - min_e) + 2.0 * pad;
+    let scale = 800.0 / span;
+    let w = (max_e - min_e + 2.0 * pad) * scale;
+    let h = (max_n - min_n + 2.0 * pad) * scale + 60.0;
+    let px = |p: &[f64; 2]| ((p[1] - min_e + pad) * scale, (max_n - p[0] + pad) * scale);
+    let pts = |v: &[[f64; 2]]| {
+        v.iter()
+            .map(|p| {
+                let (x, y) = px(p);
+                format!("{x:.1},{y:.1}")
+            })
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" viewBox="0 0 {w:.1} {h:.1}">"#
+    );
+    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(
+        s,
+        r##"<polygon points="{}" fill="#dbeafe" stroke="#1e3a8a" stroke-width="2"/>"##,
+        pts(&ws.boundary)
+    );
+    for o in &ws.obstacles {
+        let _ = writeln!(
+            s,
+            r##"<polygon points="{}" fill="#9ca3af" stroke="#374151" stroke-width="1.5"/>"##,
+            pts(o)
+        );
+    }
+    let decimated: Vec<[f64; 2]> = decimate(trajectory, ws.footprint_m / 20.0)
+        .iter()
+        .map(|c| [c.x, c.y])
+        .collect();
+    // Covered area: the trajectory swept by the footprint.
+    if decimated.len() >= 2 {
+        let _ = writeln!(
+            s,
+            r##"<polyline points="{}" fill="none" stroke="#22c55e" stroke-opacity="0.35" stroke-width="{:.2}" stroke-linecap="round" stroke-linejoin="round"/>"##,
+            pts(&decimated),
+            ws.footprint_m * scale
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<polyline points="{}" fill="none" stroke="#2563eb" stroke-width="1.2" stroke-dasharray="4 3"/>"##,
+        pts(&plan.path)
+    );
+    if decimated.len() >= 2 {
+        let _ = writeln!(
+            s,
+            r##"<polyline points="{}" fill="none" stroke="#dc2626" stroke-width="1.2"/>"##,
+            pts(&decimated)
+        );
+    }
+    let _ = writeln!(
+        s,
+        r##"<text x="8" y="{:.0}" font-family="sans-serif" font-size="14">{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {} — blue dashed: plan, red: flown, green: covered</text>"##,
+        h - 20.0,
+        ws.name,
+        report.coverage,
+        report.planned_coverage,
+        report.redundant_coverage,
+        report.mission_time_s,
+        report.max_error_ratio,
+        report.funnel_violations
+    );
+    s.push_str("</svg>\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_ends_and_spacing() {
+        let traj: Vec<[f64; 2]> = (0..=100).map(|i| [i as f64 * 0.01, 0.0]).collect();
+        let d = decimate(&traj, 0.1);
+        assert_eq!(d.first().unwrap().x, 0.0);
+        assert_eq!(d.last().unwrap().x, 1.0);
+        assert!(d.len() >= 10 && d.len() <= 12, "{}", d.len());
+        for w in d.windows(2).take(d.len() - 2) {
+            assert!((w[1].x - w[0].x) >= 0.1 - 1e-9);
+        }
+    }
+}

@@ -1,0 +1,273 @@
+//! Mission files (`params/missions/*.toml`): which workspace, how to plan it, which
+//! controller, which vehicle. `companion mission` plans and flies one; with no vehicle
+//! endpoint it starts our emulator in-process on loopback.
+//!
+//! ```toml
+//! workspace = "../workspaces/fig8-left.toml"  # relative to this file, else to the repo
+//! [planner]                                   # planner::pipeline::PlanOptions
+//! [controller]
+//! path = "../controller/ppc.toml"             # and/or inline [controller.ppc], [controller.guidance]
+//! [vehicle]
+//! # connect = "udpin:0.0.0.0:14550"           # absent: the embedded emulator
+//! depth_m = 2.0
+//! gcs_sysid = 255
+//! setpoint = "manual-control"
+//! [emulator]
+//! speedup = 1.0
+//! current_ned_mps = [0.0, 0.0]
+//! ```
+
+use crate::link::SetpointKind;
+use crate::params::{ControllerConfig, GuidanceParams, PpcParams};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// `[controller]`: a parameter file and/or inline sections that replace its sections.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// Controller parameter file; default `params/controller/ppc.toml` of the repo.
+    pub path: Option<PathBuf>,
+    pub ppc: Option<PpcParams>,
+    pub guidance: Option<GuidanceParams>,
+}
+
+/// `[vehicle]`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleSection {
+    /// MAVLink endpoint of a real or simulated vehicle; `None` = the embedded emulator.
+    pub connect: Option<String>,
+    /// Dive to this depth (m) before flying; `None` = fly at the current depth.
+    pub depth_m: Option<f64>,
+    /// Our GCS system id (ArduSub's SYSID_MYGCS, default 255).
+    pub gcs_sysid: u8,
+    pub setpoint: SetpointKind,
+    /// Control rate requested from the vehicle (LOCAL_POSITION_NED, ATTITUDE), Hz.
+    pub control_rate_hz: f64,
+    /// Wait this long (s, wall clock) for the vehicle's position estimate.
+    pub position_timeout_s: f64,
+}
+
+impl Default for VehicleSection {
+    fn default() -> Self {
+        VehicleSection {
+            connect: None,
+            depth_m: None,
+            gcs_sysid: 255,
+            setpoint: SetpointKind::ManualControl,
+            control_rate_hz: 20.0,
+            position_timeout_s: 120.0,
+        }
+    }
+}
+
+/// `[emulator]`: only used when no vehicle endpoint is given.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatorSection {
+    /// Simulated seconds per wall second.
+    pub speedup: f64,
+    /// Water current, m/s, (north, east).
+    pub current_ned_mps: [f64; 2],
+    /// Extra endpoint the emulator also streams to (e.g. MAVProxy or pymavlink watching),
+    /// like `udpout:127.0.0.1:14560`.
+    pub extra_out: Option<String>,
+}
+
+impl Default for EmulatorSection {
+    fn default() -> Self {
+        EmulatorSection {
+            speedup: 1.0,
+            current_ned_mps: [0.0, 0.0],
+            extra_out: None,
+        }
+    }
+}
+
+/// A mission file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionFile {
+    pub workspace: PathBuf,
+    #[serde(default)]
+    pub planner: toml::Table,
+    #[serde(default)]
+    pub controller: ControllerSection,
+    #[serde(default)]
+    pub vehicle: VehicleSection,
+    #[serde(default)]
+    pub emulator: EmulatorSection,
+}
+
+/// A mission with its paths resolved and its controller loaded.
+#[derive(Debug, Clone)]
+pub struct Mission {
+    pub source: PathBuf,
+    pub workspace_path: PathBuf,
+    pub planner: toml::Table,
+    pub controller: ControllerConfig,
+    pub controller_path: PathBuf,
+    pub vehicle: VehicleSection,
+    pub emulator: EmulatorSection,
+}
+
+/// The repository root: the folder holding `params/` above the crate.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."))
+}
+
+/// Resolves `p` relative to `base_dir` if it exists there, else to the current folder,
+/// else to the repository root.
+pub fn resolve(p: &Path, base_dir: &Path) -> PathBuf {
+    if p.is_absolute() {
+        return p.to_path_buf();
+    }
+    for cand in [base_dir.join(p), p.to_path_buf(), repo_root().join(p)] {
+        if cand.exists() {
+            return cand;
+        }
+    }
+    base_dir.join(p)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    #[error("cannot read mission {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("invalid mission {path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("mission {path}: {message}")]
+    Invalid { path: PathBuf, message: String },
+    #[error(transparent)]
+    Controller(#[from] crate::params::ParamsError),
+}
+
+/// Is this TOML a mission (has `workspace = ...`) rather than a workspace?
+pub fn is_mission_text(text: &str) -> bool {
+    toml::from_str::<toml::Table>(text)
+        .map(|t| t.get("workspace").is_some_and(|v| v.is_str()))
+        .unwrap_or(false)
+}
+
+impl Mission {
+    /// Loads a mission file, or wraps a workspace file in a default mission.
+    pub fn load(path: &Path) -> Result<Mission, MissionError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MissionError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let file: MissionFile = if is_mission_text(&text) {
+            toml::from_str(&text).map_err(|e| MissionError::Parse {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?
+        } else {
+            // A bare workspace (TOML or GeoJSON): default planner, controller and vehicle.
+            MissionFile {
+                workspace: path.to_path_buf(),
+                planner: toml::Table::new(),
+                controller: ControllerSection::default(),
+                vehicle: VehicleSection::default(),
+                emulator: EmulatorSection::default(),
+            }
+        };
+        let workspace_path = resolve(&file.workspace, base);
+        if !workspace_path.exists() {
+            return Err(MissionError::Invalid {
+                path: path.to_path_buf(),
+                message: format!(
+                    "workspace '{}' not found (looked beside the mission file, in the current folder and in the repository)",
+                    file.workspace.display()
+                ),
+            });
+        }
+        let controller_path = match &file.controller.path {
+            Some(p) => resolve(p, base),
+            None => repo_root().join("params/controller/ppc.toml"),
+        };
+        let mut controller = if controller_path.exists() {
+            crate::params::load(&controller_path)?
+        } else if file.controller.path.is_some() {
+            return Err(MissionError::Invalid {
+                path: path.to_path_buf(),
+                message: format!("controller file '{}' not found", controller_path.display()),
+            });
+        } else {
+            ControllerConfig::default()
+        };
+        if let Some(p) = file.controller.ppc {
+            controller.ppc = p;
+        }
+        if let Some(g) = file.controller.guidance {
+            controller.guidance = g;
+        }
+        controller
+            .validate()
+            .map_err(|message| MissionError::Invalid {
+                path: path.to_path_buf(),
+                message: format!("[controller]: {message}"),
+            })?;
+        if !(file.emulator.speedup > 0.0 && file.emulator.speedup.is_finite()) {
+            return Err(MissionError::Invalid {
+                path: path.to_path_buf(),
+                message: format!(
+                    "[emulator] speedup = {} must be positive",
+                    file.emulator.speedup
+                ),
+            });
+        }
+        Ok(Mission {
+            source: path.to_path_buf(),
+            workspace_path,
+            planner: file.planner,
+            controller,
+            controller_path,
+            vehicle: file.vehicle,
+            emulator: file.emulator,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_missions_load() {
+        let dir = repo_root().join("params/missions");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let m = Mission::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                assert!(m.workspace_path.exists());
+                n += 1;
+            }
+        }
+        assert!(n >= 1);
+    }
+
+    #[test]
+    fn unknown_keys_and_missing_workspaces_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.toml");
+        std::fs::write(&p, "workspace = \"nowhere.toml\"\n").unwrap();
+        let e = Mission::load(&p).unwrap_err().to_string();
+        assert!(e.contains("nowhere.toml"), "{e}");
+        std::fs::write(
+            &p,
+            "workspace = \"nowhere.toml\"\n[vehicle]\nconect = \"udpin:0.0.0.0:1\"\n",
+        )
+        .unwrap();
+        let e = Mission::load(&p).unwrap_err().to_string();
+        assert!(e.contains("conect"), "{e}");
+    }
+}
