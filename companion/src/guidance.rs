@@ -228,6 +228,12 @@ impl Guidance {
         self.acceptance_m
     }
 
+    /// Tells guidance that the caller re-initialised the controller's funnels itself at
+    /// `t_s` (e.g. after an odometry gap), so that its error ratio uses the same ρ_p.
+    pub fn notify_funnel_reset(&mut self, t_s: f64) {
+        self.t0_s = t_s;
+    }
+
     /// True once the last target was reached.
     pub fn is_done(&self) -> bool {
         self.done
@@ -731,6 +737,29 @@ mod tests {
         assert!((est.nominal_s - 64.0 / 0.3).abs() < 1e-9);
         assert!(est.cruise_profile_s > est.nominal_s);
         assert!(est.waypoints >= 64);
+    }
+
+    #[test]
+    fn error_ratio_follows_an_external_reset() {
+        let ppc = PpcParams::default();
+        let mut g = Guidance::new(
+            &[[0.0, 0.0], [10.0, 0.0]],
+            &[],
+            &ppc,
+            &GuidanceParams::default(),
+        )
+        .unwrap();
+        let m = |t_s: f64| Measurement {
+            t_s,
+            pos_ned_m: [0.0, if t_s > 0.0 { 0.5 } else { 0.0 }],
+            vel_ned_mps: [0.0; 2],
+            yaw_rad: 0.0,
+        };
+        g.update(&m(0.0)); // on the path's start: no approach
+        let late = g.update(&m(100.0)).error_ratio; // ρ_p ≈ ρ_p∞: ratio ≈ 5
+        g.notify_funnel_reset(100.0);
+        let fresh = g.update(&m(100.05)).error_ratio; // ρ_p ≈ ρ_p0: ratio ≈ 0.25
+        assert!(late > 4.0 && fresh < 0.3, "{late} {fresh}");
     }
 
     #[test]
