@@ -539,6 +539,21 @@ async fn control_loop(
             link.set_keepalive(Some(kind));
         }
 
+        // The same on the vehicle's clock (other messages still tick it): at a high
+        // speed-up the wall-clock second is many vehicle seconds, more than ArduSub's 3 s
+        // pilot-input timeout.
+        if !odometry_lost
+            && let (Some(now), Some(last)) = (link.vehicle.time_boot_ms, last_ms)
+            && now.saturating_sub(last) > 500
+        {
+            warn!(
+                "no LOCAL_POSITION_NED for {:.1} s of vehicle time: neutral setpoints, waiting",
+                (now - last) as f64 / 1000.0
+            );
+            odometry_lost = true;
+            m.odometry_losses += 1;
+            link.set_keepalive(Some(kind));
+        }
         let msg = match link.recv(Duration::from_millis(100)).await {
             Ok(Some((h, msg))) => (h, msg),
             Ok(None) => continue,
@@ -561,6 +576,7 @@ async fn control_loop(
             link.set_keepalive(None);
             // The error may have left the funnel meanwhile: start a fresh one.
             state = state.reinit(t_s);
+            guidance.notify_funnel_reset(t_s);
             m.funnel_resets += 1;
         }
         let t_start = *t0_s.get_or_insert_with(|| {
