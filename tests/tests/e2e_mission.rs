@@ -1,0 +1,299 @@
+//! End to end: the emulator and the companion as separate processes over real UDP, flying a
+//! small lawnmower plan at a speed-up; the outputs read back, the tlog with pymavlink; the
+//! companion's refusals and failsafes as exit codes.
+
+mod common;
+
+use common::{ChildGuard, bin, free_udp_port, python};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// Missions are CPU-heavy (2-core CI): one at a time.
+static HEAVY: Mutex<()> = Mutex::new(());
+
+/// Emulator speed-up. The loop's latency in vehicle time grows with it (1 ms of wall-clock
+/// scheduling delay is 10 ms of vehicle time at 10x); the box mission (~300 s of vehicle
+/// time with the 41 s position delay) takes about 30 s of wall time at 10x. Override with
+/// SUBSWEEP_E2E_SPEEDUP.
+fn speedup() -> f64 {
+    std::env::var("SUBSWEEP_E2E_SPEEDUP")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10.0)
+}
+
+fn emulator(port: u16, speedup: f64, current: Option<&str>) -> ChildGuard {
+    let mut cmd = Command::new(bin("vehicle-emu"));
+    cmd.args([
+        "--out",
+        &format!("udpout:127.0.0.1:{port}"),
+        "--speedup",
+        &speedup.to_string(),
+    ]);
+    if let Some(c) = current {
+        cmd.args(["--current", c]);
+    }
+    ChildGuard(
+        cmd.stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("start vehicle-emu"),
+    )
+}
+
+/// A 10 m × 6 m box swept north-south at a 1 m footprint (six sweeps, 59 m), as plan.json.
+fn box_plan(dir: &Path) -> PathBuf {
+    let mut path = Vec::new();
+    for i in 0..6 {
+        let y = 0.5 + i as f64;
+        let (a, b) = if i % 2 == 0 { (0.5, 9.5) } else { (9.5, 0.5) };
+        path.push([a, y]);
+        path.push([b, y]);
+    }
+    let plan = serde_json::json!({
+        "workspace": {"name": "box", "footprint_m": 1.0,
+            "boundary": [[0.0, 0.0], [10.0, 0.0], [10.0, 6.0], [0.0, 6.0]], "obstacles": []},
+        "decomposition": "none", "transitions": "straight", "num_sweeps": 6, "num_turns": 5,
+        "sweep_length_m": 54.0, "transition_length_m": 5.0, "path_length_m": 59.0,
+        "path": path, "legs": [], "cells": [], "sweeps": [], "planned_coverage": 1.0,
+        "transitions_leaving_free_water": 0, "closed": false, "timings_ms": {}
+    });
+    let p = dir.join("box-plan.json");
+    std::fs::write(&p, serde_json::to_string(&plan).unwrap()).unwrap();
+    p
+}
+
+fn companion_run(plan: &Path, port: u16, out: &Path, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(bin("companion"));
+    cmd.arg("run")
+        .arg("--plan")
+        .arg(plan)
+        .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
+        .arg("--out")
+        .arg(out)
+        .args(["--quiet", "--max-time", "600"])
+        .args(extra);
+    cmd
+}
+
+fn report(out: &Path) -> Value {
+    let p = out.join("report.json");
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn f(v: &Value, key: &str) -> f64 {
+    v[key]
+        .as_f64()
+        .unwrap_or_else(|| panic!("report.json has no number '{key}': {v}"))
+}
+
+fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let plan = box_plan(dir);
+    let out = dir.join("run");
+    let port = free_udp_port();
+    let _emu = emulator(port, speedup(), current);
+    let t = Instant::now();
+    let output = companion_run(&plan, port, &out, &[]).output().unwrap();
+    eprintln!(
+        "mission (current {current:?}) took {:.0} s wall",
+        t.elapsed().as_secs_f64()
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+    assert!(
+        output.status.success(),
+        "companion failed ({:?}): {}",
+        output.status,
+        &stderr[stderr.len().saturating_sub(3000)..]
+    );
+    let r = report(&out);
+    (out, r)
+}
+
+/// pymavlink's scripts live beside the venv's python.
+fn python_tool(name: &str) -> PathBuf {
+    python().parent().unwrap().join(name)
+}
+
+#[test]
+fn box_mission_over_udp_covers_it_within_thrust_limits_and_logs_what_pymavlink_reads() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, r) = fly(dir.path(), None);
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    assert_eq!(r["completed"], Value::Bool(true));
+    let coverage = f(&r, "coverage");
+    assert!(coverage >= 0.9, "coverage {coverage}");
+    let max_tau = r["max_abs_tau"].as_array().unwrap();
+    let tau_max = r["tau_max"].as_array().unwrap();
+    for i in 0..2 {
+        assert!(
+            max_tau[i].as_f64().unwrap() <= tau_max[i].as_f64().unwrap() + 1e-9,
+            "axis {i}: {max_tau:?} > {tau_max:?}"
+        );
+    }
+    assert!(f(&r, "mission_time_s") > 0.0);
+    assert!(f(&r, "distance_travelled_m") >= 0.9 * f(&r, "path_length_m"));
+
+    // Outputs: control.csv with its header and one row per step, SVG, plan copy.
+    let csv = std::fs::read_to_string(out.join("control.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    for col in [
+        "t_s",
+        "x_m",
+        "y_m",
+        "rho_p_surge_m",
+        "xi_p_sway",
+        "tau_sat_surge",
+    ] {
+        assert!(header.split(',').any(|h| h == col), "no column {col}");
+    }
+    assert_eq!(csv.lines().count() as f64 - 1.0, f(&r, "control_steps"));
+    let svg = std::fs::read_to_string(out.join("report.svg")).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+    assert!(out.join("plan.json").exists());
+
+    // The tlog reads with pymavlink: our HEARTBEATs and MANUAL_CONTROLs and the vehicle's.
+    let tlog = out.join("telemetry.tlog");
+    let script = r#"
+import sys
+from pymavlink import mavutil
+m = mavutil.mavlink_connection(sys.argv[1])
+counts = {}
+while True:
+    msg = m.recv_match()
+    if msg is None:
+        break
+    key = (msg.get_type(), msg.get_srcSystem())
+    counts[key] = counts.get(key, 0) + 1
+for (t, s), n in sorted(counts.items()):
+    print(t, s, n)
+"#;
+    let out_py = Command::new(python())
+        .args(["-c", script])
+        .arg(&tlog)
+        .output()
+        .unwrap();
+    assert!(
+        out_py.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out_py.stderr)
+    );
+    let text = String::from_utf8_lossy(&out_py.stdout);
+    let count = |t: &str, sys: u32| -> u64 {
+        text.lines()
+            .filter_map(|l| {
+                let mut it = l.split_whitespace();
+                let (a, b, c) = (it.next()?, it.next()?, it.next()?);
+                (a == t && b.parse::<u32>().ok()? == sys).then(|| c.parse::<u64>().ok())?
+            })
+            .sum()
+    };
+    assert!(count("HEARTBEAT", 255) > 10, "{text}");
+    assert!(count("HEARTBEAT", 1) > 10, "{text}");
+    assert!(
+        count("MANUAL_CONTROL", 255) as f64 >= 0.9 * f(&r, "control_steps"),
+        "{text}"
+    );
+    assert!(count("LOCAL_POSITION_NED", 1) as f64 >= f(&r, "control_steps"));
+
+    // And pymavlink's own log tool reads it.
+    let dump = Command::new(python())
+        .arg(python_tool("mavlogdump.py"))
+        .args(["--types", "MANUAL_CONTROL"])
+        .arg(&tlog)
+        .output()
+        .unwrap();
+    assert!(
+        dump.status.success(),
+        "{}",
+        String::from_utf8_lossy(&dump.stderr)
+    );
+    assert!(String::from_utf8_lossy(&dump.stdout).contains("MANUAL_CONTROL"));
+}
+
+#[test]
+fn companion_exits_non_zero_when_no_vehicle_answers() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let port = free_udp_port();
+    let t = Instant::now();
+    let output = companion_run(
+        &plan,
+        port,
+        &dir.path().join("run"),
+        &["--vehicle-timeout", "2"],
+    )
+    .output()
+    .unwrap();
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("no vehicle HEARTBEAT"), "{stderr}");
+    assert!(t.elapsed() < Duration::from_secs(60));
+}
+
+#[test]
+fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let mut emu = emulator(port, speedup(), None);
+    let mut child = ChildGuard(
+        companion_run(&plan, port, &out, &[])
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    // Wait until it is flying (control rows appear), then kill the vehicle.
+    let csv = out.join("control.csv");
+    let start = Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(&csv)
+            .map(|s| s.lines().count())
+            .unwrap_or(0);
+        if rows > 50 {
+            break;
+        }
+        assert!(
+            child.0.try_wait().unwrap().is_none(),
+            "companion ended before flying"
+        );
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "never started flying"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    emu.0.kill().unwrap();
+    let killed = Instant::now();
+    let status = loop {
+        if let Some(s) = child.0.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            killed.elapsed() < Duration::from_secs(30),
+            "companion did not stop after the vehicle died"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(status.code(), Some(2));
+    let mut stderr = String::new();
+    use std::io::Read;
+    child
+        .0
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    assert!(stderr.contains("HEARTBEAT"), "{stderr}");
+    let r = report(&out);
+    assert_eq!(r["completed"], Value::Bool(false));
+}
