@@ -1183,4 +1183,123 @@ mod tests {
         sim.run_until(20_000_000);
         assert!(sim.state.pos_ned_m.y > 1.0, "{:?}", sim.state.pos_ned_m);
     }
+
+    /// Flies with the real BlueROV2 model: GCS heartbeats at 1 Hz and MANUAL_CONTROL
+    /// (x, y, z, r) at 10 Hz for `secs`.
+    fn fly_sticks(sim: &mut Sim, secs: f64, x: i16, z: i16, r: i16) {
+        let end = sim.time_us() + (secs * 1e6) as u64;
+        while sim.time_us() < end {
+            let t = sim.time_us();
+            if t.is_multiple_of(1_000_000) {
+                sim.handle(0, &gcs(), &hb());
+            }
+            if t.is_multiple_of(100_000) {
+                let m = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+                    x,
+                    z,
+                    r,
+                    target: 1,
+                    ..Default::default()
+                });
+                sim.handle(0, &gcs(), &m);
+            }
+            sim.step();
+            sim.drain_outbox().for_each(drop);
+        }
+    }
+
+    fn deep_sim(depth_m: f64) -> Sim {
+        let cfg = SimConfig {
+            home_depth_m: depth_m,
+            ..Default::default()
+        };
+        let mut sim = Sim::new(cfg, Default::default());
+        fly_sticks(&mut sim, 3.0, 0, 500, 0);
+        sim.handle(0, &gcs(), &arm_cmd());
+        assert!(sim.autopilot.armed);
+        sim
+    }
+
+    fn set_mode_cmd(mode: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_DO_SET_MODE,
+            param1: 1.0,
+            param2: mode,
+            target_system: 1,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn alt_hold_holds_depth_and_heading_while_moving_forward() {
+        let mut sim = deep_sim(3.0);
+        sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+        fly_sticks(&mut sim, 3.0, 0, 500, 0);
+        let d0 = sim.state.pos_ned_m.z;
+        let yaw0 = sim.estimate().yaw_rad;
+        let x0 = sim.state.pos_ned_m.x;
+        let (mut dmin, mut dmax) = (d0, d0);
+        for _ in 0..150 {
+            fly_sticks(&mut sim, 0.1, 1000, 500, 0);
+            dmin = dmin.min(sim.state.pos_ned_m.z);
+            dmax = dmax.max(sim.state.pos_ned_m.z);
+        }
+        assert!(
+            dmax - d0 < 0.1 && d0 - dmin < 0.1,
+            "{dmin}..{dmax} about {d0}"
+        );
+        assert!((sim.estimate().yaw_rad - yaw0).abs() < 0.03);
+        let v = sim.vel_ned_mps()[0];
+        assert!((0.5..1.3).contains(&v), "forward {v} m/s");
+        assert!(sim.state.pos_ned_m.x - x0 > 8.0);
+        let (roll, pitch, _) = sim.state.att.euler_angles();
+        assert!(roll.abs() < 0.05 && pitch.abs() < 0.1, "{roll} {pitch}");
+    }
+
+    #[test]
+    fn alt_hold_climbs_and_descends_with_the_throttle_stick() {
+        let mut sim = deep_sim(3.0);
+        sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+        fly_sticks(&mut sim, 2.0, 0, 500, 0);
+        let d0 = sim.state.pos_ned_m.z;
+        fly_sticks(&mut sim, 5.0, 0, 200, 0);
+        let d1 = sim.state.pos_ned_m.z;
+        assert!(d1 - d0 > 1.0, "descended {d0} → {d1}");
+        fly_sticks(&mut sim, 3.0, 0, 500, 0);
+        let d2 = sim.state.pos_ned_m.z;
+        fly_sticks(&mut sim, 5.0, 0, 500, 0);
+        assert!(
+            (sim.state.pos_ned_m.z - d2).abs() < 0.1,
+            "held after release"
+        );
+        fly_sticks(&mut sim, 4.0, 0, 800, 0);
+        assert!(sim.state.pos_ned_m.z < d2 - 0.8, "climbed");
+    }
+
+    #[test]
+    fn stabilize_holds_heading_after_a_turn() {
+        let mut sim = deep_sim(3.0);
+        sim.handle(0, &gcs(), &set_mode_cmd(0.0));
+        fly_sticks(&mut sim, 2.0, 0, 500, 500);
+        let turned = sim.estimate().yaw_rad;
+        assert!(turned > 0.5, "turned clockwise: {turned}");
+        fly_sticks(&mut sim, 1.0, 0, 500, 0);
+        let settled = sim.estimate().yaw_rad;
+        fly_sticks(&mut sim, 5.0, 0, 500, 0);
+        let later = sim.estimate().yaw_rad;
+        assert!((later - settled).abs() < 0.05, "{settled} → {later}");
+        assert!(sim.estimate().rates_radps[2].abs() < 0.02);
+    }
+
+    #[test]
+    fn surface_mode_rises_to_the_surface() {
+        let mut sim = deep_sim(5.0);
+        sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+        fly_sticks(&mut sim, 2.0, 0, 500, 0);
+        assert!(sim.state.pos_ned_m.z > 4.0);
+        sim.handle(0, &gcs(), &set_mode_cmd(9.0));
+        assert_eq!(sim.autopilot.mode.number(), 9);
+        fly_sticks(&mut sim, 20.0, 0, 500, 0);
+        assert!(sim.state.pos_ned_m.z < 0.4, "{}", sim.state.pos_ned_m.z);
+    }
 }
