@@ -8,6 +8,12 @@
 //! the thread is often descheduled. Groups that measure real-time behaviour should use
 //! criterion's default wall-clock measurement in their own `criterion_group!`.
 //! Run: `cargo bench -p vehicle-emu --bench emu -- physics`.
+//!
+//! Group `speedup`: one simulated second of the whole vehicle (autopilot in ALT_HOLD flying
+//! forward, physics at 400 Hz, failsafe checks, every telemetry stream at ArduSub's default
+//! rates encoded to MAVLink 2 bytes), wall time; throughput is simulated seconds per second,
+//! i.e. the speed-up the sim alone allows. Target: at least 200x. The same with real UDP to a
+//! decoding client: `vehicle-emu bench`. Run: `cargo bench -p vehicle-emu --bench emu -- speedup`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -110,4 +116,76 @@ criterion_group! {
     config = Criterion::default().with_measurement(ThreadCpuTime);
     targets = physics_group
 }
-criterion_main!(physics);
+fn speedup_group(c: &mut Criterion) {
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::*;
+    use vehicle_emu::sim::{Sim, SimConfig};
+    let cfg = SimConfig {
+        home_depth_m: 3.0,
+        pos_delay_s: 0.0,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, VehicleParams::default());
+    // Input that never times out, so the run stays armed and flying.
+    for (name, v) in [
+        ("FS_PILOT_INPUT", 0.0),
+        ("FS_GCS_ENABLE", 0.0),
+        ("RC_OVERRIDE_TIME", -1.0),
+    ] {
+        sim.set_param(name, v).expect("bench parameter");
+    }
+    sim.force_arm_for_test();
+    let gcs = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let set_mode = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        param1: 1.0,
+        param2: 2.0,
+        target_system: 1,
+        ..Default::default()
+    });
+    sim.handle(0, &gcs, &set_mode);
+    let forward = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+        chan1_raw: 1500,
+        chan2_raw: 1500,
+        chan3_raw: 1500,
+        chan4_raw: 1500,
+        chan5_raw: 1700,
+        chan6_raw: 1500,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    sim.handle(0, &gcs, &forward);
+    let header = sim.header();
+    let mut buf = Vec::with_capacity(512);
+
+    let mut g = c.benchmark_group("speedup");
+    g.throughput(Throughput::Elements(1));
+    g.sample_size(10);
+    g.bench_function("sim_second_full_telemetry", |b| {
+        b.iter(|| {
+            let end = sim.time_us() + 1_000_000;
+            while sim.time_us() < end {
+                sim.step();
+                for o in sim.drain_outbox() {
+                    buf.clear();
+                    vehicle_emu::link::encode_v2(header, &o.msg, &mut buf);
+                    black_box(&buf);
+                }
+            }
+        });
+    });
+    g.finish();
+    assert!(sim.autopilot.armed, "stayed armed through the benchmark");
+}
+
+criterion_group! {
+    name = speedup;
+    config = Criterion::default();
+    targets = speedup_group
+}
+criterion_main!(physics, speedup);
