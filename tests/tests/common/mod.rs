@@ -7,7 +7,10 @@ use std::process::Command;
 
 /// Repository root (the workspace folder).
 pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .unwrap()
+        .to_path_buf()
 }
 
 /// Path of `params/<rel>`.
@@ -28,10 +31,8 @@ pub fn bin(name: &str) -> PathBuf {
     let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
     let path = profile_dir.join(name);
     if !path.exists() {
-        let package = match name {
-            "vehicle-emu" => "vehicle-emu",
-            other => other,
-        };
+        // Each binary lives in the package of the same name.
+        let package = name;
         let mut cmd = Command::new(env!("CARGO"));
         cmd.args(["build", "-p", package, "--bin", name]);
         if profile_dir.file_name().and_then(|s| s.to_str()) == Some("release") {

@@ -1,0 +1,199 @@
+//! The `planner` command line as a user meets it: exit codes, error messages that name
+//! file, ring and vertex, and the outputs of `planner decompose`.
+
+mod common;
+
+use common::{bin, params};
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn planner(args: &[&str]) -> Output {
+    Command::new(bin("planner"))
+        .arg("--quiet")
+        .args(args)
+        .output()
+        .expect("run planner")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+/// Runs `planner decompose FILE` and expects a failure whose message holds `parts`.
+fn fails_with(file: &str, extra: &[&str], parts: &[&str]) {
+    let mut args = vec!["decompose", file];
+    args.extend_from_slice(extra);
+    let o = planner(&args);
+    assert!(!o.status.success(), "expected failure for {file}");
+    let e = stderr(&o);
+    for p in parts {
+        assert!(e.contains(p), "stderr {e:?} lacks {p:?}");
+    }
+}
+
+#[test]
+fn decompose_rejects_bad_workspaces_naming_file_ring_and_vertex() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let bow = write(
+        d,
+        "bow.toml",
+        "name = \"bow\"\nboundary = [[0.0, 0.0], [10.0, 10.0], [10.0, 0.0], [0.0, 10.0]]\n",
+    );
+    fails_with(
+        &bow,
+        &[],
+        &[
+            &bow,
+            "boundary is self-intersecting",
+            "edge 0→1",
+            "edge 2→3",
+        ],
+    );
+
+    let nan = write(
+        d,
+        "nan.toml",
+        "name = \"nan\"\nboundary = [[0.0, 0.0], [10.0, 0.0], [10.0, nan], [0.0, 10.0]]\n",
+    );
+    fails_with(&nan, &[], &[&nan, "boundary vertex 2", "not finite"]);
+
+    let sq = "boundary = [[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]]\n";
+    let crossing = write(
+        d,
+        "cross.toml",
+        &format!(
+            "name = \"c\"\n{sq}obstacles = [[[18.0, 5.0], [22.0, 5.0], [22.0, 9.0], [18.0, 9.0]]]\n"
+        ),
+    );
+    fails_with(
+        &crossing,
+        &[],
+        &[
+            &crossing,
+            "obstacle 0 crosses the boundary",
+            "boundary edge 1→2",
+            "--clip-obstacles",
+        ],
+    );
+    // With --clip-obstacles the same file is accepted and the clip is reported.
+    let o = planner(&[
+        "decompose",
+        &crossing,
+        "--clip-obstacles",
+        "--decomposition",
+        "none",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let notes = v["notes"].as_array().unwrap();
+    assert!(notes.iter().any(|n| n["kind"] == "obstacle_clipped"
+        && n["message"].as_str().unwrap().contains("obstacle 0")));
+
+    let overlap = write(
+        d,
+        "overlap.toml",
+        &format!(
+            "name = \"o\"\n{sq}obstacles = [[[2.0, 2.0], [6.0, 2.0], [6.0, 6.0], [2.0, 6.0]], [[4.0, 4.0], [8.0, 4.0], [8.0, 8.0], [4.0, 8.0]]]\n"
+        ),
+    );
+    fails_with(&overlap, &[], &[&overlap, "obstacle 0 overlaps obstacle 1"]);
+
+    let typo = write(
+        d,
+        "typo.toml",
+        &format!("name = \"t\"\n{sq}obstacle = []\n"),
+    );
+    fails_with(&typo, &[], &[&typo, "unknown field `obstacle`"]);
+
+    let thin = write(
+        d,
+        "thin.toml",
+        "name = \"thin\"\nboundary = [[0.0, 0.0], [0.8, 0.0], [0.8, 10.0], [0.0, 10.0]]\n",
+    );
+    fails_with(&thin, &[], &[&thin, "nothing left to cover"]);
+    // A smaller footprint makes the same strip coverable.
+    let o = planner(&[
+        "decompose",
+        &thin,
+        "--footprint",
+        "0.4",
+        "--decomposition",
+        "none",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    fails_with(
+        "/nonexistent/ws.toml",
+        &[],
+        &["/nonexistent/ws.toml", "cannot read"],
+    );
+    let gj = params("workspaces/harbour.geojson").display().to_string();
+    fails_with(&gj, &["--origin", "95,10"], &["[-90, 90]"]);
+}
+
+#[test]
+fn decompose_json_has_sweeps_cells_and_the_total() {
+    let ws = params("workspaces/fig5.toml").display().to_string();
+    let o = planner(&["decompose", &ws, "--decomposition", "none", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    let sweeps = v["sweeps"].as_array().unwrap();
+    assert_eq!(v["num_sweeps"].as_u64().unwrap() as usize, sweeps.len());
+    assert!((40..=55).contains(&sweeps.len()), "{} sweeps", sweeps.len());
+    for s in sweeps {
+        let s = s.as_array().unwrap();
+        assert_eq!(s.len(), 2);
+        assert!(s.iter().all(|p| p.as_array().unwrap().len() == 2));
+    }
+    let cells = v["cells"].as_array().unwrap();
+    assert_eq!(cells.len(), 1);
+    assert_eq!(cells[0]["num_sweeps"], v["num_sweeps"]);
+    assert!(v.get("origin").is_none());
+}
+
+#[test]
+fn decompose_geojson_reports_its_origin_and_draws_an_svg() {
+    let dir = tempfile::tempdir().unwrap();
+    let svg = dir.path().join("h.svg");
+    let gj = params("workspaces/harbour.geojson").display().to_string();
+    let o = planner(&[
+        "decompose",
+        &gj,
+        "--decomposition",
+        "none",
+        "--json",
+        "--svg",
+        svg.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["origin"]["lat_deg"].as_f64(), Some(37.9351));
+    assert_eq!(v["origin"]["lon_deg"].as_f64(), Some(23.6412));
+    let pic = std::fs::read_to_string(&svg).unwrap();
+    assert!(pic.starts_with("<svg") && pic.trim_end().ends_with("</svg>"));
+    assert_eq!(pic.matches(r#"class="obstacle""#).count(), 2);
+    // Text output names the origin too; a given origin is used as given.
+    let o = planner(&[
+        "decompose",
+        &gj,
+        "--decomposition",
+        "none",
+        "--origin",
+        "37.936,23.642",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("origin: lat 37.9360000, lon 23.6420000"),
+        "{out}"
+    );
+    assert!(out.contains("total sweeps |R| = "), "{out}");
+}
