@@ -1,7 +1,7 @@
 //! `planner gtsp` (solve one GTSPLIB file) and `planner bench` (the gap table over a
 //! folder of GTSPLIB instances with known optima).
 
-use crate::gtsp::{self, GtspInstance, SolveOptions, tsplib};
+use crate::gtsp::{self, GtspInstance, SolveOptions, TourSolver, tsplib};
 use anyhow::{Context, bail};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -176,7 +176,11 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
             progress: false,
         };
         let t0 = Instant::now();
-        let tour = gtsp::solve(inst, &opts);
+        // Runs end at the optimum or the time limit, not by the stall rule.
+        let solver = gtsp::AlnsSolver {
+            stall_iterations: Some(usize::MAX),
+        };
+        let tour = solver.solve(inst, &opts);
         let secs = t0.elapsed().as_secs_f64();
         inst.check_tour(&tour.nodes)
             .with_context(|| format!("{}: solver returned an invalid tour", inst.name))?;

@@ -20,7 +20,8 @@ use std::time::Instant;
 #[derive(Debug, Clone, Default)]
 pub struct AlnsSolver {
     /// Stop after this many consecutive iterations without a new best tour; `None` derives
-    /// it from the number of clusters (generous: the time limit usually ends hard runs).
+    /// it from the number of clusters (`5000 + 100 m`; the search restarts from a fresh
+    /// tour every `2000 + 40 m` of them). `Some(usize::MAX)` runs to the time limit.
     pub stall_iterations: Option<usize>,
 }
 
@@ -39,7 +40,7 @@ impl TourSolver for AlnsSolver {
         if m <= 3 {
             return finish(&ctx, exhaustive(inst));
         }
-        let stall_limit = self.stall_iterations.unwrap_or(2000 + 40 * m).max(1);
+        let stall_limit = self.stall_iterations.unwrap_or(5000 + 100 * m).max(1);
         let reached = |c: f64| opts.target_cost.is_some_and(|t| c <= t + tol(t));
         let pb = opts.progress.then(|| {
             let pb = indicatif::ProgressBar::new_spinner();
@@ -49,7 +50,7 @@ impl TourSolver for AlnsSolver {
 
         let mut scratch = Scratch::default();
         let mut cur = construct(&ctx, &mut rng);
-        let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch);
+        let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch, None);
         let mut best = cur.clone();
         let mut best_cost = cur_cost;
 
@@ -58,6 +59,7 @@ impl TourSolver for AlnsSolver {
         let mut score_rm = [(0.0f64, 0u32); REMOVALS];
         let mut score_ins = [(0.0f64, 0u32); INSERTIONS];
         let cycle = 300 + 3 * m;
+        let restart_after = 2000 + 40 * m;
         let t0 = 0.05;
         let mut since_best = 0usize;
         let mut it = 0usize;
@@ -65,7 +67,11 @@ impl TourSolver for AlnsSolver {
         while !reached(best_cost) && since_best < stall_limit && start.elapsed() < opts.time_limit {
             it += 1;
             let phase = (it % cycle) as f64 / cycle as f64;
-            if it.is_multiple_of(cycle) {
+            if since_best > 0 && since_best.is_multiple_of(restart_after) {
+                // Stuck: start afresh (the best tour is kept).
+                cur = construct(&ctx, &mut rng);
+                cur_cost = local_search(&ctx, &mut cur, &mut scratch, None);
+            } else if it.is_multiple_of(cycle) {
                 cur.clone_from(&best);
                 cur_cost = best_cost;
             }
@@ -80,7 +86,8 @@ impl TourSolver for AlnsSolver {
                 let removed = remove(&ctx, &mut cand, rm, k, &mut rng);
                 insert(&ctx, &mut cand, removed, ins, &mut rng);
             }
-            let c = local_search(&ctx, &mut cand, &mut scratch);
+            let active = changed_clusters(&ctx, &cur, &cand);
+            let c = local_search(&ctx, &mut cand, &mut scratch, Some(&active));
             let mut score = 0.0;
             if c < best_cost - tol(best_cost) {
                 best.clone_from(&cand);
@@ -131,6 +138,28 @@ impl TourSolver for AlnsSolver {
         );
         finish(&ctx, (best, best_cost))
     }
+}
+
+/// Clusters whose predecessor, successor or node differs between the two tours: where
+/// local search must look after a perturbation.
+fn changed_clusters(ctx: &Ctx, old: &[usize], new: &[usize]) -> Vec<usize> {
+    let mc = ctx.inst.clusters.len();
+    let cl = |v: usize| ctx.owner[v];
+    let mut around = vec![(usize::MAX, usize::MAX, usize::MAX); mc];
+    let ring = |t: &[usize], i: usize| {
+        let m = t.len();
+        (t[(i + m - 1) % m], t[i], t[(i + 1) % m])
+    };
+    for i in 0..old.len() {
+        let (p, v, nx) = ring(old, i);
+        around[cl(v)] = (p, v, nx);
+    }
+    (0..new.len())
+        .filter_map(|i| {
+            let (p, v, nx) = ring(new, i);
+            (around[cl(v)] != (p, v, nx)).then_some(cl(v))
+        })
+        .collect()
 }
 
 /// Rotates the tour to start in cluster 0 and packs it.
@@ -184,26 +213,62 @@ fn construct(ctx: &Ctx, rng: &mut ChaCha8Rng) -> Vec<usize> {
     order.shuffle(rng);
     let first = &ctx.inst.clusters[order[0]];
     let mut t = vec![first[rng.gen_range(0..first.len())]];
+    let mut pos = Positions::of(ctx, &t);
     for &c in &order[1..] {
-        let (_, pos, x) = best_insertion(ctx, &t, c);
-        t.insert(pos + 1, x);
+        let (_, at, x) = best_insertion(ctx, &t, &pos, c);
+        t.insert(at + 1, x);
+        pos.update(ctx, &t);
     }
     t
 }
 
+/// Positions of the clusters in a partial tour (`usize::MAX` when absent).
+struct Positions(Vec<usize>);
+
+impl Positions {
+    fn of(ctx: &Ctx, t: &[usize]) -> Self {
+        let mut p = Positions(vec![usize::MAX; ctx.inst.clusters.len()]);
+        p.update(ctx, t);
+        p
+    }
+
+    fn update(&mut self, ctx: &Ctx, t: &[usize]) {
+        self.0.fill(usize::MAX);
+        for (i, &v) in t.iter().enumerate() {
+            self.0[ctx.owner[v]] = i;
+        }
+    }
+}
+
 /// Cheapest way to insert cluster `c` into `t`: (cost increase, insert after index, node).
-fn best_insertion(ctx: &Ctx, t: &[usize], c: usize) -> (f64, usize, usize) {
+/// Looks at the arcs next to `c`'s near clusters that are in the tour, or at all arcs
+/// when none is.
+fn best_insertion(ctx: &Ctx, t: &[usize], pos: &Positions, c: usize) -> (f64, usize, usize) {
     let len = t.len();
     let nodes = &ctx.inst.clusters[c];
     let mut best = (f64::INFINITY, 0, nodes[0]);
-    for k in 0..len {
+    let eval = |k: usize, best: &mut (f64, usize, usize)| {
         let (u, w) = (t[k], t[(k + 1) % len]);
         let duw = ctx.inst.d(u, w);
         for &x in nodes {
             let cst = ctx.inst.d(u, x) + ctx.inst.d(x, w) - duw;
             if cst < best.0 {
-                best = (cst, k, x);
+                *best = (cst, k, x);
             }
+        }
+    };
+    let mut any = false;
+    for &nb in &ctx.neigh[c] {
+        let j = pos.0[nb];
+        if j != usize::MAX {
+            any = true;
+            eval((j + len - 1) % len, &mut best);
+            eval(j, &mut best);
+        }
+    }
+    if !any {
+        for k in 0..len {
+            eval(k, &mut best);
         }
     }
     best
@@ -284,12 +349,14 @@ fn insert(
     how: usize,
     rng: &mut ChaCha8Rng,
 ) {
+    let mut pos = Positions::of(ctx, t);
     match how {
         0 => {
             removed.shuffle(rng);
             for c in removed {
-                let (_, pos, x) = best_insertion(ctx, t, c);
-                t.insert(pos + 1, x);
+                let (_, at, x) = best_insertion(ctx, t, &pos, c);
+                t.insert(at + 1, x);
+                pos.update(ctx, t);
             }
         }
         _ => {
@@ -302,15 +369,16 @@ fn insert(
                     f64::NEG_INFINITY
                 };
                 for (ri, &c) in removed.iter().enumerate() {
-                    let (cst, pos, x) = best_insertion(ctx, t, c);
+                    let (cst, at, x) = best_insertion(ctx, t, &pos, c);
                     let noisy = cst * (1.0 + 0.1 * (rng.r#gen::<f64>() - 0.5));
                     if (how == 1 && noisy < key) || (how != 1 && noisy > key) {
                         key = noisy;
-                        pickd = (ri, pos, x);
+                        pickd = (ri, at, x);
                     }
                 }
                 removed.swap_remove(pickd.0);
                 t.insert(pickd.1 + 1, pickd.2);
+                pos.update(ctx, t);
             }
         }
     }
@@ -415,5 +483,25 @@ mod tests {
         assert!(tour.cost < super::super::FORBIDDEN, "cost {}", tour.cost);
         assert_eq!(tour.nodes[0], start);
         assert_eq!(*tour.nodes.last().unwrap(), end);
+    }
+
+    /// Two small GTSPLIB instances reach their proven optima (no timing asserted: the
+    /// limit is generous and the run ends by its stall rule).
+    #[test]
+    fn small_gtsplib_instances_reach_their_optima() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .ancestors()
+            .map(|a| a.join("shared/gtsplib"))
+            .find(|p| p.is_dir())
+            .expect("GTSPLIB folder ../shared/gtsplib");
+        for (name, opt) in [("10att48", 5394.0), ("11eil51", 174.0)] {
+            let inst = crate::gtsp::tsplib::read(&dir.join(format!("{name}.gtsp"))).unwrap();
+            let tour = AlnsSolver {
+                stall_iterations: Some(2000),
+            }
+            .solve(&inst, &opts(1));
+            inst.check_tour(&tour.nodes).unwrap();
+            assert_eq!(tour.cost, opt, "{name}");
+        }
     }
 }
