@@ -80,34 +80,14 @@ pub(crate) fn test_workspaces(n_random: usize, seed: u64) -> Vec<Workspace> {
     out
 }
 
-#[derive(serde::Deserialize)]
-struct SeedFile {
-    name: String,
-    footprint_m: f64,
-    boundary: Vec<[f64; 2]>,
-    #[serde(default)]
-    obstacles: Vec<Vec<[f64; 2]>>,
-}
-
-/// A seed workspace of params/workspaces/ (read directly, oriented exterior
-/// counter-clockwise, holes clockwise, as the validated loader would give it).
+/// A seed workspace of params/workspaces/, through the validating loader.
 pub(crate) fn seed_workspace(name: &str) -> Workspace {
-    let path = format!(
-        "{}/../params/workspaces/{name}.toml",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let f: SeedFile = toml::from_str(&text).unwrap_or_else(|e| panic!("{path}: {e}"));
-    let ring =
-        |v: &[[f64; 2]]| LineString::from(v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>());
-    let poly = Polygon::new(
-        ring(&f.boundary),
-        f.obstacles.iter().map(|o| ring(o)).collect(),
-    );
-    let poly = geo::orient::Orient::orient(&poly, geo::orient::Direction::Default);
-    let mut ws = workspace(&f.name, poly, f.footprint_m);
-    ws.source = path;
-    ws
+    let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../params/workspaces")
+        .join(format!("{name}.toml"));
+    crate::workspace::load(&path, &Default::default())
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .workspace
 }
 
 /// The small seed workspaces (the bay is for the benchmark).

@@ -27,6 +27,12 @@
 //!
 //! Each candidate is scored by a*(Q_l) + a*(Q_r), both minimised over all directions.
 //!
+//! # Starts
+//! The convex decomposition, as the paper does; with obstacles also the boustrophedon
+//! split in the whole workspace's best direction (cuts along the sweep lines from each
+//! obstacle's extreme vertices), whose Σ a* never exceeds the whole workspace's width. Both
+//! are re-optimised and the lower Σ a* is kept.
+//!
 //! # Stopping rule
 //! Passes over all reflex vertices repeat until a pass keeps no move (or after
 //! [`MinTurn::max_passes`]). Each kept move lowers Σ a* by more than the tolerance, and
@@ -69,9 +75,22 @@ impl Decomposer for MinTurn {
     fn decompose(&self, ws: &Workspace) -> Result<Vec<Cell>, DecomposeError> {
         let mut sub = convex_subdivision(ws)?;
         let convex = cells_of(&sub);
-        let passes = reoptimise(&mut sub, self.max_passes);
-        let optimised = cells_of(&sub);
+        let mut passes = reoptimise(&mut sub, self.max_passes);
         let whole = NoDecomposition.decompose(ws)?;
+        // Second start for workspaces with obstacles: the boustrophedon split in the whole
+        // workspace's best direction (Σ a* ≤ the whole's width from the start).
+        if !ws.polygon.interiors().is_empty() {
+            match Subdivision::boustrophedon(&ws.polygon, whole[0].sweep_dir_rad) {
+                Ok(mut b) => {
+                    let p = reoptimise(&mut b, self.max_passes);
+                    if cost_of(&b) < cost_of(&sub) {
+                        (sub, passes) = (b, p);
+                    }
+                }
+                Err(e) => tracing::debug!(workspace = %ws.name, "no boustrophedon start: {e}"),
+            }
+        }
+        let optimised = cells_of(&sub);
         let count = |cells: &[Cell]| ParallelSweeps.sweeps(ws, cells).len();
         let cost = |cells: &[Cell]| cells.iter().map(|c| c.min_width_m).sum::<f64>();
         let (n_opt, n_convex, n_whole) = (count(&optimised), count(&convex), count(&whole));
@@ -93,6 +112,10 @@ impl Decomposer for MinTurn {
         }
         Ok(best.1)
     }
+}
+
+fn cost_of(sub: &Subdivision) -> f64 {
+    sub.alive().map(|(_, c)| min_width(&sub.polygon(c)).0).sum()
 }
 
 /// Where a cut from v ends on Q's boundary (indices into Q's cycle).

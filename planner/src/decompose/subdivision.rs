@@ -257,3 +257,259 @@ fn bbox_diagonal(pts: &[Coord<f64>]) -> f64 {
     }
     (x1 - x0).hypot(y1 - y0).max(1e-9)
 }
+
+impl Subdivision {
+    /// Boustrophedon split for sweep direction `phi`: from the lowest and the highest vertex
+    /// of every hole (across the sweep lines) a cut runs along the sweep direction both ways
+    /// to the first boundary it meets. The cells are simple polygons (each hole is tied to
+    /// the exterior through cuts: the hole reaching lowest in a chain of holes sends its
+    /// cuts to the exterior), and since every cut is parallel to the sweep lines the cells'
+    /// widths at `phi` add up to the workspace's A(phi): a starting point no worse than
+    /// sweeping the workspace whole.
+    pub fn boustrophedon(poly: &Polygon<f64>, phi: f64) -> Result<Self, String> {
+        let poly = poly.orient(Direction::Default);
+        let rings: Vec<Vec<Coord<f64>>> = std::iter::once(poly.exterior())
+            .chain(poly.interiors())
+            .map(|r| r.0[..r.0.len().saturating_sub(1)].to_vec())
+            .collect();
+        let mut pts: Vec<Coord<f64>> = Vec::new();
+        let mut ring_ids: Vec<Vec<usize>> = Vec::new();
+        for r in &rings {
+            ring_ids.push((pts.len()..pts.len() + r.len()).collect());
+            pts.extend_from_slice(r);
+        }
+        let scale = bbox_diagonal(&pts);
+        let mut reflex = Vec::new();
+        for ids in &ring_ids {
+            let n = ids.len();
+            for i in 0..n {
+                if turn(
+                    pts[ids[(i + n - 1) % n]],
+                    pts[ids[i]],
+                    pts[ids[(i + 1) % n]],
+                ) < 0.0
+                {
+                    reflex.push(ids[i]);
+                }
+            }
+        }
+        // Ring edges as (from, to) ids, with free water on their left.
+        let ring_edges: Vec<(usize, usize)> = ring_ids
+            .iter()
+            .flat_map(|ids| (0..ids.len()).map(move |i| (ids[i], ids[(i + 1) % ids.len()])))
+            .collect();
+        let (sn, cs) = phi.sin_cos();
+        let h = |p: Coord<f64>| -p.x * sn + p.y * cs;
+        let snap = 1e-9 * scale;
+        // Splits of ring edges: edge index → [(param, vertex id)].
+        let mut splits: HashMap<usize, Vec<(f64, usize)>> = HashMap::new();
+        let mut cuts: Vec<(usize, usize)> = Vec::new();
+        for ids in ring_ids.iter().skip(1) {
+            let key = |&i: &usize| (h(pts[i]), pts[i].x * cs + pts[i].y * sn);
+            let lo = *ids
+                .iter()
+                .min_by(|a, b| key(a).partial_cmp(&key(b)).unwrap())
+                .unwrap();
+            let hi = *ids
+                .iter()
+                .max_by(|a, b| key(a).partial_cmp(&key(b)).unwrap())
+                .unwrap();
+            for v in [lo, hi] {
+                for sign in [1.0, -1.0] {
+                    let dir = Coord {
+                        x: sign * cs,
+                        y: sign * sn,
+                    };
+                    let o = pts[v];
+                    // No cut along an edge of the hole itself (a flat extreme edge).
+                    let along_edge = ring_edges.iter().any(|&(a, b)| {
+                        let w = if a == v {
+                            b
+                        } else if b == v {
+                            a
+                        } else {
+                            return false;
+                        };
+                        let e = Coord {
+                            x: pts[w].x - o.x,
+                            y: pts[w].y - o.y,
+                        };
+                        (dir.x * e.y - dir.y * e.x).abs() <= 1e-12 * e.x.hypot(e.y)
+                            && dir.x * e.x + dir.y * e.y > 0.0
+                    });
+                    if along_edge {
+                        continue;
+                    }
+                    let mut best: Option<(f64, usize, f64)> = None;
+                    for (k, &(a, b)) in ring_edges.iter().enumerate() {
+                        if a == v || b == v {
+                            continue;
+                        }
+                        let (p, r) = (pts[a], pts[b]);
+                        let e = Coord {
+                            x: r.x - p.x,
+                            y: r.y - p.y,
+                        };
+                        let den = dir.x * e.y - dir.y * e.x;
+                        let len = e.x.hypot(e.y);
+                        if den.abs() < 1e-15 * len {
+                            continue;
+                        }
+                        let w = Coord {
+                            x: p.x - o.x,
+                            y: p.y - o.y,
+                        };
+                        let t = (w.x * e.y - w.y * e.x) / den;
+                        let s = (w.x * dir.y - w.y * dir.x) / den;
+                        if t <= snap || s * len < -snap || (1.0 - s) * len < -snap {
+                            continue;
+                        }
+                        if best.is_none_or(|(bt, _, _)| t < bt) {
+                            best = Some((t, k, s));
+                        }
+                    }
+                    let Some((_, k, s)) = best else {
+                        return Err("a cut from a hole found no boundary".into());
+                    };
+                    let (a, b) = ring_edges[k];
+                    let len = self_dist(&pts, a, b);
+                    let target = if s * len <= snap {
+                        a
+                    } else if (1.0 - s) * len <= snap {
+                        b
+                    } else {
+                        let (p, r) = (pts[a], pts[b]);
+                        pts.push(Coord {
+                            x: p.x + s * (r.x - p.x),
+                            y: p.y + s * (r.y - p.y),
+                        });
+                        splits.entry(k).or_default().push((s, pts.len() - 1));
+                        pts.len() - 1
+                    };
+                    if !cuts.contains(&(v, target)) && !cuts.contains(&(target, v)) {
+                        cuts.push((v, target));
+                    }
+                }
+            }
+        }
+        // Half-edges: split ring edges one way, cuts both ways.
+        let mut out: HashMap<usize, Vec<usize>> = HashMap::new();
+        for (k, &(a, b)) in ring_edges.iter().enumerate() {
+            let mut chain = vec![a];
+            if let Some(sp) = splits.get_mut(&k) {
+                sp.sort_by(|x, y| x.0.total_cmp(&y.0));
+                chain.extend(sp.iter().map(|x| x.1));
+            }
+            chain.push(b);
+            for w in chain.windows(2) {
+                out.entry(w[0]).or_default().push(w[1]);
+            }
+        }
+        for &(u, v) in &cuts {
+            out.entry(u).or_default().push(v);
+            out.entry(v).or_default().push(u);
+        }
+        let ang = |a: usize, b: usize| (pts[b].y - pts[a].y).atan2(pts[b].x - pts[a].x);
+        let mut used: std::collections::HashSet<(usize, usize)> = Default::default();
+        let mut cells = Vec::new();
+        let mut starts: Vec<(usize, usize)> = out
+            .iter()
+            .flat_map(|(&u, vs)| vs.iter().map(move |&v| (u, v)))
+            .collect();
+        starts.sort();
+        for (u0, v0) in starts {
+            if used.contains(&(u0, v0)) {
+                continue;
+            }
+            let mut cycle = Vec::new();
+            let (mut u, mut v) = (u0, v0);
+            loop {
+                if !used.insert((u, v)) {
+                    return Err("face traversal revisited an edge".into());
+                }
+                cycle.push(u);
+                // Face on the left: the first outgoing edge clockwise from v→u.
+                let reference = ang(v, u);
+                let w = *out[&v]
+                    .iter()
+                    .filter(|&&w| w != u || out[&v].len() == 1)
+                    .min_by(|&&x, &&y| {
+                        let cx = (reference - ang(v, x)).rem_euclid(2.0 * std::f64::consts::PI);
+                        let cy = (reference - ang(v, y)).rem_euclid(2.0 * std::f64::consts::PI);
+                        cx.total_cmp(&cy)
+                    })
+                    .ok_or("dangling vertex")?;
+                (u, v) = (v, w);
+                if (u, v) == (u0, v0) {
+                    break;
+                }
+                if cycle.len() > pts.len() + cuts.len() + 2 {
+                    return Err("face traversal did not close".into());
+                }
+            }
+            cells.push(Some(cycle));
+        }
+        let sub = Self {
+            pts,
+            cells,
+            reflex,
+            scale,
+        };
+        let expected = geo::Area::unsigned_area(&poly);
+        let mut area = 0.0;
+        for (_, c) in sub.alive() {
+            let a = sub.cycle_area(c);
+            if a <= 0.0 || c.iter().collect::<std::collections::HashSet<_>>().len() != c.len() {
+                return Err("a boustrophedon face is not a simple positive cell".into());
+            }
+            area += a;
+        }
+        if (area - expected).abs() > 1e-9 * expected.max(1.0) {
+            return Err(format!("boustrophedon cells cover {area} of {expected} m²"));
+        }
+        Ok(sub)
+    }
+}
+
+fn self_dist(pts: &[Coord<f64>], a: usize, b: usize) -> f64 {
+    (pts[a].x - pts[b].x).hypot(pts[a].y - pts[b].y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::decompose::checks;
+    use crate::width::{generalized_width, min_width};
+
+    #[test]
+    fn boustrophedon_cells_partition_and_keep_the_width_at_its_direction() {
+        for ws in checks::test_workspaces(15, 31)
+            .into_iter()
+            .chain(checks::SEEDS.iter().map(|n| checks::seed_workspace(n)))
+        {
+            let (_, phi) = min_width(&ws.polygon);
+            let sub = match Subdivision::boustrophedon(&ws.polygon, phi) {
+                Ok(s) => s,
+                Err(e) => panic!("{}: {e}", ws.name),
+            };
+            let cells: Vec<_> = sub
+                .alive()
+                .map(|(_, c)| crate::decompose::cell_from_polygon(sub.polygon(c)))
+                .collect();
+            checks::check_partition(&ws, &cells);
+            let at_phi: f64 = cells
+                .iter()
+                .map(|c| generalized_width(&c.polygon, phi))
+                .sum();
+            let whole = generalized_width(&ws.polygon, phi);
+            assert!(
+                (at_phi - whole).abs() < 1e-6 * whole,
+                "{}: {at_phi} vs {whole}",
+                ws.name
+            );
+            if ws.polygon.interiors().is_empty() {
+                assert_eq!(cells.len(), 1);
+            }
+        }
+    }
+}
