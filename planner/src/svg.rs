@@ -356,7 +356,9 @@ impl SvgCanvas {
                         };
                         let _ = writeln!(
                             s,
-                            r##"<text class="cell-label" x="{x:.1}" y="{y:.1}" text-anchor="middle" fill="#202020" font-weight="bold" stroke="#ffffff" stroke-width="3" paint-order="stroke">{}</text>"##,
+                            // A white halo drawn first (renderers without `paint-order`
+                            // would paint a stroke over the glyphs), then the label.
+                            r##"<text x="{x:.1}" y="{y:.1}" text-anchor="middle" font-weight="bold" fill="#ffffff" stroke="#ffffff" stroke-width="3">{0}</text><text class="cell-label" x="{x:.1}" y="{y:.1}" text-anchor="middle" fill="#202020" font-weight="bold">{0}</text>"##,
                             escape(&label)
                         );
                     }
