@@ -1,1 +1,709 @@
-//! (module under construction)
+//! The whole planner in one visible place:
+//! workspace → free space → decomposition + sweeps → transition costs → GTSP → path.
+//!
+//! GTSP model (the paper's §3.2.2): node 0 is the start point (the dock), a cluster of
+//! one; sweep k is the cluster {1 + 2k (a→b), 2 + 2k (b→a)}; the cost of arc u → v is the
+//! transition from the exit of u to the entry of v. The tour is closed (returns to the
+//! dock, like the paper's GLKH solution) unless `open`: then an end node is a cluster of
+//! one, end → dock costs 0 and every other arc out of the end, and dock → end, are
+//! forbidden, so the cheapest closed tour is the cheapest open path dock … end.
+
+use crate::decompose::{DecomposeError, DecompositionKind, decompose};
+use crate::freespace::FreeSpace;
+use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions};
+use crate::transition::region::RegionIndex;
+use crate::transition::{self, Pose, Transition, TransitionError, TransitionKind};
+use crate::types::{
+    Leg, LegKind, Plan, Point, Sweep, SweepDir, Workspace, WorkspaceGeometry, polygon_serde,
+};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+/// The planner's parameters: the `[planner]` section of params/planner/*.toml (and of a
+/// mission TOML). Defaults are the paper's choices.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanOptions {
+    /// Sensor footprint diameter, metres; overrides the workspace's own when set.
+    pub footprint_m: Option<f64>,
+    /// Decomposition strategy (paper: min-turn).
+    pub decomposition: DecompositionKind,
+    /// Transition strategy (paper: grid A*).
+    pub transitions: TransitionKind,
+    /// Grid spacing of `grid-astar`, metres (paper: 0.5 m and 0.6 m).
+    pub grid_m: f64,
+    /// String-pull the grid paths the tour uses (shorter, still in free space); the GTSP
+    /// costs stay grid lengths.
+    pub smooth_transitions: bool,
+    /// Turning radius of `dubins`, metres; default half the footprint (ref. [19]).
+    pub turn_radius_m: Option<f64>,
+    /// Start point (the dock) `[x, y]`, metres; default: the boundary point nearest the
+    /// first sweep. Clamped into the free region.
+    pub start: Option<[f64; 2]>,
+    /// Open path ending at `end` instead of a closed tour back to the start.
+    pub open: bool,
+    /// End point of an open path `[x, y]`, metres (required with `open`).
+    pub end: Option<[f64; 2]>,
+    /// Seed of the GTSP search: the same seed gives the same plan.
+    pub seed: u64,
+    /// Bound on the GTSP search, seconds.
+    pub time_limit_s: f64,
+}
+
+impl Default for PlanOptions {
+    fn default() -> Self {
+        Self {
+            footprint_m: None,
+            decomposition: DecompositionKind::MinTurn,
+            transitions: TransitionKind::GridAstar,
+            grid_m: 0.5,
+            smooth_transitions: true,
+            turn_radius_m: None,
+            start: None,
+            open: false,
+            end: None,
+            seed: 1,
+            time_limit_s: 10.0,
+        }
+    }
+}
+
+/// A params file holding a `[planner]` section.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct PlannerSection {
+    #[serde(default)]
+    pub planner: PlanOptions,
+}
+
+impl PlanOptions {
+    /// Reads the `[planner]` section of a TOML file (other sections are ignored, so a
+    /// mission file can hold it too).
+    pub fn from_toml_file(path: &std::path::Path) -> Result<Self, PlanError> {
+        let text = std::fs::read_to_string(path).map_err(|e| PlanError::Options {
+            detail: format!("{}: {e}", path.display()),
+        })?;
+        let v: toml::Table = toml::from_str(&text).map_err(|e| PlanError::Options {
+            detail: format!("{}: {e}", path.display()),
+        })?;
+        match v.get("planner") {
+            None => Ok(Self::default()),
+            Some(section) => {
+                section
+                    .clone()
+                    .try_into()
+                    .map_err(|e: toml::de::Error| PlanError::Options {
+                        detail: format!("{}: [planner]: {e}", path.display()),
+                    })
+            }
+        }
+    }
+}
+
+/// Why no plan could be made.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error(transparent)]
+    Decompose(#[from] DecomposeError),
+    #[error("workspace {name}: transitions: {source}")]
+    Transition {
+        name: String,
+        #[source]
+        source: TransitionError,
+    },
+    #[error("workspace {name}: GTSP: {source}")]
+    Gtsp {
+        name: String,
+        #[source]
+        source: GtspError,
+    },
+    #[error("planner options: {detail}")]
+    Options { detail: String },
+}
+
+/// Cost of an arc between points that free space does not connect (the free region has
+/// several components): used only if unavoidable, and then reported.
+pub const UNREACHABLE_M: f64 = 1e6;
+
+/// Plans with progress bars hidden.
+pub fn plan(ws: &Workspace, opts: &PlanOptions) -> Result<Plan, PlanError> {
+    plan_with_progress(ws, opts, false)
+}
+
+/// The whole pipeline; `progress` shows bars on stderr for the cost matrix and the GTSP.
+pub fn plan_with_progress(
+    ws_in: &Workspace,
+    opts: &PlanOptions,
+    progress: bool,
+) -> Result<Plan, PlanError> {
+    let mut timings_ms = BTreeMap::new();
+    let mut notes = Vec::new();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
+        timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
+        clock = Instant::now();
+    };
+    check_options(opts)?;
+
+    // 1. Workspace (footprint override) and free space.
+    let mut ws = ws_in.clone();
+    if let Some(f) = opts.footprint_m {
+        ws.footprint_m = f;
+    }
+    let fs = FreeSpace::new(&ws);
+    let region = RegionIndex::new(&fs.region);
+    lap("free_space", &mut timings_ms);
+
+    // 2. Decomposition and sweeps.
+    let dec = decompose(&ws, opts.decomposition)?;
+    lap("decomposition", &mut timings_ms);
+    let sweeps = &dec.sweeps;
+
+    // 3. GTSP nodes: dock, the two directions of every sweep, the end of an open path.
+    let start = match opts.start {
+        Some([x, y]) => clamp_into(&region, Point { x, y }, "start", &mut notes),
+        // The boundary point is outside the region by construction: clamp silently.
+        None => {
+            let p = default_start(&fs, &sweeps[0]);
+            region.clamp(p).unwrap_or(p)
+        }
+    };
+    let end = opts
+        .end
+        .map(|[x, y]| clamp_into(&region, Point { x, y }, "end", &mut notes));
+    let nodes = Nodes::new(sweeps, start, if opts.open { end } else { None });
+    let (departures, arrivals) = nodes.poses();
+    let radius = opts.turn_radius_m.unwrap_or(ws.footprint_m / 2.0);
+    let strategy = transition::strategy(
+        opts.transitions,
+        opts.grid_m,
+        opts.smooth_transitions,
+        radius,
+    );
+    let bar = bar(progress, "transition costs");
+    let table = strategy
+        .prepare(&fs, &departures, &arrivals, &bar)
+        .map_err(|source| PlanError::Transition {
+            name: ws.name.clone(),
+            source,
+        })?;
+    bar.finish_and_clear();
+    let inst = nodes
+        .instance(&ws.name, table.as_ref())
+        .map_err(|source| PlanError::Gtsp {
+            name: ws.name.clone(),
+            source,
+        })?;
+    lap("transition_costs", &mut timings_ms);
+
+    // 4. GTSP.
+    let tour = gtsp::solve(
+        &inst,
+        &SolveOptions {
+            seed: opts.seed,
+            time_limit: Duration::from_secs_f64(opts.time_limit_s),
+            target_cost: None,
+            progress,
+        },
+    );
+    inst.check_tour(&tour.nodes)
+        .map_err(|source| PlanError::Gtsp {
+            name: ws.name.clone(),
+            source,
+        })?;
+    lap("gtsp", &mut timings_ms);
+
+    // 5. The path: transitions routed (in parallel), sweeps in tour order.
+    let order = nodes.path_order(&tour.nodes);
+    let pairs: Vec<(usize, usize)> = order.windows(2).map(|w| (w[0], w[1])).collect();
+    let routes: Vec<(Transition, bool)> = {
+        use rayon::prelude::*;
+        pairs
+            .par_iter()
+            .map(|&(u, v)| match table.route(u, v) {
+                Some(t) => (t, true),
+                None => {
+                    let (a, b) = (departures[u].pos, arrivals[v].pos);
+                    let length_m = (a.x - b.x).hypot(a.y - b.y);
+                    (
+                        Transition {
+                            path: vec![a, b],
+                            length_m,
+                        },
+                        false,
+                    )
+                }
+            })
+            .collect()
+    };
+    let mut path: Vec<Point> = vec![departures[order[0]].pos];
+    let mut legs = Vec::new();
+    let (mut sweep_len, mut trans_len) = (0.0, 0.0);
+    let (mut leaving_region, mut leaving_water, mut unroutable) = (0, 0, 0);
+    let water = FreeSpace::with_clearance(&fs.water, 0.0);
+    let water_idx = RegionIndex::new(&water.region);
+    for (&(_, v), (t, routed)) in pairs.iter().zip(&routes) {
+        let s = path.len() - 1;
+        path.extend(t.path.iter().skip(1).copied());
+        if path.len() - 1 == s {
+            path.push(t.path[0]); // zero-length transition still gets a leg of two points
+        }
+        legs.push(Leg {
+            kind: LegKind::Transition,
+            start: s,
+            end: path.len() - 1,
+            sweep: None,
+            dir: None,
+            length_m: t.length_m,
+        });
+        trans_len += t.length_m;
+        unroutable += usize::from(!routed);
+        if !(region.contains_path(&t.path) || fs.contains_path(&t.path)) {
+            leaving_region += 1;
+        }
+        if !(water_idx.contains_path(&t.path) || water.contains_path(&t.path)) {
+            leaving_water += 1;
+        }
+        if let Some((sweep, dir)) = nodes.sweep_of(v) {
+            let (a, b) = sweeps[sweep].endpoints(dir);
+            let s = path.len() - 1;
+            debug_assert_eq!(path[s], a);
+            path.push(b);
+            let l = sweeps[sweep].length_m();
+            legs.push(Leg {
+                kind: LegKind::Sweep,
+                start: s,
+                end: s + 1,
+                sweep: Some(sweep),
+                dir: Some(dir),
+                length_m: l,
+            });
+            sweep_len += l;
+        }
+    }
+    if unroutable > 0 {
+        notes.push(format!(
+            "{unroutable} transition(s) have no path in free space (the free region has \
+             several components): drawn as straight lines"
+        ));
+        tracing::warn!(unroutable, "transitions without a path in free space");
+    }
+    lap("path", &mut timings_ms);
+
+    // 6. Planned coverage against the unshrunk free water.
+    let planned_coverage =
+        crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage;
+    lap("coverage", &mut timings_ms);
+    let total: f64 = timings_ms.values().sum();
+    timings_ms.insert("total".to_string(), total);
+
+    Ok(Plan {
+        workspace: WorkspaceGeometry {
+            name: ws.name.clone(),
+            footprint_m: ws.footprint_m,
+            boundary: polygon_serde::ring_to_vec(ws.polygon.exterior()),
+            obstacles: ws
+                .polygon
+                .interiors()
+                .iter()
+                .map(polygon_serde::ring_to_vec)
+                .collect(),
+        },
+        decomposition: opts.decomposition.name().to_string(),
+        transitions: strategy.name().to_string(),
+        num_sweeps: sweeps.len(),
+        num_turns: sweeps.len().saturating_sub(1),
+        sweep_length_m: sweep_len,
+        transition_length_m: trans_len,
+        path_length_m: sweep_len + trans_len,
+        path: path.iter().map(|p| [p.x, p.y]).collect(),
+        legs,
+        cells: dec.cells.clone(),
+        sweeps: sweeps
+            .iter()
+            .map(|s| [[s.a.x, s.a.y], [s.b.x, s.b.y]])
+            .collect(),
+        planned_coverage,
+        transitions_leaving_free_water: leaving_region,
+        closed: !opts.open,
+        origin: ws.origin,
+        timings_ms,
+        transition_lengths: table.length_basis(),
+        transitions_leaving_water: leaving_water,
+        start: [start.x, start.y],
+        end: end.filter(|_| opts.open).map(|p| [p.x, p.y]),
+        tour_cost_m: tour.cost,
+        seed: opts.seed,
+        notes,
+    })
+}
+
+fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
+    let bad = |detail: String| Err(PlanError::Options { detail });
+    if let Some(f) = opts.footprint_m
+        && !(f.is_finite() && f > 0.0)
+    {
+        return bad(format!(
+            "footprint_m must be a positive number of metres, got {f}"
+        ));
+    }
+    if !(opts.grid_m.is_finite() && opts.grid_m > 0.0) {
+        return bad(format!(
+            "grid_m must be a positive number of metres, got {}",
+            opts.grid_m
+        ));
+    }
+    if let Some(r) = opts.turn_radius_m
+        && !(r.is_finite() && r > 0.0)
+    {
+        return bad(format!(
+            "turn_radius_m must be a positive number of metres, got {r}"
+        ));
+    }
+    if !(opts.time_limit_s.is_finite() && opts.time_limit_s > 0.0) {
+        return bad(format!(
+            "time_limit_s must be a positive number of seconds, got {}",
+            opts.time_limit_s
+        ));
+    }
+    if opts.open && opts.end.is_none() {
+        return bad("an open path (--open) needs an end point (--end x,y)".into());
+    }
+    if !opts.open && opts.end.is_some() {
+        return bad("an end point (--end) is only used with --open".into());
+    }
+    for (what, p) in [("start", opts.start), ("end", opts.end)] {
+        if let Some([x, y]) = p
+            && !(x.is_finite() && y.is_finite())
+        {
+            return bad(format!("{what} point must be finite, got [{x}, {y}]"));
+        }
+    }
+    Ok(())
+}
+
+/// The workspace boundary point (exterior or obstacle) nearest the first sweep's start.
+fn default_start(fs: &FreeSpace, first: &Sweep) -> Point {
+    let water = RegionIndex::new(&geo::MultiPolygon(vec![fs.water.clone()]));
+    water.closest_boundary_point(first.a).unwrap_or(first.a)
+}
+
+/// `p` moved to the nearest point of the free region if it lies outside (with a note).
+fn clamp_into(region: &RegionIndex, p: Point, what: &str, notes: &mut Vec<String>) -> Point {
+    let q = region.clamp(p).unwrap_or(p);
+    let moved = (q.x - p.x).hypot(q.y - p.y);
+    if moved > 1e-9 {
+        let msg = format!(
+            "{what} point ({:.3}, {:.3}) is outside the free region; moved {moved:.3} m to ({:.3}, {:.3})",
+            p.x, p.y, q.x, q.y
+        );
+        tracing::debug!("{msg}");
+        notes.push(msg);
+    }
+    q
+}
+
+fn bar(show: bool, what: &'static str) -> ProgressBar {
+    if !show {
+        return ProgressBar::hidden();
+    }
+    let b = ProgressBar::new(0).with_message(what);
+    b.set_style(
+        ProgressStyle::with_template("{msg:>18} [{bar:30}] {pos}/{len} searches ({eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    b
+}
+
+/// The GTSP node set of a plan.
+struct Nodes<'a> {
+    sweeps: &'a [Sweep],
+    start: Point,
+    end: Option<Point>,
+}
+
+impl<'a> Nodes<'a> {
+    fn new(sweeps: &'a [Sweep], start: Point, end: Option<Point>) -> Self {
+        Self { sweeps, start, end }
+    }
+
+    fn len(&self) -> usize {
+        1 + 2 * self.sweeps.len() + usize::from(self.end.is_some())
+    }
+
+    fn end_node(&self) -> Option<usize> {
+        self.end.map(|_| 1 + 2 * self.sweeps.len())
+    }
+
+    /// The sweep and direction of node `u`, if it is a sweep node.
+    fn sweep_of(&self, u: usize) -> Option<(usize, SweepDir)> {
+        (u >= 1 && u <= 2 * self.sweeps.len()).then(|| {
+            let k = (u - 1) / 2;
+            let dir = if (u - 1).is_multiple_of(2) {
+                SweepDir::Forward
+            } else {
+                SweepDir::Reverse
+            };
+            (k, dir)
+        })
+    }
+
+    /// Exit pose (departure) and entry pose (arrival) of every node.
+    fn poses(&self) -> (Vec<Pose>, Vec<Pose>) {
+        let n = self.len();
+        let mut dep = Vec::with_capacity(n);
+        let mut arr = Vec::with_capacity(n);
+        let fixed = |p: Point| Pose {
+            pos: p,
+            heading_rad: None,
+        };
+        dep.push(fixed(self.start));
+        arr.push(fixed(self.start));
+        for u in 1..=2 * self.sweeps.len() {
+            let (k, dir) = self.sweep_of(u).unwrap();
+            let (a, b) = self.sweeps[k].endpoints(dir);
+            let h = (b.y - a.y).atan2(b.x - a.x);
+            dep.push(Pose {
+                pos: b,
+                heading_rad: Some(h),
+            });
+            arr.push(Pose {
+                pos: a,
+                heading_rad: Some(h),
+            });
+        }
+        if let Some(e) = self.end {
+            dep.push(fixed(e));
+            arr.push(fixed(e));
+        }
+        (dep, arr)
+    }
+
+    fn clusters(&self) -> Vec<Vec<usize>> {
+        let mut c = vec![vec![0]];
+        c.extend((0..self.sweeps.len()).map(|k| vec![1 + 2 * k, 2 + 2 * k]));
+        if let Some(e) = self.end_node() {
+            c.push(vec![e]);
+        }
+        c
+    }
+
+    fn instance(
+        &self,
+        name: &str,
+        table: &dyn transition::TransitionTable,
+    ) -> Result<GtspInstance, GtspError> {
+        let n = self.len();
+        let cluster_of: Vec<usize> = {
+            let mut v = vec![0; n];
+            for (c, members) in self.clusters().iter().enumerate() {
+                for &u in members {
+                    v[u] = c;
+                }
+            }
+            v
+        };
+        let end = self.end_node();
+        let mut dist = vec![gtsp::FORBIDDEN; n * n];
+        for u in 0..n {
+            for v in 0..n {
+                if cluster_of[u] == cluster_of[v] {
+                    continue;
+                }
+                dist[u * n + v] = match (Some(u) == end, Some(v) == end) {
+                    (true, _) if v == 0 => 0.0,
+                    (true, _) => gtsp::FORBIDDEN,
+                    (false, true) if u == 0 && n > 2 => gtsp::FORBIDDEN,
+                    _ => table.cost_m(u, v).unwrap_or(UNREACHABLE_M),
+                };
+            }
+        }
+        GtspInstance::new(name, n, self.clusters(), dist)
+    }
+
+    /// The tour as a node sequence from the dock along the path: closed tours come back
+    /// to the dock, open ones end at the end node.
+    fn path_order(&self, tour: &[usize]) -> Vec<usize> {
+        let k = tour.iter().position(|&u| u == 0).unwrap_or(0);
+        let mut order: Vec<usize> = tour[k..].iter().chain(&tour[..k]).copied().collect();
+        match self.end_node() {
+            // end → dock is the free closing arc, so the end node is last; should the
+            // solver have broken that arc, the path still ends there.
+            Some(e) => {
+                order.retain(|&u| u != e);
+                order.push(e);
+            }
+            None => order.push(0),
+        }
+        order
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::workspace::{LoadOptions, load};
+
+    fn seed(name: &str) -> Workspace {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../params/workspaces")
+            .join(format!("{name}.toml"));
+        load(&path, &LoadOptions::default()).unwrap().workspace
+    }
+
+    fn opts(t: TransitionKind) -> PlanOptions {
+        PlanOptions {
+            transitions: t,
+            time_limit_s: 3.0,
+            ..PlanOptions::default()
+        }
+    }
+
+    fn pt(p: [f64; 2]) -> Point {
+        Point { x: p[0], y: p[1] }
+    }
+
+    /// The tour visits every cluster once: every sweep appears exactly once, whole (its
+    /// two endpoints, one after the other), legs alternate and join up, and a closed path
+    /// starts and ends at the dock.
+    fn check_structure(p: &Plan) {
+        let mut seen = vec![0usize; p.num_sweeps];
+        assert_eq!(p.legs.first().unwrap().start, 0);
+        assert_eq!(p.legs.last().unwrap().end, p.path.len() - 1);
+        for (i, leg) in p.legs.iter().enumerate() {
+            let want = if i % 2 == 0 {
+                LegKind::Transition
+            } else {
+                LegKind::Sweep
+            };
+            assert_eq!(leg.kind, want, "leg {i}");
+            if i > 0 {
+                assert_eq!(leg.start, p.legs[i - 1].end);
+            }
+            if let Some(k) = leg.sweep {
+                seen[k] += 1;
+                let [a, b] = p.sweeps[k];
+                let (s, e) = (p.path[leg.start], p.path[leg.end]);
+                assert_eq!(leg.end, leg.start + 1);
+                assert!(
+                    (s == a && e == b) || (s == b && e == a),
+                    "sweep {k} not whole"
+                );
+            }
+        }
+        assert!(seen.iter().all(|&n| n == 1), "sweep visits {seen:?}");
+        assert_eq!(p.legs.len(), 2 * p.num_sweeps + 1);
+        assert_eq!(p.path[0], p.start);
+        if p.closed {
+            assert_eq!(*p.path.last().unwrap(), p.start);
+        }
+        let total: f64 = p.legs.iter().map(|l| l.length_m).sum();
+        assert!((total - p.path_length_m).abs() < 1e-6);
+    }
+
+    #[test]
+    fn seed_plans_are_whole_stay_in_free_water_and_cover() {
+        // (workspace, minimum planned coverage). fig8-right's sweeps (planner I) leave
+        // slivers beside its obstacles uncovered: measured 0.954-0.956.
+        for (name, min_cov) in [("fig8-left", 0.97), ("fig5", 0.97), ("fig8-right", 0.95)] {
+            let ws = seed(name);
+            let fs = FreeSpace::new(&ws);
+            for t in [TransitionKind::GridAstar, TransitionKind::Visibility] {
+                let p = plan(&ws, &opts(t)).unwrap();
+                check_structure(&p);
+                assert_eq!(p.transitions_leaving_free_water, 0, "{name} {t}");
+                assert_eq!(p.transitions_leaving_water, 0, "{name} {t}");
+                for leg in p.legs.iter().filter(|l| l.kind == LegKind::Transition) {
+                    let seg: Vec<Point> =
+                        p.path[leg.start..=leg.end].iter().map(|&q| pt(q)).collect();
+                    assert!(
+                        fs.contains_path(&seg),
+                        "{name} {t}: transition leaves free space"
+                    );
+                }
+                assert!(
+                    p.planned_coverage >= min_cov,
+                    "{name} {t}: {}",
+                    p.planned_coverage
+                );
+                assert!(p.notes.is_empty(), "{:?}", p.notes);
+            }
+        }
+    }
+
+    #[test]
+    fn visibility_is_never_longer_than_grid_and_dubins_is_counted() {
+        let ws = seed("fig8-left");
+        let g = plan(&ws, &opts(TransitionKind::GridAstar)).unwrap();
+        let v = plan(&ws, &opts(TransitionKind::Visibility)).unwrap();
+        let d = plan(&ws, &opts(TransitionKind::Dubins)).unwrap();
+        // Same sweeps; exact costs are a lower bound of grid costs (up to the tour search).
+        assert_eq!(g.sweeps, v.sweeps);
+        assert!(
+            v.tour_cost_m <= g.tour_cost_m * 1.01,
+            "{} {}",
+            v.tour_cost_m,
+            g.tour_cost_m
+        );
+        check_structure(&d);
+        // U-turns of radius footprint/2 from sweeps ending on the shrunk boundary bulge out.
+        assert!(d.transitions_leaving_free_water > 0);
+        assert_eq!(d.transition_lengths, transition::LengthBasis::Dubins);
+    }
+
+    #[test]
+    fn same_seed_same_plan_and_open_paths_end_at_the_end() {
+        let ws = seed("fig8-left");
+        let o = opts(TransitionKind::GridAstar);
+        let (a, b) = (plan(&ws, &o).unwrap(), plan(&ws, &o).unwrap());
+        assert_eq!(a.path, b.path);
+        assert_eq!(a.tour_cost_m, b.tour_cost_m);
+        let open = PlanOptions {
+            open: true,
+            start: Some([5.0, 5.0]),
+            end: Some([20.0, 30.0]),
+            ..o
+        };
+        let p = plan(&ws, &open).unwrap();
+        check_structure(&p);
+        assert!(!p.closed);
+        assert_eq!(p.path[0], [5.0, 5.0]);
+        assert_eq!(*p.path.last().unwrap(), [20.0, 30.0]);
+        assert!(p.tour_cost_m < UNREACHABLE_M);
+        // A start outside the free region is clamped into it, and said so.
+        let out = PlanOptions {
+            start: Some([-3.0, 5.0]),
+            ..opts(TransitionKind::Visibility)
+        };
+        let p = plan(&ws, &out).unwrap();
+        assert!(FreeSpace::new(&ws).contains_point(pt(p.start)));
+        assert_eq!(p.notes.len(), 1, "{:?}", p.notes);
+    }
+
+    #[test]
+    fn options_load_from_the_planner_section_and_reject_unknown_keys() {
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../params/planner/default.toml");
+        assert_eq!(
+            PlanOptions::from_toml_file(&path).unwrap(),
+            PlanOptions::default()
+        );
+        let dir = tempfile::tempdir().unwrap();
+        let bad = dir.path().join("bad.toml");
+        std::fs::write(&bad, "[planner]\ngrid = 0.5\n").unwrap();
+        let e = PlanOptions::from_toml_file(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains("grid"), "{e}");
+        let ws = seed("fig5");
+        let e = plan(
+            &ws,
+            &PlanOptions {
+                open: true,
+                ..PlanOptions::default()
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("--end"), "{e}");
+    }
+}

@@ -97,6 +97,9 @@ pub struct Leg {
     /// For a sweep leg: the sweep index and the direction flown.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub sweep: Option<usize>,
+    /// For a sweep leg: the direction flown (forward = sweep's `a` → `b`).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub dir: Option<SweepDir>,
     pub length_m: f64,
 }
 
@@ -134,6 +137,33 @@ pub struct Plan {
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub origin: Option<GeoOrigin>,
     pub timings_ms: BTreeMap<String, f64>,
+    /// What `transition_length_m` and the transition legs' lengths measure.
+    #[serde(default = "default_length_basis")]
+    pub transition_lengths: crate::transition::LengthBasis,
+    /// Transitions whose centre line crosses land or an obstacle (the unshrunk water's
+    /// boundary), a stricter failure than leaving the clearance region.
+    #[serde(default)]
+    pub transitions_leaving_water: usize,
+    /// Start point (the dock) of the path, clamped into the free region.
+    #[serde(default)]
+    pub start: [f64; 2],
+    /// End point of an open path.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub end: Option<[f64; 2]>,
+    /// Cost of the GTSP tour that ordered the path (the transition costs' basis).
+    #[serde(default)]
+    pub tour_cost_m: f64,
+    /// Seed of the GTSP search.
+    #[serde(default)]
+    pub seed: u64,
+    /// Things the planner adjusted or could not do (a clamped start, unroutable
+    /// transitions).
+    #[serde(default)]
+    pub notes: Vec<String>,
+}
+
+fn default_length_basis() -> crate::transition::LengthBasis {
+    crate::transition::LengthBasis::Grid
 }
 
 /// serde for `geo::Polygon` as `{ "exterior": [[x,y],..], "holes": [[[x,y],..],..] }`.

@@ -1,11 +1,424 @@
-//! `planner plan` and `planner compare` (under construction).
-#[derive(Debug, clap::Args)]
-pub struct PlanArgs {}
-#[derive(Debug, clap::Args)]
-pub struct CompareArgs {}
-pub fn run_plan(_a: PlanArgs, _quiet: bool) -> anyhow::Result<()> {
-    anyhow::bail!("plan: under construction")
+//! `planner plan` (one complete coverage path → plan.json, plan.svg) and `planner compare`
+//! (the paper's Fig. 9 comparison on any workspace).
+
+use crate::decompose::DecompositionKind;
+use crate::pipeline::{PlanOptions, plan_with_progress};
+use crate::transition::TransitionKind;
+use crate::types::{LegKind, Plan};
+use crate::workspace::{self, LoadOptions};
+use anyhow::Context;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// Parses `x,y` (metres) or `lat,lon` (degrees).
+fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!(
+            "expected two comma-separated numbers `x,y`, got `{s}`"
+        ));
+    }
+    let mut out = [0.0; 2];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p
+            .parse::<f64>()
+            .map_err(|e| format!("`{p}` in `{s}` is not a number: {e}"))?;
+        if !o.is_finite() {
+            return Err(format!("`{p}` in `{s}` is not finite"));
+        }
+    }
+    Ok(out)
 }
-pub fn run_compare(_a: CompareArgs, _quiet: bool) -> anyhow::Result<()> {
-    anyhow::bail!("compare: under construction")
+
+/// How the workspace is read (shared by `plan` and `compare`).
+#[derive(Debug, clap::Args)]
+pub struct InputArgs {
+    /// Workspace file: TOML (metres, local frame) or GeoJSON (lon/lat).
+    pub workspace: PathBuf,
+    /// Footprint diameter, metres (overrides the workspace file's).
+    #[arg(long, value_name = "M")]
+    pub footprint: Option<f64>,
+    /// Origin `lat,lon` (degrees) of the local frame for GeoJSON input (default: the first
+    /// boundary vertex).
+    #[arg(long, value_name = "LAT,LON", value_parser = parse_pair)]
+    pub origin: Option<[f64; 2]>,
+    /// Clip obstacles that cross the boundary or overlap, instead of rejecting them.
+    #[arg(long)]
+    pub clip_obstacles: bool,
+    /// A TOML file whose `[planner]` section sets the planner options (flags override it).
+    #[arg(long, value_name = "FILE")]
+    pub params: Option<PathBuf>,
+    /// Grid spacing of grid-astar, metres (paper: 0.5 and 0.6).
+    #[arg(long, value_name = "M")]
+    pub grid: Option<f64>,
+    /// Turning radius of dubins, metres (default: half the footprint).
+    #[arg(long, value_name = "M")]
+    pub turn_radius: Option<f64>,
+    /// Report grid paths as found instead of string-pulled ones.
+    #[arg(long)]
+    pub no_smooth: bool,
+    /// Start point (dock) `x,y`, metres (default: the boundary point nearest the first sweep).
+    #[arg(long, value_name = "X,Y", value_parser = parse_pair, allow_hyphen_values = true)]
+    pub start: Option<[f64; 2]>,
+    /// Plan an open path ending at --end instead of a closed tour back to the start.
+    #[arg(long, requires = "end")]
+    pub open: bool,
+    /// End point `x,y` of an open path, metres.
+    #[arg(long, value_name = "X,Y", value_parser = parse_pair, allow_hyphen_values = true, requires = "open")]
+    pub end: Option<[f64; 2]>,
+    /// Seed of the GTSP search (same seed, same plan).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Bound on the GTSP search, seconds.
+    #[arg(long, value_name = "S")]
+    pub time_limit: Option<f64>,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct PlanArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Decomposition strategy.
+    #[arg(long, value_enum)]
+    pub decomposition: Option<DecompositionKind>,
+    /// Transition strategy.
+    #[arg(long, value_enum)]
+    pub transitions: Option<TransitionKind>,
+    /// Where to write the plan JSON.
+    #[arg(long, value_name = "FILE", default_value = "plan.json")]
+    pub out: PathBuf,
+    /// Also draw the plan as SVG (workspace, cells, sweeps, transitions, O entry, X exit).
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
+    /// Print the plan JSON on stdout instead of the summary.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct CompareArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Print the rows as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Write one SVG per row into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub svg: Option<PathBuf>,
+}
+
+impl InputArgs {
+    fn load(&self) -> anyhow::Result<crate::types::Workspace> {
+        #[allow(clippy::needless_update)] // future LoadOptions fields keep their defaults
+        let opts = LoadOptions {
+            footprint_override: self.footprint,
+            origin: self.origin.map(|[lat, lon]| crate::types::GeoOrigin {
+                lat_deg: lat,
+                lon_deg: lon,
+            }),
+            clip_obstacles: self.clip_obstacles,
+            ..LoadOptions::default()
+        };
+        let loaded = workspace::load(&self.workspace, &opts)?;
+        for n in &loaded.notes {
+            tracing::warn!("{}: {}", self.workspace.display(), n.message);
+        }
+        Ok(loaded.workspace)
+    }
+
+    fn options(&self) -> anyhow::Result<PlanOptions> {
+        let mut o = match &self.params {
+            Some(p) => PlanOptions::from_toml_file(p)?,
+            None => PlanOptions::default(),
+        };
+        if self.footprint.is_some() {
+            o.footprint_m = self.footprint;
+        }
+        if let Some(g) = self.grid {
+            o.grid_m = g;
+        }
+        if self.turn_radius.is_some() {
+            o.turn_radius_m = self.turn_radius;
+        }
+        if self.no_smooth {
+            o.smooth_transitions = false;
+        }
+        if self.start.is_some() {
+            o.start = self.start;
+        }
+        if self.open {
+            o.open = true;
+            o.end = self.end;
+        }
+        if let Some(s) = self.seed {
+            o.seed = s;
+        }
+        if let Some(t) = self.time_limit {
+            o.time_limit_s = t;
+        }
+        Ok(o)
+    }
+}
+
+fn show_progress(quiet: bool) -> bool {
+    !quiet && std::io::stderr().is_terminal()
+}
+
+fn write(path: &Path, text: &str) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent()
+        && !dir.as_os_str().is_empty()
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
+}
+
+pub fn run_plan(a: PlanArgs, quiet: bool) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let ws = a.input.load()?;
+    let load_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut opts = a.input.options()?;
+    if let Some(d) = a.decomposition {
+        opts.decomposition = d;
+    }
+    if let Some(t) = a.transitions {
+        opts.transitions = t;
+    }
+    let mut plan = plan_with_progress(&ws, &opts, show_progress(quiet))?;
+    plan.timings_ms.insert("workspace".into(), load_ms);
+    *plan.timings_ms.entry("total".into()).or_default() += load_ms;
+    let json = serde_json::to_string_pretty(&plan)?;
+    write(&a.out, &json)?;
+    if let Some(svg) = &a.svg {
+        write(svg, &plan_svg(&plan))?;
+    }
+    if a.json {
+        println!("{json}");
+    } else {
+        print_summary(&plan, &a.out, a.svg.as_deref());
+    }
+    Ok(())
+}
+
+fn print_summary(p: &Plan, out: &Path, svg: Option<&Path>) {
+    println!(
+        "workspace {}: {} + {}, footprint {} m",
+        p.workspace.name, p.decomposition, p.transitions, p.workspace.footprint_m
+    );
+    println!(
+        "  cells {}, sweeps |R| = {}, turns {}",
+        p.cells.len(),
+        p.num_sweeps,
+        p.num_turns
+    );
+    println!(
+        "  path {:.1} m = sweeps {:.1} m + transitions {:.1} m ({:?} lengths), {} closed",
+        p.path_length_m,
+        p.sweep_length_m,
+        p.transition_length_m,
+        p.transition_lengths,
+        if p.closed { "" } else { "not" }
+    );
+    println!(
+        "  planned coverage {:.4}, transitions leaving free space {} (crossing land/obstacles {})",
+        p.planned_coverage, p.transitions_leaving_free_water, p.transitions_leaving_water
+    );
+    let t: Vec<String> = p
+        .timings_ms
+        .iter()
+        .map(|(k, v)| format!("{k} {v:.1}"))
+        .collect();
+    println!("  timings ms: {}", t.join(", "));
+    for n in &p.notes {
+        println!("  note: {n}");
+    }
+    print!("  wrote {}", out.display());
+    if let Some(s) = svg {
+        print!(", {}", s.display());
+    }
+    println!();
+}
+
+/// The rows of the paper's Fig. 9 (plus the exact visibility row).
+pub const COMPARE_ROWS: [(DecompositionKind, TransitionKind); 4] = [
+    (DecompositionKind::GreedyConvex, TransitionKind::GridAstar),
+    (DecompositionKind::MinTurn, TransitionKind::Dubins),
+    (DecompositionKind::MinTurn, TransitionKind::GridAstar),
+    (DecompositionKind::MinTurn, TransitionKind::Visibility),
+];
+
+/// One row of `planner compare`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CompareRow {
+    pub decomposition: String,
+    pub transitions: String,
+    pub num_sweeps: usize,
+    pub num_turns: usize,
+    pub path_length_m: f64,
+    pub transition_length_m: f64,
+    pub transitions_leaving_free_water: usize,
+    pub transitions_leaving_water: usize,
+    pub planned_coverage: f64,
+    pub planning_ms: f64,
+}
+
+pub fn run_compare(a: CompareArgs, quiet: bool) -> anyhow::Result<()> {
+    let ws = a.input.load()?;
+    let base = a.input.options()?;
+    let mut rows = Vec::new();
+    for (i, (d, t)) in COMPARE_ROWS.iter().enumerate() {
+        let opts = PlanOptions {
+            decomposition: *d,
+            transitions: *t,
+            ..base.clone()
+        };
+        let plan = plan_with_progress(&ws, &opts, show_progress(quiet))
+            .with_context(|| format!("{d} + {t}"))?;
+        if let Some(dir) = &a.svg {
+            write(
+                &dir.join(format!("{}-{d}-{t}.svg", i + 1)),
+                &plan_svg(&plan),
+            )?;
+        }
+        rows.push(CompareRow {
+            decomposition: d.to_string(),
+            transitions: t.to_string(),
+            num_sweeps: plan.num_sweeps,
+            num_turns: plan.num_turns,
+            path_length_m: plan.path_length_m,
+            transition_length_m: plan.transition_length_m,
+            transitions_leaving_free_water: plan.transitions_leaving_free_water,
+            transitions_leaving_water: plan.transitions_leaving_water,
+            planned_coverage: plan.planned_coverage,
+            planning_ms: plan.timings_ms.get("total").copied().unwrap_or(0.0),
+        });
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "workspace": ws.name,
+                "footprint_m": ws.footprint_m,
+                "rows": rows,
+            }))?
+        );
+    } else {
+        print!("{}", compare_table(&ws.name, ws.footprint_m, &rows));
+    }
+    Ok(())
+}
+
+/// The comparison as a Markdown table.
+pub fn compare_table(name: &str, footprint_m: f64, rows: &[CompareRow]) -> String {
+    let mut s = format!("workspace {name} (footprint {footprint_m} m)\n\n");
+    s += "| decomposition | transitions | sweeps | turns | path m | transitions m | leaving free space | crossing obstacles | coverage | time ms |\n";
+    s += "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    for r in rows {
+        s += &format!(
+            "| {} | {} | {} | {} | {:.1} | {:.1} | {} | {} | {:.4} | {:.0} |\n",
+            r.decomposition,
+            r.transitions,
+            r.num_sweeps,
+            r.num_turns,
+            r.path_length_m,
+            r.transition_length_m,
+            r.transitions_leaving_free_water,
+            r.transitions_leaving_water,
+            r.planned_coverage,
+            r.planning_ms
+        );
+    }
+    s
+}
+
+/// One panel of the paper's Fig. 9: workspace, obstacles, cells, sweeps, transitions,
+/// "O" at the entry and "X" at the exit. East (y) to the right, north (x) up.
+pub fn plan_svg(p: &Plan) -> String {
+    let pts = p.workspace.boundary.iter();
+    let (mut minx, mut miny, mut maxx, mut maxy) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for q in pts.chain(p.path.iter()) {
+        minx = minx.min(q[0]);
+        maxx = maxx.max(q[0]);
+        miny = miny.min(q[1]);
+        maxy = maxy.max(q[1]);
+    }
+    let margin = 0.05 * (maxx - minx).max(maxy - miny) + p.workspace.footprint_m;
+    let scale = 800.0 / ((maxy - miny).max(maxx - minx) + 2.0 * margin);
+    // Screen: u = (y - miny + margin)·s, v = (maxx + margin - x)·s.
+    let sx = |q: &[f64; 2]| (q[1] - miny + margin) * scale;
+    let sy = |q: &[f64; 2]| (maxx + margin - q[0]) * scale;
+    let w = (maxy - miny + 2.0 * margin) * scale;
+    let h = (maxx - minx + 2.0 * margin) * scale;
+    let poly = |ring: &[[f64; 2]]| {
+        ring.iter()
+            .map(|q| format!("{:.2},{:.2}", sx(q), sy(q)))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w:.0}\" height=\"{h:.0}\" viewBox=\"0 0 {w:.2} {h:.2}\">\n"
+    );
+    s += &format!(
+        "<title>{}: {} + {}, {} sweeps, path {:.1} m</title>\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n",
+        p.workspace.name, p.decomposition, p.transitions, p.num_sweeps, p.path_length_m
+    );
+    s += &format!(
+        "<polygon points=\"{}\" fill=\"#e8f1fa\" stroke=\"black\" stroke-width=\"1.5\"/>\n",
+        poly(&p.workspace.boundary)
+    );
+    for o in &p.workspace.obstacles {
+        s += &format!(
+            "<polygon points=\"{}\" fill=\"#9a9a9a\" stroke=\"black\" stroke-width=\"1\"/>\n",
+            poly(o)
+        );
+    }
+    for c in &p.cells {
+        let ring = crate::types::polygon_serde::ring_to_vec(c.polygon.exterior());
+        s += &format!(
+            "<polygon points=\"{}\" fill=\"none\" stroke=\"#7a7aff\" stroke-width=\"0.8\" stroke-dasharray=\"4 3\"/>\n",
+            poly(&ring)
+        );
+    }
+    for leg in &p.legs {
+        let seg = &p.path[leg.start..=leg.end];
+        let (color, width) = match leg.kind {
+            LegKind::Sweep => ("#1f5fbf", 1.6),
+            LegKind::Transition => ("#d9480f", 1.0),
+        };
+        s += &format!(
+            "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"{width}\"/>\n",
+            poly(seg)
+        );
+    }
+    // Entry: where the first sweep starts; exit: where the last sweep ends.
+    let sweeps: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();
+    if let (Some(first), Some(last)) = (sweeps.first(), sweeps.last()) {
+        let (o, x) = (&p.path[first.start], &p.path[last.end]);
+        let fs = (16.0f64).max(0.6 * p.workspace.footprint_m * scale);
+        s += &format!(
+            "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs:.0}\" font-family=\"sans-serif\" text-anchor=\"middle\" dominant-baseline=\"central\" fill=\"#0a7a0a\">O</text>\n",
+            sx(o),
+            sy(o)
+        );
+        s += &format!(
+            "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs:.0}\" font-family=\"sans-serif\" text-anchor=\"middle\" dominant-baseline=\"central\" fill=\"#b00020\">X</text>\n",
+            sx(x),
+            sy(x)
+        );
+    }
+    s += "</svg>\n";
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pairs_parse_with_clear_errors() {
+        assert_eq!(parse_pair("1.5, -2").unwrap(), [1.5, -2.0]);
+        assert!(parse_pair("1").unwrap_err().contains("two comma-separated"));
+        assert!(parse_pair("1,x").unwrap_err().contains("`x`"));
+        assert!(parse_pair("1,inf").is_err());
+    }
 }

@@ -208,10 +208,12 @@ impl RegionIndex {
         true
     }
 
-    /// True when `p` is inside the region or within [`EPS_M`]·10 of its boundary.
+    /// True when `p` is inside the region or within [`EPS_M`] of its boundary (the same
+    /// slack as the contact test of [`Self::contains_segment`], so a point accepted here
+    /// never makes a segment from it count as a crossing).
     pub fn contains_point(&self, p: Point) -> bool {
         let (ix, iy) = self.cell_of(p);
-        let tol2 = (10.0 * EPS_M).powi(2);
+        let tol2 = EPS_M.powi(2);
         for jy in iy.saturating_sub(1)..=(iy + 1).min(self.ny - 1) {
             for jx in ix.saturating_sub(1)..=(ix + 1).min(self.nx - 1) {
                 for &e in self.bucket(jx, jy) {
