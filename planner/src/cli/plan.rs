@@ -3,8 +3,9 @@
 
 use crate::decompose::DecompositionKind;
 use crate::pipeline::{PlanOptions, plan_with_progress};
+use crate::svg::SvgCanvas;
 use crate::transition::TransitionKind;
-use crate::types::{LegKind, Plan};
+use crate::types::{LegKind, Plan, Sweep};
 use crate::workspace::{self, LoadOptions};
 use anyhow::Context;
 use std::io::IsTerminal;
@@ -331,83 +332,72 @@ pub fn compare_table(name: &str, footprint_m: f64, rows: &[CompareRow]) -> Strin
     s
 }
 
-/// One panel of the paper's Fig. 9: workspace, obstacles, cells, sweeps, transitions,
-/// "O" at the entry and "X" at the exit. East (y) to the right, north (x) up.
+/// One panel of the paper's Fig. 9, drawn with the shared [`SvgCanvas`]: workspace,
+/// obstacles, cells, sweeps, transitions (dashed), "O" at the entry (where the first sweep
+/// starts) and "X" at the exit (where the last sweep ends). East (y) right, north (x) up.
 pub fn plan_svg(p: &Plan) -> String {
-    let pts = p.workspace.boundary.iter();
-    let (mut minx, mut miny, mut maxx, mut maxy) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-    for q in pts.chain(p.path.iter()) {
-        minx = minx.min(q[0]);
-        maxx = maxx.max(q[0]);
-        miny = miny.min(q[1]);
-        maxy = maxy.max(q[1]);
-    }
-    let margin = 0.05 * (maxx - minx).max(maxy - miny) + p.workspace.footprint_m;
-    let scale = 800.0 / ((maxy - miny).max(maxx - minx) + 2.0 * margin);
-    // Screen: u = (y - miny + margin)·s, v = (maxx + margin - x)·s.
-    let sx = |q: &[f64; 2]| (q[1] - miny + margin) * scale;
-    let sy = |q: &[f64; 2]| (maxx + margin - q[0]) * scale;
-    let w = (maxy - miny + 2.0 * margin) * scale;
-    let h = (maxx - minx + 2.0 * margin) * scale;
-    let poly = |ring: &[[f64; 2]]| {
-        ring.iter()
-            .map(|q| format!("{:.2},{:.2}", sx(q), sy(q)))
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w:.0}\" height=\"{h:.0}\" viewBox=\"0 0 {w:.2} {h:.2}\">\n"
+    use crate::types::polygon_serde::vec_to_ring;
+    use geo::{Contains, Coord, Distance, Euclidean, Polygon};
+    let ws = Polygon::new(
+        vec_to_ring(&p.workspace.boundary),
+        p.workspace
+            .obstacles
+            .iter()
+            .map(|o| vec_to_ring(o))
+            .collect(),
     );
-    s += &format!(
-        "<title>{}: {} + {}, {} sweeps, path {:.1} m</title>\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n",
-        p.workspace.name, p.decomposition, p.transitions, p.num_sweeps, p.path_length_m
-    );
-    s += &format!(
-        "<polygon points=\"{}\" fill=\"#e8f1fa\" stroke=\"black\" stroke-width=\"1.5\"/>\n",
-        poly(&p.workspace.boundary)
-    );
-    for o in &p.workspace.obstacles {
-        s += &format!(
-            "<polygon points=\"{}\" fill=\"#9a9a9a\" stroke=\"black\" stroke-width=\"1\"/>\n",
-            poly(o)
-        );
+    let pt = |q: &[f64; 2]| Coord { x: q[0], y: q[1] };
+    // plan.json keeps sweeps without their cell: the cell is the one holding the midpoint
+    // (the nearest one if rounding puts it on no cell).
+    let sweeps: Vec<Sweep> = p
+        .sweeps
+        .iter()
+        .map(|[a, b]| {
+            let mid = geo::Point::new(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]));
+            let cell = p
+                .cells
+                .iter()
+                .position(|c| c.polygon.contains(&mid))
+                .or_else(|| {
+                    (0..p.cells.len()).min_by(|&i, &j| {
+                        let d = |k: usize| Euclidean.distance(&mid, &p.cells[k].polygon);
+                        d(i).total_cmp(&d(j))
+                    })
+                })
+                .unwrap_or(0);
+            Sweep {
+                a: pt(a),
+                b: pt(b),
+                cell,
+            }
+        })
+        .collect();
+    let transitions: Vec<Vec<Coord<f64>>> = p
+        .legs
+        .iter()
+        .filter(|l| l.kind == LegKind::Transition)
+        .map(|l| p.path[l.start..=l.end].iter().map(pt).collect())
+        .collect();
+    let mut canvas = SvgCanvas::new(&ws)
+        .title(&format!(
+            "{}: {} + {}, |R| = {} sweeps, {} turns, path {:.1} m",
+            p.workspace.name,
+            p.decomposition,
+            p.transitions,
+            p.num_sweeps,
+            p.num_turns,
+            p.path_length_m
+        ))
+        .cells(&p.cells)
+        .sweeps(&sweeps)
+        .transitions(&transitions);
+    let flown: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();
+    if let (Some(first), Some(last)) = (flown.first(), flown.last()) {
+        canvas = canvas
+            .marker(pt(&p.path[first.start]), "O")
+            .marker(pt(&p.path[last.end]), "X");
     }
-    for c in &p.cells {
-        let ring = crate::types::polygon_serde::ring_to_vec(c.polygon.exterior());
-        s += &format!(
-            "<polygon points=\"{}\" fill=\"none\" stroke=\"#7a7aff\" stroke-width=\"0.8\" stroke-dasharray=\"4 3\"/>\n",
-            poly(&ring)
-        );
-    }
-    for leg in &p.legs {
-        let seg = &p.path[leg.start..=leg.end];
-        let (color, width) = match leg.kind {
-            LegKind::Sweep => ("#1f5fbf", 1.6),
-            LegKind::Transition => ("#d9480f", 1.0),
-        };
-        s += &format!(
-            "<polyline points=\"{}\" fill=\"none\" stroke=\"{color}\" stroke-width=\"{width}\"/>\n",
-            poly(seg)
-        );
-    }
-    // Entry: where the first sweep starts; exit: where the last sweep ends.
-    let sweeps: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();
-    if let (Some(first), Some(last)) = (sweeps.first(), sweeps.last()) {
-        let (o, x) = (&p.path[first.start], &p.path[last.end]);
-        let fs = (16.0f64).max(0.6 * p.workspace.footprint_m * scale);
-        s += &format!(
-            "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs:.0}\" font-family=\"sans-serif\" text-anchor=\"middle\" dominant-baseline=\"central\" fill=\"#0a7a0a\">O</text>\n",
-            sx(o),
-            sy(o)
-        );
-        s += &format!(
-            "<text x=\"{:.2}\" y=\"{:.2}\" font-size=\"{fs:.0}\" font-family=\"sans-serif\" text-anchor=\"middle\" dominant-baseline=\"central\" fill=\"#b00020\">X</text>\n",
-            sx(x),
-            sy(x)
-        );
-    }
-    s += "</svg>\n";
-    s
+    canvas.render()
 }
 
 #[cfg(test)]
