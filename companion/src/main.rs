@@ -1,4 +1,5 @@
-//! `companion`: fly a subsweep plan on an ArduSub vehicle (`run`).
+//! `companion`: fly a subsweep plan on an ArduSub vehicle (`run`), or plan a workspace and
+//! fly it, against our embedded emulator when no vehicle is given (`mission`).
 //!
 //! Exit codes: 0 mission completed; 1 could not start (bad input, no vehicle, no position,
 //! arming refused); 2 aborted in flight (failsafe, pilot took over); 130 Ctrl-C.
@@ -6,7 +7,7 @@
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, Subcommand, ValueEnum};
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
-use companion::mission;
+use companion::mission::{self, Mission};
 use companion::params::{ControllerConfig, GuidanceMode};
 use companion::report::{self, ReportContext};
 use companion::run::{self, Ending, RunOptions, Timeouts};
@@ -85,6 +86,38 @@ enum Cmd {
         #[command(flatten)]
         fly: FlyArgs,
     },
+    /// Plan a workspace (or a mission file) and fly it; with no --connect, against the
+    /// emulator started in-process on loopback.
+    Mission {
+        /// Mission TOML (params/missions/*.toml) or a workspace (TOML / GeoJSON).
+        file: PathBuf,
+        #[command(flatten)]
+        fly: FlyArgs,
+        /// Embedded emulator: simulated seconds per wall second.
+        #[arg(long)]
+        speedup: Option<f64>,
+        /// Embedded emulator: water current N,E in m/s.
+        #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
+        current: Option<[f64; 2]>,
+        /// Embedded emulator: also stream to this endpoint (e.g. udpout:127.0.0.1:14560
+        /// for MAVProxy or pymavlink).
+        #[arg(long)]
+        emu_out: Option<String>,
+    },
+}
+
+fn parse_current(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<_> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!("'{s}': expected N,E in m/s, e.g. 0.1,0"));
+    }
+    let n = parts[0]
+        .parse::<f64>()
+        .map_err(|e| format!("'{s}': north: {e}"))?;
+    let e = parts[1]
+        .parse::<f64>()
+        .map_err(|e| format!("'{s}': east: {e}"))?;
+    Ok([n, e])
 }
 
 fn default_out_dir() -> PathBuf {
@@ -170,6 +203,59 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 current: None,
             };
             execute(flight, &fly).await
+        }
+        Cmd::Mission {
+            file,
+            fly,
+            speedup,
+            current,
+            emu_out,
+        } => {
+            let m = Mission::load(&file)?;
+            let mut controller = m.controller.clone();
+            if let Some(p) = &fly.controller {
+                controller = companion::params::load(p)?;
+            }
+            apply_guidance(&mut controller, fly.guidance);
+            info!(workspace = %m.workspace_path.display(), "planning");
+            let plan = plan_mission(&m)?;
+            info!(
+                sweeps = plan.num_sweeps,
+                path_length_m = format!("{:.1}", plan.path_length_m),
+                planned_coverage = format!("{:.3}", plan.planned_coverage),
+                "plan ready"
+            );
+            let connect = fly.connect.clone().or(m.vehicle.connect.clone());
+            let speedup_v = speedup.unwrap_or(m.emulator.speedup);
+            let current_v = current.unwrap_or(m.emulator.current_ned_mps);
+            let (endpoint, emu, speedup_r, current_r) = match connect {
+                Some(c) => (c.parse().map_err(|e: String| anyhow!(e))?, None, None, None),
+                None => {
+                    let extra = emu_out.or(m.emulator.extra_out.clone());
+                    let (ep, handle) =
+                        start_emulator(speedup_v, current_v, extra.as_deref(), &plan)
+                            .await
+                            .context("cannot start the embedded emulator")?;
+                    (ep, Some(handle), Some(speedup_v), Some(current_v))
+                }
+            };
+            let flight = Flight {
+                plan,
+                controller,
+                endpoint,
+                setpoint: fly.setpoint.unwrap_or(m.vehicle.setpoint),
+                depth_m: fly.depth.or(m.vehicle.depth_m),
+                gcs_sysid: fly.gcs_sysid.unwrap_or(m.vehicle.gcs_sysid),
+                rate_hz: fly.rate.unwrap_or(m.vehicle.control_rate_hz),
+                position_timeout_s: fly.position_timeout.unwrap_or(m.vehicle.position_timeout_s),
+                speedup: speedup_r,
+                current: current_r,
+            };
+            let code = execute(flight, &fly).await;
+            if let Some(h) = emu {
+                stop_emulator(h).await;
+            }
+            code
         }
     }
 }
@@ -265,4 +351,56 @@ fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
     let p = out_dir.join("plan.json");
     std::fs::write(&p, serde_json::to_string_pretty(plan)?)
         .with_context(|| format!("cannot write {}", p.display()))
+}
+
+/// Loads the mission's workspace and plans it with its `[planner]` options.
+fn plan_mission(m: &Mission) -> Result<Plan> {
+    let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
+        .map_err(|e| anyhow!("{e}"))?;
+    let opts: planner::pipeline::PlanOptions = toml::Value::Table(m.planner.clone())
+        .try_into()
+        .map_err(|e| anyhow!("{}: [planner]: {e}", m.source.display()))?;
+    planner::pipeline::plan(&loaded.workspace, &opts)
+        .map_err(|e| anyhow!("planning {}: {e}", m.workspace_path.display()))
+}
+
+/// Starts our emulator in-process, listening on a free loopback port; we connect to it.
+async fn start_emulator(
+    speedup: f64,
+    current_ned_mps: [f64; 2],
+    extra_out: Option<&str>,
+    _plan: &Plan,
+) -> Result<(Endpoint, vehicle_emu::server::EmuHandle)> {
+    let mut cfg = vehicle_emu::server::EmuConfig {
+        endpoints: vec!["udpin:127.0.0.1:0".parse().map_err(|e| anyhow!("{e}"))?],
+        ..Default::default()
+    };
+    if let Some(x) = extra_out {
+        cfg.endpoints
+            .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);
+    }
+    cfg.speedup = speedup;
+    cfg.sim.unix_start_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    cfg.vehicle.environment.current_ned_mps = [current_ned_mps[0], current_ned_mps[1], 0.0];
+    let handle = tokio::task::spawn_blocking(move || vehicle_emu::server::spawn(cfg))
+        .await
+        .map_err(|e| anyhow!("{e}"))??;
+    let addr = handle.local_addrs[0];
+    info!(%addr, speedup, current = ?current_ned_mps, "embedded emulator started");
+    Ok((Endpoint::UdpOut(addr), handle))
+}
+
+async fn stop_emulator(h: vehicle_emu::server::EmuHandle) {
+    match tokio::task::spawn_blocking(move || h.stop()).await {
+        Ok(Ok(s)) => info!(
+            sim_time_s = format!("{:.1}", s.sim_time_s),
+            wall_time_s = format!("{:.1}", s.wall_time_s),
+            "embedded emulator stopped"
+        ),
+        Ok(Err(e)) => warn!("embedded emulator: {e:#}"),
+        Err(e) => warn!("embedded emulator: {e}"),
+    }
 }
