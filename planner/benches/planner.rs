@@ -1,7 +1,8 @@
 //! Planner benchmarks, one group per stage: `width` (minimum generalized width),
 //! `decompose` (strategy + sweep generation, the composed `planner::decompose::decompose`),
 //! `sweeps` (sweep generation alone). Workspaces: the seeds of params/workspaces/ and the
-//! bay (~400 m × 250 m, three islands, hundreds of sweeps).
+//! bay (~400 m × 250 m, three islands, hundreds of sweeps). `plan` (the whole pipeline,
+//! seeds only).
 //!
 //! Targets (release build, this 2-core machine): under 20 ms per seed workspace, under 2 s
 //! for the bay. Run with `cargo bench -p planner --bench planner`.
@@ -72,5 +73,20 @@ fn sweeps(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, width, decomposition, sweeps);
+/// The whole pipeline (`planner::pipeline::plan`, default options: min-turn + grid-astar,
+/// GTSP seed 0) on each seed workspace. Target: under 100 ms each.
+fn plan(c: &mut Criterion) {
+    let mut g = c.benchmark_group("plan");
+    g.sample_size(10).measurement_time(Duration::from_secs(3));
+    let opts = planner::pipeline::PlanOptions::default();
+    for name in &WORKSPACES[..3] {
+        let ws = workspace(name);
+        g.bench_function(*name, |b| {
+            b.iter(|| planner::pipeline::plan(black_box(&ws), &opts).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, width, decomposition, sweeps, plan);
 criterion_main!(benches);

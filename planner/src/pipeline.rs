@@ -10,7 +10,7 @@
 
 use crate::decompose::{DecomposeError, DecompositionKind, decompose};
 use crate::freespace::FreeSpace;
-use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions};
+use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions, TourSolver};
 use crate::transition::region::RegionIndex;
 use crate::transition::{self, Pose, Transition, TransitionError, TransitionKind};
 use crate::types::{
@@ -198,7 +198,12 @@ pub fn plan_with_progress(
     lap("transition_costs", &mut timings_ms);
 
     // 4. GTSP.
-    let tour = gtsp::solve(
+    // The solver's own stall limit (5000 + 100 m non-improving iterations) is tuned for
+    // hard benchmark instances; on the seed workspaces the best tour is found within a few
+    // hundred iterations, and 300 + 5 m reaches the same path length (fig8-left,
+    // fig8-right, fig5) in a fraction of the time.
+    let stall_iterations = Some(300 + 5 * inst.clusters.len());
+    let tour = gtsp::AlnsSolver { stall_iterations }.solve(
         &inst,
         &SolveOptions {
             seed: opts.seed,
