@@ -160,6 +160,14 @@ pub async fn run(
 /// latency in simulated time when running flat out.
 const MAX_BATCH_US: u64 = 50_000;
 
+/// How far simulated time may fall behind its wall-clock schedule before the schedule
+/// slips, µs of simulated time. A stalled process must not be followed by a burst of
+/// simulated seconds stepped faster than any client can answer: at 20× a 200 ms stall
+/// would otherwise become 4 s of simulated time without pilot input, and ArduSub's 3 s
+/// pilot-input failsafe would fire. Like SITL and Gazebo, the real-time factor drops
+/// instead.
+const MAX_LAG_US: u64 = 100_000;
+
 async fn run_bound(
     cfg: EmuConfig,
     bound: Bound,
@@ -212,6 +220,10 @@ async fn run_bound(
     let mut out_buf = Vec::with_capacity(512);
     let wall_start = Instant::now();
     let sim_start_us = sim.time_us();
+    // The pacing schedule: simulated time `sched_sim_us` is due at wall time `sched_wall`;
+    // it slips forward when the loop falls more than MAX_LAG_US behind.
+    let mut sched_wall = wall_start;
+    let mut sched_sim_us = sim_start_us;
     let mut steps: u64 = 0;
     let mut last_bad_logged = 0u64;
     let mut last_report = Instant::now();
@@ -227,8 +239,17 @@ async fn run_bound(
         let target_us = if afap {
             sim.time_us() + MAX_BATCH_US
         } else {
-            let wall = wall_start.elapsed().as_secs_f64();
-            let t = sim_start_us + (wall * cfg.speedup * 1e6) as u64;
+            let wall = sched_wall.elapsed().as_secs_f64();
+            let mut t = sched_sim_us + (wall * cfg.speedup * 1e6) as u64;
+            if t > sim.time_us() + MAX_LAG_US {
+                tracing::debug!(
+                    lag_ms = (t - sim.time_us()) / 1000,
+                    "behind schedule: slipping the pacing clock"
+                );
+                sched_wall = Instant::now();
+                sched_sim_us = sim.time_us() + MAX_LAG_US;
+                t = sched_sim_us;
+            }
             t.min(sim.time_us() + MAX_BATCH_US.max((cfg.speedup * 2_000.0) as u64))
         };
         while sim.time_us() + sim.dt_us() <= target_us {
@@ -261,8 +282,9 @@ async fn run_bound(
             tokio::task::yield_now().await;
         } else {
             // Sleep until the next physics step is due on the wall clock, or input arrives.
-            let next_sim_s = (sim.time_us() + sim.dt_us() - sim_start_us) as f64 * 1e-6;
-            let due = wall_start + Duration::from_secs_f64(next_sim_s / cfg.speedup);
+            let next_sim_s =
+                (sim.time_us() + sim.dt_us()).saturating_sub(sched_sim_us) as f64 * 1e-6;
+            let due = sched_wall + Duration::from_secs_f64(next_sim_s / cfg.speedup);
             let due = tokio::time::Instant::from_std(due);
             tokio::select! {
                 _ = tokio::time::sleep_until(due) => {}
