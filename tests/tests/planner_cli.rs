@@ -197,3 +197,108 @@ fn decompose_geojson_reports_its_origin_and_draws_an_svg() {
     );
     assert!(out.contains("total sweeps |R| = "), "{out}");
 }
+
+fn json(o: &Output) -> serde_json::Value {
+    assert!(o.status.success(), "planner failed: {}", stderr(o));
+    serde_json::from_slice(&o.stdout).expect("stdout is JSON")
+}
+
+#[test]
+fn plan_writes_a_complete_plan_and_its_picture() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plan.json");
+    let svg = dir.path().join("plan.svg");
+    let ws = params("workspaces/fig8-left.toml");
+    let o = planner(&[
+        "plan",
+        ws.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--svg",
+        svg.to_str().unwrap(),
+        "--json",
+        "--time-limit",
+        "2",
+    ]);
+    let printed = json(&o);
+    let p: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(printed, p, "--json prints what --out writes");
+    let sweeps = p["num_sweeps"].as_u64().unwrap();
+    assert!(sweeps > 0 && p["sweeps"].as_array().unwrap().len() as u64 == sweeps);
+    assert!(p["num_turns"].as_u64().unwrap() >= sweeps - 1);
+    let path = p["path"].as_array().unwrap();
+    let legs = p["legs"].as_array().unwrap();
+    assert_eq!(
+        legs.iter().filter(|l| l["kind"] == "sweep").count() as u64,
+        sweeps,
+        "every sweep flown once"
+    );
+    for l in legs {
+        assert!(l["end"].as_u64().unwrap() < path.len() as u64);
+    }
+    assert!(
+        p["planned_coverage"].as_f64().unwrap() >= 0.97,
+        "{}",
+        p["planned_coverage"]
+    );
+    assert_eq!(p["transitions_leaving_free_water"], 0);
+    for stage in ["decomposition", "gtsp", "total"] {
+        assert!(p["timings_ms"][stage].as_f64().is_some(), "timing {stage}");
+    }
+    let pic = std::fs::read_to_string(&svg).unwrap();
+    assert!(pic.starts_with("<svg") && pic.trim_end().ends_with("</svg>"));
+    assert!(
+        pic.contains(">O</text>") && pic.contains(">X</text>"),
+        "entry and exit markers"
+    );
+}
+
+#[test]
+fn compare_gives_the_four_strategy_rows() {
+    let ws = params("workspaces/fig8-left.toml");
+    let o = planner(&[
+        "compare",
+        ws.to_str().unwrap(),
+        "--json",
+        "--time-limit",
+        "1",
+    ]);
+    let c = json(&o);
+    let rows: Vec<(String, String)> = c["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["decomposition"].as_str().unwrap().to_string(),
+                r["transitions"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let want = [
+        ("greedy-convex", "grid-astar"),
+        ("min-turn", "dubins"),
+        ("min-turn", "grid-astar"),
+        ("min-turn", "visibility"),
+    ];
+    assert_eq!(
+        rows,
+        want.map(|(d, t)| (d.to_string(), t.to_string())).to_vec()
+    );
+}
+
+#[test]
+fn plan_of_a_bad_workspace_fails_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = write(
+        dir.path(),
+        "broken.toml",
+        "name = \"broken\"\nboundary = [[0.0, 0.0]]\n",
+    );
+    let out = dir.path().join("plan.json");
+    let o = planner(&["plan", &bad, "--out", out.to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains(&bad), "{}", stderr(&o));
+    assert!(!out.exists(), "no plan written");
+}
