@@ -114,6 +114,79 @@ fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
     (out, r)
 }
 
+/// The paper's left seed workspace flown with `companion mission params/missions/left.toml`
+/// against the emulator as a separate process over UDP at 20x.
+fn fly_left(dir: &Path, current: Option<&str>) -> Value {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let out = dir.join("left");
+    let port = free_udp_port();
+    let _emu = emulator(port, 20.0, current);
+    let t = Instant::now();
+    let output = Command::new(bin("companion"))
+        .arg("mission")
+        .arg(common::params("missions/left.toml"))
+        .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
+        .arg("--out")
+        .arg(&out)
+        .args(["--quiet", "--max-time", "1200"])
+        .output()
+        .unwrap();
+    eprintln!(
+        "left mission (current {current:?}) took {:.0} s wall",
+        t.elapsed().as_secs_f64()
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+    assert!(
+        output.status.success(),
+        "companion failed ({:?}): {}",
+        output.status,
+        &stderr[stderr.len().saturating_sub(3000)..]
+    );
+    let r = report(&out);
+    eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
+    r
+}
+
+fn assert_tau_within_limits(r: &Value) {
+    let max_tau = r["max_abs_tau"].as_array().unwrap();
+    let tau_max = r["tau_max"].as_array().unwrap();
+    for i in 0..2 {
+        assert!(
+            max_tau[i].as_f64().unwrap() <= tau_max[i].as_f64().unwrap() + 1e-9,
+            "axis {i}: {max_tau:?} > {tau_max:?}"
+        );
+    }
+}
+
+#[test]
+fn left_seed_mission_covers_the_workspace_inside_its_funnel() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = fly_left(dir.path(), None);
+    assert_eq!(r["completed"], Value::Bool(true));
+    let coverage = f(&r, "coverage");
+    let planned = f(&r, "planned_coverage");
+    assert!(coverage >= 0.95, "coverage {coverage}");
+    assert!(
+        coverage >= 0.98 * planned,
+        "coverage {coverage} < 0.98 x planned {planned}"
+    );
+    assert_eq!(f(&r, "funnel_violations"), 0.0);
+    assert_tau_within_limits(&r);
+}
+
+#[test]
+fn left_seed_mission_completes_against_a_current() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = fly_left(dir.path(), Some("0.1,0"));
+    assert_eq!(r["completed"], Value::Bool(true));
+    let coverage = f(&r, "coverage");
+    assert!(
+        coverage >= 0.93,
+        "coverage {coverage} with a 0.1 m/s current"
+    );
+    assert_tau_within_limits(&r);
+}
+
 /// pymavlink's scripts live beside the venv's python.
 fn python_tool(name: &str) -> PathBuf {
     python().parent().unwrap().join(name)
