@@ -97,10 +97,16 @@ fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
     let out = dir.join("run");
     let port = free_udp_port();
     let _emu = emulator(port, speedup(), current);
+    let r = run_to_report(companion_run(&plan, port, &out, &[]), &out, "box", current);
+    (out, r)
+}
+
+/// Runs the companion to its end, asserts it succeeded and returns its report.json.
+fn run_to_report(mut cmd: Command, out: &Path, what: &str, current: Option<&str>) -> Value {
     let t = Instant::now();
-    let output = companion_run(&plan, port, &out, &[]).output().unwrap();
+    let output = cmd.output().unwrap();
     eprintln!(
-        "mission (current {current:?}) took {:.0} s wall",
+        "{what} mission (current {current:?}) took {:.0} s wall",
         t.elapsed().as_secs_f64()
     );
     let stderr = String::from_utf8_lossy(&output.stderr).to_string();
@@ -110,8 +116,7 @@ fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
         output.status,
         &stderr[stderr.len().saturating_sub(3000)..]
     );
-    let r = report(&out);
-    (out, r)
+    report(out)
 }
 
 /// The paper's left seed workspace flown with `companion mission params/missions/left.toml`
@@ -121,28 +126,14 @@ fn fly_left(dir: &Path, current: Option<&str>) -> Value {
     let out = dir.join("left");
     let port = free_udp_port();
     let _emu = emulator(port, 20.0, current);
-    let t = Instant::now();
-    let output = Command::new(bin("companion"))
-        .arg("mission")
+    let mut cmd = Command::new(bin("companion"));
+    cmd.arg("mission")
         .arg(common::params("missions/left.toml"))
         .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
         .arg("--out")
         .arg(&out)
-        .args(["--quiet", "--max-time", "1200"])
-        .output()
-        .unwrap();
-    eprintln!(
-        "left mission (current {current:?}) took {:.0} s wall",
-        t.elapsed().as_secs_f64()
-    );
-    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
-    assert!(
-        output.status.success(),
-        "companion failed ({:?}): {}",
-        output.status,
-        &stderr[stderr.len().saturating_sub(3000)..]
-    );
-    let r = report(&out);
+        .args(["--quiet", "--max-time", "1200"]);
+    let r = run_to_report(cmd, &out, "left", current);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     r
 }
@@ -200,14 +191,7 @@ fn box_mission_over_udp_covers_it_within_thrust_limits_and_logs_what_pymavlink_r
     assert_eq!(r["completed"], Value::Bool(true));
     let coverage = f(&r, "coverage");
     assert!(coverage >= 0.9, "coverage {coverage}");
-    let max_tau = r["max_abs_tau"].as_array().unwrap();
-    let tau_max = r["tau_max"].as_array().unwrap();
-    for i in 0..2 {
-        assert!(
-            max_tau[i].as_f64().unwrap() <= tau_max[i].as_f64().unwrap() + 1e-9,
-            "axis {i}: {max_tau:?} > {tau_max:?}"
-        );
-    }
+    assert_tau_within_limits(&r);
     assert!(f(&r, "mission_time_s") > 0.0);
     assert!(f(&r, "distance_travelled_m") >= 0.9 * f(&r, "path_length_m"));
 
