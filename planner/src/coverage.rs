@@ -78,9 +78,9 @@ pub fn coverage(water: &Polygon<f64>, path: &[Coord<f64>], radius_m: f64) -> Cov
 
 /// Cell states kept in the two top bits of a cell word; the low 30 bits hold the last
 /// segment (index + 1) that came within 2·radius of the cell.
-const NOT_WATER: u32 = 0;
-const WATER: u32 = 1 << 30;
-const COVERED: u32 = 2 << 30;
+pub(crate) const NOT_WATER: u32 = 0;
+pub(crate) const WATER: u32 = 1 << 30;
+pub(crate) const COVERED: u32 = 2 << 30;
 const REDUNDANT: u32 = 3 << 30;
 const STATE_MASK: u32 = 3 << 30;
 const SEG_MASK: u32 = (1 << 30) - 1;
@@ -93,59 +93,19 @@ pub fn coverage_with(
     opts: &CoverageOptions,
 ) -> CoverageStats {
     let free_area_m2 = water.unsigned_area();
-    let Some(bbox) = water.bounding_rect() else {
-        return CoverageStats::default();
+    let empty = CoverageStats {
+        free_area_m2,
+        ..CoverageStats::default()
     };
     if !(radius_m > 0.0 && radius_m.is_finite()) || free_area_m2 <= 0.0 {
-        return CoverageStats {
-            free_area_m2,
-            ..CoverageStats::default()
-        };
+        return empty;
     }
-    let (w, h) = (bbox.width(), bbox.height());
-    let mut cell = opts.cell_m.unwrap_or(radius_m / 10.0);
-    let max_cells = opts.max_cells.max(1) as f64;
-    if (w / cell).ceil() * (h / cell).ceil() > max_cells {
-        cell = (w * h / max_cells).sqrt() * 1.01;
-    }
-    let nx = ((w / cell).ceil() as usize).max(1);
-    let ny = ((h / cell).ceil() as usize).max(1);
-    let x0 = bbox.min().x;
-    let y0 = bbox.min().y;
-    let mut grid = vec![NOT_WATER; nx * ny];
-
-    // Water mask: even-odd scanline over all rings at each row's sample line.
-    let rings: Vec<&geo::LineString<f64>> = std::iter::once(water.exterior())
-        .chain(water.interiors().iter())
-        .collect();
-    let mut xs: Vec<f64> = Vec::new();
-    let mut water_cells: u64 = 0;
-    for j in 0..ny {
-        let (y, xoff) = row_sample(j, y0, cell);
-        xs.clear();
-        for ring in &rings {
-            for l in ring.lines() {
-                let (a, b) = (l.start, l.end);
-                if (a.y <= y) != (b.y <= y) {
-                    xs.push(a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x));
-                }
-            }
-        }
-        xs.sort_by(f64::total_cmp);
-        let row = &mut grid[j * nx..(j + 1) * nx];
-        for pair in xs.chunks_exact(2) {
-            let (i0, i1) = cell_range(pair[0], pair[1], x0, xoff, cell, nx);
-            for c in &mut row[i0..i1] {
-                *c = WATER;
-            }
-            water_cells += (i1 - i0) as u64;
-        }
-    }
-    if water_cells == 0 {
-        return CoverageStats {
-            free_area_m2,
-            ..CoverageStats::default()
-        };
+    let cell = opts.cell_m.unwrap_or(radius_m / 10.0);
+    let Some(mut raster) = WaterRaster::new(water, cell, opts.max_cells) else {
+        return empty;
+    };
+    if raster.water_cells == 0 {
+        return empty;
     }
 
     // Sweep the path segment by segment (a single point is a zero-length segment).
@@ -162,54 +122,156 @@ pub fn coverage_with(
     let near_r = 2.0 * radius_m;
     let mut covered: u64 = 0;
     let mut redundant: u64 = 0;
+    let mut ranges = Vec::new();
     for (k, &(a, b)) in segs.iter().enumerate() {
         // Segment ids 1..=SEG_MASK, wrapping for absurdly long paths (ids only need to
         // distinguish "previous segment" from "earlier").
         let id = (k as u32 % SEG_MASK) + 1;
         let prev = if id == 1 { SEG_MASK } else { id - 1 };
-        let ylo = a.y.min(b.y) - near_r;
-        let yhi = a.y.max(b.y) + near_r;
-        // Rows whose sample line may fall in [ylo, yhi] (offsets are within the cell).
-        let j0 = ((ylo - y0) / cell - 1.0).floor().max(0.0) as usize;
-        let j1 = (((yhi - y0) / cell + 1.0).ceil().max(0.0) as usize).min(ny);
-        for j in j0..j1 {
-            let (y, xoff) = row_sample(j, y0, cell);
-            let row = &mut grid[j * nx..(j + 1) * nx];
-            // Cover first (within r), judged against the state before this segment.
-            if let Some((xa, xb)) = capsule_row(a, b, radius_m, y) {
-                let (i0, i1) = cell_range(xa, xb, x0, xoff, cell, nx);
-                for c in &mut row[i0..i1] {
-                    let state = *c & STATE_MASK;
-                    let last = *c & SEG_MASK;
-                    match state {
-                        WATER => {
-                            *c = COVERED | last;
-                            covered += 1;
-                        }
-                        COVERED if last != prev && last != id => {
-                            *c = REDUNDANT | last;
-                            redundant += 1;
-                        }
-                        _ => {}
+        // Cover first (within r), judged against the state before this segment.
+        raster.capsule_ranges(a, b, radius_m, &mut ranges);
+        for r in ranges.drain(..) {
+            for c in &mut raster.grid[r] {
+                let state = *c & STATE_MASK;
+                let last = *c & SEG_MASK;
+                match state {
+                    WATER => {
+                        *c = COVERED | last;
+                        covered += 1;
                     }
+                    COVERED if last != prev && last != id => {
+                        *c = REDUNDANT | last;
+                        redundant += 1;
+                    }
+                    _ => {}
                 }
             }
-            if let Some((xa, xb)) = capsule_row(a, b, near_r, y) {
-                let (i0, i1) = cell_range(xa, xb, x0, xoff, cell, nx);
-                for c in &mut row[i0..i1] {
-                    if *c & STATE_MASK != NOT_WATER {
-                        *c = (*c & STATE_MASK) | id;
-                    }
+        }
+        raster.capsule_ranges(a, b, near_r, &mut ranges);
+        for r in ranges.drain(..) {
+            for c in &mut raster.grid[r] {
+                if *c & STATE_MASK != NOT_WATER {
+                    *c = (*c & STATE_MASK) | id;
                 }
             }
         }
     }
-    let coverage = covered as f64 / water_cells as f64;
+    let coverage = covered as f64 / raster.water_cells as f64;
     CoverageStats {
         coverage,
-        redundant_coverage: redundant as f64 / water_cells as f64,
+        redundant_coverage: redundant as f64 / raster.water_cells as f64,
         covered_area_m2: coverage * free_area_m2,
         free_area_m2,
+    }
+}
+
+/// A raster of the water polygon (see the module doc): one `u32` a cell, `NOT_WATER` or
+/// `WATER` when built; callers keep their own states in it. Shared by [`coverage_with`]
+/// and the planner's edge passes.
+pub(crate) struct WaterRaster {
+    nx: usize,
+    ny: usize,
+    x0: f64,
+    y0: f64,
+    cell: f64,
+    pub(crate) grid: Vec<u32>,
+    pub(crate) water_cells: u64,
+}
+
+impl WaterRaster {
+    /// The raster of `water` with square cells of `cell_m` (coarser if it would exceed
+    /// `max_cells`); None for an empty bounding box.
+    pub(crate) fn new(water: &Polygon<f64>, cell_m: f64, max_cells: usize) -> Option<Self> {
+        let bbox = water.bounding_rect()?;
+        let (w, h) = (bbox.width(), bbox.height());
+        let mut cell = cell_m;
+        let max_cells = max_cells.max(1) as f64;
+        if cell.is_nan() || cell <= 0.0 || (w / cell).ceil() * (h / cell).ceil() > max_cells {
+            cell = (w * h / max_cells).sqrt() * 1.01;
+        }
+        if !(cell > 0.0 && cell.is_finite()) {
+            return None;
+        }
+        let nx = ((w / cell).ceil() as usize).max(1);
+        let ny = ((h / cell).ceil() as usize).max(1);
+        let (x0, y0) = (bbox.min().x, bbox.min().y);
+        let mut grid = vec![NOT_WATER; nx * ny];
+        // Water mask: even-odd scanline over all rings at each row's sample line.
+        let rings: Vec<&geo::LineString<f64>> = std::iter::once(water.exterior())
+            .chain(water.interiors().iter())
+            .collect();
+        let mut xs: Vec<f64> = Vec::new();
+        let mut water_cells: u64 = 0;
+        for j in 0..ny {
+            let (y, xoff) = row_sample(j, y0, cell);
+            xs.clear();
+            for ring in &rings {
+                for l in ring.lines() {
+                    let (a, b) = (l.start, l.end);
+                    if (a.y <= y) != (b.y <= y) {
+                        xs.push(a.x + (y - a.y) / (b.y - a.y) * (b.x - a.x));
+                    }
+                }
+            }
+            xs.sort_by(f64::total_cmp);
+            let row = &mut grid[j * nx..(j + 1) * nx];
+            for pair in xs.chunks_exact(2) {
+                let (i0, i1) = cell_range(pair[0], pair[1], x0, xoff, cell, nx);
+                for c in &mut row[i0..i1] {
+                    *c = WATER;
+                }
+                water_cells += (i1 - i0) as u64;
+            }
+        }
+        Some(Self {
+            nx,
+            ny,
+            x0,
+            y0,
+            cell,
+            grid,
+            water_cells,
+        })
+    }
+
+    /// Area of one cell, square metres.
+    pub(crate) fn cell_area_m2(&self) -> f64 {
+        self.cell * self.cell
+    }
+
+    /// The sample point of cell `idx` (an index into `grid`).
+    pub(crate) fn sample(&self, idx: usize) -> Coord<f64> {
+        let (j, i) = (idx / self.nx, idx % self.nx);
+        let (y, xoff) = row_sample(j, self.y0, self.cell);
+        Coord {
+            x: self.x0 + (i as f64 + xoff) * self.cell,
+            y,
+        }
+    }
+
+    /// Appends to `out` the index ranges (into `grid`, one a row) of the cells whose
+    /// samples lie within `r` of segment ab.
+    pub(crate) fn capsule_ranges(
+        &self,
+        a: Coord<f64>,
+        b: Coord<f64>,
+        r: f64,
+        out: &mut Vec<std::ops::Range<usize>>,
+    ) {
+        let ylo = a.y.min(b.y) - r;
+        let yhi = a.y.max(b.y) + r;
+        // Rows whose sample line may fall in [ylo, yhi] (offsets are within the cell).
+        let j0 = ((ylo - self.y0) / self.cell - 1.0).floor().max(0.0) as usize;
+        let j1 = (((yhi - self.y0) / self.cell + 1.0).ceil().max(0.0) as usize).min(self.ny);
+        for j in j0..j1 {
+            let (y, xoff) = row_sample(j, self.y0, self.cell);
+            if let Some((xa, xb)) = capsule_row(a, b, r, y) {
+                let (i0, i1) = cell_range(xa, xb, self.x0, xoff, self.cell, self.nx);
+                if i1 > i0 {
+                    out.push(j * self.nx + i0..j * self.nx + i1);
+                }
+            }
+        }
     }
 }
 

@@ -9,6 +9,7 @@
 //! forbidden, so the cheapest closed tour is the cheapest open path dock … end.
 
 use crate::decompose::{DecomposeError, DecompositionKind, decompose};
+use crate::edge_pass::{EdgePassCriteria, edge_passes};
 use crate::freespace::FreeSpace;
 use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions, TourSolver};
 use crate::transition::region::RegionIndex;
@@ -46,6 +47,13 @@ pub struct PlanOptions {
     pub open: bool,
     /// End point of an open path `[x, y]`, metres (required with `open`).
     pub end: Option<[f64; 2]>,
+    /// Add edge passes where the parallel sweeps leave water unswept beside shallow edges
+    /// and apexes ([`crate::edge_pass`]; not in the paper: `false` gives its sweeps R).
+    pub edge_passes: bool,
+    /// Least unswept water an edge pass must sweep, in footprints² (footprint_m²).
+    pub edge_pass_min_gain: f64,
+    /// Least share of an edge pass's own swath that must be unswept water, in [0, 1].
+    pub edge_pass_min_fill: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
     /// Bound on the GTSP search, seconds.
@@ -64,6 +72,9 @@ impl Default for PlanOptions {
             start: None,
             open: false,
             end: None,
+            edge_passes: true,
+            edge_pass_min_gain: 2.0,
+            edge_pass_min_fill: 0.25,
             seed: 1,
             time_limit_s: 10.0,
         }
@@ -155,10 +166,21 @@ pub fn plan_with_progress(
     let region = RegionIndex::new(&fs.region);
     lap("free_space", &mut timings_ms);
 
-    // 2. Decomposition and sweeps.
+    // 2. Decomposition and sweeps, then edge passes where the sweeps leave water unswept.
     let dec = decompose(&ws, opts.decomposition)?;
     lap("decomposition", &mut timings_ms);
-    let sweeps = &dec.sweeps;
+    let mut sweeps = dec.sweeps.clone();
+    if opts.edge_passes {
+        let w = ws.footprint_m;
+        let criteria = EdgePassCriteria {
+            min_gain_m2: opts.edge_pass_min_gain * w * w,
+            min_fill: opts.edge_pass_min_fill,
+        };
+        sweeps.extend(edge_passes(&ws, &dec.cells, &dec.sweeps, &criteria));
+        lap("edge_passes", &mut timings_ms);
+    }
+    let edge_pass_indices: Vec<usize> = (dec.sweeps.len()..sweeps.len()).collect();
+    let sweeps = &sweeps;
 
     // 3. GTSP nodes: dock, the two directions of every sweep, the end of an open path.
     let start = match opts.start {
@@ -319,6 +341,8 @@ pub fn plan_with_progress(
         transitions: strategy.name().to_string(),
         num_sweeps: sweeps.len(),
         num_turns: sweeps.len().saturating_sub(1),
+        num_edge_passes: edge_pass_indices.len(),
+        edge_passes: edge_pass_indices,
         sweep_length_m: sweep_len,
         transition_length_m: trans_len,
         path_length_m: sweep_len + trans_len,
@@ -364,6 +388,18 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
     {
         return bad(format!(
             "turn_radius_m must be a positive number of metres, got {r}"
+        ));
+    }
+    if !(opts.edge_pass_min_gain.is_finite() && opts.edge_pass_min_gain >= 0.0) {
+        return bad(format!(
+            "edge_pass_min_gain must be a non-negative number of footprints², got {}",
+            opts.edge_pass_min_gain
+        ));
+    }
+    if !(0.0..=1.0).contains(&opts.edge_pass_min_fill) {
+        return bad(format!(
+            "edge_pass_min_fill must lie in [0, 1], got {}",
+            opts.edge_pass_min_fill
         ));
     }
     if !(opts.time_limit_s.is_finite() && opts.time_limit_s > 0.0) {
@@ -609,9 +645,7 @@ mod tests {
 
     #[test]
     fn seed_plans_are_whole_stay_in_free_water_and_cover() {
-        // (workspace, minimum planned coverage). fig8-right's sweeps (planner I) leave
-        // slivers beside its obstacles uncovered: measured 0.954-0.956.
-        for (name, min_cov) in [("fig8-left", 0.97), ("fig5", 0.97), ("fig8-right", 0.95)] {
+        for name in ["fig8-left", "fig5", "fig8-right"] {
             let ws = seed(name);
             let fs = FreeSpace::new(&ws);
             for t in [TransitionKind::GridAstar, TransitionKind::Visibility] {
@@ -619,22 +653,60 @@ mod tests {
                 check_structure(&p);
                 assert_eq!(p.transitions_leaving_free_water, 0, "{name} {t}");
                 assert_eq!(p.transitions_leaving_water, 0, "{name} {t}");
-                for leg in p.legs.iter().filter(|l| l.kind == LegKind::Transition) {
+                for leg in &p.legs {
                     let seg: Vec<Point> =
                         p.path[leg.start..=leg.end].iter().map(|&q| pt(q)).collect();
                     assert!(
                         fs.contains_path(&seg),
-                        "{name} {t}: transition leaves free space"
+                        "{name} {t}: {:?} leg leaves free space",
+                        leg.kind
                     );
                 }
                 assert!(
-                    p.planned_coverage >= min_cov,
+                    p.planned_coverage >= 0.97,
                     "{name} {t}: {}",
                     p.planned_coverage
                 );
                 assert!(p.notes.is_empty(), "{:?}", p.notes);
             }
         }
+    }
+
+    #[test]
+    fn edge_passes_buy_coverage_and_can_be_left_out() {
+        // fig8-right's shallow apex, its 1 : 8 edge and the obstacle sides leave ~5 % of
+        // the water beside the sweeps R alone; the edge passes sweep most of it.
+        let ws = seed("fig8-right");
+        let with = plan(&ws, &opts(TransitionKind::Visibility)).unwrap();
+        let without = plan(
+            &ws,
+            &PlanOptions {
+                edge_passes: false,
+                ..opts(TransitionKind::Visibility)
+            },
+        )
+        .unwrap();
+        let dec = decompose(&ws, DecompositionKind::MinTurn).unwrap();
+        assert_eq!(without.num_edge_passes, 0);
+        assert_eq!(without.num_sweeps, dec.sweeps.len());
+        assert!(with.num_edge_passes > 0);
+        assert_eq!(with.num_sweeps, dec.sweeps.len() + with.num_edge_passes);
+        assert_eq!(
+            with.edge_passes,
+            (dec.sweeps.len()..with.num_sweeps).collect::<Vec<_>>()
+        );
+        // The parallel sweeps come first, unchanged.
+        for (k, s) in dec.sweeps.iter().enumerate() {
+            assert_eq!(with.sweeps[k], [[s.a.x, s.a.y], [s.b.x, s.b.y]]);
+        }
+        assert!(
+            without.planned_coverage < 0.96 && with.planned_coverage > 0.98,
+            "{} → {}",
+            without.planned_coverage,
+            with.planned_coverage
+        );
+        // Each pass is worth its turn: far fewer passes than sweeps.
+        assert!(with.num_edge_passes * 4 < dec.sweeps.len());
     }
 
     #[test]

@@ -65,6 +65,10 @@ impl Style {
     pub fn sweep() -> Self {
         Self::new("#1f3b73", 1.5).label("sweeps")
     }
+    /// Edge passes: teal.
+    pub fn edge_pass() -> Self {
+        Self::new("#138a7e", 1.5).label("edge passes")
+    }
     /// Transitions: dashed orange.
     pub fn transition() -> Self {
         Self::new("#e07b00", 1.2).dashed("5 3").label("transitions")
@@ -150,6 +154,14 @@ impl SvgCanvas {
     pub fn sweeps(mut self, sweeps: &[Sweep]) -> Self {
         self.layers
             .push(Layer::Sweeps(sweeps.to_vec(), Style::sweep()));
+        self
+    }
+    /// Edge passes (sweeps along the workspace's edges), drawn apart from the sweeps R.
+    pub fn edge_passes(mut self, passes: &[Sweep]) -> Self {
+        if !passes.is_empty() {
+            let lines = passes.iter().map(|s| vec![s.a, s.b]).collect();
+            self.layers.push(Layer::Lines(lines, Style::edge_pass()));
+        }
         self
     }
     /// Transition paths between sweeps, dashed.

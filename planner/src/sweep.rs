@@ -104,27 +104,27 @@ fn line_offsets(cell_edges: &[[(f64, f64); 2]], w: f64) -> Vec<f64> {
 
 /// Rotated frame: s along the sweep direction d, h across it along n.
 #[derive(Debug, Clone, Copy)]
-struct Frame {
+pub(crate) struct Frame {
     c: f64,
     s: f64,
 }
 
 impl Frame {
-    fn new(phi: f64) -> Self {
+    pub(crate) fn new(phi: f64) -> Self {
         let (s, c) = phi.sin_cos();
         Self { c, s }
     }
-    fn to_frame(self, p: Coord<f64>) -> (f64, f64) {
+    pub(crate) fn to_frame(self, p: Coord<f64>) -> (f64, f64) {
         (p.x * self.c + p.y * self.s, -p.x * self.s + p.y * self.c)
     }
-    fn to_world(self, s: f64, h: f64) -> Point {
+    pub(crate) fn to_world(self, s: f64, h: f64) -> Point {
         Coord {
             x: s * self.c - h * self.s,
             y: s * self.s + h * self.c,
         }
     }
     /// All ring edges of a polygon as (s, h) pairs.
-    fn edges(self, poly: &Polygon<f64>) -> Vec<[(f64, f64); 2]> {
+    pub(crate) fn edges(self, poly: &Polygon<f64>) -> Vec<[(f64, f64); 2]> {
         let ring_edges = |r: &LineString<f64>| {
             r.0.windows(2)
                 .map(|w| [self.to_frame(w[0]), self.to_frame(w[1])])
@@ -139,7 +139,7 @@ impl Frame {
 
 /// Intervals (s0, s1) of the line at offset `h` that lie in the cell and at least `r` from
 /// every workspace edge.
-fn free_intervals(
+pub(crate) fn free_intervals(
     cell_edges: &[[(f64, f64); 2]],
     ws_edges: &[[(f64, f64); 2]],
     h: f64,

@@ -122,6 +122,12 @@ pub struct Plan {
     pub transitions: String,
     pub num_sweeps: usize,
     pub num_turns: usize,
+    /// How many of the sweeps are edge passes ([`crate::edge_pass`]).
+    #[serde(default)]
+    pub num_edge_passes: usize,
+    /// Indices into `sweeps` of the edge passes (the others are the parallel sweeps R).
+    #[serde(default)]
+    pub edge_passes: Vec<usize>,
     pub sweep_length_m: f64,
     pub transition_length_m: f64,
     pub path_length_m: f64,

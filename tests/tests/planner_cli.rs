@@ -243,7 +243,11 @@ fn plan_writes_a_complete_plan_and_its_picture() {
         p["planned_coverage"]
     );
     assert_eq!(p["transitions_leaving_free_water"], 0);
-    for stage in ["decomposition", "gtsp", "total"] {
+    // fig8-left's shallow edges get edge passes, listed and drawn apart from the sweeps R.
+    let passes = p["edge_passes"].as_array().unwrap();
+    assert_eq!(passes.len() as u64, p["num_edge_passes"].as_u64().unwrap());
+    assert!(!passes.is_empty() && passes.len() as u64 * 4 < sweeps);
+    for stage in ["decomposition", "edge_passes", "gtsp", "total"] {
         assert!(p["timings_ms"][stage].as_f64().is_some(), "timing {stage}");
     }
     let pic = std::fs::read_to_string(&svg).unwrap();
@@ -252,6 +256,7 @@ fn plan_writes_a_complete_plan_and_its_picture() {
         pic.contains(">O</text>") && pic.contains(">X</text>"),
         "entry and exit markers"
     );
+    assert!(pic.contains("edge passes"), "edge passes in the legend");
 }
 
 #[test]

@@ -67,6 +67,9 @@ pub struct InputArgs {
     /// End point `x,y` of an open path, metres.
     #[arg(long, value_name = "X,Y", value_parser = parse_pair, allow_hyphen_values = true, requires = "open")]
     pub end: Option<[f64; 2]>,
+    /// Sweeps R only: no edge passes along shallow edges (the paper's plan).
+    #[arg(long)]
+    pub no_edge_passes: bool,
     /// Seed of the GTSP search (same seed, same plan).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
@@ -151,6 +154,9 @@ impl InputArgs {
             o.open = true;
             o.end = self.end;
         }
+        if self.no_edge_passes {
+            o.edge_passes = false;
+        }
         if let Some(s) = self.seed {
             o.seed = s;
         }
@@ -207,9 +213,11 @@ fn print_summary(p: &Plan, out: &Path, svg: Option<&Path>) {
         p.workspace.name, p.decomposition, p.transitions, p.workspace.footprint_m
     );
     println!(
-        "  cells {}, sweeps |R| = {}, turns {}",
+        "  cells {}, sweeps {} (|R| = {} + {} edge passes), turns {}",
         p.cells.len(),
         p.num_sweeps,
+        p.num_sweeps - p.num_edge_passes,
+        p.num_edge_passes,
         p.num_turns
     );
     println!(
@@ -254,6 +262,7 @@ pub struct CompareRow {
     pub decomposition: String,
     pub transitions: String,
     pub num_sweeps: usize,
+    pub num_edge_passes: usize,
     pub num_turns: usize,
     pub path_length_m: f64,
     pub transition_length_m: f64,
@@ -285,6 +294,7 @@ pub fn run_compare(a: CompareArgs, quiet: bool) -> anyhow::Result<()> {
             decomposition: d.to_string(),
             transitions: t.to_string(),
             num_sweeps: plan.num_sweeps,
+            num_edge_passes: plan.num_edge_passes,
             num_turns: plan.num_turns,
             path_length_m: plan.path_length_m,
             transition_length_m: plan.transition_length_m,
@@ -312,14 +322,15 @@ pub fn run_compare(a: CompareArgs, quiet: bool) -> anyhow::Result<()> {
 /// The comparison as a Markdown table.
 pub fn compare_table(name: &str, footprint_m: f64, rows: &[CompareRow]) -> String {
     let mut s = format!("workspace {name} (footprint {footprint_m} m)\n\n");
-    s += "| decomposition | transitions | sweeps | turns | path m | transitions m | leaving free space | crossing obstacles | coverage | time ms |\n";
+    s += "| decomposition | transitions | sweeps (R + edge) | turns | path m | transitions m | leaving free space | crossing obstacles | coverage | time ms |\n";
     s += "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
     for r in rows {
         s += &format!(
-            "| {} | {} | {} | {} | {:.1} | {:.1} | {} | {} | {:.4} | {:.0} |\n",
+            "| {} | {} | {} + {} | {} | {:.1} | {:.1} | {} | {} | {:.4} | {:.0} |\n",
             r.decomposition,
             r.transitions,
-            r.num_sweeps,
+            r.num_sweeps - r.num_edge_passes,
+            r.num_edge_passes,
             r.num_turns,
             r.path_length_m,
             r.transition_length_m,
@@ -349,29 +360,40 @@ pub fn plan_svg(p: &Plan) -> String {
     let pt = |q: &[f64; 2]| Coord { x: q[0], y: q[1] };
     // plan.json keeps sweeps without their cell: the cell is the one holding the midpoint
     // (the nearest one if rounding puts it on no cell).
-    let sweeps: Vec<Sweep> = p
-        .sweeps
-        .iter()
-        .map(|[a, b]| {
-            let mid = geo::Point::new(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]));
-            let cell = p
-                .cells
-                .iter()
-                .position(|c| c.polygon.contains(&mid))
-                .or_else(|| {
-                    (0..p.cells.len()).min_by(|&i, &j| {
-                        let d = |k: usize| Euclidean.distance(&mid, &p.cells[k].polygon);
-                        d(i).total_cmp(&d(j))
+    let (sweeps, passes): (Vec<Sweep>, Vec<Sweep>) = {
+        let all: Vec<Sweep> = p
+            .sweeps
+            .iter()
+            .map(|[a, b]| {
+                let mid = geo::Point::new(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]));
+                let cell = p
+                    .cells
+                    .iter()
+                    .position(|c| c.polygon.contains(&mid))
+                    .or_else(|| {
+                        (0..p.cells.len()).min_by(|&i, &j| {
+                            let d = |k: usize| Euclidean.distance(&mid, &p.cells[k].polygon);
+                            d(i).total_cmp(&d(j))
+                        })
                     })
-                })
-                .unwrap_or(0);
-            Sweep {
-                a: pt(a),
-                b: pt(b),
-                cell,
+                    .unwrap_or(0);
+                Sweep {
+                    a: pt(a),
+                    b: pt(b),
+                    cell,
+                }
+            })
+            .collect();
+        let (mut r, mut e) = (Vec::new(), Vec::new());
+        for (k, s) in all.into_iter().enumerate() {
+            if p.edge_passes.contains(&k) {
+                e.push(s);
+            } else {
+                r.push(s);
             }
-        })
-        .collect();
+        }
+        (r, e)
+    };
     let transitions: Vec<Vec<Coord<f64>>> = p
         .legs
         .iter()
@@ -380,16 +402,18 @@ pub fn plan_svg(p: &Plan) -> String {
         .collect();
     let mut canvas = SvgCanvas::new(&ws)
         .title(&format!(
-            "{}: {} + {}, |R| = {} sweeps, {} turns, path {:.1} m",
+            "{}: {} + {}, |R| = {} sweeps + {} edge passes, {} turns, path {:.1} m",
             p.workspace.name,
             p.decomposition,
             p.transitions,
-            p.num_sweeps,
+            p.num_sweeps - p.num_edge_passes,
+            p.num_edge_passes,
             p.num_turns,
             p.path_length_m
         ))
         .cells(&p.cells)
         .sweeps(&sweeps)
+        .edge_passes(&passes)
         .transitions(&transitions);
     let flown: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();
     if let (Some(first), Some(last)) = (flown.first(), flown.last()) {
