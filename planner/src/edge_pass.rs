@@ -17,10 +17,11 @@
 //! must buy at least that much water. Transitions, unknown here, sweep some of it too.
 
 use crate::coverage::{COVERED, WATER, WaterRaster};
+use crate::decompose::cell_of_sweep;
 use crate::sweep::{Frame, MIN_SWEEP_LEN_M, free_intervals};
 use crate::types::{Cell, Sweep, Workspace};
+use geo::LineString;
 use geo::orient::{Direction, Orient};
-use geo::{Contains, Distance, Euclidean, LineString};
 use std::ops::Range;
 
 /// Raster cells per footprint when measuring unswept water (a tenth of a footprint, as
@@ -94,7 +95,7 @@ pub fn edge_passes(
         sweep_out(&mut raster, &pass, r, &mut ranges);
         fresh.iter_mut().for_each(|f| *f = false);
         out.push(Sweep {
-            cell: cell_of(cells, &pass),
+            cell: cell_of_sweep(cells, &pass),
             ..pass
         });
     }
@@ -183,21 +184,6 @@ fn candidates(ws: &Workspace) -> Vec<Sweep> {
         }
     }
     out
-}
-
-/// The cell holding the pass's midpoint (the nearest one if it lies on a cut).
-fn cell_of(cells: &[Cell], s: &Sweep) -> usize {
-    let mid = geo::Point::new(0.5 * (s.a.x + s.b.x), 0.5 * (s.a.y + s.b.y));
-    cells
-        .iter()
-        .position(|c| c.polygon.contains(&mid))
-        .or_else(|| {
-            (0..cells.len()).min_by(|&i, &j| {
-                let d = |k: usize| Euclidean.distance(&mid, &cells[k].polygon);
-                d(i).total_cmp(&d(j))
-            })
-        })
-        .unwrap_or(0)
 }
 
 #[cfg(test)]

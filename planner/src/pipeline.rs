@@ -1,5 +1,6 @@
 //! The whole planner in one visible place:
-//! workspace → free space → decomposition + sweeps → transition costs → GTSP → path.
+//! workspace → free space → decomposition + sweeps → edge passes → transition costs → GTSP
+//! → path.
 //!
 //! GTSP model (the paper's §3.2.2): node 0 is the start point (the dock), a cluster of
 //! one; sweep k is the cluster {1 + 2k (a→b), 2 + 2k (b→a)}; the cost of arc u → v is the

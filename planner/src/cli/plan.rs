@@ -1,7 +1,7 @@
 //! `planner plan` (one complete coverage path → plan.json, plan.svg) and `planner compare`
 //! (the paper's Fig. 9 comparison on any workspace).
 
-use crate::decompose::DecompositionKind;
+use crate::decompose::{DecompositionKind, cell_of_sweep};
 use crate::pipeline::{PlanOptions, plan_with_progress};
 use crate::svg::SvgCanvas;
 use crate::transition::TransitionKind;
@@ -348,7 +348,7 @@ pub fn compare_table(name: &str, footprint_m: f64, rows: &[CompareRow]) -> Strin
 /// starts) and "X" at the exit (where the last sweep ends). East (y) right, north (x) up.
 pub fn plan_svg(p: &Plan) -> String {
     use crate::types::polygon_serde::vec_to_ring;
-    use geo::{Contains, Coord, Distance, Euclidean, Polygon};
+    use geo::{Coord, Polygon};
     let ws = Polygon::new(
         vec_to_ring(&p.workspace.boundary),
         p.workspace
@@ -358,34 +358,21 @@ pub fn plan_svg(p: &Plan) -> String {
             .collect(),
     );
     let pt = |q: &[f64; 2]| Coord { x: q[0], y: q[1] };
-    // plan.json keeps sweeps without their cell: the cell is the one holding the midpoint
-    // (the nearest one if rounding puts it on no cell).
+    // plan.json keeps sweeps without their cell: recovered from the geometry.
     let (sweeps, passes): (Vec<Sweep>, Vec<Sweep>) = {
-        let all: Vec<Sweep> = p
-            .sweeps
-            .iter()
-            .map(|[a, b]| {
-                let mid = geo::Point::new(0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]));
-                let cell = p
-                    .cells
-                    .iter()
-                    .position(|c| c.polygon.contains(&mid))
-                    .or_else(|| {
-                        (0..p.cells.len()).min_by(|&i, &j| {
-                            let d = |k: usize| Euclidean.distance(&mid, &p.cells[k].polygon);
-                            d(i).total_cmp(&d(j))
-                        })
-                    })
-                    .unwrap_or(0);
-                Sweep {
-                    a: pt(a),
-                    b: pt(b),
-                    cell,
-                }
-            })
-            .collect();
+        let all = p.sweeps.iter().map(|[a, b]| {
+            let s = Sweep {
+                a: pt(a),
+                b: pt(b),
+                cell: 0,
+            };
+            Sweep {
+                cell: cell_of_sweep(&p.cells, &s),
+                ..s
+            }
+        });
         let (mut r, mut e) = (Vec::new(), Vec::new());
-        for (k, s) in all.into_iter().enumerate() {
+        for (k, s) in all.enumerate() {
             if p.edge_passes.contains(&k) {
                 e.push(s);
             } else {

@@ -15,7 +15,7 @@ mod subdivision;
 pub(crate) mod checks;
 
 use crate::sweep::{ParallelSweeps, SweepGenerator};
-use crate::types::{Cell, Decomposition, Workspace};
+use crate::types::{Cell, Decomposition, Sweep, Workspace};
 use crate::width::min_width;
 use geo::Polygon;
 use serde::{Deserialize, Serialize};
@@ -126,4 +126,21 @@ pub fn cell_from_polygon(polygon: Polygon<f64>) -> Cell {
         sweep_dir_rad,
         min_width_m,
     }
+}
+
+/// The cell holding a sweep: the one containing its midpoint, else the nearest (a sweep
+/// on a cut, or rounded in plan.json).
+pub fn cell_of_sweep(cells: &[Cell], s: &Sweep) -> usize {
+    use geo::{Contains, Distance, Euclidean};
+    let mid = geo::Point::new(0.5 * (s.a.x + s.b.x), 0.5 * (s.a.y + s.b.y));
+    cells
+        .iter()
+        .position(|c| c.polygon.contains(&mid))
+        .or_else(|| {
+            (0..cells.len()).min_by(|&i, &j| {
+                let d = |k: usize| Euclidean.distance(&mid, &cells[k].polygon);
+                d(i).total_cmp(&d(j))
+            })
+        })
+        .unwrap_or(0)
 }
