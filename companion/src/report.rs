@@ -6,8 +6,8 @@ use crate::link::{LinkStats, StatusText};
 use crate::run::{Ending, FlightOutcome};
 use geo::{Coord, LineString, Polygon};
 use planner::Plan;
+use planner::svg::{Style, SvgCanvas};
 use serde::Serialize;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// report.json.
@@ -208,86 +208,19 @@ pub fn write_all(
     Ok(())
 }
 
-/// report.svg: north up, east right (x north, y east in the data), 1 m = `scale` px.
+/// report.svg, drawn with the planner's canvas (north up, east right, scale bar, legend):
+/// the workspace, the water the flown footprint swept (green), the planned path (blue,
+/// dashed) and the flown trajectory (red).
 pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
     let ws = &plan.workspace;
-    let all = ws
-        .boundary
+    let planned: Vec<Coord<f64>> = plan
+        .path
         .iter()
-        .chain(plan.path.iter())
-        .chain(trajectory.iter());
-    let (mut min_n, mut max_n, mut min_e, mut max_e) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in all {
-        min_n = min_n.min(p[0]);
-        max_n = max_n.max(p[0]);
-        min_e = min_e.min(p[1]);
-        max_e = max_e.max(p[1]);
-    }
-    if min_n > max_n {
-        (min_n, max_n, min_e, max_e) = (0.0, 1.0, 0.0, 1.0);
-    }
-    let pad = ws.footprint_m.max(1.0);
-    let span = (max_n - min_n).max(max_e - min_e) + 2.0 * pad;
-    let scale = 800.0 / span;
-    let w = (max_e - min_e + 2.0 * pad) * scale;
-    let h = (max_n - min_n + 2.0 * pad) * scale + 60.0;
-    let px = |p: &[f64; 2]| ((p[1] - min_e + pad) * scale, (max_n - p[0] + pad) * scale);
-    let pts = |v: &[[f64; 2]]| {
-        v.iter()
-            .map(|p| {
-                let (x, y) = px(p);
-                format!("{x:.1},{y:.1}")
-            })
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w:.0}" height="{h:.0}" viewBox="0 0 {w:.1} {h:.1}">"#
-    );
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        s,
-        r##"<polygon points="{}" fill="#dbeafe" stroke="#1e3a8a" stroke-width="2"/>"##,
-        pts(&ws.boundary)
-    );
-    for o in &ws.obstacles {
-        let _ = writeln!(
-            s,
-            r##"<polygon points="{}" fill="#9ca3af" stroke="#374151" stroke-width="1.5"/>"##,
-            pts(o)
-        );
-    }
-    let decimated: Vec<[f64; 2]> = decimate(trajectory, ws.footprint_m / 20.0)
-        .iter()
-        .map(|c| [c.x, c.y])
+        .map(|p| Coord { x: p[0], y: p[1] })
         .collect();
-    // Covered area: the trajectory swept by the footprint.
-    if decimated.len() >= 2 {
-        let _ = writeln!(
-            s,
-            r##"<polyline points="{}" fill="none" stroke="#22c55e" stroke-opacity="0.35" stroke-width="{:.2}" stroke-linecap="round" stroke-linejoin="round"/>"##,
-            pts(&decimated),
-            ws.footprint_m * scale
-        );
-    }
-    let _ = writeln!(
-        s,
-        r##"<polyline points="{}" fill="none" stroke="#2563eb" stroke-width="1.2" stroke-dasharray="4 3"/>"##,
-        pts(&plan.path)
-    );
-    if decimated.len() >= 2 {
-        let _ = writeln!(
-            s,
-            r##"<polyline points="{}" fill="none" stroke="#dc2626" stroke-width="1.2"/>"##,
-            pts(&decimated)
-        );
-    }
-    let _ = writeln!(
-        s,
-        r##"<text x="8" y="{:.0}" font-family="sans-serif" font-size="14">{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {} — blue dashed: plan, red: flown, green: covered</text>"##,
-        h - 20.0,
+    let flown = decimate(trajectory, ws.footprint_m / 20.0);
+    let title = format!(
+        "{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
         ws.name,
         report.coverage,
         report.planned_coverage,
@@ -296,8 +229,34 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         report.max_error_ratio,
         report.funnel_violations
     );
-    s.push_str("</svg>\n");
-    s
+    let water = water_polygon(plan);
+    // The swath is a polyline one footprint wide, so its pixel width needs the canvas's
+    // scale: the same picture without it has the same extent.
+    let canvas = |swath_px: Option<f64>| {
+        let mut c = SvgCanvas::new(&water).title(&title);
+        if let Some(px) = swath_px
+            && flown.len() >= 2
+        {
+            c = c.polyline(
+                &flown,
+                Style::new("#22c55e", px)
+                    .opacity(0.35)
+                    .label("covered (flown footprint)"),
+            );
+        }
+        c = c.polyline(
+            &planned,
+            Style::new("#2563eb", 1.2)
+                .dashed("4 3")
+                .label("planned path"),
+        );
+        if flown.len() >= 2 {
+            c = c.polyline(&flown, Style::trajectory());
+        }
+        c
+    };
+    let scale = canvas(None).mapping().scale;
+    canvas(Some(ws.footprint_m * scale)).render()
 }
 
 #[cfg(test)]

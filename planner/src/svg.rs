@@ -76,6 +76,9 @@ impl Style {
 }
 
 const WATER: &str = "#e8f2fb";
+/// Legend layout below the drawing, pixels.
+const LEGEND_COLUMN_PX: f64 = 205.0;
+const LEGEND_ROW_PX: f64 = 16.0;
 const OBSTACLE: &str = "#8c8c8c";
 const COVERED: &str = "#2ca02c";
 
@@ -242,17 +245,9 @@ impl SvgCanvas {
     pub fn render(&self) -> String {
         let m = self.mapping();
         let (x_min, x_max, _, _) = self.bounds();
-        let height = m.top_px + 2.0 * m.margin_px + (x_max - x_min).max(0.0) * m.scale + 40.0;
+        let drawing_px = m.top_px + 2.0 * m.margin_px + (x_max - x_min).max(0.0) * m.scale;
         let width = self.width_px;
         let mut s = String::new();
-        let _ = writeln!(
-            s,
-            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="sans-serif" font-size="12">"#
-        );
-        let _ = writeln!(
-            s,
-            r#"<rect x="0" y="0" width="{width:.0}" height="{height:.0}" fill="white"/>"#
-        );
         let mut legend: Vec<(String, String)> = Vec::new();
 
         // Workspace: water, then obstacles on top.
@@ -389,8 +384,20 @@ impl SvgCanvas {
                 );
             }
         }
+        // The legend in rows below the drawing, then the scale bar.
+        let cols = ((width - 2.0 * m.margin_px) / LEGEND_COLUMN_PX)
+            .floor()
+            .max(1.0) as usize;
+        let rows = legend.len().div_ceil(cols);
+        let height = drawing_px + LEGEND_ROW_PX * rows as f64 + 40.0;
         self.scale_bar(&mut s, &m, height);
-        Self::legend(&mut s, &legend, width);
+        Self::legend(
+            &mut s,
+            &legend,
+            m.margin_px,
+            drawing_px - m.margin_px + 8.0,
+            cols,
+        );
         if let Some(t) = &self.title {
             let _ = writeln!(
                 s,
@@ -400,7 +407,16 @@ impl SvgCanvas {
             );
         }
         s.push_str("</svg>\n");
-        s
+        let mut doc = String::with_capacity(s.len() + 300);
+        let _ = writeln!(
+            doc,
+            r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width:.0}" height="{height:.0}" viewBox="0 0 {width:.0} {height:.0}" font-family="sans-serif" font-size="12">"#
+        );
+        let _ = writeln!(
+            doc,
+            r#"<rect x="0" y="0" width="{width:.0}" height="{height:.0}" fill="white"/>"#
+        );
+        doc + &s
     }
 
     /// Sweeps per cell index over all sweep layers.
@@ -470,11 +486,12 @@ impl SvgCanvas {
         );
     }
 
-    fn legend(s: &mut String, entries: &[(String, String)], width: f64) {
-        let x = width - 190.0;
+    /// Legend entries in `cols` columns from (`x0`, `y0`), row by row.
+    fn legend(s: &mut String, entries: &[(String, String)], x0: f64, y0: f64, cols: usize) {
         let _ = writeln!(s, r#"<g id="legend" font-size="11">"#);
         for (i, (attrs, label)) in entries.iter().enumerate() {
-            let y = 8.0 + 16.0 * i as f64;
+            let x = x0 + LEGEND_COLUMN_PX * (i % cols) as f64;
+            let y = y0 + LEGEND_ROW_PX * (i / cols) as f64;
             if attrs.starts_with("stroke=") {
                 let _ = writeln!(
                     s,
@@ -505,13 +522,18 @@ fn push_line_legend(legend: &mut Vec<(String, String)>, st: &Style) {
     if let Some(l) = &st.label
         && !legend.iter().any(|(_, x)| x == l)
     {
-        legend.push((stroke_attrs(st), l.clone()));
+        // Wide strokes (a swath a footprint wide) get a sample the legend row can hold.
+        let sample = Style {
+            width_px: st.width_px.min(8.0),
+            ..st.clone()
+        };
+        legend.push((stroke_attrs(&sample), l.clone()));
     }
 }
 
 fn stroke_attrs(st: &Style) -> String {
     let mut a = format!(
-        r#"stroke="{}" stroke-width="{:.2}" stroke-linecap="round""#,
+        r#"stroke="{}" stroke-width="{:.2}" stroke-linecap="round" stroke-linejoin="round""#,
         escape(&st.stroke),
         st.width_px
     );

@@ -211,6 +211,13 @@ fn box_mission_over_udp_covers_it_within_thrust_limits_and_logs_what_pymavlink_r
     assert_eq!(csv.lines().count() as f64 - 1.0, f(&r, "control_steps"));
     let svg = std::fs::read_to_string(out.join("report.svg")).unwrap();
     assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+    for layer in [
+        "planned path",
+        "flown trajectory",
+        "covered (flown footprint)",
+    ] {
+        assert!(svg.contains(layer), "report.svg has no {layer}");
+    }
     assert!(out.join("plan.json").exists());
 
     // The tlog reads with pymavlink: our HEARTBEATs and MANUAL_CONTROLs and the vehicle's.
