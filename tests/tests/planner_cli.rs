@@ -259,6 +259,35 @@ fn plan_writes_a_complete_plan_and_its_picture() {
     assert!(pic.contains("edge passes"), "edge passes in the legend");
 }
 
+/// The large seeds (the 400 m bay with islands, the GeoJSON harbour): hundreds of sweeps,
+/// every leg in free water, planned coverage at least 0.97.
+#[test]
+fn large_seed_plans_stay_in_free_water_and_cover() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["bay.toml", "harbour.geojson"] {
+        let ws = params(&format!("workspaces/{name}"));
+        let out = dir.path().join(format!("{name}.json"));
+        let o = planner(&[
+            "plan",
+            ws.to_str().unwrap(),
+            "--transitions",
+            "visibility",
+            "--time-limit",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{name}: {}", stderr(&o));
+        let p: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert!(p["num_sweeps"].as_u64().unwrap() > 300, "{name}");
+        assert_eq!(p["transitions_leaving_free_water"], 0, "{name}");
+        assert_eq!(p["transitions_leaving_water"], 0, "{name}");
+        let cov = p["planned_coverage"].as_f64().unwrap();
+        assert!(cov >= 0.97, "{name}: planned coverage {cov}");
+    }
+}
+
 #[test]
 fn compare_gives_the_four_strategy_rows() {
     let ws = params("workspaces/fig8-left.toml");
