@@ -91,6 +91,9 @@ pub struct Guidance {
     done: bool,
 }
 
+/// An approach longer than this gets a warning, metres.
+const APPROACH_WARN_M: f64 = 5.0;
+
 /// The flown polyline (approach + plan path) and the mode's progress on it.
 #[derive(Debug, Clone)]
 struct Track {
@@ -249,6 +252,13 @@ impl Guidance {
     fn build_track(&self, start: [f64; 2]) -> Track {
         let plan = dedup(&self.plan_path);
         let approach = dist(start, plan[0]) > self.acceptance_m;
+        if dist(start, plan[0]) > APPROACH_WARN_M {
+            tracing::warn!(
+                approach_m = dist(start, plan[0]),
+                "the vehicle is far from the plan's start: the approach is flown straight, \
+                 unchecked against the workspace (set [planner] start to the launch point)"
+            );
+        }
         let pts = if approach {
             std::iter::once(start).chain(plan.iter().copied()).collect()
         } else {

@@ -401,8 +401,11 @@ impl SvgCanvas {
         if let Some(t) = &self.title {
             let _ = writeln!(
                 s,
-                r#"<text class="title" x="{:.1}" y="22" font-size="16" font-weight="bold">{}</text>"#,
+                r#"<text class="title" x="{:.1}" y="22" font-size="{:.1}" font-weight="bold">{}</text>"#,
                 m.margin_px,
+                // Bold sans glyphs average about 0.6 em: long titles shrink to fit.
+                (16.0f64)
+                    .min((width - 2.0 * m.margin_px) / (0.6 * t.chars().count().max(1) as f64)),
                 escape(t)
             );
         }
