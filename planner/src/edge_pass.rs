@@ -13,8 +13,9 @@
 //! edge, within the edge's own span, clipped exactly like the parallel sweeps
 //! ([`crate::sweep`]), so they lie in the free region. The water the sweeps leave unswept
 //! is rasterised ([`crate::coverage`]'s raster); passes are chosen greedily by the unswept
-//! area they sweep, while that is at least `min_gain_m2`: every pass costs a turn, so it
-//! must buy at least that much water. Transitions, unknown here, sweep some of it too.
+//! area they sweep, each trimmed to the stretch beside that water, while a pass sweeps at
+//! least `min_gain_m2` and at least `min_fill` of its own swath is new water: every pass
+//! costs a turn, so it must buy that much. Transitions, unknown here, sweep some of it too.
 
 use crate::coverage::{COVERED, WATER, WaterRaster};
 use crate::decompose::cell_of_sweep;
@@ -89,7 +90,7 @@ pub fn edge_passes(
         }
         done[i] = true;
         let (g, pass) = best_of[i];
-        if g < criteria.min_fill * w * pass.length_m().max(w) {
+        if pass.length_m() < MIN_SWEEP_LEN_M || g < criteria.min_fill * w * pass.length_m().max(w) {
             continue;
         }
         sweep_out(&mut raster, &pass, r, &mut ranges);
