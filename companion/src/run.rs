@@ -717,6 +717,21 @@ mod tests {
         (o, addr)
     }
 
+    /// Flies `path` with no sweep legs and no Ctrl-C.
+    async fn fly_path(path: &[[f64; 2]], opts: &RunOptions) -> Result<FlightOutcome, RunError> {
+        fly(path, &[], opts, Arc::new(AtomicBool::new(false))).await
+    }
+
+    /// The flight completed and the vehicle's failsafe never had to disarm it.
+    fn assert_completed_without_failsafe(out: &FlightOutcome, log: &testkit::FakeVehicleLog) {
+        assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
+        assert!(
+            log.disarmed_by_failsafe.is_none(),
+            "{:?}",
+            log.disarmed_by_failsafe
+        );
+    }
+
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn flies_a_short_path_against_an_ardusub_like_vehicle() {
         let dir = tempfile::tempdir().unwrap();
@@ -732,18 +747,11 @@ mod tests {
         )
         .await;
         let path = [[0.0, 0.0], [2.0, 0.0], [2.0, 1.0]];
-        let out = fly(&path, &[], &opts, Arc::new(AtomicBool::new(false)))
-            .await
-            .unwrap();
+        let out = fly_path(&path, &opts).await.unwrap();
         v.stop.store(true, Ordering::SeqCst);
         let log = v.handle.await.unwrap();
-        assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
+        assert_completed_without_failsafe(&out, &log);
         assert!(log.arm_refusals >= 1, "arming was retried after a refusal");
-        assert!(
-            log.disarmed_by_failsafe.is_none(),
-            "{:?}",
-            log.disarmed_by_failsafe
-        );
         assert!(out.metrics.steps > 20);
         // The vehicle received at most τ_max (1500 + 400·τ µs) despite the 0.5 pilot gain,
         // and something close to it (the scaling is not off by the gain).
@@ -772,14 +780,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let (mut opts, _addr) = options(dir.path()).await;
         opts.timeouts.vehicle_s = 0.5;
-        let err = fly(
-            &[[0.0, 0.0], [1.0, 0.0]],
-            &[],
-            &opts,
-            Arc::new(AtomicBool::new(false)),
-        )
-        .await
-        .unwrap_err();
+        let err = fly_path(&[[0.0, 0.0], [1.0, 0.0]], &opts)
+            .await
+            .unwrap_err();
         let msg = err.to_string();
         assert!(msg.contains("no vehicle HEARTBEAT"), "{msg}");
     }
@@ -798,14 +801,9 @@ mod tests {
             addr,
         )
         .await;
-        let err = fly(
-            &[[0.0, 0.0], [1.0, 0.0]],
-            &[],
-            &opts,
-            Arc::new(AtomicBool::new(false)),
-        )
-        .await
-        .unwrap_err();
+        let err = fly_path(&[[0.0, 0.0], [1.0, 0.0]], &opts)
+            .await
+            .unwrap_err();
         v.stop.store(true, Ordering::SeqCst);
         assert!(err.to_string().contains("LOCAL_POSITION_NED"), "{err}");
     }
@@ -828,9 +826,7 @@ mod tests {
         .await;
         let path = [[0.0, 0.0], [30.0, 0.0]];
         let t = Instant::now();
-        let out = fly(&path, &[], &opts, Arc::new(AtomicBool::new(false)))
-            .await
-            .unwrap();
+        let out = fly_path(&path, &opts).await.unwrap();
         v.stop.store(true, Ordering::SeqCst);
         match &out.ending {
             Ending::Aborted(r) => assert!(r.contains("HEARTBEAT"), "{r}"),
@@ -857,23 +853,11 @@ mod tests {
             addr,
         )
         .await;
-        let out = fly(
-            &[[0.0, 0.0], [1.5, 0.0]],
-            &[],
-            &opts,
-            Arc::new(AtomicBool::new(false)),
-        )
-        .await
-        .unwrap();
+        let out = fly_path(&[[0.0, 0.0], [1.5, 0.0]], &opts).await.unwrap();
         v.stop.store(true, Ordering::SeqCst);
         let log = v.handle.await.unwrap();
-        assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
+        assert_completed_without_failsafe(&out, &log);
         assert!(out.metrics.odometry_losses >= 1);
-        assert!(
-            log.disarmed_by_failsafe.is_none(),
-            "{:?}",
-            log.disarmed_by_failsafe
-        );
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
