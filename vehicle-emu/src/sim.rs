@@ -1109,15 +1109,7 @@ mod tests {
     #[allow(deprecated)]
     fn modes_by_command_and_set_mode() {
         let mut sim = Sim::new(SimConfig::default(), Default::default());
-        let cmd = |mode: f32| {
-            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                command: MavCmd::MAV_CMD_DO_SET_MODE,
-                param1: 1.0,
-                param2: mode,
-                target_system: 1,
-                ..Default::default()
-            })
-        };
+        let cmd = set_mode_cmd;
         sim.handle(0, &gcs(), &cmd(2.0));
         assert_eq!(sim.autopilot.mode.number(), 2);
         sim.handle(0, &gcs(), &cmd(4.0));

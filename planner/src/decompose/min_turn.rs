@@ -46,7 +46,7 @@
 
 use super::greedy_convex::{cells_of, convex_subdivision};
 use super::none::NoDecomposition;
-use super::subdivision::{Subdivision, turn};
+use super::subdivision::{Subdivision, ray_hit, turn};
 use super::{DecomposeError, Decomposer};
 use crate::sweep::{ParallelSweeps, SweepGenerator};
 use crate::types::{Cell, Workspace};
@@ -311,24 +311,9 @@ fn ray_cast(sub: &Subdivision, q: &[usize], i: usize, dir: Coord<f64>) -> Option
             continue;
         }
         let (p, r) = (pts[q[k]], pts[q[k1]]);
-        let e = Coord {
-            x: r.x - p.x,
-            y: r.y - p.y,
-        };
-        let den = dir.x * e.y - dir.y * e.x;
-        if den.abs() < 1e-15 * e.x.hypot(e.y) {
+        let Some((t, s, len)) = ray_hit(o, dir, p, r, snap) else {
             continue;
-        }
-        let w = Coord {
-            x: p.x - o.x,
-            y: p.y - o.y,
         };
-        let t = (w.x * e.y - w.y * e.x) / den;
-        let s = (w.x * dir.y - w.y * dir.x) / den;
-        let len = e.x.hypot(e.y);
-        if t <= snap || s * len < -snap || (1.0 - s) * len < -snap {
-            continue;
-        }
         if best.as_ref().is_some_and(|(bt, _)| *bt <= t) {
             continue;
         }
@@ -340,8 +325,8 @@ fn ray_cast(sub: &Subdivision, q: &[usize], i: usize, dir: Coord<f64>) -> Option
             CutEnd::Edge(
                 k,
                 Coord {
-                    x: p.x + s * e.x,
-                    y: p.y + s * e.y,
+                    x: p.x + s * (r.x - p.x),
+                    y: p.y + s * (r.y - p.y),
                 },
             )
         };

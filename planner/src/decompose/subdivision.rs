@@ -345,25 +345,9 @@ impl Subdivision {
                         if a == v || b == v {
                             continue;
                         }
-                        let (p, r) = (pts[a], pts[b]);
-                        let e = Coord {
-                            x: r.x - p.x,
-                            y: r.y - p.y,
-                        };
-                        let den = dir.x * e.y - dir.y * e.x;
-                        let len = e.x.hypot(e.y);
-                        if den.abs() < 1e-15 * len {
+                        let Some((t, s, _)) = ray_hit(o, dir, pts[a], pts[b], snap) else {
                             continue;
-                        }
-                        let w = Coord {
-                            x: p.x - o.x,
-                            y: p.y - o.y,
                         };
-                        let t = (w.x * e.y - w.y * e.x) / den;
-                        let s = (w.x * dir.y - w.y * dir.x) / den;
-                        if t <= snap || s * len < -snap || (1.0 - s) * len < -snap {
-                            continue;
-                        }
                         if best.is_none_or(|(bt, _, _)| t < bt) {
                             best = Some((t, k, s));
                         }
@@ -473,6 +457,37 @@ impl Subdivision {
 
 fn self_dist(pts: &[Coord<f64>], a: usize, b: usize) -> f64 {
     (pts[a].x - pts[b].x).hypot(pts[a].y - pts[b].y)
+}
+
+/// Where the ray from `o` along `dir` meets segment p→r: `(t, s, len)` with the hit at
+/// o + t·dir = p + s·(r − p) and `len` = |r − p|; none when parallel, within `snap` of
+/// `o`, or more than `snap` beyond either end of the segment.
+pub(crate) fn ray_hit(
+    o: Coord<f64>,
+    dir: Coord<f64>,
+    p: Coord<f64>,
+    r: Coord<f64>,
+    snap: f64,
+) -> Option<(f64, f64, f64)> {
+    let e = Coord {
+        x: r.x - p.x,
+        y: r.y - p.y,
+    };
+    let den = dir.x * e.y - dir.y * e.x;
+    let len = e.x.hypot(e.y);
+    if den.abs() < 1e-15 * len {
+        return None;
+    }
+    let w = Coord {
+        x: p.x - o.x,
+        y: p.y - o.y,
+    };
+    let t = (w.x * e.y - w.y * e.x) / den;
+    let s = (w.x * dir.y - w.y * dir.x) / den;
+    if t <= snap || s * len < -snap || (1.0 - s) * len < -snap {
+        return None;
+    }
+    Some((t, s, len))
 }
 
 #[cfg(test)]
