@@ -78,11 +78,12 @@ impl FreeSpace {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use geo::{Area, LineString};
 
-    fn square_with_hole() -> Polygon<f64> {
+    /// 10 × 10 m with a 2 × 2 m hole in the middle (shared with the region tests).
+    pub(crate) fn square_with_hole() -> Polygon<f64> {
         Polygon::new(
             LineString::from(vec![(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)]),
             vec![LineString::from(vec![

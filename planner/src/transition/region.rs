@@ -337,23 +337,11 @@ fn to_csr(lists: Vec<Vec<u32>>) -> (Vec<u32>, Vec<u32>) {
 mod tests {
     use super::*;
     use crate::freespace::FreeSpace;
-    use geo::{LineString, Polygon};
+    use crate::freespace::tests::square_with_hole;
     use rand::{Rng, SeedableRng};
 
     fn c(x: f64, y: f64) -> Point {
         Point { x, y }
-    }
-
-    fn square_with_hole() -> Polygon<f64> {
-        Polygon::new(
-            LineString::from(vec![(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)]),
-            vec![LineString::from(vec![
-                (4.0, 4.0),
-                (4.0, 6.0),
-                (6.0, 6.0),
-                (6.0, 4.0),
-            ])],
-        )
     }
 
     #[test]
