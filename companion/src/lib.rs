@@ -5,6 +5,8 @@
 //! time and setpoint) · `guidance` (waypoint sequencing / moving target) · `run` (the
 //! control loop) · `report` (logs, tlog, report.json/svg).
 
+pub mod actuator;
+pub mod control;
 pub mod csvlog;
 pub mod guidance;
 pub mod invariants;
@@ -14,6 +16,8 @@ pub mod params;
 pub mod ppc;
 pub mod report;
 pub mod run;
+pub mod simloop;
 #[cfg(test)]
 mod testkit;
 pub mod tlog;
+pub mod tune;

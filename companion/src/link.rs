@@ -844,6 +844,40 @@ impl Link {
         Err(LinkError::NoAck { command, attempts })
     }
 
+    /// Reads one vehicle parameter by name (PARAM_REQUEST_READ, twice within `timeout`);
+    /// `None` when the vehicle does not answer, as ArduPilot does for a name it lacks.
+    pub async fn read_param(
+        &mut self,
+        name: &str,
+        timeout: Duration,
+    ) -> Result<Option<f32>, LinkError> {
+        let msg = MavMessage::PARAM_REQUEST_READ(
+            mavlink::dialects::ardupilotmega::PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: self.vehicle.sysid.unwrap_or(1),
+                target_component: self.vehicle.compid.unwrap_or(1),
+                param_id: name.into(),
+            },
+        );
+        for _ in 0..2 {
+            self.send(&msg).await?;
+            let end = Instant::now() + timeout / 2;
+            loop {
+                let left = end.saturating_duration_since(Instant::now());
+                if left.is_zero() {
+                    break;
+                }
+                if let Some((h, MavMessage::PARAM_VALUE(v))) = self.recv(left).await?
+                    && self.is_vehicle(&h)
+                    && v.param_id.to_str().is_ok_and(|id| id == name)
+                {
+                    return Ok(Some(v.param_value));
+                }
+            }
+        }
+        Ok(None)
+    }
+
     /// MAV_CMD_SET_MESSAGE_INTERVAL for one message id at `hz`.
     pub async fn set_message_interval(&mut self, msg_id: u32, hz: f64) -> Result<(), LinkError> {
         let interval_us = (1e6 / hz).round() as f32;

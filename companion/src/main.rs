@@ -1,17 +1,21 @@
 //! `companion`: fly a subsweep plan on an ArduSub vehicle (`run`), or plan a workspace and
 //! fly it, against our embedded emulator when no vehicle is given (`mission`).
 //!
-//! Exit codes: 0 mission completed; 1 could not start (bad input, no vehicle, no position,
-//! arming refused); 2 aborted in flight (failsafe, pilot took over); 130 Ctrl-C.
+//! Exit codes: 0 mission completed with the funnel held; 1 could not start (bad input, no
+//! vehicle, no position, arming refused); 2 aborted in flight (failsafe, pilot took over,
+//! stalled, time limit); 3 completed but the funnel was broken; 130 Ctrl-C.
 
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, Subcommand, ValueEnum};
+use companion::actuator::Compensation;
+use companion::control::WatchdogParams;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
 use companion::mission::{self, Mission};
 use companion::params::{ControllerConfig, GuidanceMode};
 use companion::report::{self, ReportContext};
-use companion::run::{self, Ending, RunOptions, Timeouts};
+use companion::run::{self, ActuatorSetup, Ending, RunOptions, Timeouts};
 use planner::Plan;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -34,6 +38,16 @@ enum GuidanceArg {
     Waypoint,
     /// A target moving along the path at the cruise speed (default of ppc.toml).
     Cruise,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum CompensationArg {
+    /// Compensate unless the firmware reports doing it (MOT_DZ_PWM > 0).
+    Auto,
+    /// Always compensate with the vehicle file's T200 model.
+    On,
+    /// Send tau as the stick value.
+    Off,
 }
 
 #[derive(clap::Args, Clone)]
@@ -72,6 +86,21 @@ struct FlyArgs {
     /// Abort the mission after this much wall time, s.
     #[arg(long)]
     max_time: Option<f64>,
+    /// Mission time limit in vehicle seconds (default: 3 x path / cruise speed + 120 s).
+    #[arg(long)]
+    time_limit: Option<f64>,
+    /// End the mission as stalled after this many vehicle seconds without progress.
+    #[arg(long)]
+    stall_timeout: Option<f64>,
+    /// Thruster dead-band and curve compensation.
+    #[arg(long, value_enum)]
+    compensation: Option<CompensationArg>,
+    /// Allow a survey at the surface (no --depth, or shallower than 0.5 m).
+    #[arg(long)]
+    allow_surface: bool,
+    /// Fly the funnels `companion tune` proposes when condition (10) fails for the given ones.
+    #[arg(long)]
+    auto_tune: bool,
     /// No progress line.
     #[arg(long)]
     quiet: bool,
@@ -104,6 +133,45 @@ enum Cmd {
         #[arg(long)]
         emu_out: Option<String>,
     },
+    /// Check the saturation condition (10) of the mission's funnels on its plan and vehicle;
+    /// propose the tightest feasible funnels when it fails.
+    Tune {
+        /// Mission TOML or a workspace.
+        file: PathBuf,
+        /// Replace τ_max [surge, sway], e.g. 0.1,0.1.
+        #[arg(long, value_parser = parse_pair, allow_hyphen_values = true)]
+        tau_max: Option<[f64; 2]>,
+        /// Water current N,E in m/s to allow for and to fly the verification in (default:
+        /// the mission's emulator current).
+        #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
+        current: Option<[f64; 2]>,
+        /// Guidance mode (overrides the controller file).
+        #[arg(long, value_enum)]
+        guidance: Option<GuidanceArg>,
+        /// Pilot gain of the vehicle (MANUAL_CONTROL reaches at most this axis demand).
+        #[arg(long, default_value_t = 0.5)]
+        pilot_gain: f64,
+        /// Fly the verdict's parameters against the emulator in-process (lockstep, as fast
+        /// as the CPU allows) and report what the flight measured.
+        #[arg(long)]
+        verify: bool,
+        /// With --verify: fly the given funnels even when the check proposes others.
+        #[arg(long)]
+        as_given: bool,
+        /// Print the verdict as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+    let parts: Vec<_> = s.split(',').map(str::trim).collect();
+    if parts.len() != 2 {
+        return Err(format!("'{s}': expected SURGE,SWAY, e.g. 0.1,0.1"));
+    }
+    let a = parts[0].parse::<f64>().map_err(|e| format!("'{s}': {e}"))?;
+    let b = parts[1].parse::<f64>().map_err(|e| format!("'{s}': {e}"))?;
+    Ok([a, b])
 }
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
@@ -150,7 +218,7 @@ fn main() {
         Ok(code) => code,
         Err(e) => {
             error!("{e:#}");
-            eprintln!("companion: {e:#}");
+            let _ = writeln!(std::io::stderr(), "companion: {e:#}");
             1
         }
     };
@@ -169,15 +237,68 @@ struct Flight {
     position_timeout_s: f64,
     speedup: Option<f64>,
     current: Option<[f64; 2]>,
+    actuator: ActuatorSetup,
+    watchdog: WatchdogParams,
+}
+
+/// The mission's vehicle, actuator and watchdog sections with the command line's overrides.
+fn apply_fly_args(
+    vehicle: &mut mission::VehicleSection,
+    watchdog: &mut WatchdogParams,
+    fly: &FlyArgs,
+) -> Result<()> {
+    if let Some(d) = fly.depth {
+        vehicle.depth_m = Some(d);
+    }
+    vehicle.allow_surface |= fly.allow_surface;
+    if let Some(c) = fly.compensation {
+        vehicle.actuator.compensation = match c {
+            CompensationArg::Auto => Compensation::Auto,
+            CompensationArg::On => Compensation::On,
+            CompensationArg::Off => Compensation::Off,
+        };
+    }
+    if let Some(t) = fly.time_limit {
+        watchdog.time_limit_s = Some(t);
+    }
+    if let Some(t) = fly.stall_timeout {
+        watchdog.stall_s = t;
+    }
+    watchdog.validate().map_err(|e| anyhow!("{e}"))?;
+    mission::check_depth(vehicle).map_err(|e| anyhow!("{e}"))?;
+    Ok(())
 }
 
 async fn real_main(cli: Cli) -> Result<i32> {
     match cli.cmd {
+        Cmd::Tune {
+            file,
+            tau_max,
+            current,
+            pilot_gain,
+            verify,
+            as_given,
+            json,
+            guidance,
+        } => tune_cmd(
+            &file,
+            tau_max,
+            current,
+            guidance,
+            pilot_gain,
+            verify.then_some(as_given),
+            json,
+        ),
         Cmd::Run { plan, fly } => {
             let text = std::fs::read_to_string(&plan)
                 .with_context(|| format!("cannot read plan {}", plan.display()))?;
             let plan_v: Plan = serde_json::from_str(&text)
                 .with_context(|| format!("{}: not a subsweep plan.json", plan.display()))?;
+            let mut defaults = mission::defaults_for(&plan)?;
+            apply_fly_args(&mut defaults.vehicle, &mut defaults.watchdog, &fly)?;
+            let actuator_vehicle =
+                mission::load_actuator_vehicle(&defaults.vehicle.actuator, &mission::repo_root())
+                    .map_err(|e| anyhow!("[vehicle.actuator]: {e}"))?;
             let controller_path = fly
                 .controller
                 .clone()
@@ -195,12 +316,17 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 controller,
                 endpoint,
                 setpoint: fly.setpoint.unwrap_or_default(),
-                depth_m: fly.depth,
+                depth_m: defaults.vehicle.depth_m,
                 gcs_sysid: fly.gcs_sysid.unwrap_or(255),
                 rate_hz: fly.rate.unwrap_or(20.0),
                 position_timeout_s: fly.position_timeout.unwrap_or(120.0),
                 speedup: None,
                 current: None,
+                actuator: ActuatorSetup {
+                    params: defaults.vehicle.actuator.clone(),
+                    vehicle: actuator_vehicle,
+                },
+                watchdog: defaults.watchdog.clone(),
             };
             execute(flight, &fly).await
         }
@@ -211,7 +337,8 @@ async fn real_main(cli: Cli) -> Result<i32> {
             current,
             emu_out,
         } => {
-            let m = Mission::load(&file)?;
+            let mut m = Mission::load(&file)?;
+            apply_fly_args(&mut m.vehicle, &mut m.watchdog, &fly)?;
             let mut controller = m.controller.clone();
             if let Some(p) = &fly.controller {
                 controller = companion::params::load(p)?;
@@ -244,12 +371,17 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 controller,
                 endpoint,
                 setpoint: fly.setpoint.unwrap_or(m.vehicle.setpoint),
-                depth_m: fly.depth.or(m.vehicle.depth_m),
+                depth_m: m.vehicle.depth_m,
                 gcs_sysid: fly.gcs_sysid.unwrap_or(m.vehicle.gcs_sysid),
                 rate_hz: fly.rate.unwrap_or(m.vehicle.control_rate_hz),
                 position_timeout_s: fly.position_timeout.unwrap_or(m.vehicle.position_timeout_s),
                 speedup: speedup_r,
                 current: current_r,
+                actuator: ActuatorSetup {
+                    params: m.vehicle.actuator.clone(),
+                    vehicle: m.actuator_vehicle.clone(),
+                },
+                watchdog: m.watchdog.clone(),
             };
             let code = execute(flight, &fly).await;
             if let Some(h) = emu {
@@ -288,6 +420,10 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         ..Timeouts::default()
     };
     opts.progress = !fly.quiet;
+    opts.actuator = f.actuator.clone();
+    opts.watchdog = f.watchdog.clone();
+    opts.auto_tune = fly.auto_tune;
+    opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
     opts.coverage_water = Some((
         report::water_polygon(&f.plan),
         f.plan.workspace.footprint_m / 2.0,
@@ -312,38 +448,210 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             SetpointKind::ManualControl => "manual-control".into(),
             SetpointKind::RcOverride => "rc-override".into(),
         },
-        cruise_speed_mps: f.controller.guidance.cruise_speed_mps,
-        tau_max: f.controller.ppc.tau_max,
+        cruise_speed_mps: outcome.controller.guidance.cruise_speed_mps,
+        tau_max: outcome.controller.ppc.tau_max,
         endpoint: f.endpoint.to_string(),
         speedup: f.speedup,
         current_ned_mps: f.current,
+        funnel: outcome.funnel.clone(),
+        thruster_compensation: match f.actuator.params.compensation {
+            Compensation::Off => "off".into(),
+            _ => "model".into(),
+        },
     };
     let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
     report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
         .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
-    println!(
-        "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}",
+    let funnel_held = rep.funnel_violations == 0;
+    let verdict = match &rep.ending {
+        Ending::Completed if funnel_held => "completed, funnel held".to_string(),
+        Ending::Completed => format!(
+            "completed, FUNNEL BROKEN ({} of {} steps outside rho_p, max |e|/rho {:.2})",
+            rep.funnel_violations, outcome.metrics.steps, rep.max_error_ratio
+        ),
+        Ending::Interrupted => "interrupted".to_string(),
+        Ending::Aborted(r) => format!("ABORTED: {r}"),
+    };
+    // The last line says how it ended; a closed stdout must not turn the exit status into
+    // a panic's.
+    let _ = writeln!(
+        std::io::stdout(),
+        "{}: {verdict}; {:.1} s vehicle time, coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}; outputs in {}",
         rep.workspace,
-        match &rep.ending {
-            Ending::Completed => "completed".to_string(),
-            Ending::Interrupted => "interrupted".to_string(),
-            Ending::Aborted(r) => format!("ABORTED ({r})"),
-        },
         rep.mission_time_s,
         rep.coverage,
         rep.planned_coverage,
         rep.redundant_coverage,
         rep.max_error_ratio,
-        rep.funnel_violations,
         out_dir.display()
     );
-    Ok(match outcome.ending {
-        Ending::Completed => 0,
+    Ok(exit_code(&outcome.ending, funnel_held))
+}
+
+/// 0 completed with the funnel held; 3 completed with the funnel broken; 2 aborted in
+/// flight; 130 interrupted (1, could not start, comes from errors before the flight).
+fn exit_code(ending: &Ending, funnel_held: bool) -> i32 {
+    match ending {
+        Ending::Completed if funnel_held => 0,
+        Ending::Completed => 3,
         Ending::Interrupted => 130,
-        Ending::Aborted(reason) => {
-            eprintln!("companion: mission aborted: {reason}");
-            2
+        Ending::Aborted(_) => 2,
+    }
+}
+
+/// `companion tune`: the verdict of condition (10), a proposal if it fails, and with
+/// `--verify` an in-process flight of what it recommends.
+fn tune_cmd(
+    file: &Path,
+    tau_max: Option<[f64; 2]>,
+    current: Option<[f64; 2]>,
+    guidance: Option<GuidanceArg>,
+    pilot_gain: f64,
+    verify: Option<bool>,
+    json: bool,
+) -> Result<i32> {
+    use companion::tune;
+    let m = Mission::load(file)?;
+    let mut controller = m.controller.clone();
+    apply_guidance(&mut controller, guidance);
+    if let Some(t) = tau_max {
+        controller.ppc.tau_max = t;
+        controller
+            .validate()
+            .map_err(|e| anyhow!("--tau-max: {e}"))?;
+    }
+    if !(pilot_gain > 0.0 && pilot_gain <= 1.0) {
+        return Err(anyhow!("--pilot-gain must be in (0, 1], got {pilot_gain}"));
+    }
+    let plan = plan_mission(&m)?;
+    let compensate = m.vehicle.actuator.compensation != Compensation::Off;
+    let actuator = companion::actuator::ActuatorModel::new(&m.actuator_vehicle, compensate, 0.0);
+    let u_limit = match m.vehicle.setpoint {
+        SetpointKind::ManualControl => pilot_gain,
+        SetpointKind::RcOverride => 1.0,
+    };
+    let current_ned = current.unwrap_or(m.emulator.current_ned_mps);
+    let cur = current_ned[0].hypot(current_ned[1]);
+    if !cur.is_finite() {
+        return Err(anyhow!("--current must be finite, got {current_ned:?}"));
+    }
+    let inputs = tune::TuneInputs {
+        vehicle: m.actuator_vehicle.clone(),
+        tau_reachable: actuator.reachable_tau(u_limit),
+        actuator,
+        control_rate_hz: m.vehicle.control_rate_hz,
+        link_delay_s: 0.0,
+        current_mps: cur,
+        path: plan.path.clone(),
+    };
+    let given = tune::evaluate(&controller, &inputs);
+    let (proposal, proposed) = tune::propose(&controller, &inputs);
+    let mut out = std::io::stdout();
+    let flown = if verify == Some(true) {
+        controller.clone()
+    } else {
+        proposal.apply(&controller)
+    };
+    let verification = if verify.is_some() {
+        let mut sf = companion::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
+        sf.actuator = inputs.actuator.clone();
+        sf.kind = m.vehicle.setpoint;
+        sf.watchdog = m.watchdog.clone();
+        sf.depth_m = m
+            .vehicle
+            .depth_m
+            .unwrap_or(companion::mission::DEFAULT_SURVEY_DEPTH_M);
+        sf.control_rate_hz = m.vehicle.control_rate_hz;
+        sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
+        sf.sim.speedup = 0.0;
+        let v = companion::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
+        let cov = companion::report::flown_coverage(&plan, &v.metrics.trajectory);
+        Some(serde_json::json!({
+            "ending": format!("{:?}", v.ending),
+            "funnel_violations": v.metrics.funnel_violations,
+            "max_error_ratio": v.metrics.max_error_ratio,
+            "max_abs_tau": v.metrics.max_abs_tau,
+            "tau_max_effective": v.metrics.tau_max_effective,
+            "mission_time_s": v.metrics.mission_time_s,
+            "coverage": cov.coverage,
+            "path_length_over_cruise_speed_s": plan.path_length_m / flown.guidance.cruise_speed_mps,
+        }))
+    } else {
+        None
+    };
+    if json {
+        let v = serde_json::json!({
+            "given": given,
+            "proposal": proposal,
+            "proposal_check": proposed,
+            "verification": verification,
+        });
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let p = &given.parameters;
+        let _ = writeln!(
+            out,
+            "{}: condition (10) with rho_p_inf {:?} m, lambda_p {:?}, rho_v0/inf {:?}/{:?} m/s, lambda_v {:?}, tau_max {:?} (flown {:.3?}), cruise {} m/s:",
+            m.source.display(),
+            p.rho_p_inf,
+            p.lambda_p,
+            p.rho_v0,
+            p.rho_v_inf,
+            p.lambda_v,
+            p.tau_max,
+            [given.axes[0].tau_max, given.axes[1].tau_max],
+            p.cruise_speed_mps
+        );
+        for a in &given.axes {
+            let _ = writeln!(
+                out,
+                "  {:5}: needs tau {:.3} of {:.3} (damping {:.3} + reference {:.3} + rho_v {:.3}), tau(0) {:.3}; rho_p floor {:.3} m, corners {:.3} m; closing speed {:.3} of {:.3} m/s spare",
+                a.axis,
+                a.tau_needed,
+                a.tau_max,
+                a.tau_damping,
+                a.tau_reference_accel,
+                a.tau_rho_v_rate,
+                a.tau_at_start,
+                a.rho_p_floor_m,
+                a.rho_p_corner_m,
+                a.closing_speed_needed_mps,
+                a.speed_margin_mps
+            );
         }
+        if given.feasible {
+            let _ = writeln!(
+                out,
+                "FEASIBLE: margin {:.2} (binding: {})",
+                given.margin, given.binding
+            );
+        } else {
+            for f in &given.failures {
+                let _ = writeln!(out, "  fails: {f}");
+            }
+            let _ = writeln!(
+                out,
+                "INFEASIBLE; proposal ({}): rho_p_inf {:?} m, lambda_p {:?}, rho_v_inf {:?} m/s, lambda_v {:?}, cruise_speed {} m/s",
+                if proposed.feasible {
+                    "feasible"
+                } else {
+                    "still infeasible"
+                },
+                proposal.rho_p_inf,
+                proposal.lambda_p,
+                proposal.rho_v_inf,
+                proposal.lambda_v,
+                proposal.cruise_speed_mps
+            );
+        }
+        if let Some(v) = &verification {
+            let _ = writeln!(out, "verification flight (in-process emulator): {v}");
+        }
+    }
+    Ok(if given.feasible || proposed.feasible {
+        0
+    } else {
+        3
     })
 }
 

@@ -32,14 +32,29 @@ pub struct ControllerSection {
     pub guidance: Option<GuidanceParams>,
 }
 
+/// Survey depth when nothing else is said, m: deep enough to be clear of the surface and
+/// its waves (the BlueROV2 floats with its centre 0.13–0.16 m deep), shallow enough for a
+/// harbour or a pool.
+pub const DEFAULT_SURVEY_DEPTH_M: f64 = 2.0;
+
+/// Shallower than this is "at the surface": refused unless `allow_surface`.
+pub const SURFACE_DEPTH_M: f64 = 0.5;
+
 /// `[vehicle]`.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleSection {
     /// MAVLink endpoint of a real or simulated vehicle; `None` = the embedded emulator.
     pub connect: Option<String>,
-    /// Dive to this depth (m) before flying; `None` = fly at the current depth.
+    /// Dive to this depth (m, positive down) before flying. Default
+    /// [`DEFAULT_SURVEY_DEPTH_M`]; `None` (or absent with `allow_surface`) flies where the
+    /// vehicle is.
     pub depth_m: Option<f64>,
+    /// Allow a survey shallower than [`SURFACE_DEPTH_M`] (or at the vehicle's current depth
+    /// when `depth_m` is unset). A survey is never flown at the surface by accident.
+    pub allow_surface: bool,
+    /// Thruster compensation and the vehicle model it uses (`[vehicle.actuator]`).
+    pub actuator: crate::actuator::ActuatorParams,
     /// Our GCS system id (ArduSub's SYSID_MYGCS, default 255).
     pub gcs_sysid: u8,
     pub setpoint: SetpointKind,
@@ -53,7 +68,9 @@ impl Default for VehicleSection {
     fn default() -> Self {
         VehicleSection {
             connect: None,
-            depth_m: None,
+            depth_m: Some(DEFAULT_SURVEY_DEPTH_M),
+            allow_surface: false,
+            actuator: crate::actuator::ActuatorParams::default(),
             gcs_sysid: 255,
             setpoint: SetpointKind::ManualControl,
             control_rate_hz: 20.0,
@@ -98,6 +115,8 @@ pub struct MissionFile {
     pub vehicle: VehicleSection,
     #[serde(default)]
     pub emulator: EmulatorSection,
+    #[serde(default)]
+    pub watchdog: crate::control::WatchdogParams,
 }
 
 /// A mission with its paths resolved and its controller loaded.
@@ -110,6 +129,9 @@ pub struct Mission {
     pub controller_path: PathBuf,
     pub vehicle: VehicleSection,
     pub emulator: EmulatorSection,
+    pub watchdog: crate::control::WatchdogParams,
+    /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
+    pub actuator_vehicle: vehicle_emu::params::VehicleParams,
 }
 
 /// The repository root: the folder holding `params/` above the crate.
@@ -170,14 +192,8 @@ impl Mission {
                 message: e.to_string(),
             })?
         } else {
-            // A bare workspace (TOML or GeoJSON): default planner, controller and vehicle.
-            MissionFile {
-                workspace: path.to_path_buf(),
-                planner: toml::Table::new(),
-                controller: ControllerSection::default(),
-                vehicle: VehicleSection::default(),
-                emulator: EmulatorSection::default(),
-            }
+            // A bare workspace (TOML or GeoJSON): the defaults mission's sections.
+            defaults_for(path)?
         };
         let workspace_path = resolve(&file.workspace, base);
         if !workspace_path.exists() {
@@ -224,6 +240,16 @@ impl Mission {
                 ),
             });
         }
+        let invalid = |message: String| MissionError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        file.watchdog
+            .validate()
+            .map_err(|m| invalid(format!("[watchdog]: {m}")))?;
+        check_depth(&file.vehicle).map_err(invalid)?;
+        let actuator_vehicle = load_actuator_vehicle(&file.vehicle.actuator, base)
+            .map_err(|m| invalid(format!("[vehicle.actuator]: {m}")))?;
         Ok(Mission {
             source: path.to_path_buf(),
             workspace_path,
@@ -232,8 +258,75 @@ impl Mission {
             controller_path,
             vehicle: file.vehicle,
             emulator: file.emulator,
+            watchdog: file.watchdog,
+            actuator_vehicle,
         })
     }
+}
+
+/// `params/missions/defaults.toml`: the sections a bare workspace is flown with.
+pub fn defaults_path() -> PathBuf {
+    repo_root().join("params/missions/defaults.toml")
+}
+
+/// The defaults mission for the workspace `path` (the built-in defaults if the file is
+/// missing).
+pub fn defaults_for(path: &Path) -> Result<MissionFile, MissionError> {
+    let dp = defaults_path();
+    let mut table: toml::Table = match std::fs::read_to_string(&dp) {
+        Ok(t) => toml::from_str(&t).map_err(|e| MissionError::Parse {
+            path: dp.clone(),
+            message: e.to_string(),
+        })?,
+        Err(_) => toml::Table::new(),
+    };
+    table.insert(
+        "workspace".into(),
+        toml::Value::String(path.to_string_lossy().into_owned()),
+    );
+    toml::Value::Table(table)
+        .try_into()
+        .map_err(|e: toml::de::Error| MissionError::Parse {
+            path: dp,
+            message: e.to_string(),
+        })
+}
+
+/// A survey at the surface only when asked for.
+pub fn check_depth(v: &VehicleSection) -> Result<(), String> {
+    match v.depth_m {
+        Some(d) if !(d.is_finite() && d >= 0.0) => Err(format!(
+            "[vehicle] depth_m = {d}: must be a depth in metres, positive down"
+        )),
+        Some(d) if d < SURFACE_DEPTH_M && !v.allow_surface => Err(format!(
+            "[vehicle] depth_m = {d} m flies the survey at the surface (shallower than \
+             {SURFACE_DEPTH_M} m); set allow_surface = true if that is meant"
+        )),
+        None if !v.allow_surface => Err(
+            "[vehicle] has no depth_m: the survey would be flown at whatever depth the vehicle \
+             is (at the surface after launch); give depth_m or set allow_surface = true"
+                .into(),
+        ),
+        _ => Ok(()),
+    }
+}
+
+/// The vehicle file of `[vehicle.actuator]`, with its `[t200]` replaced if given.
+pub fn load_actuator_vehicle(
+    a: &crate::actuator::ActuatorParams,
+    base: &Path,
+) -> Result<vehicle_emu::params::VehicleParams, String> {
+    let p = match &a.vehicle {
+        Some(p) => resolve(p, base),
+        None => repo_root().join("params/vehicle/bluerov2.toml"),
+    };
+    let mut v = vehicle_emu::params::load(&p).map_err(|e| e.to_string())?;
+    if let Some(t) = a.t200 {
+        v.t200 = t;
+        v.validate()
+            .map_err(|(field, msg)| format!("t200 override: {field}: {msg}"))?;
+    }
+    Ok(v)
 }
 
 #[cfg(test)]
@@ -246,7 +339,7 @@ mod tests {
         let mut n = 0;
         for e in std::fs::read_dir(&dir).unwrap() {
             let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "toml") {
+            if p.extension().is_some_and(|x| x == "toml") && p != defaults_path() {
                 let m = Mission::load(&p).unwrap_or_else(|e| panic!("{e}"));
                 assert!(m.workspace_path.exists());
                 n += 1;

@@ -288,6 +288,31 @@ fn solve_implicit(xi_a: f64, rho_v: f64, kv: f64, tau_max: f64, gain: f64, lead:
     x
 }
 
+/// Keeps the reference modification where it still serves the position funnel: the
+/// modified reference v_d + v_mod lies between 0 and v_d, i.e.
+/// v_mod ∈ [min(0, −v_d), max(0, −v_d)].
+///
+/// Why this keeps Theorem 1's argument:
+/// - where condition (10) holds, sat(τ) = τ, Δτ ≡ 0 and v_mod ≡ 0 from v_mod(0) = 0 (eq. 5):
+///   0 always lies in the interval, so the bound is never active and the law is the paper's;
+/// - the theorem's position step needs the velocity reference to point into the funnel
+///   (v_d = −k_p T(ξ_p) → ∓∞ at its edge): with the bound, v_d + v_mod never points
+///   outwards, so the modification may slow the approach (what it is for: a reference the
+///   saturated thrust can follow) but never reverses it, and a velocity inside the velocity
+///   funnel moves outwards at most at ρ_v;
+/// - and |v_mod| ≤ |v_d|, finite wherever ξ_p is inside (−1, 1), as the proof needs.
+///
+/// Without it, a modification wound up while v_d had one sign survives a sign change of
+/// v_d and reverses the reference: at a stop where the error crosses zero this is the
+/// bang-bang chatter with v_mod swinging ±14 m/s. Clamping only ever shrinks |v_mod|
+/// (the interval contains 0), so it never adds effort.
+#[inline]
+pub fn bound_modification(v_mod: f64, v_d: f64) -> f64 {
+    let lo = (-v_d).min(0.0);
+    let hi = (-v_d).max(0.0);
+    v_mod.clamp(lo, hi)
+}
+
 /// Rotates a local-NED horizontal vector into the body frame (surge, sway) by `yaw_rad`.
 #[inline]
 pub fn ned_to_body(v: [f64; 2], yaw_rad: f64) -> [f64; 2] {
@@ -393,7 +418,7 @@ pub fn step(
         } else {
             dt
         };
-        let v_mod_a = state.v_mod_mps[i] * decay;
+        let v_mod_a = bound_modification(state.v_mod_mps[i] * decay, v_d);
         let xi_a = (v_body[i] - v_d - v_mod_a) / rho_v;
         let broken_v = xi_a.is_nan() || xi_a.abs() >= 1.0;
         let lead = params.accel_per_tau_mps2[i] * (horizon_s + params.lead_s);
@@ -407,7 +432,7 @@ pub fn step(
         let tau_max = params.tau_max[i];
         let tau_sat = tau.clamp(-tau_max, tau_max);
         let saturated = tau.abs() >= tau_max;
-        let v_mod = v_mod_a + gain * (tau_sat - tau);
+        let v_mod = bound_modification(v_mod_a + gain * (tau_sat - tau), v_d);
 
         next.v_mod_mps[i] = v_mod;
         next.position_funnel_breaks[i] += broken_p as u64;
@@ -767,6 +792,64 @@ pub(crate) mod tests {
     }
 
     /// The sent demand never exceeds τ_max, even with huge errors and odd steps.
+    #[test]
+    fn modification_bound_keeps_the_reference_pointing_into_the_funnel() {
+        for &(v_mod, v_d) in &[
+            (14.0, 7.0),
+            (-14.0, 7.0),
+            (3.0, -2.0),
+            (0.1, 0.0),
+            (-1.0, 2.0),
+        ] {
+            let b = bound_modification(v_mod, v_d);
+            let v_r = v_d + b;
+            assert!(b.abs() <= v_mod.abs(), "only ever shrinks: {v_mod} -> {b}");
+            assert!(b.abs() <= v_d.abs() + 1e-12);
+            assert!(v_r * v_d >= 0.0, "reference reversed: v_d {v_d}, v_r {v_r}");
+            assert!(v_r.abs() <= v_d.abs() + 1e-12, "reference amplified");
+        }
+        // Inside the interval nothing changes.
+        assert_eq!(bound_modification(-1.0, 2.0), -1.0);
+        assert_eq!(bound_modification(0.0, 5.0), 0.0);
+    }
+
+    #[test]
+    fn v_mod_stays_bounded_and_never_reverses_the_reference_at_a_stop() {
+        // A vehicle that cannot push hard enough (τ_max 0.05 against a 5 N current) held at
+        // a waypoint with the funnel at its floor: the law saturates on and off and v_d
+        // changes sign as the error swings. Each step the modified reference keeps the
+        // sign of v_d and |v_mod| ≤ |v_d|: no modification outlives a sign change of v_d.
+        let mut plant = Plant::realistic(0.0);
+        plant.dist_ned_n = [5.0, -3.0];
+        let p = PpcParams {
+            tau_max: [0.05, 0.05],
+            ..PpcParams::default()
+        };
+        let mut state = PpcState::new(0.0);
+        let dt = 0.05;
+        let mut max_vmod: f64 = 0.0;
+        let mut saturated = 0;
+        for k in 1..=20_000 {
+            plant.t_s = k as f64 * dt;
+            let (next, out) = step(&state, &p, &plant.meas(), &Target::waypoint([0.0, 0.0]));
+            state = next;
+            for i in 0..2 {
+                max_vmod = max_vmod.max(out.v_mod[i].abs());
+                assert!(
+                    out.v_mod[i].abs() <= out.v_d[i].abs() + 1e-9,
+                    "step {k} axis {i}: v_mod {} v_d {}",
+                    out.v_mod[i],
+                    out.v_d[i]
+                );
+                assert!((out.v_d[i] + out.v_mod[i]) * out.v_d[i] >= 0.0, "step {k}");
+                saturated += out.saturated[i] as u32;
+            }
+            plant.advance(out.tau_sat, dt);
+        }
+        assert!(saturated > 100, "the case must saturate to test anything");
+        assert!(max_vmod > 0.0);
+    }
+
     #[test]
     fn tau_sat_never_exceeds_its_limit() {
         let p = PpcParams::default();

@@ -15,6 +15,18 @@ use std::path::{Path, PathBuf};
 pub struct Report {
     pub completed: bool,
     pub ending: Ending,
+    /// Completed with every control step inside the position funnel (Theorem 1's promise):
+    /// the verdict a survey is accepted on.
+    pub funnel_held: bool,
+    /// Condition (10) checked for this plan before flying, and the funnel parameters flown.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub funnel: Option<crate::tune::FunnelCheck>,
+    /// The saturation level the law flew (τ_max, or less where the pilot gain limits it).
+    pub tau_max_effective: [f64; 2],
+    /// Thruster compensation: "model" (dead band and curve inverted), "off".
+    pub thruster_compensation: String,
+    /// Mission time limit in force, vehicle seconds.
+    pub time_limit_s: f64,
     /// Vehicle time from the first control step to the end, seconds.
     pub mission_time_s: f64,
     /// Waypoints (targets) of the guidance, and how many were reached.
@@ -88,6 +100,8 @@ pub struct ReportContext {
     pub endpoint: String,
     pub speedup: Option<f64>,
     pub current_ned_mps: Option<[f64; 2]>,
+    pub funnel: Option<crate::tune::FunnelCheck>,
+    pub thruster_compensation: String,
 }
 
 /// Free water of a plan: its boundary with the obstacles as holes.
@@ -140,6 +154,11 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
     Report {
         completed: outcome.ending == Ending::Completed,
         ending: outcome.ending.clone(),
+        funnel_held: outcome.ending == Ending::Completed && m.funnel_violations == 0,
+        funnel: ctx.funnel.clone(),
+        tau_max_effective: m.tau_max_effective,
+        thruster_compensation: ctx.thruster_compensation.clone(),
+        time_limit_s: m.time_limit_s,
         mission_time_s: m.mission_time_s,
         waypoints: m.waypoints_total,
         waypoints_done: m.waypoints_done,

@@ -4,15 +4,17 @@
 //! clock and send the saturated demand. Link failsafes are timed on the wall clock (a dead
 //! link stops the vehicle's clock too).
 
-use crate::csvlog::{ControlCsv, ControlRecord};
-use crate::guidance::Guidance;
+use crate::actuator::{ActuatorModel, ActuatorParams, Compensation, FIRMWARE_DEAD_BAND_PARAM};
+use crate::control::{Controller, Verdict, WatchdogParams};
+use crate::csvlog::ControlCsv;
 use crate::link::{
     Endpoint, Link, LinkConfig, LinkError, LinkStats, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED,
-    Setpoint, SetpointKind, encode_setpoint, mode,
+    Setpoint, SetpointKind, mode,
 };
 use crate::params::ControllerConfig;
-use crate::ppc::{self, Measurement, PpcState};
+use crate::ppc::Measurement;
 use crate::tlog::Tlog;
+use crate::tune::{self, FunnelCheck, TuneInputs};
 use mavlink::dialects::ardupilotmega::MavMessage;
 use planner::types::Leg;
 use serde::{Deserialize, Serialize};
@@ -76,7 +78,23 @@ pub struct RunOptions {
     pub progress: bool,
     /// Free water and footprint radius, for "coverage so far" in the progress line.
     pub coverage_water: Option<(geo::Polygon<f64>, f64)>,
+    /// Thruster model and compensation.
+    pub actuator: ActuatorSetup,
+    /// Stall and time-limit watchdogs (vehicle time).
+    pub watchdog: WatchdogParams,
+    /// Fly the funnels `tune::propose` gives instead of the configured ones.
+    pub auto_tune: bool,
+    /// Water current speed the funnel check assumes, m/s (the embedded emulator's).
+    pub current_mps: f64,
 }
+
+/// The vehicle model the actuator compensation uses, and how to apply it.
+#[derive(Debug, Clone, Default)]
+pub struct ActuatorSetup {
+    pub params: ActuatorParams,
+    pub vehicle: vehicle_emu::params::VehicleParams,
+}
+
 
 impl RunOptions {
     pub fn new(endpoint: Endpoint, controller: ControllerConfig, out_dir: PathBuf) -> Self {
@@ -91,51 +109,140 @@ impl RunOptions {
             out_dir,
             progress: true,
             coverage_water: None,
+            actuator: ActuatorSetup::default(),
+            watchdog: WatchdogParams::default(),
+            auto_tune: false,
+            current_mps: 0.0,
         }
     }
 }
 
+/// Why a flight was aborted: one variant per cause, so that the wind-down and the exit
+/// status are decided on the cause, not on its wording.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AbortReason {
+    /// No vehicle HEARTBEAT for `after_s` (wall clock): the link is gone.
+    LinkLost { after_s: f64 },
+    /// The vehicle disarmed (pilot, or a vehicle failsafe); its last STATUSTEXT.
+    Disarmed { last_text: Option<String> },
+    /// The vehicle left ALT_HOLD: the pilot took over.
+    ModeChanged { mode: String },
+    /// No progress along the path for `for_s` vehicle seconds.
+    Stalled {
+        waypoint: usize,
+        total: usize,
+        for_s: f64,
+    },
+    /// The mission's time limit (vehicle time) passed.
+    TimeLimit { limit_s: f64 },
+    /// The wall-clock limit of `--max-time` passed.
+    WallTimeLimit { limit_s: f64 },
+    /// The dive to the survey depth failed.
+    Dive(String),
+    /// The path could not be turned into targets.
+    Guidance(String),
+    /// Sending or receiving failed.
+    LinkError(String),
+    /// Something inside the control loop panicked; the wind-down still ran.
+    Panic(String),
+}
+
+impl std::fmt::Display for AbortReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            AbortReason::LinkLost { after_s } => {
+                write!(f, "no vehicle HEARTBEAT for {after_s:.0} s: link lost")
+            }
+            AbortReason::Disarmed { last_text } => {
+                write!(f, "the vehicle disarmed (pilot or vehicle failsafe)")?;
+                if let Some(t) = last_text {
+                    write!(f, " (last vehicle message: \"{t}\")")?;
+                }
+                Ok(())
+            }
+            AbortReason::ModeChanged { mode } => {
+                write!(
+                    f,
+                    "the vehicle left ALT_HOLD (now {mode}): the pilot took over"
+                )
+            }
+            AbortReason::Stalled {
+                waypoint,
+                total,
+                for_s,
+            } => write!(
+                f,
+                "stalled at waypoint {waypoint} of {total} (no progress along the path for {for_s:.0} s of vehicle time)"
+            ),
+            AbortReason::TimeLimit { limit_s } => {
+                write!(
+                    f,
+                    "mission time limit of {limit_s:.0} s (vehicle time) reached"
+                )
+            }
+            AbortReason::WallTimeLimit { limit_s } => {
+                write!(f, "mission took longer than {limit_s:.0} s (wall clock)")
+            }
+            AbortReason::Dive(e) => write!(f, "dive: {e}"),
+            AbortReason::Guidance(e) => write!(f, "guidance: {e}"),
+            AbortReason::LinkError(e) => write!(f, "link error: {e}"),
+            AbortReason::Panic(e) => write!(f, "internal error in the control loop: {e}"),
+        }
+    }
+}
+
+impl AbortReason {
+    /// Whether the vehicle can still be told to disarm.
+    pub fn link_alive(&self) -> bool {
+        !matches!(self, AbortReason::LinkLost { .. })
+    }
+}
+
 /// Why the mission ended.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-#[serde(rename_all = "snake_case", tag = "kind", content = "reason")]
+#[derive(Debug, Clone, PartialEq)]
 pub enum Ending {
     Completed,
     Interrupted,
-    Aborted(String),
+    Aborted(AbortReason),
 }
 
-/// What the loop measured, for report.json.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct FlightMetrics {
-    pub steps: u64,
-    pub mission_time_s: f64,
-    pub waypoints_done: usize,
-    pub waypoints_total: usize,
-    pub max_error_ratio: f64,
-    pub max_error_ratio_axis: [f64; 2],
-    /// Control steps in which |e| ≥ ρ_p on some axis.
-    pub funnel_violations: u64,
-    pub velocity_funnel_breaks: u64,
-    pub saturated_steps: [u64; 2],
-    pub max_abs_tau: [f64; 2],
-    pub max_abs_tau_unsaturated: [f64; 2],
-    pub clipped_setpoints: u64,
-    pub funnel_resets: u64,
-    pub distance_travelled_m: f64,
-    pub odometry_losses: u64,
-    pub odometry_rate_hz: Option<f64>,
-    pub pilot_gain: Option<f64>,
-    /// τ_max that cannot be reached at the vehicle's pilot gain (MANUAL_CONTROL): [surge, sway].
-    pub tau_max_unreachable: [bool; 2],
-    /// Flown trajectory (x, y) in local NED, one point per control step.
-    #[serde(skip)]
-    pub trajectory: Vec<[f64; 2]>,
+impl Ending {
+    /// The text of an abort's reason, if aborted.
+    pub fn reason(&self) -> Option<String> {
+        match self {
+            Ending::Aborted(r) => Some(r.to_string()),
+            _ => None,
+        }
+    }
 }
+
+/// As `{"kind": "completed"}` or `{"kind": "aborted", "reason": "stalled at …"}`.
+impl Serialize for Ending {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut m = s.serialize_map(None)?;
+        match self {
+            Ending::Completed => m.serialize_entry("kind", "completed")?,
+            Ending::Interrupted => m.serialize_entry("kind", "interrupted")?,
+            Ending::Aborted(r) => {
+                m.serialize_entry("kind", "aborted")?;
+                m.serialize_entry("reason", &r.to_string())?;
+            }
+        }
+        m.end()
+    }
+}
+
+pub use crate::control::FlightMetrics;
 
 /// The result of `fly`: how it ended, what was measured, link counters.
 #[derive(Debug, Clone)]
 pub struct FlightOutcome {
     pub ending: Ending,
+    /// Condition (10) as checked before flying.
+    pub funnel: Option<FunnelCheck>,
+    /// The controller parameters flown (the proposal, with auto-tune).
+    pub controller: ControllerConfig,
     pub metrics: FlightMetrics,
     pub link: LinkStats,
     pub statustexts: Vec<crate::link::StatusText>,
@@ -327,8 +434,6 @@ pub async fn fly(
     let mut csv = ControlCsv::create(&csv_path).map_err(io_err(&csv_path))?;
     let mut link = Link::open(opts.endpoint, opts.link.clone(), Some(tlog)).await?;
     let kind = opts.setpoint;
-    let ppc_params = &opts.controller.ppc;
-
     // 1. Vehicle, streams, position.
     info!(endpoint = %opts.endpoint, "waiting for the vehicle's HEARTBEAT");
     link.wait_vehicle(Duration::from_secs_f64(opts.timeouts.vehicle_s))
@@ -342,6 +447,7 @@ pub async fn fly(
             Err(e) => return Err(e.into()),
         }
     }
+    let actuator = actuator_model(&mut link, &opts.actuator).await?;
     let odometry_rate_hz = wait_position(&mut link, opts).await?;
 
     // Pilot gain: ArduSub reports it at 2 Hz; give it a moment.
@@ -349,25 +455,51 @@ pub async fn fly(
     while link.vehicle.pilot_gain.is_none() && t.elapsed() < Duration::from_secs(2) {
         link.recv(Duration::from_millis(100)).await?;
     }
-    let mut metrics = FlightMetrics {
-        odometry_rate_hz,
-        ..Default::default()
+    // Condition (10) on this plan, vehicle and pilot gain; with auto-tune, fly its proposal.
+    let u_limit = match kind {
+        SetpointKind::ManualControl => link.pilot_gain(),
+        SetpointKind::RcOverride => 1.0,
     };
-    let gain = link.pilot_gain();
-    metrics.pilot_gain = Some(gain);
-    if kind == SetpointKind::ManualControl {
-        for (axis, name) in [(0, "surge"), (1, "sway")] {
-            if ppc_params.tau_max[axis] > gain + 1e-9 {
-                metrics.tau_max_unreachable[axis] = true;
-                warn!(
-                    "tau_max {name} = {} cannot be reached through MANUAL_CONTROL at the vehicle's pilot \
-                     gain {gain}: at most {gain} will be applied (raise the gain, JS_GAIN_DEFAULT, or use \
-                     --setpoint rc-override)",
-                    ppc_params.tau_max[axis]
-                );
-            }
+    let inputs = TuneInputs {
+        vehicle: opts.actuator.vehicle.clone(),
+        tau_reachable: actuator.reachable_tau(u_limit),
+        actuator: actuator.clone(),
+        control_rate_hz: odometry_rate_hz.unwrap_or(opts.control_rate_hz),
+        link_delay_s: 0.0,
+        current_mps: opts.current_mps,
+        path: path.to_vec(),
+    };
+    let mut controller = opts.controller.clone();
+    let check = if opts.auto_tune {
+        let (fp, chk) = tune::propose(&controller, &inputs);
+        controller = fp.apply(&controller);
+        info!(proposal = ?fp, "auto-tune: flying the proposed funnels");
+        chk
+    } else {
+        tune::evaluate(&controller, &inputs)
+    };
+    if check.feasible {
+        info!(
+            margin = format!("{:.2}", check.margin),
+            binding = %check.binding,
+            "condition (10): the funnels are feasible on this plan"
+        );
+    } else {
+        for f in &check.failures {
+            warn!("condition (10) fails: {f}");
         }
+        warn!("the funnels may break on this plan; `companion tune` proposes feasible ones");
     }
+    let mut ctrl = Controller::new(
+        path,
+        legs,
+        &controller,
+        actuator,
+        kind,
+        opts.watchdog.clone(),
+    )
+    .map_err(|e| RunError::Plan(format!("guidance: {e}")))?;
+    ctrl.metrics.odometry_rate_hz = odometry_rate_hz;
 
     // 2. ALT_HOLD, arm (neutral input streaming from here on).
     link.set_keepalive(Some(kind));
@@ -378,21 +510,15 @@ pub async fn fly(
         .await
         .map_err(|e| RunError::Vehicle(format!("cannot arm: {e}")))?;
 
-    let ending = control_loop(
-        &mut link,
-        opts,
-        path,
-        legs,
-        &interrupted,
-        &mut csv,
-        &mut metrics,
-    )
-    .await;
+    let ending = control_loop(&mut link, opts, &mut ctrl, &interrupted, &mut csv).await;
 
     // 3. Wind down: neutral, disarm (unless the vehicle already is), write everything.
     link.set_keepalive(Some(kind));
     send_neutral(&mut link, kind).await;
-    let link_alive = !matches!(&ending, Ending::Aborted(r) if r.contains("HEARTBEAT"));
+    let link_alive = match &ending {
+        Ending::Aborted(r) => r.link_alive(),
+        _ => true,
+    };
     if link.vehicle.armed && link_alive {
         match link.disarm().await {
             Ok(true) => info!("disarmed"),
@@ -406,12 +532,50 @@ pub async fn fly(
     let _ = csv.flush();
     Ok(FlightOutcome {
         ending,
-        metrics,
+        funnel: Some(check),
+        controller,
+        metrics: ctrl.metrics,
         link: link.stats,
         statustexts: link.vehicle.statustexts.clone(),
         tlog_path,
         csv_path,
     })
+}
+
+/// The actuator model for this vehicle: in `auto`, what the firmware already compensates
+/// (its [`FIRMWARE_DEAD_BAND_PARAM`]) is left out, so the dead band is never compensated
+/// twice.
+async fn actuator_model(link: &mut Link, setup: &ActuatorSetup) -> Result<ActuatorModel, RunError> {
+    let (compensate, offset_us) = match setup.params.compensation {
+        Compensation::Off => (false, 0.0),
+        Compensation::On => (true, 0.0),
+        Compensation::Auto => {
+            let v = link
+                .read_param(FIRMWARE_DEAD_BAND_PARAM, Duration::from_millis(1500))
+                .await?;
+            match v {
+                Some(us) if us > 0.0 => {
+                    info!(
+                        "the vehicle offsets the thruster dead band itself ({FIRMWARE_DEAD_BAND_PARAM} = {us} us): \
+                         compensating only the rest"
+                    );
+                    (true, us as f64)
+                }
+                _ => (true, 0.0),
+            }
+        }
+    };
+    let model = ActuatorModel::new(&setup.vehicle, compensate, offset_us);
+    if compensate {
+        info!(
+            dead_band_us = model.compensated_dead_band_us,
+            full_force_n = ?model.full_force_n,
+            "thruster compensation on: the vehicle's force follows tau"
+        );
+    } else {
+        info!("thruster compensation off: tau is sent as the axis demand");
+    }
+    Ok(model)
 }
 
 async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), String> {
@@ -449,27 +613,46 @@ async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), St
     Ok(())
 }
 
+/// Checks of the vehicle's state that end a flight, on the wall clock and its heartbeat.
+fn vehicle_check(link: &Link, opts: &RunOptions, start_wall: Instant) -> Option<AbortReason> {
+    if let Some(t) = link.vehicle.last_heartbeat
+        && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
+    {
+        return Some(AbortReason::LinkLost {
+            after_s: opts.timeouts.heartbeat_loss_s,
+        });
+    }
+    if !link.vehicle.armed {
+        return Some(AbortReason::Disarmed {
+            last_text: link.vehicle.statustexts.last().map(|s| s.text.clone()),
+        });
+    }
+    if link.vehicle.custom_mode != Some(mode::ALT_HOLD) {
+        return Some(AbortReason::ModeChanged {
+            mode: link.vehicle.mode_name(),
+        });
+    }
+    if let Some(limit) = opts.timeouts.mission_s
+        && start_wall.elapsed().as_secs_f64() > limit
+    {
+        return Some(AbortReason::WallTimeLimit { limit_s: limit });
+    }
+    None
+}
+
 async fn control_loop(
     link: &mut Link,
     opts: &RunOptions,
-    path: &[[f64; 2]],
-    legs: &[Leg],
+    ctrl: &mut Controller,
     interrupted: &AtomicBool,
     csv: &mut ControlCsv,
-    m: &mut FlightMetrics,
 ) -> Ending {
     let kind = opts.setpoint;
-    let params = &opts.controller.ppc;
     if let Some(depth) = opts.depth_m
         && let Err(e) = dive(link, opts, depth).await
     {
-        return Ending::Aborted(format!("dive: {e}"));
+        return Ending::Aborted(AbortReason::Dive(e));
     }
-    // Guidance adds the approach from wherever the vehicle is to the path's start.
-    let mut guidance = match Guidance::new(path, legs, params, &opts.controller.guidance) {
-        Ok(g) => g,
-        Err(e) => return Ending::Aborted(format!("guidance: {e}")),
-    };
     let mut progress = Progress {
         active: opts.progress,
         enabled: opts.progress && std::io::stderr().is_terminal(),
@@ -478,10 +661,7 @@ async fn control_loop(
         coverage: None,
     };
     let start_wall = Instant::now();
-    let mut t0_s: Option<f64> = None;
     let mut last_ms: Option<u32> = None;
-    let mut state = PpcState::new(0.0);
-    let mut last_pos: Option<[f64; 2]> = None;
     let mut odometry_lost = false;
     let sysid = link.vehicle.sysid.map(|s| s as u32);
     // From here on our own setpoints feed the vehicle: one per odometry sample.
@@ -491,38 +671,8 @@ async fn control_loop(
         if interrupted.load(Ordering::SeqCst) {
             break Ending::Interrupted;
         }
-        // Failsafes on the wall clock.
-        if let Some(t) = link.vehicle.last_heartbeat
-            && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
-        {
-            break Ending::Aborted(format!(
-                "no vehicle HEARTBEAT for {:.0} s: link lost",
-                opts.timeouts.heartbeat_loss_s
-            ));
-        }
-        if !link.vehicle.armed {
-            let why = link
-                .vehicle
-                .statustexts
-                .last()
-                .map(|s| format!(" (last vehicle message: \"{}\")", s.text))
-                .unwrap_or_default();
-            break Ending::Aborted(format!(
-                "the vehicle disarmed (pilot or vehicle failsafe){why}"
-            ));
-        }
-        if link.vehicle.custom_mode != Some(mode::ALT_HOLD) {
-            break Ending::Aborted(format!(
-                "the vehicle left ALT_HOLD (now {}): the pilot took over",
-                link.vehicle.mode_name()
-            ));
-        }
-        if let Some(limit) = opts.timeouts.mission_s
-            && start_wall.elapsed().as_secs_f64() > limit
-        {
-            break Ending::Aborted(format!(
-                "mission took longer than {limit:.0} s (wall clock)"
-            ));
+        if let Some(r) = vehicle_check(link, opts, start_wall) {
+            break Ending::Aborted(r);
         }
         let odo_age = link
             .vehicle
@@ -535,7 +685,7 @@ async fn control_loop(
                 odo_age
             );
             odometry_lost = true;
-            m.odometry_losses += 1;
+            ctrl.metrics.odometry_losses += 1;
             link.set_keepalive(Some(kind));
         }
 
@@ -551,13 +701,13 @@ async fn control_loop(
                 (now - last) as f64 / 1000.0
             );
             odometry_lost = true;
-            m.odometry_losses += 1;
+            ctrl.metrics.odometry_losses += 1;
             link.set_keepalive(Some(kind));
         }
         let msg = match link.recv(Duration::from_millis(100)).await {
             Ok(Some((h, msg))) => (h, msg),
             Ok(None) => continue,
-            Err(e) => break Ending::Aborted(format!("link error: {e}")),
+            Err(e) => break Ending::Aborted(AbortReason::LinkError(e.to_string())),
         };
         let (header, MavMessage::LOCAL_POSITION_NED(p)) = msg else {
             continue;
@@ -575,112 +725,59 @@ async fn control_loop(
             odometry_lost = false;
             link.set_keepalive(None);
             // The error may have left the funnel meanwhile: start a fresh one.
-            state = state.reinit(t_s);
-            guidance.notify_funnel_reset(t_s);
-            m.funnel_resets += 1;
+            ctrl.reset_funnel(t_s);
         }
-        let t_start = *t0_s.get_or_insert_with(|| {
-            state = PpcState::new(t_s);
-            t_s
-        });
         let meas = Measurement {
             t_s,
             pos_ned_m: [p.x as f64, p.y as f64],
             vel_ned_mps: [p.vx as f64, p.vy as f64],
             yaw_rad: link.vehicle.yaw_rad.unwrap_or(0.0),
         };
-        let g = guidance.update(&meas);
-        m.waypoints_total = g.waypoints_total;
-        m.waypoints_done = g.waypoint_index;
-        m.mission_time_s = t_s - t_start;
-        if g.done {
-            m.waypoints_done = g.waypoints_total;
-            break Ending::Completed;
-        }
-        if g.reset_funnel {
-            state = state.reinit(t_s);
-            m.funnel_resets += 1;
-        }
-        let (next, out) = ppc::step(&state, params, &meas, &g.target);
-        state = next;
-
-        let sp = Setpoint {
-            surge: out.tau_sat[0],
-            sway: out.tau_sat[1],
-            heave: 0.0,
-        };
         let gain = link.pilot_gain();
-        let (sent_msg, clipped) = encode_setpoint(sp, kind, gain, 0, 0);
-        let sent = match sent_msg {
-            MavMessage::MANUAL_CONTROL(mc) => [mc.x as i32, mc.y as i32],
-            MavMessage::RC_CHANNELS_OVERRIDE(rc) => [rc.chan5_raw as i32, rc.chan6_raw as i32],
-            _ => [0, 0],
-        };
-        match link.send_setpoint(sp, kind).await {
-            Ok(c) => m.clipped_setpoints += c as u64,
-            Err(e) => break Ending::Aborted(format!("link error: {e}")),
+        let (out, gain_changed) = ctrl.step(p.time_boot_ms, &meas, p.z as f64, gain);
+        if gain_changed {
+            let eff = ctrl.tau_max_effective();
+            warn!(
+                "tau_max {:?} cannot be reached through {kind:?} at the vehicle's pilot gain {gain}: \
+                 the law saturates at {eff:.3?} (raise the gain, JS_GAIN_DEFAULT, or use --setpoint rc-override)",
+                opts.controller.ppc.tau_max
+            );
         }
-        let _ = clipped;
-
-        // Metrics.
-        m.steps += 1;
-        let mut ratio = 0.0f64;
-        for i in 0..2 {
-            let r = out.e_body_m[i].abs() / out.rho_p[i].max(1e-12);
-            m.max_error_ratio_axis[i] = m.max_error_ratio_axis[i].max(r);
-            ratio = ratio.max(r);
-            m.max_abs_tau[i] = m.max_abs_tau[i].max(out.tau_sat[i].abs());
-            m.max_abs_tau_unsaturated[i] = m.max_abs_tau_unsaturated[i].max(out.tau[i].abs());
-            m.saturated_steps[i] += out.saturated[i] as u64;
+        match out.verdict {
+            Verdict::Fly => {}
+            Verdict::Completed => break Ending::Completed,
+            Verdict::Stalled {
+                waypoint,
+                total,
+                for_s,
+            } => {
+                break Ending::Aborted(AbortReason::Stalled {
+                    waypoint,
+                    total,
+                    for_s,
+                });
+            }
+            Verdict::TimeLimit { limit_s } => {
+                break Ending::Aborted(AbortReason::TimeLimit { limit_s });
+            }
         }
-        m.max_error_ratio = m.max_error_ratio.max(ratio);
-        if out.funnel_broken_p.iter().any(|&b| b) {
-            m.funnel_violations += 1;
+        if let Err(e) = link.send_setpoint(out.setpoint, kind).await {
+            break Ending::Aborted(AbortReason::LinkError(e.to_string()));
         }
-        if out.funnel_broken_v.iter().any(|&b| b) {
-            m.velocity_funnel_breaks += 1;
-        }
-        if let Some(lp) = last_pos {
-            m.distance_travelled_m += (meas.pos_ned_m[0] - lp[0]).hypot(meas.pos_ned_m[1] - lp[1]);
-        }
-        last_pos = Some(meas.pos_ned_m);
-        m.trajectory.push(meas.pos_ned_m);
-
-        let rec = ControlRecord {
-            t_s: t_s - t_start,
-            time_boot_ms: p.time_boot_ms,
-            x_m: meas.pos_ned_m[0],
-            y_m: meas.pos_ned_m[1],
-            z_m: p.z as f64,
-            vx_mps: meas.vel_ned_mps[0],
-            vy_mps: meas.vel_ned_mps[1],
-            yaw_rad: meas.yaw_rad,
-            target_x_m: g.target.pos_ned_m[0],
-            target_y_m: g.target.pos_ned_m[1],
-            target_vx_mps: g.target.vel_ned_mps[0],
-            target_vy_mps: g.target.vel_ned_mps[1],
-            waypoint_index: g.waypoint_index,
-            funnel_reset: g.reset_funnel,
-            t_funnel_s: out.t_rel_s,
-            e_m: out.e_body_m,
-            rho_p_m: out.rho_p,
-            rho_v_mps: out.rho_v,
-            xi_p: out.xi_p,
-            xi_v: out.xi_v,
-            v_d_mps: out.v_d,
-            v_mod_mps: out.v_mod,
-            tau: out.tau,
-            tau_sat: out.tau_sat,
-            funnel_broken_p: out.funnel_broken_p,
-            sent,
-            pilot_gain: gain,
-        };
-        if let Err(e) = csv.write(&rec) {
+        if let Some(rec) = &out.record
+            && let Err(e) = csv.write(rec)
+        {
             warn!("writing control.csv failed: {e}");
         }
-        progress.tick(m, ratio, t_s - t_start, opts.coverage_water.as_ref());
+        progress.tick(
+            &ctrl.metrics,
+            out.error_ratio,
+            ctrl.metrics.mission_time_s,
+            opts.coverage_water.as_ref(),
+        );
     };
     progress.finish();
+    let m = &ctrl.metrics;
     match &ending {
         Ending::Completed => info!(
             mission_time_s = format!("{:.1}", m.mission_time_s),
@@ -711,6 +808,8 @@ mod tests {
             dir.to_path_buf(),
         );
         o.progress = false;
+        // The fake vehicle has no parameters: do not wait for MOT_DZ_PWM.
+        o.actuator.params.compensation = crate::actuator::Compensation::On;
         o.timeouts.position_s = 10.0;
         o.timeouts.arm_s = 10.0;
         o.timeouts.mission_s = Some(60.0);
@@ -829,7 +928,7 @@ mod tests {
         let out = fly_path(&path, &opts).await.unwrap();
         v.stop.store(true, Ordering::SeqCst);
         match &out.ending {
-            Ending::Aborted(r) => assert!(r.contains("HEARTBEAT"), "{r}"),
+            Ending::Aborted(r) => assert!(matches!(r, AbortReason::LinkLost { .. }), "{r}"),
             other => panic!("expected an abort, got {other:?}"),
         }
         assert!(t.elapsed() < Duration::from_secs(10));
