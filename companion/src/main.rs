@@ -158,6 +158,9 @@ enum Cmd {
         /// With --verify: fly the given funnels even when the check proposes others.
         #[arg(long)]
         as_given: bool,
+        /// Loop delay (sample to setpoint), s: checked, and flown with --verify.
+        #[arg(long, default_value_t = 0.0)]
+        loop_delay: f64,
         /// Print the verdict as JSON.
         #[arg(long)]
         json: bool,
@@ -278,16 +281,20 @@ async fn real_main(cli: Cli) -> Result<i32> {
             pilot_gain,
             verify,
             as_given,
+            loop_delay,
             json,
             guidance,
         } => tune_cmd(
             &file,
-            tau_max,
-            current,
-            guidance,
-            pilot_gain,
-            verify.then_some(as_given),
-            json,
+            TuneArgs {
+                tau_max,
+                current,
+                guidance,
+                pilot_gain,
+                verify: verify.then_some(as_given),
+                loop_delay_s: loop_delay,
+                json,
+            },
         ),
         Cmd::Run { plan, fly } => {
             let text = std::fs::read_to_string(&plan)
@@ -501,16 +508,33 @@ fn exit_code(ending: &Ending, funnel_held: bool) -> i32 {
 
 /// `companion tune`: the verdict of condition (10), a proposal if it fails, and with
 /// `--verify` an in-process flight of what it recommends.
-fn tune_cmd(
-    file: &Path,
+struct TuneArgs {
     tau_max: Option<[f64; 2]>,
     current: Option<[f64; 2]>,
     guidance: Option<GuidanceArg>,
     pilot_gain: f64,
+    /// Fly a verification: `Some(true)` the given funnels, `Some(false)` the proposal.
     verify: Option<bool>,
+    loop_delay_s: f64,
     json: bool,
-) -> Result<i32> {
+}
+
+fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     use companion::tune;
+    let TuneArgs {
+        tau_max,
+        current,
+        guidance,
+        pilot_gain,
+        verify,
+        loop_delay_s,
+        json,
+    } = a;
+    if !(loop_delay_s.is_finite() && (0.0..=2.0).contains(&loop_delay_s)) {
+        return Err(anyhow!(
+            "--loop-delay must be in [0, 2] s, got {loop_delay_s}"
+        ));
+    }
     let m = Mission::load(file)?;
     let mut controller = m.controller.clone();
     apply_guidance(&mut controller, guidance);
@@ -540,7 +564,7 @@ fn tune_cmd(
         tau_reachable: actuator.reachable_tau(u_limit),
         actuator,
         control_rate_hz: m.vehicle.control_rate_hz,
-        link_delay_s: 0.0,
+        link_delay_s: loop_delay_s / 2.0,
         current_mps: cur,
         path: plan.path.clone(),
     };
@@ -564,6 +588,7 @@ fn tune_cmd(
         sf.control_rate_hz = m.vehicle.control_rate_hz;
         sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
         sf.sim.speedup = 0.0;
+        sf.loop_delay_s = loop_delay_s;
         let v = companion::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
         let cov = companion::report::flown_coverage(&plan, &v.metrics.trajectory);
         Some(serde_json::json!({

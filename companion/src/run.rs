@@ -95,7 +95,6 @@ pub struct ActuatorSetup {
     pub vehicle: vehicle_emu::params::VehicleParams,
 }
 
-
 impl RunOptions {
     pub fn new(endpoint: Endpoint, controller: ControllerConfig, out_dir: PathBuf) -> Self {
         RunOptions {

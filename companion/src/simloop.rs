@@ -42,6 +42,9 @@ pub struct SimFlight {
     /// Give up after this much simulated time, s (a harness guard; the watchdogs end
     /// a stuck mission long before).
     pub max_sim_s: f64,
+    /// Loop delay, s: each setpoint reaches the vehicle this long after the sample it
+    /// answers (a link's latency, or a paced emulator outrunning the companion).
+    pub loop_delay_s: f64,
 }
 
 impl SimFlight {
@@ -62,6 +65,7 @@ impl SimFlight {
             depth_m: crate::mission::DEFAULT_SURVEY_DEPTH_M,
             keep_records: false,
             max_sim_s: 100_000.0,
+            loop_delay_s: 0.0,
         }
     }
 }
@@ -108,6 +112,29 @@ fn command(sim: &Sim, command: MavCmd, p1: f32, p2: f32) -> MavMessage {
     })
 }
 
+/// Setpoints on their way to the vehicle, delivered `delay_us` after they were sent.
+struct DelayLine {
+    delay_us: u64,
+    queue: std::collections::VecDeque<(u64, MavMessage)>,
+}
+
+impl DelayLine {
+    fn send(&mut self, sim: &mut Sim, msg: MavMessage) {
+        if self.delay_us == 0 {
+            sim.handle(0, &GCS, &msg);
+        } else {
+            self.queue.push_back((sim.time_us() + self.delay_us, msg));
+        }
+    }
+
+    fn deliver(&mut self, sim: &mut Sim) {
+        while self.queue.front().is_some_and(|(t, _)| *t <= sim.time_us()) {
+            let (_, msg) = self.queue.pop_front().unwrap();
+            sim.handle(0, &GCS, &msg);
+        }
+    }
+}
+
 enum Phase {
     Boot,
     Arming,
@@ -146,9 +173,14 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         mavlink_version: 3,
     });
     let target = (sim.header().system_id as u8, sim.cfg.compid);
-    let send = |sim: &mut Sim, sp: Setpoint, gain: f64| {
-        let (msg, _) = link::encode_setpoint(sp, f.kind, gain, target.0, target.1);
-        sim.handle(0, &GCS, &msg);
+    let mut line = DelayLine {
+        delay_us: (f.loop_delay_s.max(0.0) * 1e6) as u64,
+        queue: Default::default(),
+    };
+    let kind = f.kind;
+    let send = |line: &mut DelayLine, sim: &mut Sim, sp: Setpoint, gain: f64| {
+        let (msg, _) = link::encode_setpoint(sp, kind, gain, target.0, target.1);
+        line.send(sim, msg);
     };
     let mut yaw_rad = 0.0;
     let mut gain = 0.5;
@@ -158,12 +190,13 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
     let mut dive_s = 0.0;
     let ending = 'outer: loop {
         sim.step();
+        line.deliver(&mut sim);
         let now_ms = sim.time_boot_ms();
         if now_ms >= next_heartbeat_ms {
             sim.handle(0, &GCS, &heartbeat);
             if matches!(phase, Phase::Boot) {
                 // Neutral input before the position estimate, as `run`'s keep-alive.
-                send(&mut sim, Setpoint::NEUTRAL, gain);
+                send(&mut line, &mut sim, Setpoint::NEUTRAL, gain);
             }
             next_heartbeat_ms = now_ms + 1000;
         }
@@ -183,7 +216,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                     let t_s = p.time_boot_ms as f64 / 1000.0;
                     match phase {
                         Phase::Boot => {
-                            send(&mut sim, Setpoint::NEUTRAL, gain);
+                            send(&mut line, &mut sim, Setpoint::NEUTRAL, gain);
                             if t_s > 3.0 {
                                 let m = command(&sim, MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0);
                                 sim.handle(0, &GCS, &m);
@@ -191,7 +224,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                             }
                         }
                         Phase::Arming => {
-                            send(&mut sim, Setpoint::NEUTRAL, gain);
+                            send(&mut line, &mut sim, Setpoint::NEUTRAL, gain);
                             let m = command(&sim, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0);
                             sim.handle(0, &GCS, &m);
                             if sim.autopilot.armed {
@@ -202,7 +235,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                         }
                         Phase::Dive { since_s } => {
                             if p.z as f64 >= f.depth_m - 0.05 {
-                                send(&mut sim, Setpoint::NEUTRAL, gain);
+                                send(&mut line, &mut sim, Setpoint::NEUTRAL, gain);
                                 dive_s = t_s - since_s;
                                 phase = Phase::Fly;
                             } else if t_s - since_s > 120.0 {
@@ -212,7 +245,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                                     heave: -0.2,
                                     ..Setpoint::NEUTRAL
                                 };
-                                send(&mut sim, down, gain);
+                                send(&mut line, &mut sim, down, gain);
                             }
                         }
                         Phase::Fly => {
@@ -234,7 +267,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                                 } => break 'outer SimEnding::Stalled { waypoint, total },
                                 Verdict::TimeLimit { .. } => break 'outer SimEnding::TimeLimit,
                             }
-                            send(&mut sim, out.setpoint, gain);
+                            send(&mut line, &mut sim, out.setpoint, gain);
                             if f.keep_records
                                 && let Some(r) = out.record
                             {
@@ -254,4 +287,106 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         sim_time_s: sim.time_us() as f64 * 1e-6,
         dive_s,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::invariants::assert_within_saturation;
+    use crate::mission::Mission;
+
+    /// Plans a mission file (or bare workspace) of the repository and flies it in-process.
+    fn fly_mission(rel: &str, tweak: impl FnOnce(&mut SimFlight)) -> (SimOutcome, planner::Plan) {
+        let m = Mission::load(&crate::mission::repo_root().join(rel)).unwrap();
+        let ws = planner::workspace::load(&m.workspace_path, &Default::default())
+            .unwrap()
+            .workspace;
+        let opts: planner::pipeline::PlanOptions =
+            toml::Value::Table(m.planner.clone()).try_into().unwrap();
+        let plan = planner::pipeline::plan(&ws, &opts).unwrap();
+        let mut f = SimFlight::new(m.controller.clone(), m.actuator_vehicle.clone());
+        f.depth_m = m.vehicle.depth_m.unwrap();
+        tweak(&mut f);
+        (fly(&plan.path, &plan.legs, &f).unwrap(), plan)
+    }
+
+    /// Section 4.3's parameters, unchanged, on the emulator's T200 model (dead band, curve,
+    /// lag): the whole mission inside the funnel, within τ_max, with its coverage, in
+    /// about the time the path takes at cruise speed.
+    fn assert_funnel_held(o: &SimOutcome, plan: &planner::Plan, f_tau_max: [f64; 2]) {
+        assert_eq!(o.ending, SimEnding::Completed);
+        let m = &o.metrics;
+        assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
+        assert!(m.max_error_ratio < 1.0);
+        for i in 0..2 {
+            assert!(
+                m.max_abs_tau[i] <= f_tau_max[i] + 1e-12,
+                "{:?}",
+                m.max_abs_tau
+            );
+        }
+        let cov = crate::report::flown_coverage(plan, &m.trajectory).coverage;
+        assert!(cov >= 0.98, "coverage {cov}");
+        let nominal = plan.path_length_m / 0.3;
+        assert!(
+            m.mission_time_s <= 1.3 * nominal,
+            "{} vs {nominal}",
+            m.mission_time_s
+        );
+    }
+
+    #[test]
+    fn left_seed_mission_holds_section_4_3_funnels_on_the_t200_model() {
+        let (o, plan) = fly_mission("params/missions/left.toml", |f| f.keep_records = true);
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
+        let surge: Vec<f64> = o.records.iter().map(|r| r.tau_sat[0]).collect();
+        let sway: Vec<f64> = o.records.iter().map(|r| r.tau_sat[1]).collect();
+        assert_within_saturation(&surge, 0.3);
+        assert_within_saturation(&sway, 0.5);
+        assert!(surge.len() as u64 == o.metrics.steps);
+    }
+
+    #[test]
+    fn right_seed_mission_holds_its_funnels_against_a_current() {
+        let (o, plan) = fly_mission("params/missions/right.toml", |f| {
+            f.vehicle.environment.current_ned_mps = [0.0, 0.1, 0.0];
+        });
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
+    }
+
+    #[test]
+    fn compensation_keeps_the_mission_on_time_under_loop_delay() {
+        // 50 ms between sample and setpoint (a tether, or a paced emulator the companion
+        // lags behind): with the dead band and curve compensated the mission keeps its
+        // pace; sent uncompensated, the small demands at every stop vanish in the dead
+        // band and the vehicle creeps (measured 3112 s against 3467 s on this mission).
+        let delayed = |f: &mut SimFlight| f.loop_delay_s = 0.05;
+        let (with, plan) = fly_mission("params/missions/left.toml", delayed);
+        let (without, _) = fly_mission("params/missions/left.toml", |f| {
+            delayed(f);
+            f.actuator = ActuatorModel::new(&f.vehicle, false, 0.0);
+        });
+        assert_funnel_held(&with, &plan, [0.3, 0.5]);
+        assert!(
+            with.metrics.mission_time_s < 0.95 * without.metrics.mission_time_s,
+            "{} vs {}",
+            with.metrics.mission_time_s,
+            without.metrics.mission_time_s
+        );
+    }
+
+    #[test]
+    fn a_vehicle_that_cannot_make_headway_ends_stalled_by_the_watchdog() {
+        // A 1 m/s current against a vehicle whose τ_max gives about 0.5 m/s: no progress.
+        let (o, _) = fly_mission("params/missions/left.toml", |f| {
+            f.vehicle.environment.current_ned_mps = [-1.0, -1.0, 0.0];
+            f.watchdog.stall_s = 60.0;
+        });
+        match o.ending {
+            SimEnding::Stalled { waypoint, total } => assert!(waypoint <= total),
+            other => panic!("expected a stall, got {other:?}"),
+        }
+        // Ended within the stall limit of the last progress, long before the time limit.
+        assert!(o.metrics.mission_time_s < o.metrics.time_limit_s);
+    }
 }
