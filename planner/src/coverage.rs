@@ -16,12 +16,17 @@
 //! 1 m footprint, and less on whole workspaces (see the tests).
 //!
 //! # Redundant coverage, precisely
-//! A covered cell is covered *again* when a later segment covers it after the path has
-//! left it: some whole segment in between lies farther than `2 · radius_m` from the
-//! cell's sample (hysteresis of one radius beyond the footprint, so that the dense samples
-//! of one pass, a pass wiggling along the edge of the footprint, or the natural overlap
-//! of a U-turn with the sweep ends it joins do not count; an adjacent sweep overlapping
-//! its neighbour's strip or a transition re-crossing covered water do count).
+//! A covered cell is covered *again* when the path comes back over it more than
+//! [`CoverageOptions::revisit_gap_m`] of path length after it first covered it (default
+//! 3 footprints). Each segment stamps a cell it covers with the arc length of the cell's
+//! closest point on the segment; the first stamp is kept, and a later stamp more than the
+//! gap beyond it makes the cell redundant. Measured along the path, not by whether the
+//! path went away in between: flying back over a line just swept is redundant however
+//! short the turn between (a reversal in place leaves only the last gap/2 before the turn
+//! uncounted). One pass covers a cell over at most a footprint of arc, and a U-turn
+//! between sweeps one footprint apart re-covers the sweep ends within about 2.6
+//! footprints, so neither counts; an adjacent sweep overlapping its neighbour's strip, a
+//! transition re-crossing covered water, or a vehicle circling on the spot do count.
 //! `redundant_coverage` is the area of such cells over the free-water area.
 
 use geo::{Area, BoundingRect, Coord, Polygon};
@@ -31,7 +36,9 @@ use geo::{Area, BoundingRect, Coord, Polygon};
 pub struct CoverageStats {
     /// Covered free water / free water, in [0, 1].
     pub coverage: f64,
-    /// Free water covered more than once (see the module doc) / free water.
+    /// Free water that the path came back over more than
+    /// [`CoverageOptions::revisit_gap_m`] of path length after first covering it (see
+    /// the module doc) / free water.
     pub redundant_coverage: f64,
     /// `coverage · free_area_m2`, square metres.
     pub covered_area_m2: f64,
@@ -47,6 +54,10 @@ pub struct CoverageOptions {
     /// Upper bound on the number of cells (memory: 4 bytes a cell); the cell grows to
     /// respect it. Default 2^24 (64 MB), e.g. a 400 m × 250 m workspace at 8 cm.
     pub max_cells: usize,
+    /// Path length, metres, after which covering a cell again is redundant; `None` =
+    /// 3 footprints (6 · radius): longer than one pass stays over a cell (a footprint) and
+    /// than a U-turn between adjacent sweeps re-covers their ends (about 2.6 footprints).
+    pub revisit_gap_m: Option<f64>,
 }
 
 impl Default for CoverageOptions {
@@ -54,6 +65,7 @@ impl Default for CoverageOptions {
         Self {
             cell_m: None,
             max_cells: 1 << 24,
+            revisit_gap_m: None,
         }
     }
 }
@@ -76,14 +88,16 @@ pub fn coverage(water: &Polygon<f64>, path: &[Coord<f64>], radius_m: f64) -> Cov
     coverage_with(water, path, radius_m, &CoverageOptions::default())
 }
 
-/// Cell states kept in the two top bits of a cell word; the low 30 bits hold the last
-/// segment (index + 1) that came within 2·radius of the cell.
+/// Cell states kept in the two top bits of a cell word; the low 30 bits hold the arc
+/// length (centimetres, saturating at about 10,700 km) at which the path first covered it.
 pub(crate) const NOT_WATER: u32 = 0;
 pub(crate) const WATER: u32 = 1 << 30;
 pub(crate) const COVERED: u32 = 2 << 30;
 const REDUNDANT: u32 = 3 << 30;
 const STATE_MASK: u32 = 3 << 30;
-const SEG_MASK: u32 = (1 << 30) - 1;
+const ARC_MASK: u32 = (1 << 30) - 1;
+/// Arc-length stamps, per metre.
+const ARC_PER_M: f64 = 100.0;
 
 /// [`coverage`] with explicit raster settings.
 pub fn coverage_with(
@@ -119,42 +133,44 @@ pub fn coverage_with(
         1 => vec![(pts[0], pts[0])],
         _ => pts.windows(2).map(|w| (w[0], w[1])).collect(),
     };
-    let near_r = 2.0 * radius_m;
+    let gap = opts.revisit_gap_m.unwrap_or(6.0 * radius_m).max(0.0);
+    let gap_stamps = (gap * ARC_PER_M).round() as u64;
     let mut covered: u64 = 0;
     let mut redundant: u64 = 0;
     let mut ranges = Vec::new();
-    for (k, &(a, b)) in segs.iter().enumerate() {
-        // Segment ids 1..=SEG_MASK, wrapping for absurdly long paths (ids only need to
-        // distinguish "previous segment" from "earlier").
-        let id = (k as u32 % SEG_MASK) + 1;
-        let prev = if id == 1 { SEG_MASK } else { id - 1 };
-        // Cover first (within r), judged against the state before this segment.
+    let mut s_a = 0.0f64; // arc length at the segment's start, metres
+    for &(a, b) in &segs {
+        let d = b - a;
+        let len = d.x.hypot(d.y);
+        let (ux, uy) = if len > 0.0 {
+            (d.x / len, d.y / len)
+        } else {
+            (0.0, 0.0)
+        };
         raster.capsule_ranges(a, b, radius_m, &mut ranges);
         for r in ranges.drain(..) {
-            for c in &mut raster.grid[r] {
-                let state = *c & STATE_MASK;
-                let last = *c & SEG_MASK;
-                match state {
+            // The cell's closest point on ab, as arc length: linear in the sample's x
+            // along a row, clamped to the segment.
+            let first = raster.sample(r.start);
+            let along0 = (first.x - a.x) * ux + (first.y - a.y) * uy;
+            let step = raster.cell * ux;
+            for (k, c) in raster.grid[r].iter_mut().enumerate() {
+                let along = (along0 + k as f64 * step).clamp(0.0, len);
+                let stamp = (((s_a + along) * ARC_PER_M) as u64).min(ARC_MASK as u64);
+                match *c & STATE_MASK {
                     WATER => {
-                        *c = COVERED | last;
+                        *c = COVERED | stamp as u32;
                         covered += 1;
                     }
-                    COVERED if last != prev && last != id => {
-                        *c = REDUNDANT | last;
+                    COVERED if stamp > (*c & ARC_MASK) as u64 + gap_stamps => {
+                        *c = REDUNDANT | (*c & ARC_MASK);
                         redundant += 1;
                     }
                     _ => {}
                 }
             }
         }
-        raster.capsule_ranges(a, b, near_r, &mut ranges);
-        for r in ranges.drain(..) {
-            for c in &mut raster.grid[r] {
-                if *c & STATE_MASK != NOT_WATER {
-                    *c = (*c & STATE_MASK) | id;
-                }
-            }
-        }
+        s_a += len;
     }
     let coverage = covered as f64 / raster.water_cells as f64;
     CoverageStats {
@@ -432,6 +448,161 @@ mod tests {
         );
     }
 
+    /// The path cut into pieces of `piece_m` of arc length, each a polyline.
+    fn pieces(path: &[Coord<f64>], piece_m: f64) -> Vec<LineString<f64>> {
+        let mut out = Vec::new();
+        let mut cur = vec![path[0]];
+        let mut left = piece_m;
+        for w in path.windows(2) {
+            let (mut a, b) = (w[0], w[1]);
+            let mut len = (b - a).x.hypot((b - a).y);
+            while len >= left {
+                let cut = a + (b - a) * (left / len);
+                cur.push(cut);
+                out.push(LineString::from(std::mem::replace(&mut cur, vec![cut])));
+                a = cut;
+                len -= left;
+                left = piece_m;
+            }
+            cur.push(b);
+            left -= len;
+        }
+        if cur.len() >= 2 {
+            out.push(LineString::from(cur));
+        }
+        out
+    }
+
+    /// Independent reference of issue 9, with geo's polygon operations instead of the
+    /// raster: the path cut into 1 m pieces; each piece's footprint (the piece buffered
+    /// by `r`) intersected with the union of the footprints of the pieces that ended more
+    /// than 3 m of path before it started; the union of those, within the water, over
+    /// the water's area.
+    fn reference_redundancy(water: &Polygon<f64>, path: &[Coord<f64>], r: f64) -> f64 {
+        use geo::{BooleanOps, Buffer, MultiPolygon};
+        let (piece_m, gap_m) = (1.0, 3.0);
+        let feet: Vec<MultiPolygon<f64>> =
+            pieces(path, piece_m).iter().map(|p| p.buffer(r)).collect();
+        let mut earlier = MultiPolygon::<f64>::new(vec![]);
+        let mut redundant = MultiPolygon::<f64>::new(vec![]);
+        let mut added = 0;
+        for (i, f) in feet.iter().enumerate() {
+            // Piece j spans [j, j+1] m of arc: it ended more than gap_m before i started.
+            while (added as f64 + 1.0) * piece_m < i as f64 * piece_m - gap_m {
+                earlier = earlier.union(&feet[added]);
+                added += 1;
+            }
+            if added > 0 {
+                redundant = redundant.union(&f.intersection(&earlier));
+            }
+        }
+        redundant.intersection(water).unsigned_area() / water.unsigned_area()
+    }
+
+    /// `pts` resampled every `step_m` with a lateral wiggle of `wiggle_m`, as a flown
+    /// trajectory at 20 Hz looks.
+    fn flown(pts: &[Coord<f64>], step_m: f64, wiggle_m: f64) -> Vec<Coord<f64>> {
+        let mut out = Vec::new();
+        for w in pts.windows(2) {
+            let d = w[1] - w[0];
+            let len = d.x.hypot(d.y);
+            let n = (len / step_m).ceil().max(1.0) as usize;
+            let normal = coord! { x: -d.y / len, y: d.x / len };
+            for k in 0..n {
+                let t = k as f64 / n as f64;
+                let q = out.len() as f64 * 0.1;
+                out.push(w[0] + d * t + normal * (wiggle_m * q.sin()));
+            }
+        }
+        out.push(*pts.last().unwrap());
+        out
+    }
+
+    /// A semicircle from `a` to `b` (bulging to the side of `out`), as a polyline.
+    fn u_turn(a: Coord<f64>, b: Coord<f64>, out: f64) -> Vec<Coord<f64>> {
+        let c = (a + b) * 0.5;
+        let r = (b - a).x.hypot((b - a).y) / 2.0;
+        let a0 = (a.y - c.y).atan2(a.x - c.x);
+        (0..=16)
+            .map(|k| {
+                let th = a0 - out * std::f64::consts::PI * k as f64 / 16.0;
+                coord! { x: c.x + r * th.cos(), y: c.y + r * th.sin() }
+            })
+            .collect()
+    }
+
+    /// Issue 9: a 41 m line flown twice back to back, as the vehicle flies it (dense,
+    /// wiggling samples, a reversal through a 0.2 m turn), was measured 0.000 by the
+    /// previous hysteresis. It must count the line's strip once, as the polygon
+    /// reference does.
+    #[test]
+    fn a_line_flown_twice_back_to_back_matches_the_polygon_reference() {
+        let water = rect(60.0, 20.0);
+        let r = 0.5;
+        let (a, b) = (coord! { x: 5.0, y: 10.0 }, coord! { x: 46.0, y: 10.0 });
+        let b2 = coord! { x: 46.0, y: 10.2 };
+        let mut shape = vec![a, b];
+        shape.extend(u_turn(b, b2, -1.0).into_iter().skip(1));
+        shape.push(coord! { x: 5.0, y: 10.2 });
+        let path = flown(&shape, 0.025, 0.02);
+        let s = coverage(&water, &path, r);
+        let reference = reference_redundancy(&water, &path, r);
+        // The return overlaps 0.8 m of the 1 m strip, over the 41 m less the few metres
+        // before the turn: about 31 m² of 1200 m².
+        assert!(reference > 0.024 && reference < 0.028, "{reference}");
+        assert!(
+            (s.redundant_coverage - reference).abs() < 0.05 * reference,
+            "raster {} vs reference {reference}",
+            s.redundant_coverage
+        );
+        // The sparse planned path of the same shape: the same figure.
+        let sparse = coverage(&water, &shape, r);
+        assert!(
+            (sparse.redundant_coverage - reference).abs() < 0.05 * reference,
+            "{sparse:?} vs {reference}"
+        );
+    }
+
+    /// A clean lawnmower (sweeps one footprint apart, semicircle U-turns, flown densely
+    /// with a 1 cm wiggle, turned 20° off the raster's rows so that the thin overlaps
+    /// between neighbours are sampled fairly): redundancy is only the wiggle's overlap
+    /// between neighbours, a fraction of a percent, as the polygon reference finds it;
+    /// the U-turns re-covering their sweep ends count nothing.
+    #[test]
+    fn a_clean_lawnmower_is_hardly_redundant_as_the_polygon_reference_finds() {
+        use geo::{Point, Rotate};
+        let (r, turn) = (0.5, 20.0);
+        let origin = Point::new(0.0, 0.0);
+        let water = rect(20.0, 8.0).rotate_around_point(turn, origin);
+        let mut shape: Vec<Coord<f64>> = Vec::new();
+        for k in 0..8 {
+            let y = 0.5 + k as f64;
+            let (xa, xb) = if k % 2 == 0 { (0.5, 19.5) } else { (19.5, 0.5) };
+            let (a, b) = (coord! { x: xa, y: y }, coord! { x: xb, y: y });
+            if let Some(&last) = shape.last() {
+                let side = if k % 2 == 0 { 1.0 } else { -1.0 };
+                shape.extend(u_turn(last, a, side).into_iter().skip(1));
+            } else {
+                shape.push(a);
+            }
+            shape.push(b);
+        }
+        let shape: Vec<Coord<f64>> = LineString::from(shape).rotate_around_point(turn, origin).0;
+        for wiggle in [0.0, 0.01] {
+            let path = flown(&shape, 0.025, wiggle);
+            let s = coverage(&water, &path, r);
+            let reference = reference_redundancy(&water, &path, r);
+            assert!(s.coverage > 0.98, "{s:?}");
+            assert!(reference < 0.005, "{reference}");
+            assert!(s.redundant_coverage < 0.005, "{s:?}");
+            assert!(
+                (s.redundant_coverage - reference).abs() < 0.3 * reference + 2e-4,
+                "wiggle {wiggle}: raster {} vs reference {reference}",
+                s.redundant_coverage
+            );
+        }
+    }
+
     #[test]
     fn obstacles_are_not_water() {
         let hole = LineString::from(vec![
@@ -473,6 +644,7 @@ mod tests {
         let opts = CoverageOptions {
             cell_m: None,
             max_cells: 1000,
+            ..Default::default()
         };
         let c = coverage_with(
             &water,
