@@ -3,9 +3,10 @@
 //!
 //! `link` (vehicle connection and state) · `ppc` (controller, a pure function of state,
 //! time and setpoint) · `guidance` (waypoint sequencing / moving target) · `run` (the
-//! control loop) · `report` (logs, tlog, report.json/svg).
+//! control loop) · `report` (logs, tlog, report.json/svg) · `funnel_svg` (funnel.svg).
 
 pub mod csvlog;
+pub mod funnel_svg;
 pub mod guidance;
 pub mod invariants;
 pub mod link;

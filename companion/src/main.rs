@@ -104,6 +104,14 @@ enum Cmd {
         #[arg(long)]
         emu_out: Option<String>,
     },
+    /// Rebuild report.json, report.svg and funnel.svg of a run folder from its
+    /// control.csv, plan.json and context.json (after a crash).
+    Report {
+        run_dir: PathBuf,
+        /// Controller parameters, for a run folder without context.json.
+        #[arg(long)]
+        controller: Option<PathBuf>,
+    },
 }
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
@@ -173,6 +181,24 @@ struct Flight {
 
 async fn real_main(cli: Cli) -> Result<i32> {
     match cli.cmd {
+        Cmd::Report {
+            run_dir,
+            controller,
+        } => {
+            let fallback = controller
+                .unwrap_or_else(|| mission::repo_root().join("params/controller/ppc.toml"));
+            let rep = report::rebuild(&run_dir, &fallback)?;
+            println!(
+                "{}: rebuilt from {} control steps; coverage {:.3}, redundant {:.3}, max |e|/rho {:.2}, funnel violations {}",
+                run_dir.display(),
+                rep.control_steps,
+                rep.coverage,
+                rep.redundant_coverage,
+                rep.max_error_ratio,
+                rep.funnel_violations
+            );
+            Ok(0)
+        }
         Cmd::Run { plan, fly } => {
             let text = std::fs::read_to_string(&plan)
                 .with_context(|| format!("cannot read plan {}", plan.display()))?;
@@ -305,6 +331,10 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     }
     // Plan copy first, so that even a failed start leaves a record.
     write_plan(&out_dir, &f.plan)?;
+    report::write_context(
+        &out_dir,
+        &report::RunContext::new(&f.controller, f.setpoint, &f.endpoint, f.speedup, f.current),
+    )?;
     let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await?;
     let ctx = ReportContext {
         guidance: format!("{:?}", f.controller.guidance.mode).to_lowercase(),

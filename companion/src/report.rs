@@ -1,14 +1,22 @@
 //! What a mission produced: report.json (coverage of the flown trajectory, funnel and
-//! saturation figures, timing) and report.svg (workspace, planned path, flown trajectory,
-//! covered area), beside control.csv, telemetry.tlog and plan.json.
+//! saturation figures, timing), report.svg (workspace, planned path, flown trajectory,
+//! covered area) and funnel.svg (the funnels over time, see [`crate::funnel_svg`]),
+//! beside control.csv, telemetry.tlog, plan.json and context.json.
+//!
+//! context.json is written before the flight with what the report needs besides the
+//! plan and the log (controller parameters, setpoint, endpoint), so that [`rebuild`]
+//! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
 
-use crate::link::{LinkStats, StatusText};
-use crate::run::{Ending, FlightOutcome};
+use crate::csvlog::{self, ControlRecord};
+use crate::link::{Endpoint, LinkStats, SetpointKind, StatusText};
+use crate::params::ControllerConfig;
+use crate::run::{Ending, FlightMetrics, FlightOutcome};
 use geo::{Coord, LineString, Polygon};
 use planner::Plan;
 use planner::svg::{Style, SvgCanvas};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use tracing::warn;
 
 /// report.json.
 #[derive(Debug, Clone, Serialize)]
@@ -24,7 +32,9 @@ pub struct Report {
     pub coverage: f64,
     /// The same for the planned path (from plan.json).
     pub planned_coverage: f64,
-    /// Free water covered more than once by the flown trajectory / free water.
+    /// Free water the flown trajectory came back over, more than 3 footprints of path
+    /// after first covering it / free water (see `planner::coverage`): flying back over
+    /// a line just swept counts, the overlap of a U-turn with its sweep ends does not.
     pub redundant_coverage: f64,
     pub covered_area_m2: f64,
     pub free_area_m2: f64,
@@ -68,6 +78,9 @@ pub struct Report {
     pub link: LinkStats,
     pub vehicle_messages: Vec<StatusText>,
     pub files: ReportFiles,
+    /// Present when `companion report` rebuilt this from control.csv.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rebuilt: Option<Rebuilt>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -76,6 +89,80 @@ pub struct ReportFiles {
     pub telemetry_tlog: PathBuf,
     pub plan_json: PathBuf,
     pub report_svg: PathBuf,
+    pub funnel_svg: PathBuf,
+}
+
+/// How a rebuilt report was made, and what it could not know.
+#[derive(Debug, Clone, Serialize)]
+pub struct Rebuilt {
+    /// Rows of control.csv used.
+    pub rows: usize,
+    /// Where the controller parameters came from: context.json or a fallback file.
+    pub context: PathBuf,
+    /// Fields control.csv does not carry, left at zero / empty (or, for `ending`,
+    /// taken from a previous report.json when there was one).
+    pub not_in_log: Vec<&'static str>,
+}
+
+/// context.json: what the report needs that neither plan.json nor control.csv carries,
+/// written before the flight.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunContext {
+    pub controller: ControllerConfig,
+    pub setpoint: SetpointKind,
+    pub endpoint: String,
+    /// Embedded emulator only.
+    pub speedup: Option<f64>,
+    pub current_ned_mps: Option<[f64; 2]>,
+}
+
+impl RunContext {
+    pub fn new(
+        controller: &ControllerConfig,
+        setpoint: SetpointKind,
+        endpoint: &Endpoint,
+        speedup: Option<f64>,
+        current_ned_mps: Option<[f64; 2]>,
+    ) -> Self {
+        RunContext {
+            controller: controller.clone(),
+            setpoint,
+            endpoint: endpoint.to_string(),
+            speedup,
+            current_ned_mps,
+        }
+    }
+
+    /// The report's context for this run.
+    pub fn report_context(&self) -> ReportContext {
+        ReportContext {
+            guidance: format!("{:?}", self.controller.guidance.mode).to_lowercase(),
+            setpoint: setpoint_name(self.setpoint).into(),
+            cruise_speed_mps: self.controller.guidance.cruise_speed_mps,
+            tau_max: self.controller.ppc.tau_max,
+            endpoint: self.endpoint.clone(),
+            speedup: self.speedup,
+            current_ned_mps: self.current_ned_mps,
+        }
+    }
+}
+
+/// The setpoint message as report.json names it.
+pub fn setpoint_name(kind: SetpointKind) -> &'static str {
+    match kind {
+        SetpointKind::ManualControl => "manual-control",
+        SetpointKind::RcOverride => "rc-override",
+    }
+}
+
+/// Writes context.json into `out_dir` (before the flight).
+pub fn write_context(out_dir: &Path, ctx: &RunContext) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    std::fs::write(
+        out_dir.join("context.json"),
+        serde_json::to_string_pretty(ctx).map_err(std::io::Error::other)?,
+    )
 }
 
 /// Context of the run that the outcome does not carry.
@@ -184,11 +271,14 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
             telemetry_tlog: outcome.tlog_path.clone(),
             plan_json: out_dir.join("plan.json"),
             report_svg: out_dir.join("report.svg"),
+            funnel_svg: out_dir.join("funnel.svg"),
         },
+        rebuilt: None,
     }
 }
 
-/// Writes plan.json, report.json and report.svg into `out_dir`.
+/// Writes plan.json, report.json, report.svg and funnel.svg (from the report's
+/// control.csv) into `out_dir`.
 pub fn write_all(
     out_dir: &Path,
     plan: &Plan,
@@ -200,12 +290,207 @@ pub fn write_all(
         out_dir.join("plan.json"),
         serde_json::to_string_pretty(plan).map_err(std::io::Error::other)?,
     )?;
+    let rows = match csvlog::read(&report.files.control_csv) {
+        Ok(rows) => rows,
+        Err(e) => {
+            warn!("funnel.svg: {e}");
+            Vec::new()
+        }
+    };
+    write_report_files(out_dir, plan, report, trajectory, &rows)
+}
+
+/// report.json, report.svg and funnel.svg (from `rows`, none if empty).
+fn write_report_files(
+    out_dir: &Path,
+    plan: &Plan,
+    report: &Report,
+    trajectory: &[[f64; 2]],
+    rows: &[ControlRecord],
+) -> std::io::Result<()> {
     std::fs::write(
         out_dir.join("report.json"),
         serde_json::to_string_pretty(report).map_err(std::io::Error::other)?,
     )?;
     std::fs::write(out_dir.join("report.svg"), svg(plan, report, trajectory))?;
+    if !rows.is_empty() {
+        std::fs::write(
+            out_dir.join("funnel.svg"),
+            crate::funnel_svg::svg(rows, report.tau_max, &report.workspace, report.waypoints),
+        )?;
+    }
     Ok(())
+}
+
+/// Why `companion report RUN_DIR` could not rebuild the report.
+#[derive(Debug, thiserror::Error)]
+pub enum RebuildError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Log(#[from] csvlog::ReadError),
+    #[error("{0}: no control steps logged: nothing to report")]
+    NoRows(PathBuf),
+    #[error(transparent)]
+    Controller(#[from] crate::params::ParamsError),
+}
+
+/// Rebuilds report.json, report.svg and funnel.svg in `run_dir` from its control.csv,
+/// plan.json and context.json (or, for a run without context.json, the controller file
+/// `fallback_controller`). What the log does not carry (link counters, vehicle messages,
+/// velocity-funnel breaks, odometry losses, clipped setpoints) is listed in
+/// `rebuilt.not_in_log`; the ending is taken from an earlier report.json if there is
+/// one, else it is an abort "stopped without a report".
+pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, RebuildError> {
+    let read = |name: &str| {
+        let path = run_dir.join(name);
+        std::fs::read_to_string(&path).map_err(|source| RebuildError::Io { path, source })
+    };
+    let invalid = |name: &str, e: &dyn std::fmt::Display| RebuildError::Invalid {
+        path: run_dir.join(name),
+        reason: e.to_string(),
+    };
+    let plan: Plan =
+        serde_json::from_str(&read("plan.json")?).map_err(|e| invalid("plan.json", &e))?;
+    let context_path = run_dir.join("context.json");
+    let (run_ctx, context) = if context_path.exists() {
+        let c: RunContext = serde_json::from_str(&read("context.json")?)
+            .map_err(|e| invalid("context.json", &e))?;
+        (c, context_path)
+    } else {
+        warn!(
+            "{} is missing: taking the controller parameters from {}",
+            context_path.display(),
+            fallback_controller.display()
+        );
+        let controller = crate::params::load(fallback_controller)?;
+        let c = RunContext {
+            controller,
+            setpoint: SetpointKind::default(),
+            endpoint: "unknown".into(),
+            speedup: None,
+            current_ned_mps: None,
+        };
+        (c, fallback_controller.to_path_buf())
+    };
+    let csv_path = run_dir.join("control.csv");
+    let rows = csvlog::read(&csv_path)?;
+    if rows.is_empty() {
+        return Err(RebuildError::NoRows(csv_path));
+    }
+    let previous_ending = read("report.json")
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| ending_from_json(&v["ending"]));
+    let metrics = metrics_from_log(&rows, &plan, &run_ctx);
+    let ending = previous_ending.unwrap_or_else(|| {
+        Ending::Aborted(format!(
+            "stopped without a report (rebuilt from control.csv): last step at t = {:.1} s, \
+             waypoint {} of {}",
+            metrics.mission_time_s, metrics.waypoints_done, metrics.waypoints_total
+        ))
+    });
+    let outcome = FlightOutcome {
+        ending,
+        metrics,
+        link: LinkStats::default(),
+        statustexts: Vec::new(),
+        tlog_path: run_dir.join("telemetry.tlog"),
+        csv_path,
+    };
+    let mut report = build(&plan, &outcome, &run_ctx.report_context(), run_dir);
+    report.rebuilt = Some(Rebuilt {
+        rows: rows.len(),
+        context,
+        not_in_log: vec![
+            "link",
+            "vehicle_messages",
+            "velocity_funnel_breaks",
+            "odometry_losses",
+            "clipped_setpoints",
+        ],
+    });
+    write_report_files(run_dir, &plan, &report, &outcome.metrics.trajectory, &rows).map_err(
+        |source| RebuildError::Io {
+            path: run_dir.to_path_buf(),
+            source,
+        },
+    )?;
+    Ok(report)
+}
+
+/// The ending as report.json wrote it (`{"kind": …, "reason": …}`).
+fn ending_from_json(v: &serde_json::Value) -> Option<Ending> {
+    match v["kind"].as_str()? {
+        "completed" => Some(Ending::Completed),
+        "interrupted" => Some(Ending::Interrupted),
+        "aborted" => Some(Ending::Aborted(v["reason"].as_str()?.to_string())),
+        _ => None,
+    }
+}
+
+/// The loop's metrics again, from the rows it logged (see [`rebuild`] for what the log
+/// cannot give).
+fn metrics_from_log(rows: &[ControlRecord], plan: &Plan, ctx: &RunContext) -> FlightMetrics {
+    let ppc = &ctx.controller.ppc;
+    let mut m = FlightMetrics {
+        steps: rows.len() as u64,
+        ..Default::default()
+    };
+    let mut last: Option<[f64; 2]> = None;
+    for r in rows {
+        let mut ratio = 0.0f64;
+        for i in 0..2 {
+            let q = r.e_m[i].abs() / r.rho_p_m[i].max(1e-12);
+            m.max_error_ratio_axis[i] = m.max_error_ratio_axis[i].max(q);
+            ratio = ratio.max(q);
+            m.max_abs_tau[i] = m.max_abs_tau[i].max(r.tau_sat[i].abs());
+            m.max_abs_tau_unsaturated[i] = m.max_abs_tau_unsaturated[i].max(r.tau[i].abs());
+            // As the law decides it (|τ| ≥ τ_max), to the log's five decimals.
+            m.saturated_steps[i] += (r.tau[i].abs() >= ppc.tau_max[i] - 5e-6) as u64;
+        }
+        m.max_error_ratio = m.max_error_ratio.max(ratio);
+        m.funnel_violations += r.funnel_broken_p.iter().any(|&b| b) as u64;
+        m.funnel_resets += r.funnel_reset as u64;
+        let p = [r.x_m, r.y_m];
+        if let Some(l) = last {
+            m.distance_travelled_m += (p[0] - l[0]).hypot(p[1] - l[1]);
+        }
+        last = Some(p);
+        m.trajectory.push(p);
+    }
+    let (first, end) = (&rows[0], &rows[rows.len() - 1]);
+    m.mission_time_s = end.t_s;
+    m.waypoints_done = end.waypoint_index;
+    let span_s = end.time_boot_ms.wrapping_sub(first.time_boot_ms) as f64 / 1000.0;
+    m.odometry_rate_hz = (rows.len() > 1 && span_s > 0.0).then(|| (rows.len() - 1) as f64 / span_s);
+    m.pilot_gain = Some(end.pilot_gain);
+    if ctx.setpoint == SetpointKind::ManualControl {
+        for i in 0..2 {
+            m.tau_max_unreachable[i] = ppc.tau_max[i] > end.pilot_gain + 1e-9;
+        }
+    }
+    // The guidance's waypoint count: the plan's path with the approach from where the
+    // vehicle was at the first step, as the loop built it.
+    m.waypoints_total =
+        crate::guidance::Guidance::new(&plan.path, &plan.legs, ppc, &ctx.controller.guidance)
+            .map(|mut g| {
+                g.update(&crate::ppc::Measurement {
+                    t_s: first.time_boot_ms as f64 / 1000.0,
+                    pos_ned_m: [first.x_m, first.y_m],
+                    vel_ned_mps: [first.vx_mps, first.vy_mps],
+                    yaw_rad: first.yaw_rad,
+                })
+                .waypoints_total
+            })
+            .unwrap_or(0)
+            .max(end.waypoint_index);
+    m
 }
 
 /// report.svg, drawn with the planner's canvas (north up, east right, scale bar, legend):
@@ -273,5 +558,122 @@ mod tests {
         for w in d.windows(2).take(d.len() - 2) {
             assert!((w[1].x - w[0].x) >= 0.1 - 1e-9);
         }
+    }
+
+    /// issue 11: after a crash (no report.json), `companion report RUN_DIR` makes the
+    /// report again from control.csv, plan.json and context.json, with the figures the
+    /// flight itself reported.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_run_without_its_report_is_rebuilt_from_its_log() {
+        use crate::link::Endpoint;
+        use crate::run::{self, RunOptions};
+        use crate::testkit::{self, FakeVehicleConfig};
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, Ordering};
+
+        let dir = tempfile::tempdir().unwrap();
+        let ws = planner::types::Workspace {
+            name: "box".into(),
+            footprint_m: 1.0,
+            polygon: geo::Rect::new((0.0, 0.0), (3.0, 2.0)).to_polygon(),
+            origin: None,
+            source: String::new(),
+        };
+        let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+        let controller = ControllerConfig::default();
+        let mut opts = RunOptions::new(Endpoint::UdpIn(addr), controller, dir.path().into());
+        opts.progress = false;
+        opts.timeouts.mission_s = Some(60.0);
+        let ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        write_context(dir.path(), &ctx).unwrap();
+        let v = testkit::spawn(
+            FakeVehicleConfig {
+                speedup: 20.0,
+                position_after_s: 1.0,
+                arm_after_s: 0.0,
+                ..Default::default()
+            },
+            addr,
+        )
+        .await;
+        let out = run::fly(
+            &plan.path,
+            &plan.legs,
+            &opts,
+            Arc::new(AtomicBool::new(false)),
+        )
+        .await
+        .unwrap();
+        v.stop.store(true, Ordering::SeqCst);
+        assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
+        let original = build(&plan, &out, &ctx.report_context(), dir.path());
+        write_all(dir.path(), &plan, &original, &out.metrics.trajectory).unwrap();
+        let funnel = std::fs::read_to_string(dir.path().join("funnel.svg")).unwrap();
+        assert!(funnel.contains("box: "), "{}", &funnel[..300]);
+
+        let original_json = std::fs::read_to_string(dir.path().join("report.json")).unwrap();
+        for f in ["report.json", "report.svg", "funnel.svg"] {
+            std::fs::remove_file(dir.path().join(f)).unwrap();
+        }
+        let again = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
+        for f in ["report.json", "report.svg", "funnel.svg"] {
+            assert!(dir.path().join(f).exists(), "{f}");
+        }
+        assert!(original.control_steps > 50, "{}", original.control_steps);
+        assert!(original.max_error_ratio > 0.0 && original.distance_travelled_m > 3.0);
+        assert_eq!(again.control_steps, original.control_steps);
+        assert_eq!(again.funnel_violations, original.funnel_violations);
+        assert_eq!(again.funnel_resets, original.funnel_resets);
+        assert_eq!(again.waypoints, original.waypoints);
+        assert_eq!(again.waypoints_done, original.waypoints_done);
+        // control.csv keeps positions to 0.1 mm and e, ρ_p to 10 µm.
+        assert!(
+            (again.coverage - original.coverage).abs() < 1e-3,
+            "{} vs {}",
+            again.coverage,
+            original.coverage
+        );
+        // Redundancy of a 6 m² box is a few hundred raster cells: a few flip with the
+        // rounding of the logged positions.
+        assert!(
+            (again.redundant_coverage - original.redundant_coverage).abs()
+                < 0.02 * original.redundant_coverage + 2e-3,
+            "{} vs {}",
+            again.redundant_coverage,
+            original.redundant_coverage
+        );
+        let rel =
+            (again.max_error_ratio - original.max_error_ratio).abs() / original.max_error_ratio;
+        assert!(
+            rel < 1e-3,
+            "{} vs {}",
+            again.max_error_ratio,
+            original.max_error_ratio
+        );
+        for i in 0..2 {
+            assert!((again.max_abs_tau[i] - original.max_abs_tau[i]).abs() < 1e-5);
+            assert!((again.saturated_fraction[i] - original.saturated_fraction[i]).abs() < 0.01);
+        }
+        assert!((again.mission_time_s - original.mission_time_s).abs() < 0.1);
+        assert!((again.distance_travelled_m - original.distance_travelled_m).abs() < 0.01);
+        assert_eq!(again.tau_max, original.tau_max);
+        assert_eq!(again.guidance, original.guidance);
+        // What the log cannot know is said, not invented.
+        let r = again.rebuilt.as_ref().unwrap();
+        assert!(r.not_in_log.contains(&"link") && r.context.ends_with("context.json"));
+        match &again.ending {
+            Ending::Aborted(why) => assert!(why.contains("without a report"), "{why}"),
+            e => panic!("{e:?}"),
+        }
+        // With the flight's own report.json present, its ending is kept.
+        std::fs::write(dir.path().join("report.json"), original_json).unwrap();
+        let kept = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
+        assert_eq!(kept.ending, Ending::Completed);
     }
 }

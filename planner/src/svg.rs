@@ -4,7 +4,8 @@
 //! Geometry is given in the workspace frame (metres, x north, y east) and drawn as a map:
 //! east to the right, north up (SVG X = y, SVG Y = −x, then scaled to pixels). The view
 //! box fits everything drawn plus a margin; a scale bar in metres, a north arrow, a title
-//! and a legend of the layers present are added.
+//! and a legend of the layers present are added. [`chart`] draws time series (the
+//! companion's funnel.svg) with the same conventions and helpers.
 //!
 //! ```
 //! use geo::{polygon, Coord};
@@ -17,6 +18,8 @@
 //!     .render();
 //! assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
 //! ```
+
+pub mod chart;
 
 use crate::types::{Cell, Point, Sweep};
 use geo::{Centroid, LineString, Polygon};
@@ -619,7 +622,7 @@ mod tests {
     }
 
     /// Checks that every tag is closed in order; returns the element names seen.
-    fn balanced(svg: &str) -> Vec<String> {
+    pub(super) fn balanced(svg: &str) -> Vec<String> {
         let mut stack: Vec<String> = Vec::new();
         let mut seen = Vec::new();
         let mut rest = svg;
