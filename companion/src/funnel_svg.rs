@@ -1,9 +1,10 @@
 //! funnel.svg: the paper's result plots for a flown mission, from control.csv. Per body
 //! axis (surge, sway) two panels over the mission time: the position error e(t) inside
 //! its funnel ±ρ_p(t), and the thrust sent sat(τ)(t) inside ±τ_max (with the law's
-//! unsaturated demand τ). Stretches where the funnel was broken (red) and where τ was
-//! saturated (orange) are shaded in both panels of the axis, so that a break lines up
-//! with its cause; waypoints (changes of `waypoint_index`) are ticks on the time axis.
+//! unsaturated demand τ). Stretches where the funnel was broken (red) are shaded in the
+//! error panel, those where τ was saturated (orange) in the thrust panel right below, so
+//! that a break lines up with its cause; waypoints (changes of `waypoint_index`) are
+//! ticks on the time axis.
 //! The title gives the verdict, the subtitle where the worst break was.
 //!
 //! Long missions are thinned to at most four samples a pixel column, keeping every
@@ -117,7 +118,7 @@ fn titles(name: &str, s: &FunnelSummary, rows: usize, waypoints_total: usize) ->
                 s.worst_waypoint
             ),
             format!(
-                "first break at t = {t1:.0} s (waypoint {w1}); {}; {sat}",
+                "first break at t = {t1:.0} s (waypoint {w1}); {}\n{sat}",
                 why.join("; ")
             ),
         )
@@ -175,29 +176,29 @@ pub fn svg(
         let rho_typ = rhos.get(rhos.len() / 2).copied().unwrap_or(1.0);
         let lim_e = (1.15 * max_e).max(2.0 * rho_typ).max(1e-3);
         let lim_tau = 1.35 * tau_max[i].max(1e-3);
-        let shade = |p: Panel| {
-            p.spans(&sat, SATURATED, 0.22, "τ saturated (|τ| ≥ τ_max)")
-                .spans(&broken, BROKEN, 0.30, "funnel broken (|e| ≥ ρ_p)")
-        };
+        // Breaks shaded in the error panel, saturation in the thrust panel right below
+        // it: a break lines up with its cause.
         chart = chart
             .panel(
-                shade(Panel::new(
+                Panel::new(
                     &format!("{}: position error e (m) inside ±ρ_p", AXES[i]),
                     -lim_e,
                     lim_e,
-                ))
+                )
+                .spans(&broken, BROKEN, 0.30, "funnel broken (|e| ≥ ρ_p)")
                 .envelope(&rho, "#7f7f7f", 0.16, "funnel ±ρ_p(t)")
                 .line(&e, Style::new("#1f4e9c", 1.0).label("error e(t)")),
             )
             .panel(
-                shade(Panel::new(
+                Panel::new(
                     &format!(
                         "{}: thrust τ (normalised) inside ±τ_max = {:.2}",
                         AXES[i], tau_max[i]
                     ),
                     -lim_tau,
                     lim_tau,
-                ))
+                )
+                .spans(&sat, SATURATED, 0.25, "τ saturated (|τ| ≥ τ_max)")
                 .envelope(
                     &[(t0, tau_max[i]), (t_end, tau_max[i])],
                     "#7f7f7f",
@@ -206,7 +207,7 @@ pub fn svg(
                 )
                 .line(
                     &series(&|r| r.tau[i]),
-                    Style::new(SATURATED, 0.8)
+                    Style::new("#8c564b", 0.8)
                         .opacity(0.8)
                         .label("τ asked by the law"),
                 )
@@ -276,9 +277,12 @@ mod tests {
         );
         assert!(svg.contains("waypoint 71 of 101"));
         assert!(svg.contains("surge 200 steps broken, τ saturated in 100 % of them"));
-        // The broken stretch is shaded in both surge panels, as one rectangle; none in sway.
+        // The broken stretch is shaded in the surge error panel, as one rectangle, and
+        // the saturated one in the surge thrust panel; none in sway.
         let group = format!(r#"<g class="spans" fill="{BROKEN}""#);
-        assert_eq!(svg.matches(&group).count(), 2);
+        assert_eq!(svg.matches(&group).count(), 1);
+        let sat_group = format!(r#"<g class="spans" fill="{SATURATED}""#);
+        assert_eq!(svg.matches(&sat_group).count(), 1);
         for g in svg.split(&group).skip(1) {
             let body = &g[..g.find("</g>").unwrap()];
             assert_eq!(body.matches("<rect").count(), 1);

@@ -145,7 +145,7 @@ impl Chart {
         self.title = Some(t.into());
         self
     }
-    /// A second, smaller line under the title.
+    /// Smaller lines under the title, one per line of `t`.
     pub fn subtitle(mut self, t: &str) -> Self {
         self.subtitle = Some(t.into());
         self
@@ -184,9 +184,14 @@ impl Chart {
     pub fn render(&self) -> String {
         let w = self.width_px;
         let pw = self.plot_width_px();
-        let top = match (&self.title, &self.subtitle) {
-            (_, Some(_)) => 58.0,
-            (Some(_), None) => 36.0,
+        let sub_lines: Vec<&str> = self
+            .subtitle
+            .as_deref()
+            .map(|t| t.lines().collect())
+            .unwrap_or_default();
+        let top = match (&self.title, sub_lines.len()) {
+            (_, n) if n > 0 => 40.0 + 16.0 * n as f64,
+            (Some(_), _) => 36.0,
             _ => 8.0,
         };
         let tx = |t: f64| LEFT_PX + (t - self.t_min) / (self.t_max - self.t_min) * pw;
@@ -413,10 +418,11 @@ impl Chart {
                 escape(t)
             );
         }
-        if let Some(t) = &self.subtitle {
+        for (i, t) in sub_lines.iter().enumerate() {
             let _ = writeln!(
                 s,
-                r#"<text class="subtitle" x="{LEFT_PX:.1}" y="42" font-size="{:.1}">{}</text>"#,
+                r#"<text class="subtitle" x="{LEFT_PX:.1}" y="{:.1}" font-size="{:.1}">{}</text>"#,
+                42.0 + 16.0 * i as f64,
                 12.0f64.min((w - LEFT_PX - RIGHT_PX) / (0.55 * t.chars().count().max(1) as f64)),
                 escape(t)
             );
