@@ -12,7 +12,7 @@ use companion::control::WatchdogParams;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
 use companion::mission::{self, Mission};
 use companion::params::{ControllerConfig, GuidanceMode};
-use companion::report::{self, ReportContext};
+use companion::report;
 use companion::run::{self, ActuatorSetup, Ending, RunOptions, Timeouts};
 use planner::Plan;
 use std::io::Write;
@@ -165,6 +165,14 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Rebuild report.json, report.svg and funnel.svg of a run folder from its
+    /// control.csv, plan.json and context.json (after a crash).
+    Report {
+        run_dir: PathBuf,
+        /// Controller parameters, for a run folder without context.json.
+        #[arg(long)]
+        controller: Option<PathBuf>,
+    },
 }
 
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
@@ -296,6 +304,25 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 json,
             },
         ),
+        Cmd::Report {
+            run_dir,
+            controller,
+        } => {
+            let fallback = controller
+                .unwrap_or_else(|| mission::repo_root().join("params/controller/ppc.toml"));
+            let rep = report::rebuild(&run_dir, &fallback)?;
+            let _ = writeln!(
+                std::io::stdout(),
+                "{}: rebuilt from {} control steps; coverage {:.3}, redundant {:.3}, max |e|/rho {:.2}, funnel violations {}",
+                run_dir.display(),
+                rep.control_steps,
+                rep.coverage,
+                rep.redundant_coverage,
+                rep.max_error_ratio,
+                rep.funnel_violations
+            );
+            Ok(0)
+        }
         Cmd::Run { plan, fly } => {
             let text = std::fs::read_to_string(&plan)
                 .with_context(|| format!("cannot read plan {}", plan.display()))?;
@@ -448,24 +475,22 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     }
     // Plan copy first, so that even a failed start leaves a record.
     write_plan(&out_dir, &f.plan)?;
+    let mut run_ctx =
+        report::RunContext::new(&f.controller, f.setpoint, &f.endpoint, f.speedup, f.current);
+    run_ctx.thruster_compensation = Some(
+        match f.actuator.params.compensation {
+            Compensation::Off => "off",
+            _ => "model",
+        }
+        .into(),
+    );
+    report::write_context(&out_dir, &run_ctx)?;
     let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await?;
-    let ctx = ReportContext {
-        guidance: format!("{:?}", f.controller.guidance.mode).to_lowercase(),
-        setpoint: match f.setpoint {
-            SetpointKind::ManualControl => "manual-control".into(),
-            SetpointKind::RcOverride => "rc-override".into(),
-        },
-        cruise_speed_mps: outcome.controller.guidance.cruise_speed_mps,
-        tau_max: outcome.controller.ppc.tau_max,
-        endpoint: f.endpoint.to_string(),
-        speedup: f.speedup,
-        current_ned_mps: f.current,
-        funnel: outcome.funnel.clone(),
-        thruster_compensation: match f.actuator.params.compensation {
-            Compensation::Off => "off".into(),
-            _ => "model".into(),
-        },
-    };
+    // What was flown (the proposal, with --auto-tune) is what the report describes.
+    run_ctx.controller = outcome.controller.clone();
+    report::write_context(&out_dir, &run_ctx)?;
+    let mut ctx = run_ctx.report_context();
+    ctx.funnel = outcome.funnel.clone();
     let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
     report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
         .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;

@@ -144,6 +144,8 @@ pub enum AbortReason {
     LinkError(String),
     /// Something inside the control loop panicked; the wind-down still ran.
     Panic(String),
+    /// An abort read back from a run's records (`companion report`), in its own words.
+    Recorded(String),
 }
 
 impl std::fmt::Display for AbortReason {
@@ -186,6 +188,7 @@ impl std::fmt::Display for AbortReason {
             AbortReason::Guidance(e) => write!(f, "guidance: {e}"),
             AbortReason::LinkError(e) => write!(f, "link error: {e}"),
             AbortReason::Panic(e) => write!(f, "internal error in the control loop: {e}"),
+            AbortReason::Recorded(e) => write!(f, "{e}"),
         }
     }
 }
