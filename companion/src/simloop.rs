@@ -318,12 +318,8 @@ mod tests {
         let m = &o.metrics;
         assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
         assert!(m.max_error_ratio < 1.0);
-        for i in 0..2 {
-            assert!(
-                m.max_abs_tau[i] <= f_tau_max[i] + 1e-12,
-                "{:?}",
-                m.max_abs_tau
-            );
+        for (t, lim) in m.max_abs_tau.iter().zip(f_tau_max) {
+            assert!(*t <= lim + 1e-12, "{:?}", m.max_abs_tau);
         }
         let cov = crate::report::flown_coverage(plan, &m.trajectory).coverage;
         assert!(cov >= 0.98, "coverage {cov}");
