@@ -218,6 +218,8 @@ fn main() {
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // A closed stderr must not turn a log line into a panic.
+        .log_internal_errors(false)
         .init();
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -464,6 +466,22 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     ));
 
     let interrupted = Arc::new(AtomicBool::new(false));
+    // SIGTERM (a supervisor stopping us) and SIGHUP (the terminal or SSH session gone)
+    // wind down as Ctrl-C does: neutral setpoints, disarm, every output written.
+    for kind in [
+        tokio::signal::unix::SignalKind::terminate(),
+        tokio::signal::unix::SignalKind::hangup(),
+    ] {
+        if let Ok(mut sig) = tokio::signal::unix::signal(kind) {
+            let flag = interrupted.clone();
+            tokio::spawn(async move {
+                if sig.recv().await.is_some() {
+                    warn!("{kind:?}: stopping (neutral setpoints, disarm, writing outputs)");
+                    flag.store(true, Ordering::SeqCst);
+                }
+            });
+        }
+    }
     {
         let flag = interrupted.clone();
         tokio::spawn(async move {

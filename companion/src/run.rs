@@ -15,10 +15,12 @@ use crate::params::ControllerConfig;
 use crate::ppc::Measurement;
 use crate::tlog::Tlog;
 use crate::tune::{self, FunnelCheck, TuneInputs};
+use futures::FutureExt;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use planner::types::Leg;
 use serde::{Deserialize, Serialize};
 use std::io::IsTerminal;
+use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -512,7 +514,28 @@ pub async fn fly(
         .await
         .map_err(|e| RunError::Vehicle(format!("cannot arm: {e}")))?;
 
-    let ending = control_loop(&mut link, opts, &mut ctrl, &interrupted, &mut csv).await;
+    // A panic anywhere in the loop must not skip the wind-down below.
+    let ending = match AssertUnwindSafe(control_loop(
+        &mut link,
+        opts,
+        &mut ctrl,
+        &interrupted,
+        &mut csv,
+    ))
+    .catch_unwind()
+    .await
+    {
+        Ok(e) => e,
+        Err(p) => {
+            let msg = p
+                .downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_else(|| "panic".into());
+            tracing::error!("the control loop panicked: {msg}; neutral setpoints, disarming");
+            Ending::Aborted(AbortReason::Panic(msg))
+        }
+    };
 
     // 3. Wind down: neutral, disarm (unless the vehicle already is), write everything.
     link.set_keepalive(Some(kind));
