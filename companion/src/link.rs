@@ -182,6 +182,8 @@ pub struct LinkStats {
     pub frames_out: u64,
     pub datagrams_without_frame: u64,
     pub heartbeats_out: u64,
+    /// STATUSTEXTs dropped beyond [`MAX_STATUSTEXTS`].
+    pub statustexts_dropped: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -314,6 +316,11 @@ fn time_boot_ms_of(msg: &MavMessage) -> Option<u32> {
         _ => None,
     }
 }
+
+/// STATUSTEXTs kept for the report (first half and latest half beyond this).
+pub const MAX_STATUSTEXTS: usize = 256;
+/// Unclaimed COMMAND_ACKs kept (oldest dropped): only the commands we wait for matter.
+pub const MAX_PENDING_ACKS: usize = 32;
 
 /// The connection: socket, peer, vehicle state, keep-alive schedule and telemetry log.
 pub struct Link {
@@ -748,6 +755,12 @@ impl Link {
                 } else {
                     info!(severity, "vehicle: {text}");
                 }
+                // Bounded: a chatty or hostile vehicle must not grow memory without end;
+                // the first messages (boot, arming) and the latest are what a report needs.
+                if self.vehicle.statustexts.len() >= MAX_STATUSTEXTS {
+                    self.vehicle.statustexts.remove(MAX_STATUSTEXTS / 2);
+                    self.stats.statustexts_dropped += 1;
+                }
                 self.vehicle.statustexts.push(StatusText {
                     time_boot_ms: self.vehicle.time_boot_ms,
                     severity,
@@ -756,6 +769,9 @@ impl Link {
             }
             MavMessage::COMMAND_ACK(ack) => {
                 debug!(command = ?ack.command, result = ?ack.result, "COMMAND_ACK");
+                if self.acks.len() >= MAX_PENDING_ACKS {
+                    self.acks.pop_front();
+                }
                 self.acks.push_back(ack.clone());
             }
             _ => {}

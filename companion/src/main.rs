@@ -279,6 +279,18 @@ fn apply_fly_args(
     }
     watchdog.validate().map_err(|e| anyhow!("{e}"))?;
     mission::check_depth(vehicle).map_err(|e| anyhow!("{e}"))?;
+    // Every number from the command line, checked before anything starts.
+    let check = |name: &str, v: Option<f64>, lo: f64, hi: f64| match v {
+        Some(x) if !(x.is_finite() && x > lo && x <= hi) => {
+            Err(anyhow!("--{name} {x}: must be a number in ({lo}, {hi}]"))
+        }
+        _ => Ok(()),
+    };
+    check("rate", fly.rate, 0.0, 400.0)?;
+    check("position-timeout", fly.position_timeout, 0.0, 86_400.0)?;
+    check("vehicle-timeout", Some(fly.vehicle_timeout), 0.0, 86_400.0)?;
+    check("max-time", fly.max_time, 0.0, 1e7)?;
+    check("depth", fly.depth, -1.0, 300.0)?;
     Ok(())
 }
 
