@@ -302,6 +302,19 @@ pub fn encode_setpoint(
     }
 }
 
+/// The HEARTBEAT of a ground station (MAV_TYPE_GCS), which ArduSub's GCS failsafe and
+/// arming check wait for.
+pub fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
 /// Timed messages that carry the vehicle's clock.
 fn time_boot_ms_of(msg: &MavMessage) -> Option<u32> {
     match msg {
@@ -493,15 +506,7 @@ impl Link {
     }
 
     async fn send_heartbeat(&mut self) -> Result<(), LinkError> {
-        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 0,
-            mavtype: MavType::MAV_TYPE_GCS,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-            base_mode: MavModeFlag::empty(),
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        });
-        if self.send(&hb).await? {
+        if self.send(&gcs_heartbeat()).await? {
             self.stats.heartbeats_out += 1;
         }
         Ok(())

@@ -164,14 +164,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         );
         sim.handle(0, &GCS, &m);
     }
-    let heartbeat = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
-        mavtype: MavType::MAV_TYPE_GCS,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-        base_mode: MavModeFlag::empty(),
-        system_status: MavState::MAV_STATE_ACTIVE,
-        mavlink_version: 3,
-    });
+    let heartbeat = link::gcs_heartbeat();
     let target = (sim.header().system_id as u8, sim.cfg.compid);
     let mut line = DelayLine {
         delay_us: (f.loop_delay_s.max(0.0) * 1e6) as u64,
