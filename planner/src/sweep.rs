@@ -6,8 +6,24 @@
 //! Lines are placed at offsets (k − ½)·w across the cell from its extreme vertex along the
 //! normal `n = (−sin φ, cos φ)`, k = 1, 2, …, and the last line is moved to half a
 //! footprint inside the opposite extreme, so the far margin is covered too (that one gap is
-//! ≤ w, all others are exactly w). A line meeting the cell in several intervals gives
-//! several sweeps.
+//! in (tol, w], all others are exactly w, tol = [`LINE_TOL_M`]). The family anchored at the
+//! opposite extreme is tried too, and the one with fewer sweeps (then more length) kept. A
+//! line meeting the cell in several intervals gives several sweeps.
+//!
+//! # Exact under rigid motion
+//! A rotated or translated workspace is the same workspace, but its coordinates carry
+//! rounding (from the rotation, from lon/lat projection, from a file's decimals) of 1e-15
+//! to 1e-4 m, and the sweep set is degenerate exactly where that rounding lands: the last
+//! line of a cell whose width is a whole number of footprints, and a line half a footprint
+//! from an edge parallel to it (the first and last lines, and every line beside a
+//! rectangular obstacle); and which extreme is "low" depends on whether the frame's
+//! rotation wraps φ past π, hence both anchors. The two decisions use one tolerance, [`LINE_TOL_M`], the
+//! slack [`FreeSpace`](crate::freespace::FreeSpace) containment already allows: the last
+//! line is added only if more than tol would stay uncovered without it (else a 5e-5 m
+//! gap gave a second sweep on top of the previous one, one extra turn and the line flown
+//! twice), and an edge whose capsule the line only grazes (comes no closer than r − tol)
+//! does not cut it (else a line 1e-9 m too close to a parallel obstacle edge was split in
+//! two around it).
 //!
 //! Clipping is done analytically per line, not by polygon booleans: the line's intervals
 //! inside the cell (crossings of its edges, with the half-open rule "a vertex at the line's
@@ -17,7 +33,7 @@
 //! holes, the line's intersection with the open capsule of radius w/2 around that edge.
 //! That is the exact erosion by a disc (round joins), the same set as
 //! [`FreeSpace::region`](crate::freespace::FreeSpace) up to the buffer's arc approximation;
-//! the capsule radius is shrunk by 1e-9 relative so that a line exactly half a footprint
+//! a capsule the line only grazes is ignored, so that a line exactly half a footprint
 //! from a boundary edge parallel to it (the usual first sweep) is kept (the Fields2Cover
 //! degeneracy noted in the reference).
 
@@ -26,6 +42,12 @@ use geo::{Coord, LineString, Polygon};
 
 /// Sweeps shorter than this are dropped (a line grazing a corner), metres.
 pub const MIN_SWEEP_LEN_M: f64 = 1e-6;
+
+/// Geometric tolerance of the sweep lines, metres: a last line closer than this to the one
+/// before it is not added, and a line that comes no closer than r − tol to an edge is not
+/// cut by it. Equal to the free-space containment slack, so sweeps still pass
+/// [`FreeSpace::contains_segment`](crate::freespace::FreeSpace::contains_segment).
+pub const LINE_TOL_M: f64 = crate::freespace::TOLERANCE_M;
 
 /// Turns cells into sweeps.
 pub trait SweepGenerator {
@@ -56,49 +78,79 @@ impl SweepGenerator for ParallelSweeps {
         let frame = Frame::new(cell.sweep_dir_rad);
         let cell_edges = frame.edges(&cell.polygon);
         let ws_edges = frame.edges(&ws.polygon);
-        let offsets = line_offsets(&cell_edges, w);
-        let r = 0.5 * w * (1.0 - 1e-9);
-        let mut out = Vec::new();
-        for h in offsets {
-            for (s0, s1) in free_intervals(&cell_edges, &ws_edges, h, r) {
-                if s1 - s0 >= MIN_SWEEP_LEN_M {
-                    out.push(Sweep {
-                        a: frame.to_world(s0, h),
-                        b: frame.to_world(s1, h),
-                        cell: cell_index,
-                    });
+        let r = 0.5 * w;
+        let lines = |offsets: Vec<f64>| -> Vec<(f64, f64, f64)> {
+            let mut out = Vec::new();
+            for h in offsets {
+                for (s0, s1) in free_intervals(&cell_edges, &ws_edges, h, r) {
+                    if s1 - s0 >= MIN_SWEEP_LEN_M {
+                        out.push((h, s0, s1));
+                    }
                 }
             }
-        }
-        out
+            out
+        };
+        // The family anchored at the low side and its mirror anchored at the high side:
+        // φ and φ + π are one direction, so which side is "low" flips under rotation.
+        // Keep the one with fewer sweeps, then the longer one (more water swept), so the
+        // choice does not depend on the frame.
+        let lo_family = lines(line_offsets(&cell_edges, w));
+        let (lo, hi) = extent(&cell_edges);
+        let mut mirrored: Vec<f64> = line_offsets(&cell_edges, w)
+            .into_iter()
+            .map(|h| lo + hi - h)
+            .collect();
+        mirrored.reverse();
+        let hi_family = lines(mirrored);
+        let length = |f: &[(f64, f64, f64)]| f.iter().map(|l| l.2 - l.1).sum::<f64>();
+        let take_hi = hi_family.len() < lo_family.len()
+            || (hi_family.len() == lo_family.len()
+                && length(&hi_family) > length(&lo_family) + LINE_TOL_M);
+        let family = if take_hi { hi_family } else { lo_family };
+        family
+            .into_iter()
+            .map(|(h, s0, s1)| Sweep {
+                a: frame.to_world(s0, h),
+                b: frame.to_world(s1, h),
+                cell: cell_index,
+            })
+            .collect()
     }
 }
 
-/// Offsets of the sweep lines across a cell: (k − ½)·w from the lowest vertex, the last one
-/// at half a footprint below the highest; a cell narrower than w gets one line in the middle.
+/// Offsets of the sweep lines across a cell anchored at its low side: (k − ½)·w from the
+/// lowest vertex, the last one at half a footprint below the highest; a cell narrower than
+/// w gets one line in the middle. [`ParallelSweeps`] also tries the mirrored family.
 pub fn line_offsets_for(cell: &Polygon<f64>, sweep_dir_rad: f64, footprint_m: f64) -> Vec<f64> {
     line_offsets(&Frame::new(sweep_dir_rad).edges(cell), footprint_m)
 }
 
-fn line_offsets(cell_edges: &[[(f64, f64); 2]], w: f64) -> Vec<f64> {
-    let (lo, hi) = cell_edges
+/// Lowest and highest offset h of a cell's vertices.
+fn extent(cell_edges: &[[(f64, f64); 2]]) -> (f64, f64) {
+    cell_edges
         .iter()
         .flat_map(|e| [e[0].1, e[1].1])
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), h| {
             (a.min(h), b.max(h))
-        });
+        })
+}
+
+fn line_offsets(cell_edges: &[[(f64, f64); 2]], w: f64) -> Vec<f64> {
+    let (lo, hi) = extent(cell_edges);
     if !lo.is_finite() || !hi.is_finite() {
         return Vec::new();
     }
     let width = hi - lo;
-    if width <= w {
+    if width <= w + LINE_TOL_M {
         return vec![0.5 * (lo + hi)];
     }
-    // Lines at (k − ½)w cover [lo, lo + k·w]; the last one is needed only if more than a
-    // micrometre would stay uncovered.
-    let n = ((width - 1e-6) / w).ceil().max(1.0) as usize;
+    // Lines at (k − ½)w cover [lo, lo + k·w]; the last one is needed only if more than
+    // the tolerance would stay uncovered, so it is never within tol of the one before.
+    let n = ((width - LINE_TOL_M) / w).ceil().max(1.0) as usize;
     let mut v: Vec<f64> = (1..n).map(|k| lo + (k as f64 - 0.5) * w).collect();
-    v.push(hi - 0.5 * w);
+    // At most one footprint past the previous line: when less than tol would stay
+    // uncovered beyond it, hi − w/2 may lie up to tol further.
+    v.push((hi - 0.5 * w).min(lo + (n as f64 - 0.5) * w));
     v
 }
 
@@ -158,6 +210,7 @@ pub(crate) fn free_intervals(
     }
     let mut blocked: Vec<(f64, f64)> = ws_edges
         .iter()
+        .filter(|e| line_to_edge_m(e, h) < r - LINE_TOL_M)
         .filter_map(|e| capsule_interval(e, h, r))
         .collect();
     blocked.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -181,6 +234,17 @@ pub(crate) fn free_intervals(
         }
     }
     inside
+}
+
+/// Distance from the whole line at offset `h` to an edge: 0 if the edge reaches the line,
+/// else that of its nearer end.
+fn line_to_edge_m(e: &[(f64, f64); 2], h: f64) -> f64 {
+    let (a, b) = (e[0].1 - h, e[1].1 - h);
+    if (a <= 0.0) != (b <= 0.0) || a == 0.0 || b == 0.0 {
+        0.0
+    } else {
+        a.abs().min(b.abs())
+    }
 }
 
 /// The interval of the line at offset `h` within distance < `r` of the edge (its open

@@ -9,12 +9,9 @@ use std::collections::BTreeMap;
 /// A point in the workspace frame, metres (x north, y east).
 pub type Point = Coord<f64>;
 
-/// Geodetic origin of the local frame, used when the workspace came from GeoJSON.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct GeoOrigin {
-    pub lat_deg: f64,
-    pub lon_deg: f64,
-}
+/// Geodetic origin of the local frame, used when the workspace came in lon/lat: the one
+/// [`geodesy`] type shared with the emulator and the companion.
+pub use geodesy::GeoOrigin;
 
 /// A validated workspace: exterior boundary with obstacle holes, normalised
 /// (exterior counter-clockwise in (x, y), holes clockwise, closed rings, no repeated vertices).

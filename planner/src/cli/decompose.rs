@@ -37,23 +37,9 @@ pub struct Args {
     pub clip_obstacles: bool,
 }
 
-/// Parses `LAT,LON` in degrees.
+/// Parses `LAT,LON` in degrees ([`GeoOrigin`]'s `FromStr`, shared by every binary).
 pub fn parse_origin(s: &str) -> Result<GeoOrigin, String> {
-    let (lat, lon) = s
-        .split_once(',')
-        .ok_or_else(|| format!("expected LAT,LON in degrees, got {s:?}"))?;
-    let num = |t: &str, what: &str| -> Result<f64, String> {
-        t.trim()
-            .parse::<f64>()
-            .map_err(|_| format!("{what} {t:?} is not a number"))
-    };
-    let (lat_deg, lon_deg) = (num(lat, "latitude")?, num(lon, "longitude")?);
-    if !(-90.0..=90.0).contains(&lat_deg) || !(-180.0..=180.0).contains(&lon_deg) {
-        return Err(format!(
-            "latitude must be in [-90, 90] and longitude in [-180, 180], got {lat_deg}, {lon_deg}"
-        ));
-    }
-    Ok(GeoOrigin { lat_deg, lon_deg })
+    s.parse()
 }
 
 /// One cell as printed by `--json`.

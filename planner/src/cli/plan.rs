@@ -34,13 +34,13 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
 /// How the workspace is read (shared by `plan` and `compare`).
 #[derive(Debug, clap::Args)]
 pub struct InputArgs {
-    /// Workspace file: TOML (metres, local frame) or GeoJSON (lon/lat).
+    /// Workspace file: TOML (metres, local frame), GeoJSON or a QGroundControl .plan (lon/lat).
     pub workspace: PathBuf,
     /// Footprint diameter, metres (overrides the workspace file's).
     #[arg(long, value_name = "M")]
     pub footprint: Option<f64>,
-    /// Origin `lat,lon` (degrees) of the local frame for GeoJSON input (default: the first
-    /// boundary vertex).
+    /// Origin `lat,lon` (degrees) of the local frame for GeoJSON and .plan input (default:
+    /// the first boundary vertex); for TOML input, the origin --geojson and --qgc use.
     #[arg(long, value_name = "LAT,LON", value_parser = parse_pair)]
     pub origin: Option<[f64; 2]>,
     /// Clip obstacles that cross the boundary or overlap, instead of rejecting them.
@@ -97,6 +97,20 @@ pub struct PlanArgs {
     /// Print the plan JSON on stdout instead of the summary.
     #[arg(long)]
     pub json: bool,
+    /// Also write the workspace and the path as GeoJSON in lon/lat, for GIS (needs a
+    /// lon/lat workspace or --origin).
+    #[arg(long, value_name = "FILE")]
+    pub geojson: Option<PathBuf>,
+    /// Also write the path as a QGroundControl .plan of MAV_CMD_NAV_WAYPOINT items at
+    /// --depth, with the workspace as its geofence (needs a lon/lat workspace or --origin).
+    #[arg(long, value_name = "FILE")]
+    pub qgc: Option<PathBuf>,
+    /// Survey depth of the .plan's waypoints, metres below the surface (altitude −depth).
+    #[arg(long, value_name = "M", default_value_t = 2.0)]
+    pub depth: f64,
+    /// Cruise speed written into the .plan, m/s.
+    #[arg(long, value_name = "MPS", default_value_t = 0.5)]
+    pub speed: f64,
 }
 
 #[derive(Debug, clap::Args)]
@@ -198,6 +212,32 @@ pub fn run_plan(a: PlanArgs, quiet: bool) -> anyhow::Result<()> {
     write(&a.out, &json)?;
     if let Some(svg) = &a.svg {
         write(svg, &plan_svg(&plan))?;
+    }
+    if a.geojson.is_some() || a.qgc.is_some() {
+        let origin = plan
+            .origin
+            .or(a.input.origin.map(|[lat_deg, lon_deg]| crate::types::GeoOrigin { lat_deg, lon_deg }))
+            .context("--geojson and --qgc write lon/lat: give a GeoJSON or .plan workspace, or --origin LAT,LON for a TOML one")?;
+        if let Some(f) = &a.geojson {
+            let v = workspace::to_geojson(&plan.workspace, &plan.path, None, origin);
+            write(f, &serde_json::to_string_pretty(&v)?)?;
+        }
+        if let Some(f) = &a.qgc {
+            let o = workspace::qgc::QgcPlanOptions {
+                origin,
+                depth_m: a.depth,
+                speed_mps: a.speed,
+                acceptance_radius_m: 0.5 * plan.workspace.footprint_m,
+            };
+            let v = workspace::qgc::plan_to_qgc(
+                &plan.path,
+                plan.start,
+                &plan.workspace.boundary,
+                &plan.workspace.obstacles,
+                &o,
+            );
+            write(f, &serde_json::to_string_pretty(&v)?)?;
+        }
     }
     if a.json {
         println!("{json}");

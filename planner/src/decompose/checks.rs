@@ -208,16 +208,31 @@ pub(crate) fn check_spacing(ws: &Workspace, cells: &[Cell], sweeps: &[Sweep]) {
         }
         offsets.sort_by(f64::total_cmp);
         offsets.dedup_by(|x, y| (*x - *y).abs() < 1e-6);
-        for (i, h) in offsets.iter().enumerate() {
-            let k = (h - lo - 0.5 * w) / w;
+        // Lines are on the footprint grid from one extreme of the cell (either: the sweep
+        // generator keeps the better of the two anchors), the line furthest from it at
+        // half a footprint inside the other.
+        let n = offsets.len();
+        let on_grid_from = |h: f64, anchor: f64, other: f64, last: bool| {
+            let k = (h - anchor).abs() / w - 0.5;
             let on_grid = (k - k.round()).abs() < 1e-6;
-            let last = (h - (hi - 0.5 * w)).abs() < 1e-6 && i + 1 == offsets.len();
+            let far = last && ((h - other).abs() - 0.5 * w).abs() < 1e-6;
             let middle = hi - lo <= w && (h - 0.5 * (lo + hi)).abs() < 1e-6;
-            assert!(
-                on_grid || last || middle,
-                "{}: cell {ci} sweep line at {h} off the footprint grid from {lo}",
-                ws.name
-            );
+            on_grid || far || middle
+        };
+        let from_lo = offsets
+            .iter()
+            .enumerate()
+            .all(|(i, &h)| on_grid_from(h, lo, hi, i + 1 == n));
+        let from_hi = offsets
+            .iter()
+            .enumerate()
+            .all(|(i, &h)| on_grid_from(h, hi, lo, i == 0));
+        assert!(
+            from_lo || from_hi,
+            "{}: cell {ci} sweep lines {offsets:?} off the footprint grid from {lo} and from {hi}",
+            ws.name
+        );
+        for (i, h) in offsets.iter().enumerate() {
             if i > 0 {
                 let gap = h - offsets[i - 1];
                 assert!(
