@@ -10,6 +10,7 @@ pub mod guidance;
 pub mod invariants;
 pub mod link;
 pub mod mission;
+pub mod origin;
 pub mod params;
 pub mod ppc;
 pub mod report;
@@ -17,3 +18,4 @@ pub mod run;
 #[cfg(test)]
 mod testkit;
 pub mod tlog;
+pub mod upload;

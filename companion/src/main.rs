@@ -104,6 +104,18 @@ enum Cmd {
         #[arg(long)]
         emu_out: Option<String>,
     },
+    /// Upload a QGroundControl .plan of waypoints (`planner plan --qgc`) with the MAVLink
+    /// mission protocol, then download it back and compare.
+    Upload {
+        /// The .plan file.
+        plan: PathBuf,
+        /// MAVLink endpoint of the vehicle (udpin:ADDR:PORT or udpout:HOST:PORT).
+        #[arg(long, default_value = "udpin:0.0.0.0:14550")]
+        connect: String,
+        /// Wait this long for the vehicle's first HEARTBEAT, s.
+        #[arg(long, default_value_t = 15.0)]
+        vehicle_timeout: f64,
+    },
 }
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
@@ -212,20 +224,28 @@ async fn real_main(cli: Cli) -> Result<i32> {
             emu_out,
         } => {
             let m = Mission::load(&file)?;
+            let connect = fly.connect.clone().or(m.vehicle.connect.clone());
             let mut controller = m.controller.clone();
             if let Some(p) = &fly.controller {
                 controller = companion::params::load(p)?;
             }
             apply_guidance(&mut controller, fly.guidance);
             info!(workspace = %m.workspace_path.display(), "planning");
-            let plan = plan_mission(&m)?;
+            // A lon/lat workspace is placed about the vehicle's EKF origin; the embedded
+            // emulator instead takes the workspace's own origin.
+            let origin = match &connect {
+                Some(c) if companion::origin::is_lonlat(&m.workspace_path) => {
+                    Some(vehicle_origin(c, &fly).await?)
+                }
+                _ => None,
+            };
+            let plan = plan_mission(&m, origin)?;
             info!(
                 sweeps = plan.num_sweeps,
                 path_length_m = format!("{:.1}", plan.path_length_m),
                 planned_coverage = format!("{:.3}", plan.planned_coverage),
                 "plan ready"
             );
-            let connect = fly.connect.clone().or(m.vehicle.connect.clone());
             let speedup_v = speedup.unwrap_or(m.emulator.speedup);
             let current_v = current.unwrap_or(m.emulator.current_ned_mps);
             let (endpoint, emu, speedup_r, current_r) = match connect {
@@ -257,7 +277,29 @@ async fn real_main(cli: Cli) -> Result<i32> {
             }
             code
         }
+        Cmd::Upload {
+            plan,
+            connect,
+            vehicle_timeout,
+        } => companion::upload::run_upload(&plan, &connect, vehicle_timeout).await,
     }
+}
+
+/// The EKF origin of the vehicle at `connect`, on a short link of its own.
+async fn vehicle_origin(connect: &str, fly: &FlyArgs) -> Result<geodesy::GeoOrigin> {
+    let endpoint: Endpoint = connect.parse().map_err(|e: String| anyhow!(e))?;
+    let cfg = LinkConfig {
+        gcs_sysid: fly.gcs_sysid.unwrap_or(255),
+        ..LinkConfig::default()
+    };
+    let mut link = companion::link::Link::open(endpoint, cfg, None).await?;
+    link.wait_vehicle(std::time::Duration::from_secs_f64(fly.vehicle_timeout))
+        .await?;
+    let wait = std::time::Duration::from_secs_f64(fly.position_timeout.unwrap_or(120.0));
+    Ok(
+        companion::origin::vehicle_origin(&mut link, wait, std::time::Duration::from_secs(2))
+            .await?,
+    )
 }
 
 fn apply_guidance(c: &mut ControllerConfig, g: Option<GuidanceArg>) {
@@ -353,10 +395,14 @@ fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
         .with_context(|| format!("cannot write {}", p.display()))
 }
 
-/// Loads the mission's workspace and plans it with its `[planner]` options.
-fn plan_mission(m: &Mission) -> Result<Plan> {
-    let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
-        .map_err(|e| anyhow!("{e}"))?;
+/// Loads the mission's workspace (a lon/lat one about `origin` when given) and plans it
+/// with its `[planner]` options.
+fn plan_mission(m: &Mission, origin: Option<geodesy::GeoOrigin>) -> Result<Plan> {
+    let opts = planner::workspace::LoadOptions {
+        origin,
+        ..Default::default()
+    };
+    let loaded = planner::workspace::load(&m.workspace_path, &opts).map_err(|e| anyhow!("{e}"))?;
     let opts: planner::pipeline::PlanOptions = toml::Value::Table(m.planner.clone())
         .try_into()
         .map_err(|e| anyhow!("{}: [planner]: {e}", m.source.display()))?;
@@ -369,12 +415,17 @@ async fn start_emulator(
     speedup: f64,
     current_ned_mps: [f64; 2],
     extra_out: Option<&str>,
-    _plan: &Plan,
+    plan: &Plan,
 ) -> Result<(Endpoint, vehicle_emu::server::EmuHandle)> {
     let mut cfg = vehicle_emu::server::EmuConfig {
         endpoints: vec!["udpin:127.0.0.1:0".parse().map_err(|e| anyhow!("{e}"))?],
         ..Default::default()
     };
+    // A lon/lat plan: the emulator's EKF origin is the plan's.
+    if let Some(o) = plan.origin {
+        cfg.sim.origin_lat_deg = o.lat_deg;
+        cfg.sim.origin_lon_deg = o.lon_deg;
+    }
     if let Some(x) = extra_out {
         cfg.endpoints
             .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);

@@ -10,6 +10,7 @@ pub mod autopilot;
 pub mod environment;
 pub mod failsafe;
 pub mod link;
+pub mod mission_store;
 pub mod mixer;
 pub mod param_table;
 pub mod params;

@@ -132,6 +132,8 @@ pub struct Sim {
     outbox: Vec<Outgoing>,
     texts: Vec<Text>,
     due_scratch: Vec<u32>,
+    /// The mission protocol's storage side (upload, download, clear).
+    pub mission: crate::mission_store::MissionStore,
 }
 
 impl Sim {
@@ -176,6 +178,7 @@ impl Sim {
             outbox: Vec::new(),
             texts: Vec::new(),
             due_scratch: Vec::new(),
+            mission: Default::default(),
         }
     }
 
@@ -431,6 +434,13 @@ impl Sim {
         if header.system_id == thismav && header.component_id == self.cfg.compid {
             // Our own traffic reflected back (e.g. a broadcast): ignore.
             return;
+        }
+        let (lat_e7, lon_e7) = streams::origin(self).to_e7();
+        self.mission.set_home_e7(lat_e7, lon_e7);
+        let mut replies = self.mission.poll(now_ms);
+        replies.extend(self.mission.handle(header, msg, now_ms).unwrap_or_default());
+        for r in replies {
+            self.reply(link, r);
         }
         match msg {
             MavMessage::HEARTBEAT(_) if header.system_id == mygcs => {

@@ -193,15 +193,22 @@ pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
 const SURFACE_PRESSURE_HPA: f64 = 1013.25;
 /// Fresh water (ArduSub BARO_SPEC_GRAV 1.0, kg/m³ × g).
 const WATER_RHO_G: f64 = 997.0 * 9.80665;
-const EARTH_RADIUS_M: f64 = 6_378_137.0;
 
-/// Position about the origin as lat/lon in 1e-7 degrees.
+/// The EKF origin as GPS_GLOBAL_ORIGIN reports it: the configured one at 10⁻⁷ degree, as
+/// ArduPilot stores a `Location`.
+pub fn origin(sim: &Sim) -> geodesy::GeoOrigin {
+    geodesy::GeoOrigin {
+        lat_deg: sim.cfg.origin_lat_deg,
+        lon_deg: sim.cfg.origin_lon_deg,
+    }
+    .quantized_e7()
+}
+
+/// Position about the origin as lat/lon in 1e-7 degrees, on the WGS84 tangent plane (the
+/// frame the planner and the companion place lon/lat workspaces in).
 pub fn ned_to_latlon_e7(sim: &Sim, north_m: f64, east_m: f64) -> (i32, i32) {
-    let lat0 = sim.cfg.origin_lat_deg;
-    let lon0 = sim.cfg.origin_lon_deg;
-    let lat = lat0 + (north_m / EARTH_RADIUS_M).to_degrees();
-    let lon = lon0 + (east_m / (EARTH_RADIUS_M * lat0.to_radians().cos())).to_degrees();
-    ((lat * 1e7).round() as i32, (lon * 1e7).round() as i32)
+    let (lon, lat) = geodesy::TangentPlane::new(origin(sim)).to_geodetic(north_m, east_m);
+    (geodesy::deg_to_e7(lat), geodesy::deg_to_e7(lon))
 }
 
 /// Builds telemetry message `id` from the sim's current state; `None` when it cannot be
@@ -319,8 +326,8 @@ pub fn build(id: u32, sim: &mut Sim) -> Option<MavMessage> {
                 return None;
             }
             MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-                latitude: (sim.cfg.origin_lat_deg * 1e7).round() as i32,
-                longitude: (sim.cfg.origin_lon_deg * 1e7).round() as i32,
+                latitude: origin(sim).to_e7().0,
+                longitude: origin(sim).to_e7().1,
                 altitude: (sim.cfg.origin_alt_m * 1000.0).round() as i32,
                 ..Default::default()
             })

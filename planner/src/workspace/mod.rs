@@ -1,5 +1,11 @@
-//! Loading and validating workspaces: TOML in metres or GeoJSON in lon/lat, projected,
-//! normalised and checked so that every later stage may assume a valid polygon with holes.
+//! Loading and validating workspaces: TOML in metres, GeoJSON or a QGroundControl `.plan`
+//! in lon/lat, projected, normalised and checked so that every later stage may assume a
+//! valid polygon with holes.
+//!
+//! One file per concern: [`toml`](self::toml) and [`geojson`](self::geojson) and [`qgc`]
+//! read (and the last two write) the formats, `validate` cleans and checks rings and what is
+//! left to cover, `clip` does `--clip-obstacles`; the projection is the shared [`geodesy`]
+//! crate.
 //!
 //! # Input forms
 //! - **TOML** (`params/workspaces/*.toml`): `name = "..."`, optional `footprint_m` (default
@@ -13,9 +19,10 @@
 //!   (a lagoon on an island) are unreachable and dropped with a note; non-polygon features
 //!   are ignored with a note. Optional: the collection's foreign member `"name"` and the
 //!   boundary feature's property `"footprint_m"`.
+//! - **QGroundControl plan** (`.plan`): see [`qgc`].
 //!
 //! # Frame
-//! GeoJSON is projected onto the local tangent plane of the WGS84 ellipsoid at an origin
+//! GeoJSON and plans are projected onto the local tangent plane of the WGS84 ellipsoid at an origin
 //! (the `origin` option, else the boundary's first vertex): geodetic → ECEF → ENU, then
 //! x = north, y = east, the frame of LOCAL_POSITION_NED. The tangent plane departs from
 //! geodesic distances by about d³/(6R²): 0.1 mm at 3 km, 4 mm at 10 km. The origin used is

@@ -295,6 +295,17 @@ pub struct PlanWaypoint {
     pub alt_m: f64,
     pub command: u16,
     pub frame: u8,
+    /// Param 1: hold time at the waypoint, s.
+    pub hold_s: f64,
+    /// Param 2: acceptance radius, m.
+    pub acceptance_radius_m: f64,
+}
+
+/// The plan's `plannedHomePosition` (lat, lon degrees), if it has one.
+pub fn planned_home(text: &str) -> Option<(f64, f64)> {
+    let v: Value = serde_json::from_str(text).ok()?;
+    let h = v.pointer("/mission/plannedHomePosition")?;
+    Some((h.get(0)?.as_f64()?, h.get(1)?.as_f64()?))
 }
 
 /// The simple items of a plan (what `companion upload` sends), in order; complex items
@@ -333,6 +344,8 @@ pub fn plan_waypoints(text: &str, file: &str) -> Result<Vec<PlanWaypoint>, Works
                     alt_m,
                     command: it.get("command").and_then(Value::as_u64).unwrap_or(0) as u16,
                     frame: it.get("frame").and_then(Value::as_u64).unwrap_or(0) as u8,
+                    hold_s: p(0).unwrap_or(0.0),
+                    acceptance_radius_m: p(1).unwrap_or(0.0),
                 }),
                 _ => Err(parse_err(format!("mission item {k}: params 5–7 are not lat, lon, alt"))),
             }
