@@ -23,6 +23,9 @@
 // ArduPilot still sends MISSION_REQUEST and answers MISSION_ITEM / MISSION_SET_CURRENT,
 // all deprecated in MAVLink in favour of the _INT forms and MAV_CMD_DO_SET_MISSION_CURRENT.
 #![allow(deprecated)]
+// `..Default::default()` stands for the MAVLink 2 extension fields (mission_type, opaque_id)
+// that this mavlink build leaves out; with them, they must default to the mission type.
+#![allow(clippy::needless_update)]
 
 use mavlink::MavHeader;
 
