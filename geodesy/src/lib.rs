@@ -256,6 +256,7 @@ mod tests {
             let back = tp.to_geodetic(n, e);
             worst_m = worst_m.max(gap_m(p, back));
         }
+        println!("worst lon/lat → local → lon/lat at 3 km: {worst_m:.3e} m");
         assert!(worst_m < 0.01, "worst round trip {worst_m} m");
         // In fact it is far below a micrometre.
         assert!(worst_m < 1e-6, "worst round trip {worst_m} m");

@@ -186,6 +186,7 @@ fn a_lonlat_mission_flies_inside_the_drawn_polygon_about_the_vehicles_origin() {
                 worst_out_m.max(Euclidean.distance(&geo::Point::new(x, y), local.exterior()));
         }
     }
+    println!("track: {inside} of {total} samples inside the drawn polygon, worst {worst_out_m:.3} m outside");
     assert!(total > 100, "{total} control steps");
     assert!(
         inside as f64 >= 0.99 * total as f64,
