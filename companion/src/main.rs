@@ -363,6 +363,18 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
     report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
         .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
+    // A lon/lat plan: workspace, plan and flown track as GeoJSON for GIS.
+    if let Some(origin) = f.plan.origin {
+        let gj = planner::workspace::to_geojson(
+            &f.plan.workspace,
+            &f.plan.path,
+            Some(&outcome.metrics.trajectory),
+            origin,
+        );
+        let p = out_dir.join("track.geojson");
+        std::fs::write(&p, serde_json::to_string(&gj)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
     println!(
         "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}",
         rep.workspace,

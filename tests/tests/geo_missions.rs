@@ -147,6 +147,11 @@ fn a_lonlat_mission_flies_inside_the_drawn_polygon_about_the_vehicles_origin() {
         serde_json::from_str(&std::fs::read_to_string(out.join("plan.json")).unwrap()).unwrap();
     assert_eq!(plan["origin"]["lat_deg"], 33.81);
     assert_eq!(plan["origin"]["lon_deg"], -118.39);
+    // The plan and the flown track as GeoJSON, in lon/lat about the vehicle's origin.
+    let gj = std::fs::read_to_string(out.join("track.geojson")).unwrap();
+    let track = planner::workspace::line_from_geojson(&gj, "track", ORIGIN).unwrap();
+    assert!(track.len() > 100);
+    assert!(planner::workspace::line_from_geojson(&gj, "path", ORIGIN).is_some());
     // The flown track (local NED from control.csv) taken to lon/lat about the vehicle's
     // origin lies inside the drawn lon/lat polygon.
     let drawn = geo::Polygon::new(
@@ -186,7 +191,9 @@ fn a_lonlat_mission_flies_inside_the_drawn_polygon_about_the_vehicles_origin() {
                 worst_out_m.max(Euclidean.distance(&geo::Point::new(x, y), local.exterior()));
         }
     }
-    println!("track: {inside} of {total} samples inside the drawn polygon, worst {worst_out_m:.3} m outside");
+    println!(
+        "track: {inside} of {total} samples inside the drawn polygon, worst {worst_out_m:.3} m outside"
+    );
     assert!(total > 100, "{total} control steps");
     assert!(
         inside as f64 >= 0.99 * total as f64,
