@@ -12,7 +12,8 @@
 use crate::decompose::{DecomposeError, DecompositionKind, decompose};
 use crate::edge_pass::{EdgePassCriteria, edge_passes};
 use crate::freespace::FreeSpace;
-use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions, TourSolver};
+use crate::gtsp::lazy::BoundArcs;
+use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions};
 use crate::transition::region::RegionIndex;
 use crate::transition::{self, Pose, Transition, TransitionError, TransitionKind};
 use crate::types::{
@@ -57,9 +58,22 @@ pub struct PlanOptions {
     pub edge_pass_min_fill: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
-    /// Bound on the GTSP search, seconds.
-    pub time_limit_s: f64,
+    /// Budget of the GTSP search, iterations; default `PLAN_ITERATIONS_BASE +
+    /// PLAN_ITERATIONS_PER_SWEEP · sweeps` (500 + 5 per sweep). A budget, not a time, so the same seed gives
+    /// the same plan at any machine load.
+    pub gtsp_iterations: Option<usize>,
+    /// Outer wall-clock safety cap on the GTSP search, seconds; off by default. When it
+    /// cuts the search short the plan depends on the machine's speed and load.
+    pub time_limit_s: Option<f64>,
 }
+
+/// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
+/// Far below `planner gtsp`'s (sweep clusters are pairs of opposite directions and the
+/// cost structure is local, so the search converges fast): the seed plans stay under
+/// 100 ms, a 1,500-sweep survey's GTSP takes a few seconds.
+pub const PLAN_ITERATIONS_BASE: usize = 500;
+/// See [`PLAN_ITERATIONS_BASE`].
+pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
 
 impl Default for PlanOptions {
     fn default() -> Self {
@@ -77,7 +91,8 @@ impl Default for PlanOptions {
             edge_pass_min_gain: 2.0,
             edge_pass_min_fill: 0.25,
             seed: 1,
-            time_limit_s: 10.0,
+            gtsp_iterations: None,
+            time_limit_s: None,
         }
     }
 }
@@ -212,29 +227,49 @@ pub fn plan_with_progress(
             source,
         })?;
     bar.finish_and_clear();
-    let inst = nodes
-        .instance(&ws.name, table.as_ref())
-        .map_err(|source| PlanError::Gtsp {
-            name: ws.name.clone(),
-            source,
-        })?;
+    let (mut inst, mut bounds) =
+        nodes
+            .instance(&ws.name, table.as_ref())
+            .map_err(|source| PlanError::Gtsp {
+                name: ws.name.clone(),
+                source,
+            })?;
     lap("transition_costs", &mut timings_ms);
 
-    // 4. GTSP.
-    // The solver's own stall limit (5000 + 100 m non-improving iterations) is tuned for
-    // hard benchmark instances; on the seed workspaces the best tour is found within a few
-    // hundred iterations, and 300 + 5 m reaches the same path length (fig8-left,
-    // fig8-right, fig5) in a fraction of the time.
-    let stall_iterations = Some(300 + 5 * inst.clusters.len());
-    let tour = gtsp::AlnsSolver { stall_iterations }.solve(
-        &inst,
-        &SolveOptions {
-            seed: opts.seed,
-            time_limit: Duration::from_secs_f64(opts.time_limit_s),
-            target_cost: None,
-            progress,
-        },
+    // 4. GTSP, on a deterministic budget; far transitions the tours use are made exact
+    // on demand (sparse tables only).
+    let iterations = opts
+        .gtsp_iterations
+        .unwrap_or(PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP * sweeps.len());
+    let solve_opts = SolveOptions {
+        seed: opts.seed,
+        iterations,
+        time_limit: opts.time_limit_s.map(Duration::from_secs_f64),
+        target_cost: None,
+        warm_start: None,
+        progress,
+    };
+    let mut exact = |arcs: &[(usize, usize)]| -> Vec<f64> {
+        table
+            .exact_costs_m(arcs)
+            .into_iter()
+            .map(|c| c.unwrap_or(UNREACHABLE_M))
+            .collect()
+    };
+    let (tour, lazy) = gtsp::lazy::solve_lazy(
+        &gtsp::AlnsSolver::default(),
+        &mut inst,
+        &mut bounds,
+        &mut exact,
+        &solve_opts,
     );
+    if lazy.resolved > 0 {
+        tracing::debug!(
+            rounds = lazy.rounds,
+            resolved = lazy.resolved,
+            "far transitions made exact for the tour"
+        );
+    }
     inst.check_tour(&tour.nodes)
         .map_err(|source| PlanError::Gtsp {
             name: ws.name.clone(),
@@ -403,11 +438,15 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
             opts.edge_pass_min_fill
         ));
     }
-    if !(opts.time_limit_s.is_finite() && opts.time_limit_s > 0.0) {
+    if let Some(t) = opts.time_limit_s
+        && !(t.is_finite() && t > 0.0)
+    {
         return bad(format!(
-            "time_limit_s must be a positive number of seconds, got {}",
-            opts.time_limit_s
+            "time_limit_s must be a positive number of seconds, got {t}"
         ));
+    }
+    if opts.gtsp_iterations == Some(0) {
+        return bad("gtsp_iterations must be at least 1".into());
     }
     if opts.open && opts.end.is_none() {
         return bad("an open path (--open) needs an end point (--end x,y)".into());
@@ -531,11 +570,13 @@ impl<'a> Nodes<'a> {
         c
     }
 
+    /// The GTSP instance and which of its arcs hold only lower bounds (far pairs of a
+    /// sparse table; none for a dense one).
     fn instance(
         &self,
         name: &str,
         table: &dyn transition::TransitionTable,
-    ) -> Result<GtspInstance, GtspError> {
+    ) -> Result<(GtspInstance, BoundArcs), GtspError> {
         let n = self.len();
         let cluster_of: Vec<usize> = {
             let mut v = vec![0; n];
@@ -547,21 +588,38 @@ impl<'a> Nodes<'a> {
             v
         };
         let end = self.end_node();
+        // The open path's end node: its arcs are fixed, never transitions.
+        let fixed = |u: usize, v: usize| match (Some(u) == end, Some(v) == end) {
+            (true, _) if v == 0 => Some(0.0),
+            (true, _) => Some(gtsp::FORBIDDEN),
+            (false, true) if u == 0 && n > 2 => Some(gtsp::FORBIDDEN),
+            _ => None,
+        };
         let mut dist = vec![gtsp::FORBIDDEN; n * n];
+        let mut bounds = BoundArcs::new(n);
+        let sparse = table.is_sparse();
         for u in 0..n {
             for v in 0..n {
                 if cluster_of[u] == cluster_of[v] {
                     continue;
                 }
-                dist[u * n + v] = match (Some(u) == end, Some(v) == end) {
-                    (true, _) if v == 0 => 0.0,
-                    (true, _) => gtsp::FORBIDDEN,
-                    (false, true) if u == 0 && n > 2 => gtsp::FORBIDDEN,
-                    _ => table.cost_m(u, v).unwrap_or(UNREACHABLE_M),
+                dist[u * n + v] = match fixed(u, v) {
+                    Some(c) => c,
+                    None if sparse => {
+                        bounds.set(u, v, true);
+                        table.lower_bound_m(u, v)
+                    }
+                    None => table.cost_m(u, v).unwrap_or(UNREACHABLE_M),
                 };
             }
         }
-        GtspInstance::new(name, n, self.clusters(), dist)
+        for (u, v, c) in table.near_costs() {
+            if cluster_of[u] != cluster_of[v] && fixed(u, v).is_none() {
+                dist[u * n + v] = c.unwrap_or(UNREACHABLE_M);
+                bounds.set(u, v, false);
+            }
+        }
+        Ok((GtspInstance::new(name, n, self.clusters(), dist)?, bounds))
     }
 
     /// The tour as a node sequence from the dock along the path: closed tours come back
@@ -597,7 +655,6 @@ mod tests {
     fn opts(t: TransitionKind) -> PlanOptions {
         PlanOptions {
             transitions: t,
-            time_limit_s: 3.0,
             ..PlanOptions::default()
         }
     }
@@ -671,6 +728,51 @@ mod tests {
                 assert!(p.notes.is_empty(), "{:?}", p.notes);
             }
         }
+    }
+
+    /// Survey scale (params/workspaces/survey-0.25km2: 500 m, three islands, ~800
+    /// sweeps): the sparse transition table and the lazy GTSP give a whole plan whose every
+    /// leg stays in free water, with a small GTSP budget to keep the test quick.
+    #[test]
+    fn survey_scale_plans_are_whole_and_stay_in_free_water() {
+        let ws = seed("survey-0.25km2");
+        let o = PlanOptions {
+            gtsp_iterations: Some(300),
+            ..PlanOptions::default()
+        };
+        let p = plan(&ws, &o).unwrap();
+        assert!(p.num_sweeps > 700, "{}", p.num_sweeps);
+        check_structure(&p);
+        assert_eq!(p.transitions_leaving_free_water, 0);
+        assert_eq!(p.transitions_leaving_water, 0);
+        let fs = FreeSpace::new(&ws);
+        for leg in &p.legs {
+            let seg: Vec<Point> = p.path[leg.start..=leg.end].iter().map(|&q| pt(q)).collect();
+            assert!(
+                fs.contains_path(&seg),
+                "{:?} leg leaves free space",
+                leg.kind
+            );
+        }
+        // Transitions are short hops: the plan is almost all sweeping.
+        assert!(p.transition_length_m < 0.02 * p.sweep_length_m);
+        assert!(p.planned_coverage >= 0.99, "{}", p.planned_coverage);
+    }
+
+    /// Same seed and budget, same plan: the search ends on its iteration budget, never on
+    /// the wall clock (no safety cap by default).
+    #[test]
+    fn the_gtsp_budget_is_deterministic_and_the_time_cap_off_by_default() {
+        assert_eq!(PlanOptions::default().time_limit_s, None);
+        let ws = seed("fig8-right");
+        let o = PlanOptions {
+            gtsp_iterations: Some(2000),
+            ..PlanOptions::default()
+        };
+        let a = plan(&ws, &o).unwrap();
+        let b = plan(&ws, &o).unwrap();
+        assert_eq!(a.path, b.path);
+        assert_eq!(a.tour_cost_m, b.tour_cost_m);
     }
 
     #[test]

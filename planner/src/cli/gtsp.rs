@@ -14,24 +14,56 @@ pub struct Args {
     /// Print JSON with the tour (1-based node ids, as in TSPLIB) and its cost.
     #[arg(long)]
     pub json: bool,
-    /// Search time limit, seconds.
-    #[arg(long, default_value_t = 10.0)]
-    pub time_limit: f64,
-    /// Random seed: the same seed gives the same tour when the search ends before the limit.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+}
+
+/// The search's budget: deterministic iterations, and an optional wall-clock safety cap.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BudgetArgs {
+    /// Search budget, iterations (default: 500 per cluster). The same seed and budget give
+    /// the same tour at any machine load.
+    #[arg(long, value_name = "N")]
+    pub iterations: Option<usize>,
+    /// Outer wall-clock safety cap, seconds (default: none). A search it cuts short
+    /// depends on the machine's speed and load.
+    #[arg(long, value_name = "S")]
+    pub time_limit: Option<f64>,
+    /// Random seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+}
+
+impl BudgetArgs {
+    fn options(&self, inst: &GtspInstance, progress: bool) -> anyhow::Result<SolveOptions> {
+        let iterations = self
+            .iterations
+            .unwrap_or_else(|| gtsp::gtsplib_iterations(inst.clusters.len()));
+        if iterations == 0 {
+            bail!("--iterations must be at least 1");
+        }
+        Ok(SolveOptions {
+            seed: self.seed,
+            iterations,
+            time_limit: self.time_limit.map(limit).transpose()?,
+            target_cost: None,
+            warm_start: None,
+            progress,
+        })
+    }
 }
 
 #[derive(Debug, clap::Args)]
 pub struct BenchArgs {
     /// Folder with *.gtsp files and optima.tsv (default: shared/gtsplib next to the repository).
     pub dir: Option<PathBuf>,
-    /// Time limit per instance, seconds (each run also stops at the known optimum).
-    #[arg(long, default_value_t = 10.0)]
-    pub time_limit: f64,
-    /// Random seed.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
+    /// The same budget as `planner gtsp`.
+    #[command(flatten)]
+    pub budget: BudgetArgs,
+    /// Stop each run at its known optimum (for time-to-optimum runs; the gap table's
+    /// default runs the whole budget, as `planner gtsp` does).
+    #[arg(long)]
+    pub stop_at_optimum: bool,
     /// Print the table as JSON.
     #[arg(long)]
     pub json: bool,
@@ -53,12 +85,7 @@ fn show_progress(quiet: bool) -> bool {
 
 pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
     let inst = tsplib::read(&a.file)?;
-    let opts = SolveOptions {
-        seed: a.seed,
-        time_limit: limit(a.time_limit)?,
-        target_cost: None,
-        progress: show_progress(quiet),
-    };
+    let opts = a.budget.options(&inst, show_progress(quiet))?;
     let t0 = Instant::now();
     let tour = gtsp::solve(&inst, &opts);
     let secs = t0.elapsed().as_secs_f64();
@@ -71,7 +98,8 @@ pub fn run(a: Args, quiet: bool) -> anyhow::Result<()> {
             "clusters": inst.clusters.len(),
             "cost": tour.cost,
             "time_s": secs,
-            "seed": a.seed,
+            "seed": a.budget.seed,
+            "iterations": opts.iterations,
             "tour": tour.nodes.iter().map(|v| v + 1).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -95,6 +123,7 @@ struct Row {
     clusters: usize,
     optimum: f64,
     found: f64,
+    iterations: usize,
     gap_pct: f64,
     time_s: f64,
 }
@@ -138,7 +167,6 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
         Some(d) => d,
         None => default_dir()?,
     };
-    let time_limit = limit(a.time_limit)?;
     let mut optima = read_optima(&dir.join("optima.tsv"))?;
     if !a.only.is_empty() {
         for o in &a.only {
@@ -170,17 +198,11 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
             pb.set_message(inst.name.clone());
         }
         let opts = SolveOptions {
-            seed: a.seed,
-            time_limit,
-            target_cost: Some(*opt),
-            progress: false,
+            target_cost: a.stop_at_optimum.then_some(*opt),
+            ..a.budget.options(inst, false)?
         };
         let t0 = Instant::now();
-        // Runs end at the optimum or the time limit, not by the stall rule.
-        let solver = gtsp::AlnsSolver {
-            stall_iterations: Some(usize::MAX),
-        };
-        let tour = solver.solve(inst, &opts);
+        let tour = gtsp::AlnsSolver::default().solve(inst, &opts);
         let secs = t0.elapsed().as_secs_f64();
         inst.check_tour(&tour.nodes)
             .with_context(|| format!("{}: solver returned an invalid tour", inst.name))?;
@@ -190,6 +212,7 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
             clusters: inst.clusters.len(),
             optimum: *opt,
             found: tour.cost,
+            iterations: opts.iterations,
             gap_pct: 100.0 * (tour.cost - opt) / opt,
             time_s: secs,
         });
@@ -204,10 +227,13 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
     let mean_gap = rows.iter().map(|r| r.gap_pct).sum::<f64>() / k;
     let solved = rows.iter().filter(|r| r.found <= r.optimum + 1e-9).count();
     let total_s: f64 = rows.iter().map(|r| r.time_s).sum();
+    let max_s = rows.iter().map(|r| r.time_s).fold(0.0, f64::max);
     if a.json {
         let v = serde_json::json!({
-            "time_limit_s": a.time_limit,
-            "seed": a.seed,
+            "iterations": a.budget.iterations,
+            "time_limit_s": a.budget.time_limit,
+            "stop_at_optimum": a.stop_at_optimum,
+            "seed": a.budget.seed,
             "rows": rows,
             "mean_gap_pct": mean_gap,
             "solved_to_optimum": solved,
@@ -218,22 +244,31 @@ pub fn run_bench(a: BenchArgs, quiet: bool) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{:<12} {:>6} {:>8} {:>10} {:>10} {:>7} {:>7}",
-        "instance", "nodes", "clusters", "optimum", "found", "gap %", "time s"
+        "{:<12} {:>6} {:>8} {:>10} {:>10} {:>7} {:>9} {:>7}",
+        "instance", "nodes", "clusters", "optimum", "found", "gap %", "iters", "time s"
     );
     for r in &rows {
         println!(
-            "{:<12} {:>6} {:>8} {:>10} {:>10} {:>7.3} {:>7.2}",
-            r.instance, r.nodes, r.clusters, r.optimum, r.found, r.gap_pct, r.time_s
+            "{:<12} {:>6} {:>8} {:>10} {:>10} {:>7.3} {:>9} {:>7.2}",
+            r.instance, r.nodes, r.clusters, r.optimum, r.found, r.gap_pct, r.iterations, r.time_s
         );
     }
     println!(
-        "mean gap {mean_gap:.3} %, optimum found on {solved}/{} ({:.0} %), total {total_s:.1} s \
-         (limit {} s each, seed {})",
+        "mean gap {mean_gap:.3} %, optimum found on {solved}/{} ({:.0} %), total {total_s:.1} s, \
+         slowest {max_s:.2} s (budget {}, seed {}{})",
         rows.len(),
         100.0 * solved as f64 / k,
-        a.time_limit,
-        a.seed
+        a.budget
+            .iterations
+            .map_or("500 iterations per cluster".to_string(), |n| format!(
+                "{n} iterations"
+            )),
+        a.budget.seed,
+        if a.stop_at_optimum {
+            ", stopped at the optimum"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

@@ -73,7 +73,8 @@ pub struct InputArgs {
     /// Seed of the GTSP search (same seed, same plan).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Bound on the GTSP search, seconds.
+    /// Wall-clock safety cap on the GTSP search, seconds (default: none; a capped search
+    /// depends on the machine's load).
     #[arg(long, value_name = "S")]
     pub time_limit: Option<f64>,
 }
@@ -161,7 +162,7 @@ impl InputArgs {
             o.seed = s;
         }
         if let Some(t) = self.time_limit {
-            o.time_limit_s = t;
+            o.time_limit_s = Some(t);
         }
         Ok(o)
     }

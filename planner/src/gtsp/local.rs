@@ -48,8 +48,14 @@ impl<'a> Ctx<'a> {
         let neigh = (0..m)
             .map(|c| {
                 let mut o: Vec<usize> = (0..m).filter(|&x| x != c).collect();
-                o.sort_by(|&x, &y| cd[c * m + x].total_cmp(&cd[c * m + y]).then(x.cmp(&y)));
-                o.truncate(NEIGHBOURS);
+                let by =
+                    |x: &usize, y: &usize| cd[c * m + x].total_cmp(&cd[c * m + y]).then(x.cmp(y));
+                // Partial selection first: survey-scale instances have thousands of clusters.
+                if o.len() > NEIGHBOURS {
+                    o.select_nth_unstable_by(NEIGHBOURS, by);
+                    o.truncate(NEIGHBOURS);
+                }
+                o.sort_by(by);
                 o
             })
             .collect();
@@ -122,12 +128,15 @@ impl Scratch {
 
 /// Runs all moves until none improves; returns the tour's cost. Only the clusters in
 /// `active` (all when `None`) are examined at first ("don't look bits"); each applied move
-/// re-activates the clusters at the ends of the arcs it changed.
+/// re-activates the clusters at the ends of the arcs it changed. The exact cluster
+/// optimisation, the costliest step, runs only when the moves leave the tour cheaper than
+/// `optimise_below` (a candidate the search would reject anyway is not worth it).
 pub(crate) fn local_search(
     ctx: &Ctx,
     t: &mut Vec<usize>,
     s: &mut Scratch,
     active: Option<&[usize]>,
+    optimise_below: f64,
 ) -> f64 {
     let m = t.len();
     if m < 4 {
@@ -160,7 +169,11 @@ pub(crate) fn local_search(
                 }
             }
         }
-        let c = ctx.inst.tour_cost(t);
+        // The prefix sums are current (rebuilt after every move): their total is the cost.
+        let c = s.fwd[m];
+        if c >= optimise_below {
+            return c;
+        }
         let before = t.clone();
         let co = cluster_optimise(ctx, t, c);
         if co < c - tol(c) {
@@ -364,7 +377,7 @@ mod tests {
             let mut t: Vec<usize> = inst.clusters.iter().map(|c| c[0]).collect();
             let start = inst.tour_cost(&t);
             let mut s = Scratch::default();
-            let c = local_search(&ctx, &mut t, &mut s, None);
+            let c = local_search(&ctx, &mut t, &mut s, None, f64::INFINITY);
             inst.check_tour(&t).unwrap();
             assert!((c - inst.tour_cost(&t)).abs() < 1e-6 && c <= start + 1e-6);
             s.rebuild(&ctx, &t);

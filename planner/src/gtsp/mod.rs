@@ -12,6 +12,7 @@
 //! ([`cluster_opt::optimise_nodes`]) for a fixed cluster order.
 
 pub mod cluster_opt;
+pub mod lazy;
 mod local;
 mod search;
 pub mod tsplib;
@@ -48,32 +49,57 @@ pub struct Tour {
 }
 
 /// How long and how to search.
+///
+/// The search ends on a deterministic budget ([`Self::iterations`]), never on the wall
+/// clock, so the same seed gives the same tour at any machine load. [`Self::time_limit`]
+/// is an outer safety cap, off by default; when it ends a search the tour depends on the
+/// machine's speed (the solver logs a warning).
 #[derive(Debug, Clone)]
 pub struct SolveOptions {
-    /// Seed of the search's random number generator: the same seed gives the same tour
-    /// as long as the search ends before `time_limit`.
+    /// Seed of the search's random number generator: the same seed and budget give the
+    /// same tour.
     pub seed: u64,
-    /// Hard bound on the wall-clock search time.
-    pub time_limit: Duration,
-    /// Stop as soon as a tour this cheap is found (benchmarks against known optima).
+    /// The search's budget, in iterations (one removal, re-insertion and local search
+    /// each). The whole budget is spent: a stalled search restarts, it does not stop.
+    pub iterations: usize,
+    /// Outer wall-clock safety cap; `None` (the default) for reproducible results.
+    pub time_limit: Option<Duration>,
+    /// Stop as soon as a tour this cheap is found (for timing runs against known optima;
+    /// never used to report a gap).
     pub target_cost: Option<f64>,
-    /// Show a spinner with the best cost on stderr.
+    /// A tour to start from (ignored unless it visits every cluster once): the lazy
+    /// cost loop re-solves from its previous tour.
+    pub warm_start: Option<Vec<usize>>,
+    /// Show a progress bar (iterations, best cost) on stderr.
     pub progress: bool,
+}
+
+/// Budget of `planner gtsp` (and `planner bench`): iterations per cluster. A GTSPLIB
+/// instance of m clusters gets `GTSPLIB_ITERATIONS_PER_CLUSTER · m` iterations; the
+/// iteration cost grows about linearly with m, so 217 clusters (the largest shared
+/// instance) take a few seconds on a 2-core machine.
+pub const GTSPLIB_ITERATIONS_PER_CLUSTER: usize = 500;
+
+/// The `planner gtsp` budget for an instance of `m` clusters.
+pub fn gtsplib_iterations(m: usize) -> usize {
+    GTSPLIB_ITERATIONS_PER_CLUSTER * m.max(1)
 }
 
 impl Default for SolveOptions {
     fn default() -> Self {
         Self {
             seed: 0,
-            time_limit: Duration::from_secs(10),
+            iterations: 10_000,
+            time_limit: None,
             target_cost: None,
+            warm_start: None,
             progress: false,
         }
     }
 }
 
 /// A GTSP strategy. Implementations must visit every cluster exactly once and be
-/// deterministic for a given seed when they finish within the time limit.
+/// deterministic for a given seed and budget.
 pub trait TourSolver {
     /// Solves `inst`, which must pass [`GtspInstance::validate`].
     fn solve(&self, inst: &GtspInstance, opts: &SolveOptions) -> Tour;

@@ -19,14 +19,19 @@ use std::time::Instant;
 /// The default GTSP solver.
 #[derive(Debug, Clone, Default)]
 pub struct AlnsSolver {
-    /// Stop after this many consecutive iterations without a new best tour; `None` derives
-    /// it from the number of clusters (`5000 + 100 m`; the search restarts from a fresh
-    /// tour every `2000 + 40 m` of them). `Some(usize::MAX)` runs to the time limit.
-    pub stall_iterations: Option<usize>,
+    /// Iterations without a better tour after which the search restarts (alternately from
+    /// a kicked copy of the best tour and from a fresh random tour); `None` derives it from
+    /// the number of clusters (`RESTART_BASE + RESTART_PER_CLUSTER · m`). The search never
+    /// stops early on a stall: it spends its whole budget ([`SolveOptions::iterations`]).
+    pub restart_after: Option<usize>,
 }
 
 const REMOVALS: usize = 5;
 const INSERTIONS: usize = 3;
+/// Restart rule: a restart after `RESTART_BASE + RESTART_PER_CLUSTER · m` iterations
+/// without a better tour (GLNS restarts its trials after a similar stall).
+const RESTART_BASE: usize = 1000;
+const RESTART_PER_CLUSTER: usize = 20;
 
 impl TourSolver for AlnsSolver {
     fn solve(&self, inst: &GtspInstance, opts: &SolveOptions) -> Tour {
@@ -40,17 +45,24 @@ impl TourSolver for AlnsSolver {
         if m <= 3 {
             return finish(&ctx, exhaustive(inst));
         }
-        let stall_limit = self.stall_iterations.unwrap_or(5000 + 100 * m).max(1);
+        let restart_after = self
+            .restart_after
+            .unwrap_or(RESTART_BASE + RESTART_PER_CLUSTER * m)
+            .max(1);
         let reached = |c: f64| opts.target_cost.is_some_and(|t| c <= t + tol(t));
+        let out_of_time = || opts.time_limit.is_some_and(|l| start.elapsed() >= l);
         let pb = opts.progress.then(|| {
-            let pb = indicatif::ProgressBar::new_spinner();
+            let pb = indicatif::ProgressBar::new(opts.iterations as u64);
             pb.set_message(format!("GTSP {}", inst.name));
             pb
         });
 
         let mut scratch = Scratch::default();
-        let mut cur = construct(&ctx, &mut rng);
-        let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch, None);
+        let mut cur = match &opts.warm_start {
+            Some(t) if inst.check_tour(t).is_ok() => t.clone(),
+            _ => construct(&ctx, &mut rng),
+        };
+        let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch, None, f64::INFINITY);
         let mut best = cur.clone();
         let mut best_cost = cur_cost;
 
@@ -59,21 +71,41 @@ impl TourSolver for AlnsSolver {
         let mut score_rm = [(0.0f64, 0u32); REMOVALS];
         let mut score_ins = [(0.0f64, 0u32); INSERTIONS];
         let cycle = 300 + 3 * m;
-        let restart_after = 2000 + 40 * m;
         let t0 = 0.05;
+        // Iterations since the best tour of this restart improved, and the restarts made.
         let mut since_best = 0usize;
+        let mut restarts = 0usize;
+        let mut run_best = best_cost;
+        let mut run_tour = best.clone();
         let mut it = 0usize;
         let mut last_draw = start;
-        while !reached(best_cost) && since_best < stall_limit && start.elapsed() < opts.time_limit {
+        let mut cut_short = false;
+        let mut best_at = 0usize;
+        while it < opts.iterations && !reached(best_cost) {
+            if out_of_time() {
+                cut_short = true;
+                break;
+            }
             it += 1;
             let phase = (it % cycle) as f64 / cycle as f64;
-            if since_best > 0 && since_best.is_multiple_of(restart_after) {
-                // Stuck: start afresh (the best tour is kept).
-                cur = construct(&ctx, &mut rng);
-                cur_cost = local_search(&ctx, &mut cur, &mut scratch, None);
+            if since_best >= restart_after {
+                // Stalled: restart, alternately from a kicked copy of the best tour (GLKH's
+                // kicks) and from a fresh random tour (GLNS's trials); the best is kept.
+                restarts += 1;
+                if restarts.is_multiple_of(2) {
+                    cur = construct(&ctx, &mut rng);
+                } else {
+                    cur.clone_from(&best);
+                    kick(&ctx, &mut cur, &mut rng);
+                }
+                cur_cost = local_search(&ctx, &mut cur, &mut scratch, None, f64::INFINITY);
+                run_best = cur_cost;
+                run_tour.clone_from(&cur);
+                since_best = 0;
             } else if it.is_multiple_of(cycle) {
-                cur.clone_from(&best);
-                cur_cost = best_cost;
+                // End of an annealing cycle: back to this restart's best tour.
+                cur.clone_from(&run_tour);
+                cur_cost = run_best;
             }
             let rm = pick(&w_rm, &mut rng);
             let ins = pick(&w_ins, &mut rng);
@@ -87,17 +119,24 @@ impl TourSolver for AlnsSolver {
                 insert(&ctx, &mut cand, removed, ins, &mut rng);
             }
             let active = changed_clusters(&ctx, &cur, &cand);
-            let c = local_search(&ctx, &mut cand, &mut scratch, Some(&active));
+            let temp = t0 * (1.0 - phase) * best_cost / m as f64;
+            // Cluster optimisation only for candidates that may be accepted.
+            let promising = cur_cost + 5.0 * temp + 1e-3 * cur_cost.abs();
+            let c = local_search(&ctx, &mut cand, &mut scratch, Some(&active), promising);
             let mut score = 0.0;
             if c < best_cost - tol(best_cost) {
                 best.clone_from(&cand);
                 best_cost = c;
-                since_best = 0;
+                best_at = it;
                 score = 3.0;
+            }
+            if c < run_best - tol(run_best) {
+                run_best = c;
+                run_tour.clone_from(&cand);
+                since_best = 0;
             } else {
                 since_best += 1;
             }
-            let temp = t0 * (1.0 - phase) * best_cost / m as f64;
             if c < cur_cost - tol(cur_cost) {
                 score = f64::max(score, 1.0);
                 cur = cand;
@@ -119,19 +158,27 @@ impl TourSolver for AlnsSolver {
                 && last_draw.elapsed().as_millis() > 100
             {
                 last_draw = Instant::now();
-                pb.set_message(format!(
-                    "GTSP {}: best {best_cost} after {it} iterations",
-                    inst.name
-                ));
-                pb.tick();
+                pb.set_position(it as u64);
+                pb.set_message(format!("GTSP {}: best {best_cost}", inst.name));
             }
         }
         if let Some(pb) = pb {
             pb.finish_and_clear();
         }
+        if cut_short {
+            tracing::warn!(
+                instance = inst.name,
+                iterations = it,
+                budget = opts.iterations,
+                "GTSP search cut short by its wall-clock safety cap: the tour now depends on \
+                 the machine's speed and load"
+            );
+        }
         tracing::debug!(
             instance = inst.name,
             iterations = it,
+            restarts,
+            best_at,
             cost = best_cost,
             secs = start.elapsed().as_secs_f64(),
             "GTSP search finished"
@@ -302,8 +349,7 @@ fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8
                     (ctx.inst.d(s, v).min(ctx.inst.d(v, s)), i)
                 })
                 .collect();
-            by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            biased_pick(&by, k, rng, &mut out);
+            biased_pick(&mut by, k, rng, &mut out);
         }
         // Worst: the largest savings from removal, biased pick.
         _ => {
@@ -314,8 +360,7 @@ fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8
                     (-gain, i)
                 })
                 .collect();
-            by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            biased_pick(&by, k, rng, &mut out);
+            biased_pick(&mut by, k, rng, &mut out);
         }
     }
     let mut removed = Vec::with_capacity(k);
@@ -331,8 +376,17 @@ fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8
     removed
 }
 
-/// Marks `k` entries of the sorted list `by`, preferring its front (index ⌊len · r³⌋).
-fn biased_pick(by: &[(f64, usize)], k: usize, rng: &mut ChaCha8Rng, out: &mut [bool]) {
+/// Marks `k` entries of `by` in order of their key, preferring the front (index
+/// ⌊len · r³⌋ of the sorted list). Only the front `max(8k, 64)` entries are sorted: the
+/// pick rarely goes deeper, and survey-scale tours have thousands of clusters.
+fn biased_pick(by: &mut Vec<(f64, usize)>, k: usize, rng: &mut ChaCha8Rng, out: &mut [bool]) {
+    let cmp = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+    let front = (8 * k).max(64);
+    if by.len() > front {
+        by.select_nth_unstable_by(front, cmp);
+        by.truncate(front);
+    }
+    by.sort_by(cmp);
     let mut left: Vec<usize> = by.iter().map(|x| x.1).collect();
     for _ in 0..k {
         let r: f64 = rng.r#gen();
@@ -360,25 +414,53 @@ fn insert(
             }
         }
         _ => {
-            // Cheapest (1) or farthest (2) first, each at its best place.
+            // Cheapest (1) or farthest (2) first, each at its best place. Each removed
+            // cluster's best insertion is cached by arc (u, w) and updated after every
+            // insertion: recomputed when its arc was split, else compared with the two
+            // new arcs only.
+            let mut cache: Vec<(f64, usize, usize, usize)> = removed
+                .iter()
+                .map(|&c| {
+                    let (cst, at, x) = best_insertion(ctx, t, &pos, c);
+                    (cst, t[at], t[(at + 1) % t.len()], x)
+                })
+                .collect();
             while !removed.is_empty() {
-                let mut pickd = (0usize, 0usize, 0usize);
+                let mut pickd = 0usize;
                 let mut key = if how == 1 {
                     f64::INFINITY
                 } else {
                     f64::NEG_INFINITY
                 };
-                for (ri, &c) in removed.iter().enumerate() {
-                    let (cst, at, x) = best_insertion(ctx, t, &pos, c);
-                    let noisy = cst * (1.0 + 0.1 * (rng.r#gen::<f64>() - 0.5));
+                for (ri, e) in cache.iter().enumerate() {
+                    let noisy = e.0 * (1.0 + 0.1 * (rng.r#gen::<f64>() - 0.5));
                     if (how == 1 && noisy < key) || (how != 1 && noisy > key) {
                         key = noisy;
-                        pickd = (ri, at, x);
+                        pickd = ri;
                     }
                 }
-                removed.swap_remove(pickd.0);
-                t.insert(pickd.1 + 1, pickd.2);
+                removed.swap_remove(pickd);
+                let (_, u, w, x) = cache.swap_remove(pickd);
+                let at = pos.0[ctx.owner[u]];
+                t.insert(at + 1, x);
                 pos.update(ctx, t);
+                for (ri, &c) in removed.iter().enumerate() {
+                    let e = &mut cache[ri];
+                    if (e.1, e.2) == (u, w) {
+                        let (cst, at, y) = best_insertion(ctx, t, &pos, c);
+                        *e = (cst, t[at], t[(at + 1) % t.len()], y);
+                        continue;
+                    }
+                    for (a, b) in [(u, x), (x, w)] {
+                        let dab = ctx.inst.d(a, b);
+                        for &y in &ctx.inst.clusters[c] {
+                            let cst = ctx.inst.d(a, y) + ctx.inst.d(y, b) - dab;
+                            if cst < e.0 {
+                                *e = (cst, a, b, y);
+                            }
+                        }
+                    }
+                }
             }
         }
     }
@@ -402,24 +484,32 @@ fn double_bridge(t: &mut Vec<usize>, rng: &mut ChaCha8Rng) {
     *t = nt;
 }
 
+/// A restart's perturbation of the best tour: a double bridge, then a segment of about a
+/// tenth of the clusters removed and re-inserted at random (bigger than any iteration's).
+fn kick(ctx: &Ctx, t: &mut Vec<usize>, rng: &mut ChaCha8Rng) {
+    double_bridge(t, rng);
+    let m = t.len();
+    let k = (m / 10).clamp(2, 60).min(m - 2);
+    let removed = remove(ctx, t, 1, k, rng);
+    insert(ctx, t, removed, 0, rng);
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::gtsp::test_support::{brute_force, random_instance};
-    use std::time::Duration;
-
+    /// A budget of 600 iterations, restarts after 300 without improvement.
     fn opts(seed: u64) -> SolveOptions {
         SolveOptions {
             seed,
-            time_limit: Duration::from_secs(60),
-            target_cost: None,
-            progress: false,
+            iterations: 600,
+            ..SolveOptions::default()
         }
     }
 
     fn quick() -> AlnsSolver {
         AlnsSolver {
-            stall_iterations: Some(300),
+            restart_after: Some(300),
         }
     }
 
@@ -496,10 +586,13 @@ mod tests {
             .expect("GTSPLIB folder ../shared/gtsplib");
         for (name, opt) in [("10att48", 5394.0), ("11eil51", 174.0)] {
             let inst = crate::gtsp::tsplib::read(&dir.join(format!("{name}.gtsp"))).unwrap();
-            let tour = AlnsSolver {
-                stall_iterations: Some(2000),
-            }
-            .solve(&inst, &opts(1));
+            let tour = AlnsSolver::default().solve(
+                &inst,
+                &SolveOptions {
+                    iterations: 4000,
+                    ..opts(1)
+                },
+            );
             inst.check_tour(&tour.nodes).unwrap();
             assert_eq!(tour.cost, opt, "{name}");
         }

@@ -6,6 +6,11 @@
 //! endpoint (there are only 2|R|: the end of R¹ is the start of R²) yields a whole row of
 //! the matrix; rows run in parallel. Geometry is produced only for the transitions the
 //! tour uses (A* again), optionally string-pulled.
+//!
+//! At survey scale (more than [`graph::DENSE_MAX_TERMINALS`] endpoints) the table is a
+//! [`graph::SparseTable`]: exact costs between near endpoints only, straight lines where
+//! the segment lies in free water (no search), bounded searches elsewhere, far pairs on
+//! demand.
 
 use super::graph::{self, Graph, GraphTable, Terminals};
 use super::region::{EPS_M, RegionIndex};
@@ -363,17 +368,30 @@ impl TransitionCost for GridAstar {
             terminals = terminals.points.len(),
             "grid built"
         );
+        let basis = if self.smooth {
+            LengthBasis::Smoothed
+        } else {
+            LengthBasis::Grid
+        };
+        if terminals.points.len() > graph::DENSE_MAX_TERMINALS {
+            // Survey scale: near pairs only (straight where free), far pairs on demand.
+            return Ok(Box::new(graph::SparseTable::new(
+                grid,
+                terminals,
+                anchors,
+                idx,
+                self.smooth,
+                basis,
+                progress,
+            )));
+        }
         let matrix = graph::terminal_matrix(&grid, progress);
         Ok(Box::new(GraphTable {
             graph: grid,
             terminals,
             anchors,
             matrix,
-            basis: if self.smooth {
-                LengthBasis::Smoothed
-            } else {
-                LengthBasis::Grid
-            },
+            basis,
             smoother: self.smooth.then_some(idx),
         }))
     }
@@ -382,6 +400,7 @@ impl TransitionCost for GridAstar {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::transition::ArcCost;
     use geo::{LineString, Polygon};
 
     fn c(x: f64, y: f64) -> Point {
@@ -456,6 +475,60 @@ mod tests {
                 assert!((r.length_m - d).abs() < 1e-3, "{} vs {d}", r.length_m);
             }
         }
+    }
+
+    /// Above [`graph::DENSE_MAX_TERMINALS`] the table is sparse: near costs are exact
+    /// (straight where free, else no shorter than the straight line and no longer than
+    /// the dense grid's), far ones are lower bounds made exact on demand, and every route
+    /// lies in free water and is no longer than its cost.
+    #[test]
+    fn sparse_tables_agree_with_the_dense_grid_and_stay_in_free_water() {
+        use rand::{Rng, SeedableRng};
+        let fs = FreeSpace::with_clearance(&wall_workspace(), 0.5);
+        let idx = RegionIndex::new(&fs.region);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut pts = Vec::new();
+        while pts.len() < graph::DENSE_MAX_TERMINALS + 50 {
+            let p = c(rng.gen_range(0.0..20.0), rng.gen_range(0.0..10.0));
+            if idx.contains_point(p) {
+                pts.push(pose(p.x, p.y));
+            }
+        }
+        let s = GridAstar {
+            resolution_m: 0.5,
+            smooth: true,
+        };
+        let t = s.prepare(&fs, &pts, &pts, &ProgressBar::hidden()).unwrap();
+        assert!(t.is_sparse());
+        let (grid, _) =
+            Grid::build(&idx, 0.5, &pts.iter().map(|p| p.pos).collect::<Vec<_>>()).unwrap();
+        let dense = graph::terminal_matrix(&grid, &ProgressBar::hidden());
+        let n = pts.len();
+        let near = t.near_costs();
+        assert!(near.len() >= n * graph::NEAR_TERMINALS && near.len() < n * n / 10);
+        let mut seen_far = 0;
+        for k in 0..2000 {
+            let (i, j) = if k < near.len().min(1000) {
+                (near[k * 7 % near.len()].0, near[k * 7 % near.len()].1)
+            } else {
+                (rng.gen_range(0..n), rng.gen_range(0..n))
+            };
+            let straight = (pts[i].pos.x - pts[j].pos.x).hypot(pts[i].pos.y - pts[j].pos.y);
+            let exact = t.cost_m(i, j).unwrap();
+            match t.known_cost_m(i, j) {
+                ArcCost::Exact(c) => assert_eq!(c, Some(exact)),
+                ArcCost::LowerBound(b) => {
+                    seen_far += 1;
+                    assert!(b <= exact + 1e-4 && b == t.lower_bound_m(i, j));
+                }
+            }
+            assert_eq!(t.exact_costs_m(&[(i, j)]), vec![Some(exact)]);
+            assert!(exact + 1e-4 >= straight && exact <= dense[i * n + j] + 1e-3);
+            let r = t.route(i, j).unwrap();
+            assert!(fs.contains_path(&r.path), "{i}->{j}");
+            assert!(r.length_m <= exact + 1e-3, "{} > {exact}", r.length_m);
+        }
+        assert!(seen_far > 100);
     }
 
     #[test]

@@ -93,11 +93,45 @@ pub trait TransitionCost: Send + Sync {
     ) -> Result<Box<dyn TransitionTable>, TransitionError>;
 }
 
+/// What a table knows of a cost before any further search.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ArcCost {
+    /// The cost, metres (`None`: no path in free space).
+    Exact(Option<f64>),
+    /// Not computed yet; at least this many metres (the straight-line distance).
+    LowerBound(f64),
+}
+
 /// Prepared costs; indices refer to the `departures` and `arrivals` given to `prepare`.
+///
+/// A dense table knows every cost. A sparse one (survey scale) knows the near pairs and
+/// gives lower bounds for the rest, made exact on demand by [`Self::exact_costs_m`]; the
+/// GTSP asks only for the far transitions its tours use ([`crate::gtsp::lazy`]).
 pub trait TransitionTable: Send + Sync {
     /// The transition cost, metres; `None` when no path exists in free space (the free
-    /// region has several components).
+    /// region has several components). May search (sparse tables' far pairs).
     fn cost_m(&self, dep: usize, arr: usize) -> Option<f64>;
+    /// The cost if known, else a lower bound; never searches.
+    fn known_cost_m(&self, dep: usize, arr: usize) -> ArcCost {
+        ArcCost::Exact(self.cost_m(dep, arr))
+    }
+    /// True when some costs are only [`ArcCost::LowerBound`]s: then the known ones are
+    /// listed by [`Self::near_costs`] and the others are [`Self::lower_bound_m`].
+    fn is_sparse(&self) -> bool {
+        false
+    }
+    /// The known costs `(dep, arr, cost)` of a sparse table, sorted (empty for a dense one).
+    fn near_costs(&self) -> Vec<(usize, usize, Option<f64>)> {
+        Vec::new()
+    }
+    /// A lower bound of the cost (the straight-line distance), metres.
+    fn lower_bound_m(&self, _dep: usize, _arr: usize) -> f64 {
+        0.0
+    }
+    /// Exact costs of many pairs (in parallel where the table searches).
+    fn exact_costs_m(&self, pairs: &[(usize, usize)]) -> Vec<Option<f64>> {
+        pairs.iter().map(|&(d, a)| self.cost_m(d, a)).collect()
+    }
     /// The transition's geometry, or `None` when there is none in free space.
     fn route(&self, dep: usize, arr: usize) -> Option<Transition>;
     fn length_basis(&self) -> LengthBasis;
