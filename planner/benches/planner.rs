@@ -2,10 +2,14 @@
 //! `decompose` (strategy + sweep generation, the composed `planner::decompose::decompose`),
 //! `sweeps` (sweep generation alone). Workspaces: the seeds of params/workspaces/ and the
 //! bay (~400 m × 250 m, three islands, hundreds of sweeps). `plan` (the whole pipeline,
-//! seeds only).
+//! seeds only). `survey_transitions`: the default grid-astar transition table (grid,
+//! near-pair costs) on the survey squares of 0.25, 1 and 4 km² (params/workspaces/
+//! survey-*.toml, 1 m footprint), for its growth with area; the whole survey plans, with
+//! their stage split and peak memory, are measured by the command in the README
+//! (`/usr/bin/time -v planner plan params/workspaces/survey-1km2.toml`).
 //!
 //! Targets (release build, this 2-core machine): under 20 ms per seed workspace, under 2 s
-//! for the bay. Run with `cargo bench -p planner --bench planner`.
+//! for the bay, seed plans under 100 ms. Run with `cargo bench -p planner --bench planner`.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use planner::decompose::{DecompositionKind, decompose};
@@ -88,5 +92,68 @@ fn plan(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, width, decomposition, sweeps, plan);
+/// Departure and arrival poses of every directed sweep, as the pipeline builds them.
+fn sweep_poses(sweeps: &[planner::types::Sweep]) -> Vec<planner::transition::Pose> {
+    sweeps
+        .iter()
+        .flat_map(|s| [(s.a, s.b), (s.b, s.a)])
+        .flat_map(|(a, b)| {
+            let h = Some((b.y - a.y).atan2(b.x - a.x));
+            [
+                planner::transition::Pose {
+                    pos: a,
+                    heading_rad: h,
+                },
+                planner::transition::Pose {
+                    pos: b,
+                    heading_rad: h,
+                },
+            ]
+        })
+        .collect()
+}
+
+/// The grid-astar transition table on the survey squares (0.25, 1, 4 km²).
+fn survey_transitions(c: &mut Criterion) {
+    let mut g = c.benchmark_group("survey_transitions");
+    g.sample_size(10)
+        .warm_up_time(Duration::from_millis(100))
+        .measurement_time(Duration::from_secs(5));
+    for name in ["survey-0.25km2", "survey-1km2", "survey-4km2"] {
+        let ws = workspace(name);
+        let sweeps = decompose(&ws, DecompositionKind::MinTurn)
+            .expect("decompose")
+            .sweeps;
+        let fs = planner::freespace::FreeSpace::new(&ws);
+        let poses = sweep_poses(&sweeps);
+        let strategy = planner::transition::strategy(
+            planner::transition::TransitionKind::GridAstar,
+            0.5,
+            true,
+            0.5,
+        );
+        g.bench_function(format!("grid-astar/{name}"), |b| {
+            b.iter(|| {
+                strategy
+                    .prepare(
+                        &fs,
+                        black_box(&poses),
+                        &poses,
+                        &indicatif::ProgressBar::hidden(),
+                    )
+                    .expect("transition table")
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(
+    benches,
+    width,
+    decomposition,
+    sweeps,
+    plan,
+    survey_transitions
+);
 criterion_main!(benches);

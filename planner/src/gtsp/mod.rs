@@ -9,7 +9,9 @@
 //! search in the spirit of GLNS (Smith & Imeson 2017): removal and re-insertion of
 //! clusters (each inserted at its best node and position), local search on the cluster
 //! sequence with node re-selection, and exact cluster optimisation
-//! ([`cluster_opt::optimise_nodes`]) for a fixed cluster order.
+//! ([`cluster_opt::optimise_nodes`]) for a fixed cluster order. It runs on a
+//! deterministic budget of iterations and restarts when it stalls. [`lazy`] solves
+//! instances whose far arcs are only lower bounds (survey-scale plans).
 
 pub mod cluster_opt;
 pub mod lazy;

@@ -4,9 +4,15 @@
 //! related clusters, or the costliest ones), re-inserts them (each at its best node and
 //! position; random order, cheapest first, or farthest first), applies local search with
 //! cluster optimisation, and accepts the result by simulated annealing. Heuristics are
-//! chosen with adaptive weights; the search restarts from the best tour at the end of each
-//! annealing cycle. All randomness comes from one seeded ChaCha generator, so a run is a
-//! function of the seed unless the time limit cuts it short.
+//! chosen with adaptive weights; each annealing cycle starts again from the best tour of
+//! the current run.
+//!
+//! The search spends its whole budget of iterations ([`SolveOptions::iterations`]): when a
+//! run stalls (no better tour for `1000 + 20 m` iterations) it restarts, alternately from
+//! a kicked copy of the best tour (a double bridge and a re-inserted segment, as GLKH's
+//! kicks) and from a fresh random tour (GLNS's trials). All randomness comes from one
+//! seeded ChaCha generator, and nothing reads the clock except the optional safety cap, so
+//! a run is a function of the seed and the budget.
 
 use super::cluster_opt::optimise_nodes;
 use super::local::{Ctx, Scratch, local_search, tol};
