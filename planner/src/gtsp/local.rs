@@ -34,15 +34,24 @@ impl<'a> Ctx<'a> {
             if ca == NO_CLUSTER {
                 continue;
             }
-            for (b, &cb) in owner.iter().enumerate() {
+            // Row by row (one direction here, the other by the transpose below): reading
+            // the matrix by columns costs a cache miss per arc on survey-scale instances.
+            let row = &inst.dist[a * inst.n..(a + 1) * inst.n];
+            for (&d, &cb) in row.iter().zip(&owner) {
                 if cb == NO_CLUSTER || cb == ca {
                     continue;
                 }
-                let d = inst.d(a, b).min(inst.d(b, a));
                 let e = &mut cd[ca * m + cb];
                 if d < *e {
                     *e = d;
                 }
+            }
+        }
+        for x in 0..m {
+            for y in x + 1..m {
+                let d = cd[x * m + y].min(cd[y * m + x]);
+                cd[x * m + y] = d;
+                cd[y * m + x] = d;
             }
         }
         let neigh = (0..m)
