@@ -38,7 +38,8 @@ pub struct PlanOptions {
     /// Grid spacing of `grid-astar`, metres (paper: 0.5 m and 0.6 m).
     pub grid_m: f64,
     /// String-pull the grid paths the tour uses (shorter, still in free space); the GTSP
-    /// costs stay grid lengths.
+    /// costs stay grid lengths (at survey scale, straight lengths where the segment lies in
+    /// free water: see [`crate::transition::grid_astar`]).
     pub smooth_transitions: bool,
     /// Turning radius of `dubins`, metres; default half the footprint (ref. [19]).
     pub turn_radius_m: Option<f64>,
