@@ -9,9 +9,11 @@ pub mod csvlog;
 pub mod guidance;
 pub mod invariants;
 pub mod link;
+pub mod lockstep;
 pub mod mission;
 pub mod params;
 pub mod ppc;
+pub mod progress;
 pub mod report;
 pub mod run;
 #[cfg(test)]

@@ -335,6 +335,11 @@ pub struct Link {
     pending: VecDeque<(MavHeader, MavMessage)>,
     buf: Vec<u8>,
     warned_gain: bool,
+    /// Lockstep with our emulator (crate::lockstep): every odometry sample is answered by
+    /// exactly one setpoint, of this kind when nobody else sends one.
+    lockstep: Option<SetpointKind>,
+    /// `vehicle.odometry_count` when the last setpoint was sent.
+    answered_odometry: u64,
 }
 
 impl Link {
@@ -378,6 +383,8 @@ impl Link {
             pending: VecDeque::new(),
             buf: vec![0u8; 65536],
             warned_gain: false,
+            lockstep: None,
+            answered_odometry: 0,
         })
     }
 
@@ -471,7 +478,20 @@ impl Link {
             self.vehicle.compid.unwrap_or(1),
         );
         self.send(&msg).await?;
+        self.answered_odometry = self.vehicle.odometry_count;
         Ok(clipped)
+    }
+
+    /// Lockstep on (`Some(kind)`, after crate::lockstep::announce) or off. While on, the
+    /// keep-alive setpoint (else neutral of `kind`) answers each odometry sample that no
+    /// other setpoint answered, instead of following a timer, and `pump_for` counts
+    /// vehicle time: the vehicle's clock advances only as we answer.
+    pub fn set_lockstep(&mut self, kind: Option<SetpointKind>) {
+        self.lockstep = kind;
+    }
+
+    pub fn in_lockstep(&self) -> bool {
+        self.lockstep.is_some()
     }
 
     /// Stream neutral input of `kind` on the keep-alive period (armed but not yet flying),
@@ -537,7 +557,12 @@ impl Link {
             self.hb_last_wall = Some(Instant::now());
             self.hb_last_vehicle_ms = now_ms;
         }
-        if let Some((kind, sp)) = self.keepalive
+        if let Some(kind) = self.lockstep {
+            if self.vehicle.odometry_count > self.answered_odometry {
+                let (kind, sp) = self.keepalive.unwrap_or((kind, Setpoint::NEUTRAL));
+                self.send_setpoint(sp, kind).await?;
+            }
+        } else if let Some((kind, sp)) = self.keepalive
             && Self::due(
                 self.cfg.keepalive_period_s,
                 self.ka_last_wall,
@@ -791,11 +816,25 @@ impl Link {
     }
 
     /// Pumps the link for `d` of wall time (state updates, heartbeats), discarding messages.
+    /// In lockstep `d` is vehicle time (within a wall-clock bound of `d` + 5 s).
     pub async fn pump_for(&mut self, d: Duration) -> Result<(), LinkError> {
-        let end = Instant::now() + d;
+        let until_ms = self
+            .lockstep
+            .and(self.vehicle.time_boot_ms)
+            .map(|t| t as u64 + d.as_millis() as u64);
+        let end = Instant::now()
+            + d
+            + if until_ms.is_some() {
+                Duration::from_secs(5)
+            } else {
+                Duration::ZERO
+            };
         loop {
             let left = end.saturating_duration_since(Instant::now());
-            if left.is_zero() {
+            if left.is_zero()
+                || until_ms
+                    .is_some_and(|u| self.vehicle.time_boot_ms.is_some_and(|t| t as u64 >= u))
+            {
                 return Ok(());
             }
             self.recv(left).await?;

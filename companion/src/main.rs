@@ -93,9 +93,18 @@ enum Cmd {
         file: PathBuf,
         #[command(flatten)]
         fly: FlyArgs,
-        /// Embedded emulator: simulated seconds per wall second.
-        #[arg(long)]
+        /// Embedded emulator paced at this many simulated seconds per wall second, to watch
+        /// it live (MAVProxy, QGroundControl). Default: lockstep as fast as the machine
+        /// allows. With --no-lockstep the mission file's `[emulator] speedup` is the default.
+        #[arg(long, conflicts_with = "realtime")]
         speedup: Option<f64>,
+        /// Embedded emulator paced at real time (--speedup 1).
+        #[arg(long)]
+        realtime: bool,
+        /// Embedded emulator without lockstep: paced against the wall clock only, the
+        /// companion's loop racing the vehicle's clock as with a real vehicle.
+        #[arg(long)]
+        no_lockstep: bool,
         /// Embedded emulator: water current N,E in m/s.
         #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
         current: Option<[f64; 2]>,
@@ -202,12 +211,14 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 speedup: None,
                 current: None,
             };
-            execute(flight, &fly).await
+            execute(flight, &fly, None).await
         }
         Cmd::Mission {
             file,
             fly,
             speedup,
+            realtime,
+            no_lockstep,
             current,
             emu_out,
         } => {
@@ -226,16 +237,34 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 "plan ready"
             );
             let connect = fly.connect.clone().or(m.vehicle.connect.clone());
-            let speedup_v = speedup.unwrap_or(m.emulator.speedup);
+            let speedup = if realtime { Some(1.0) } else { speedup };
+            if let Some(s) = speedup {
+                anyhow::ensure!(
+                    s.is_finite() && s > 0.0,
+                    "--speedup {s} must be a positive number"
+                );
+            }
+            let lockstep = !no_lockstep;
+            // Lockstep: paced only when asked; without lockstep the mission file's pace.
+            let speedup_v = match (speedup, lockstep) {
+                (Some(s), _) => s,
+                (None, true) => f64::INFINITY,
+                (None, false) => m.emulator.speedup,
+            };
             let current_v = current.unwrap_or(m.emulator.current_ned_mps);
             let (endpoint, emu, speedup_r, current_r) = match connect {
                 Some(c) => (c.parse().map_err(|e: String| anyhow!(e))?, None, None, None),
                 None => {
                     let extra = emu_out.or(m.emulator.extra_out.clone());
-                    let (ep, handle) =
-                        start_emulator(speedup_v, current_v, extra.as_deref(), &plan)
-                            .await
-                            .context("cannot start the embedded emulator")?;
+                    let emu = EmbeddedEmulator {
+                        speedup: speedup_v,
+                        lockstep,
+                        current_ned_mps: current_v,
+                        extra_out: extra,
+                    };
+                    let (ep, handle) = start_emulator(&emu)
+                        .await
+                        .context("cannot start the embedded emulator")?;
                     (ep, Some(handle), Some(speedup_v), Some(current_v))
                 }
             };
@@ -251,11 +280,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 speedup: speedup_r,
                 current: current_r,
             };
-            let code = execute(flight, &fly).await;
-            if let Some(h) = emu {
-                stop_emulator(h).await;
-            }
-            code
+            execute(flight, &fly, emu).await
         }
     }
 }
@@ -268,7 +293,13 @@ fn apply_guidance(c: &mut ControllerConfig, g: Option<GuidanceArg>) {
     }
 }
 
-async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
+/// Flies, then (the embedded emulator stopped at once: it would only hold or idle) writes
+/// the report.
+async fn execute(
+    f: Flight,
+    fly: &FlyArgs,
+    emu: Option<vehicle_emu::server::EmuHandle>,
+) -> Result<i32> {
     let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
@@ -305,7 +336,11 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     }
     // Plan copy first, so that even a failed start leaves a record.
     write_plan(&out_dir, &f.plan)?;
-    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await?;
+    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
+    if let Some(h) = emu {
+        stop_emulator(h).await;
+    }
+    let outcome = outcome?;
     let ctx = ReportContext {
         guidance: format!("{:?}", f.controller.guidance.mode).to_lowercase(),
         setpoint: match f.setpoint {
@@ -321,8 +356,11 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
     report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
         .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
-    println!(
-        "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}",
+    // writeln!, not println!: a closed stdout must not panic after the flight.
+    use std::io::Write;
+    let _ = writeln!(
+        std::io::stdout(),
+        "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}\nreport: {}",
         rep.workspace,
         match &rep.ending {
             Ending::Completed => "completed".to_string(),
@@ -335,7 +373,8 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         rep.redundant_coverage,
         rep.max_error_ratio,
         rep.funnel_violations,
-        out_dir.display()
+        out_dir.display(),
+        out_dir.join("report.svg").display()
     );
     Ok(match outcome.ending {
         Ending::Completed => 0,
@@ -364,32 +403,42 @@ fn plan_mission(m: &Mission) -> Result<Plan> {
         .map_err(|e| anyhow!("planning {}: {e}", m.workspace_path.display()))
 }
 
+/// How to run the embedded emulator of `companion mission`.
+struct EmbeddedEmulator {
+    /// Simulated seconds per wall second; infinite = as fast as the machine allows.
+    speedup: f64,
+    /// SIM_LOCKSTEP at boot: its time waits for our setpoints (we announce ourselves).
+    lockstep: bool,
+    current_ned_mps: [f64; 2],
+    extra_out: Option<String>,
+}
+
 /// Starts our emulator in-process, listening on a free loopback port; we connect to it.
 async fn start_emulator(
-    speedup: f64,
-    current_ned_mps: [f64; 2],
-    extra_out: Option<&str>,
-    _plan: &Plan,
+    e: &EmbeddedEmulator,
 ) -> Result<(Endpoint, vehicle_emu::server::EmuHandle)> {
     let mut cfg = vehicle_emu::server::EmuConfig {
         endpoints: vec!["udpin:127.0.0.1:0".parse().map_err(|e| anyhow!("{e}"))?],
+        speedup: e.speedup,
+        lockstep: e.lockstep,
         ..Default::default()
     };
-    if let Some(x) = extra_out {
+    if let Some(x) = &e.extra_out {
         cfg.endpoints
             .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);
     }
-    cfg.speedup = speedup;
-    cfg.sim.unix_start_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(0);
-    cfg.vehicle.environment.current_ned_mps = [current_ned_mps[0], current_ned_mps[1], 0.0];
+    cfg.vehicle.environment.current_ned_mps = [e.current_ned_mps[0], e.current_ned_mps[1], 0.0];
     let handle = tokio::task::spawn_blocking(move || vehicle_emu::server::spawn(cfg))
         .await
         .map_err(|e| anyhow!("{e}"))??;
     let addr = handle.local_addrs[0];
-    info!(%addr, speedup, current = ?current_ned_mps, "embedded emulator started");
+    info!(
+        %addr,
+        speedup = if e.speedup.is_finite() { format!("{}", e.speedup) } else { "max".into() },
+        lockstep = e.lockstep,
+        current = ?e.current_ned_mps,
+        "embedded emulator started"
+    );
     Ok((Endpoint::UdpOut(addr), handle))
 }
 

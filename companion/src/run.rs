@@ -12,11 +12,11 @@ use crate::link::{
 };
 use crate::params::ControllerConfig;
 use crate::ppc::{self, Measurement, PpcState};
+use crate::progress::Progress;
 use crate::tlog::Tlog;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use planner::types::Leg;
 use serde::{Deserialize, Serialize};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -159,68 +159,6 @@ pub enum RunError {
     Plan(String),
 }
 
-struct Progress {
-    active: bool,
-    enabled: bool,
-    last: Option<Instant>,
-    last_coverage: Option<Instant>,
-    coverage: Option<f64>,
-}
-
-impl Progress {
-    /// One status line on a terminal; a log line every 30 s of wall time otherwise.
-    fn tick(
-        &mut self,
-        m: &FlightMetrics,
-        ratio: f64,
-        t_s: f64,
-        water: Option<&(geo::Polygon<f64>, f64)>,
-    ) {
-        if !self.active {
-            return;
-        }
-        let period = if self.enabled { 0.5 } else { 30.0 };
-        if self
-            .last
-            .is_some_and(|l| l.elapsed() < Duration::from_secs_f64(period))
-        {
-            return;
-        }
-        self.last = Some(Instant::now());
-        if let Some((poly, r)) = water
-            && self
-                .last_coverage
-                .is_none_or(|l| l.elapsed() > Duration::from_secs(5))
-        {
-            let pts = crate::report::decimate(&m.trajectory, r / 5.0);
-            self.coverage = Some(planner::coverage::coverage(poly, &pts, *r).coverage);
-            self.last_coverage = Some(Instant::now());
-        }
-        let cov = self
-            .coverage
-            .map(|c| format!("{:5.1} %", 100.0 * c))
-            .unwrap_or_else(|| "  -  ".into());
-        let line = format!(
-            "t {:7.1} s  waypoint {:5}/{:<5}  coverage {cov}  funnel margin {:4.2}  max |e|/ρ {:4.2}",
-            t_s,
-            m.waypoints_done,
-            m.waypoints_total,
-            1.0 - ratio,
-            m.max_error_ratio
-        );
-        if self.enabled {
-            eprint!("\r  {line}   ");
-        } else {
-            info!("{line}");
-        }
-    }
-    fn finish(&self) {
-        if self.enabled {
-            eprintln!();
-        }
-    }
-}
-
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
     move |source| RunError::Output {
         path: path.to_path_buf(),
@@ -333,6 +271,7 @@ pub async fn fly(
     info!(endpoint = %opts.endpoint, "waiting for the vehicle's HEARTBEAT");
     link.wait_vehicle(Duration::from_secs_f64(opts.timeouts.vehicle_s))
         .await?;
+    crate::lockstep::announce(&mut link, kind).await?;
     for id in [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE] {
         match link.set_message_interval(id, opts.control_rate_hz).await {
             Ok(()) => {}
@@ -470,13 +409,7 @@ async fn control_loop(
         Ok(g) => g,
         Err(e) => return Ending::Aborted(format!("guidance: {e}")),
     };
-    let mut progress = Progress {
-        active: opts.progress,
-        enabled: opts.progress && std::io::stderr().is_terminal(),
-        last: None,
-        last_coverage: None,
-        coverage: None,
-    };
+    let mut progress = Progress::new(opts.progress);
     let start_wall = Instant::now();
     let mut t0_s: Option<f64> = None;
     let mut last_ms: Option<u32> = None;
@@ -529,7 +462,8 @@ async fn control_loop(
             .last_odometry
             .map(|t| t.elapsed().as_secs_f64())
             .unwrap_or(f64::INFINITY);
-        if odo_age > opts.timeouts.odometry_loss_s && !odometry_lost {
+        // In lockstep a slow step of ours only slows the vehicle's clock: not a loss.
+        if odo_age > opts.timeouts.odometry_loss_s && !odometry_lost && !link.in_lockstep() {
             warn!(
                 "no LOCAL_POSITION_NED for {:.1} s: neutral setpoints, waiting",
                 odo_age
@@ -678,7 +612,15 @@ async fn control_loop(
         if let Err(e) = csv.write(&rec) {
             warn!("writing control.csv failed: {e}");
         }
-        progress.tick(m, ratio, t_s - t_start, opts.coverage_water.as_ref());
+        let snapshot = crate::progress::Snapshot {
+            t_s: t_s - t_start,
+            waypoint: m.waypoints_done,
+            waypoints: m.waypoints_total,
+            error_ratio: ratio,
+            max_error_ratio: m.max_error_ratio,
+            trajectory: &m.trajectory,
+        };
+        progress.tick(&snapshot, opts.coverage_water.as_ref());
     };
     progress.finish();
     match &ending {

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! vehicle-emu [--out udpout:127.0.0.1:14550] [--out udpin:0.0.0.0:14551] [--speedup 10]
+//!             [--lockstep [--lockstep-timeout 2]]
 //!             [--params params/vehicle/bluerov2.toml] [--current 0.2,-0.1] [--seed 1]
 //!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
 //! vehicle-emu bench [--sim-seconds 120]
@@ -49,9 +50,19 @@ struct RunArgs {
     /// MAVLink component id.
     #[arg(long, default_value_t = 1)]
     compid: u8,
-    /// Simulated seconds per wall second; 0 or "max" = as fast as possible.
-    #[arg(long, default_value = "1", value_parser = parse_speedup)]
-    speedup: f64,
+    /// Simulated seconds per wall second; 0 or "max" = as fast as possible. Default 1, or
+    /// "max" with --lockstep.
+    #[arg(long, value_parser = parse_speedup)]
+    speedup: Option<f64>,
+    /// Lockstep (SIM_LOCKSTEP = 1): simulated time stops at boot until a client sets
+    /// SIM_LOCKSTEP to 1 (the companion does when it finds the parameter), then at each
+    /// LOCAL_POSITION_NED sent to it until its MANUAL_CONTROL / RC_CHANNELS_OVERRIDE arrives.
+    /// Without an answer for --lockstep-timeout it runs free (paced) and says so.
+    #[arg(long)]
+    lockstep: bool,
+    /// Wall seconds the lockstep waits for its client before running free.
+    #[arg(long, default_value_t = vehicle_emu::server::DEFAULT_LOCKSTEP_TIMEOUT_S)]
+    lockstep_timeout: f64,
     /// Vehicle parameter file (TOML); default: built-in BlueROV2 values (same as
     /// params/vehicle/bluerov2.toml).
     #[arg(long)]
@@ -148,7 +159,16 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
     if let Some(s) = a.seed {
         cfg.vehicle.environment.seed = s;
     }
-    cfg.speedup = a.speedup;
+    cfg.lockstep = a.lockstep;
+    anyhow::ensure!(
+        a.lockstep_timeout.is_finite() && a.lockstep_timeout > 0.0,
+        "--lockstep-timeout {} must be > 0 s",
+        a.lockstep_timeout
+    );
+    cfg.lockstep_timeout_s = a.lockstep_timeout;
+    cfg.speedup = a
+        .speedup
+        .unwrap_or(if a.lockstep { f64::INFINITY } else { 1.0 });
     cfg.sim.sysid = a.sysid;
     cfg.sim.compid = a.compid;
     if let Some((lat, lon)) = a.origin {
@@ -165,10 +185,6 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         anyhow::ensure!(d.is_finite() && d >= 0.0, "--pos-delay {d} must be >= 0 s");
         cfg.sim.pos_delay_s = d;
     }
-    cfg.sim.unix_start_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(0);
     cfg.max_sim_time_s = a.duration;
     cfg.param_overrides = a.set.clone();
     Ok(cfg)

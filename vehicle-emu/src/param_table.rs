@@ -89,6 +89,8 @@ params! {
     SimCurrentN = "SIM_CURRENT_N", 0.0, -2.0, 2.0, Real32, false, "m/s water current, north";
     SimCurrentVar = "SIM_CURRENT_VAR", 0.0, 0.0, 1.0, Real32, false,
         "m/s standard deviation of the slow random current variation";
+    SimLockstep = "SIM_LOCKSTEP", 0.0, 0.0, 1.0, Int8, false,
+        "lockstep: 1 = simulated time stops at each LOCAL_POSITION_NED sent to the client (the sender of the PARAM_SET that set 1) until its MANUAL_CONTROL / RC_CHANNELS_OVERRIDE arrives; 0 = paced";
     SimOdomNoise = "SIM_ODOM_NOISE", 0.0, 0.0, 1.0, Real32, false,
         "m standard deviation of noise on reported positions";
     SimPosDelay = "SIM_POS_DELAY", 41.0, 0.0, 600.0, Real32, false,

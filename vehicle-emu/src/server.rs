@@ -11,8 +11,11 @@
 
 use crate::link::{self, Endpoint, EndpointKind, TrafficCounters};
 use crate::params::VehicleParams;
-use crate::sim::{Sim, SimConfig};
+use crate::sim::{Hold, Sim, SimConfig};
 use anyhow::Context;
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
+use std::collections::VecDeque;
 use std::future::Future;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,6 +26,11 @@ use tokio::sync::mpsc;
 
 /// Default endpoint, as ArduSub SITL with `--serial0 udpclient:` and BlueOS.
 pub const DEFAULT_ENDPOINT: &str = "udpout:127.0.0.1:14550";
+
+/// Default of [`EmuConfig::lockstep_timeout_s`]: far above a client's answer time (tens of
+/// µs), short enough that a pymavlink user of `--lockstep` without a lockstep client barely
+/// waits.
+pub const DEFAULT_LOCKSTEP_TIMEOUT_S: f64 = 2.0;
 
 /// How to run the emulator.
 #[derive(Debug, Clone)]
@@ -37,6 +45,15 @@ pub struct EmuConfig {
     pub max_sim_time_s: Option<f64>,
     /// (name, value) parameters set at boot, as if by PARAM_SET (clamped).
     pub param_overrides: Vec<(String, f32)>,
+    /// Lockstep (SIM_LOCKSTEP = 1 at boot): time stops at boot until a client announces
+    /// itself, then at each LOCAL_POSITION_NED sent to it until its setpoint arrives.
+    pub lockstep: bool,
+    /// Wall time the lockstep waits for the client before running free (paced at
+    /// `speedup`, or real time when that is "as fast as possible"), s.
+    pub lockstep_timeout_s: f64,
+    /// SYSTEM_TIME reports the Unix time read from the wall clock when the run starts
+    /// (else `sim.unix_start_us`).
+    pub unix_time_from_wall_clock: bool,
 }
 
 impl Default for EmuConfig {
@@ -48,6 +65,9 @@ impl Default for EmuConfig {
             vehicle: VehicleParams::default(),
             max_sim_time_s: None,
             param_overrides: Vec::new(),
+            lockstep: false,
+            lockstep_timeout_s: DEFAULT_LOCKSTEP_TIMEOUT_S,
+            unix_time_from_wall_clock: true,
         }
     }
 }
@@ -69,6 +89,10 @@ pub struct EmuSummary {
     pub traffic: TrafficCounters,
     pub armed: bool,
     pub mode: u32,
+    /// Times simulated time stopped for the lockstep client (samples it held plus the
+    /// wait for a client), and times it gave up waiting.
+    pub lockstep_holds: u64,
+    pub lockstep_timeouts: u64,
 }
 
 /// Live view of a running emulator, refreshed every pacing batch.
@@ -134,6 +158,7 @@ pub async fn bind(endpoints: &[Endpoint]) -> anyhow::Result<Bound> {
 pub fn build_sim(cfg: &EmuConfig) -> anyhow::Result<Sim> {
     let mut sim_cfg = cfg.sim.clone();
     sim_cfg.n_links = cfg.endpoints.len().max(1);
+    sim_cfg.lockstep = cfg.lockstep;
     sim_cfg.speedup = if cfg.as_fast_as_possible() {
         0.0
     } else {
@@ -161,12 +186,70 @@ pub async fn run(
 const MAX_BATCH_US: u64 = 50_000;
 
 /// How far simulated time may fall behind its wall-clock schedule before the schedule
-/// slips, µs of simulated time. A stalled process must not be followed by a burst of
-/// simulated seconds stepped faster than any client can answer: at 20× a 200 ms stall
-/// would otherwise become 4 s of simulated time without pilot input, and ArduSub's 3 s
-/// pilot-input failsafe would fire. Like SITL and Gazebo, the real-time factor drops
-/// instead.
+/// slips: the larger of this much simulated time, µs, and [`MAX_LAG_WALL_S`] of wall time
+/// at the speed-up. A stalled process must not be followed by a burst of simulated seconds
+/// stepped faster than any client can answer: at 20× a 200 ms stall would otherwise become
+/// 4 s of simulated time without pilot input, and ArduSub's 3 s pilot-input failsafe would
+/// fire. Like SITL and Gazebo, the real-time factor drops instead.
 const MAX_LAG_US: u64 = 100_000;
+
+/// The wall-time part of the allowed lag. It must exceed the timer's granularity: tokio
+/// sleeps in whole milliseconds, a simulated second at 1000×, and an allowance of 100 ms
+/// of simulated time alone slipped on every sleep, which capped the achieved speed-up near
+/// 88× whatever was asked.
+const MAX_LAG_WALL_S: f64 = 0.010;
+
+/// Pace of the free run after a lockstep timeout when the configuration asks for "as fast
+/// as possible": a client that stopped answering cannot follow an unpaced vehicle.
+const FREE_RUN_SPEEDUP: f64 = 1.0;
+
+/// The pacing schedule: simulated time `sim_us` is due at wall time `wall`.
+struct Schedule {
+    wall: Instant,
+    sim_us: u64,
+}
+
+impl Schedule {
+    fn restart(&mut self, sim_us: u64) {
+        self.wall = Instant::now();
+        self.sim_us = sim_us;
+    }
+
+    /// Simulated time to step to now at `speedup`, from `now_us`; slips the schedule when
+    /// it is more than the allowed lag ahead.
+    fn target(&mut self, now_us: u64, speedup: f64) -> u64 {
+        let wall = self.wall.elapsed().as_secs_f64();
+        let mut t = self.sim_us + (wall * speedup * 1e6) as u64;
+        let max_lag = MAX_LAG_US.max((speedup * MAX_LAG_WALL_S * 1e6) as u64);
+        if t > now_us + max_lag {
+            tracing::debug!(
+                lag_ms = (t - now_us) / 1000,
+                "behind schedule: slipping the pacing clock"
+            );
+            self.restart(now_us + max_lag);
+            t = self.sim_us;
+        }
+        t.min(now_us + MAX_BATCH_US.max((speedup * 2_000.0) as u64))
+    }
+
+    /// Wall time at which simulated time `sim_us` is due.
+    fn due(&self, sim_us: u64, speedup: f64) -> Instant {
+        let ahead_s = sim_us.saturating_sub(self.sim_us) as f64 * 1e-6;
+        self.wall + Duration::from_secs_f64(ahead_s / speedup)
+    }
+}
+
+/// The server's side of lockstep: how long the sim has been held, and whether the client
+/// was given up on (free run) after [`EmuConfig::lockstep_timeout_s`].
+struct LockstepWait {
+    free: bool,
+    since: Option<Instant>,
+    /// `Sim::lockstep_answers` when last looked at: a change while free ends the free run.
+    answers: u64,
+    last_heartbeat: Option<Instant>,
+    holds: u64,
+    timeouts: u64,
+}
 
 async fn run_bound(
     cfg: EmuConfig,
@@ -174,10 +257,18 @@ async fn run_bound(
     shutdown: impl Future<Output = ()> + Send + 'static,
     status: Option<Arc<Mutex<EmuStatus>>>,
 ) -> anyhow::Result<EmuSummary> {
+    let mut cfg = cfg;
+    if cfg.unix_time_from_wall_clock {
+        cfg.sim.unix_start_us = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or(0);
+    }
     let mut sim = build_sim(&cfg)?;
     let mut links = bound.links;
     let afap = cfg.as_fast_as_possible();
     let max_us = cfg.max_sim_time_s.map(|s| (s * 1e6) as u64);
+    let lockstep_timeout = Duration::from_secs_f64(cfg.lockstep_timeout_s.max(0.0));
 
     let stop = Arc::new(AtomicBool::new(false));
     let (stop_tx, mut stop_rx) = mpsc::channel::<()>(1);
@@ -220,10 +311,21 @@ async fn run_bound(
     let mut out_buf = Vec::with_capacity(512);
     let wall_start = Instant::now();
     let sim_start_us = sim.time_us();
-    // The pacing schedule: simulated time `sched_sim_us` is due at wall time `sched_wall`;
-    // it slips forward when the loop falls more than MAX_LAG_US behind.
-    let mut sched_wall = wall_start;
-    let mut sched_sim_us = sim_start_us;
+    let mut sched = Schedule {
+        wall: wall_start,
+        sim_us: sim_start_us,
+    };
+    // The lockstep client's messages that arrived while time ran between two samples:
+    // they apply at the next sample, in the order sent.
+    let mut deferred: VecDeque<(usize, MavHeader, MavMessage)> = VecDeque::new();
+    let mut ls = LockstepWait {
+        free: false,
+        since: None,
+        answers: sim.lockstep_answers(),
+        last_heartbeat: None,
+        holds: 0,
+        timeouts: 0,
+    };
     let mut steps: u64 = 0;
     let mut last_bad_logged = 0u64;
     let mut last_report = Instant::now();
@@ -231,26 +333,90 @@ async fn run_bound(
     'outer: loop {
         // Incoming first, so input applies at the current simulated time.
         while let Ok((i, bytes, peer)) = rx.try_recv() {
-            handle_datagram(&mut sim, &mut links, &mut link_counters, i, &bytes, peer);
+            let mut inbox = Inbox {
+                sim: &mut sim,
+                deferred: &mut deferred,
+                locked: !ls.free,
+            };
+            inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
         }
         if stop.load(Ordering::SeqCst) {
             break;
         }
-        let target_us = if afap {
-            sim.time_us() + MAX_BATCH_US
-        } else {
-            let wall = sched_wall.elapsed().as_secs_f64();
-            let mut t = sched_sim_us + (wall * cfg.speedup * 1e6) as u64;
-            if t > sim.time_us() + MAX_LAG_US {
-                tracing::debug!(
-                    lag_ms = (t - sim.time_us()) / 1000,
-                    "behind schedule: slipping the pacing clock"
-                );
-                sched_wall = Instant::now();
-                sched_sim_us = sim.time_us() + MAX_LAG_US;
-                t = sched_sim_us;
+        if !ls.free
+            && let Some(hold) = sim.lockstep_hold()
+        {
+            // Held: the client's messages apply at this instant, in order, up to its answer.
+            while sim.lockstep_hold().is_some()
+                && let Some((i, h, m)) = deferred.pop_front()
+            {
+                sim.handle(i, &h, &m);
             }
-            t.min(sim.time_us() + MAX_BATCH_US.max((cfg.speedup * 2_000.0) as u64))
+            if sim.lockstep_hold().is_some() {
+                let since = *ls.since.get_or_insert_with(Instant::now);
+                if hold == Hold::Client
+                    && ls
+                        .last_heartbeat
+                        .is_none_or(|t| t.elapsed() >= Duration::from_secs(1))
+                {
+                    sim.heartbeat_now();
+                    ls.last_heartbeat = Some(Instant::now());
+                }
+                flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
+                let deadline = since + lockstep_timeout;
+                if Instant::now() >= deadline {
+                    give_up(&mut sim, &mut ls, hold, cfg.lockstep_timeout_s);
+                    for (i, h, m) in deferred.drain(..) {
+                        sim.handle(i, &h, &m);
+                    }
+                    sched.restart(sim.time_us());
+                    continue;
+                }
+                let heartbeat_due = tokio::time::Instant::from_std(
+                    ls.last_heartbeat.unwrap_or(since) + Duration::from_secs(1),
+                );
+                let wake = tokio::time::Instant::from_std(deadline).min(heartbeat_due);
+                tokio::select! {
+                    got = rx.recv() => {
+                        if let Some((i, bytes, peer)) = got {
+                            let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: true };
+                            inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
+                        }
+                    }
+                    _ = tokio::time::sleep_until(wake) => {}
+                    _ = stop_rx.recv() => {}
+                }
+                continue;
+            }
+            // Replies to what the hold applied go out at the held instant.
+            flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
+        }
+        if ls.since.take().is_some() {
+            // Wall time spent held is not simulated time: the schedule starts afresh.
+            ls.holds += 1;
+            ls.last_heartbeat = None;
+            sched.restart(sim.time_us());
+        }
+        if ls.free && sim.lockstep_answers() != ls.answers {
+            ls.free = false;
+            tracing::info!(
+                now_ms = sim.time_boot_ms(),
+                "lockstep: the client answers again; holding at each sample"
+            );
+            sim.say(MavSeverity::MAV_SEVERITY_INFO, "Lockstep resumed");
+        }
+        ls.answers = sim.lockstep_answers();
+
+        let speedup = if ls.free && afap {
+            FREE_RUN_SPEEDUP
+        } else {
+            cfg.speedup
+        };
+        let paced = speedup.is_finite() && speedup > 0.0;
+        let target_us = if paced {
+            sched.target(sim.time_us(), speedup)
+        } else {
+            sim.time_us() + MAX_BATCH_US
         };
         while sim.time_us() + sim.dt_us() <= target_us {
             sim.step();
@@ -258,6 +424,9 @@ async fn run_bound(
             flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
             if max_us.is_some_and(|m| sim.time_us() >= m) {
                 break 'outer;
+            }
+            if !ls.free && sim.lockstep_hold().is_some() {
+                break;
             }
         }
         if let Some(st) = &status {
@@ -278,19 +447,21 @@ async fn run_bound(
             last_bad_logged = bad;
             last_report = Instant::now();
         }
-        if afap {
+        if !ls.free && sim.lockstep_hold().is_some() {
+            continue;
+        }
+        if !paced {
             tokio::task::yield_now().await;
         } else {
             // Sleep until the next physics step is due on the wall clock, or input arrives.
-            let next_sim_s =
-                (sim.time_us() + sim.dt_us()).saturating_sub(sched_sim_us) as f64 * 1e-6;
-            let due = sched_wall + Duration::from_secs_f64(next_sim_s / cfg.speedup);
-            let due = tokio::time::Instant::from_std(due);
+            let due =
+                tokio::time::Instant::from_std(sched.due(sim.time_us() + sim.dt_us(), speedup));
             tokio::select! {
                 _ = tokio::time::sleep_until(due) => {}
                 got = rx.recv() => {
                     if let Some((i, bytes, peer)) = got {
-                        handle_datagram(&mut sim, &mut links, &mut link_counters, i, &bytes, peer);
+                        let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: !ls.free };
+                        inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
                     }
                 }
                 _ = stop_rx.recv() => {}
@@ -312,33 +483,69 @@ async fn run_bound(
         traffic,
         armed: sim.autopilot.armed,
         mode: sim.autopilot.mode.number(),
+        lockstep_holds: ls.holds,
+        lockstep_timeouts: ls.timeouts,
     };
     tracing::info!(
         sim_s = format!("{sim_s:.1}"),
         wall_s = format!("{wall:.2}"),
         speedup = format!("{:.1}", summary.speedup),
+        lockstep_holds = ls.holds,
         ?traffic,
         "emulator stopped"
     );
     Ok(summary)
 }
 
-fn handle_datagram(
-    sim: &mut Sim,
-    links: &mut [LinkSocket],
-    counters: &mut TrafficCounters,
-    i: usize,
-    bytes: &[u8],
-    peer: SocketAddr,
-) {
-    if links[i].kind == EndpointKind::UdpIn {
-        if links[i].dest != Some(peer) {
-            tracing::info!(link = i, %peer, "udpin peer");
+/// The lockstep client did not answer within the timeout: run free (paced) from here, and
+/// say so once, on the log and as STATUSTEXT.
+fn give_up(sim: &mut Sim, ls: &mut LockstepWait, hold: Hold, timeout_s: f64) {
+    ls.free = true;
+    ls.since = None;
+    ls.timeouts += 1;
+    ls.answers = sim.lockstep_answers();
+    let text = match hold {
+        Hold::Sample => format!("Lockstep: no setpoint for {timeout_s:.1} s, running free"),
+        Hold::Client => format!("Lockstep: no client for {timeout_s:.1} s, running free"),
+    };
+    tracing::warn!(now_ms = sim.time_boot_ms(), "{text}");
+    sim.say(MavSeverity::MAV_SEVERITY_WARNING, &text);
+}
+
+/// Where a received message goes: into the sim now, or, for the lockstep client's messages
+/// while time runs between two samples, to the back of the queue applied at the next one.
+struct Inbox<'a> {
+    sim: &'a mut Sim,
+    deferred: &'a mut VecDeque<(usize, MavHeader, MavMessage)>,
+    /// Lockstep is being honoured (not given up after a timeout).
+    locked: bool,
+}
+
+impl Inbox<'_> {
+    fn receive(
+        &mut self,
+        links: &mut [LinkSocket],
+        counters: &mut TrafficCounters,
+        i: usize,
+        bytes: &[u8],
+        peer: SocketAddr,
+    ) {
+        if links[i].kind == EndpointKind::UdpIn {
+            if links[i].dest != Some(peer) {
+                tracing::info!(link = i, %peer, "udpin peer");
+            }
+            links[i].dest = Some(peer);
         }
-        links[i].dest = Some(peer);
-    }
-    for (h, m) in link::decode_datagram(bytes, counters) {
-        sim.handle(i, &h, &m);
+        for (h, m) in link::decode_datagram(bytes, counters) {
+            let defer = self.sim.is_lockstep_client(i, &h)
+                && ((self.locked && self.sim.lockstep_hold().is_none())
+                    || !self.deferred.is_empty());
+            if defer {
+                self.deferred.push_back((i, h, m));
+            } else {
+                self.sim.handle(i, &h, &m);
+            }
+        }
     }
 }
 
@@ -453,7 +660,7 @@ pub fn spawn(cfg: EmuConfig) -> anyhow::Result<EmuHandle> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::MavHeader;
+    use mavlink::MessageData;
     use mavlink::dialects::ardupilotmega::*;
 
     fn recv_all(sock: &std::net::UdpSocket, until: Instant) -> Vec<(MavHeader, MavMessage)> {
@@ -547,6 +754,188 @@ mod tests {
         assert_eq!(st.traffic.garbage_datagrams, 1);
         let summary = emu.stop().unwrap();
         assert_eq!(summary.traffic.messages_in, 1);
+    }
+
+    /// A scripted lockstep client: announces itself, asks for 20 Hz odometry, force-arms on
+    /// the first sample and steers north to x = 5 m, answering each sample with one
+    /// MANUAL_CONTROL after `delay(k)`. Returns the first `n` samples bit for bit.
+    fn fly_lockstep(
+        speedup: f64,
+        n: usize,
+        delay: impl Fn(usize) -> Duration,
+    ) -> (Vec<[u32; 4]>, EmuSummary) {
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let mut cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup,
+            lockstep: true,
+            unix_time_from_wall_clock: false,
+            ..Default::default()
+        };
+        cfg.sim.pos_delay_s = 2.0;
+        let emu = spawn(cfg).unwrap();
+        let emu_addr: SocketAddr = format!("127.0.0.1:{}", emu.local_addrs[0].port())
+            .parse()
+            .unwrap();
+        let mut seq = 0u8;
+        let mut send = |m: MavMessage| {
+            let mut buf = Vec::new();
+            link::encode_v2(
+                MavHeader {
+                    system_id: 255,
+                    component_id: 190,
+                    sequence: seq,
+                },
+                &m,
+                &mut buf,
+            );
+            seq = seq.wrapping_add(1);
+            client.send_to(&buf, emu_addr).unwrap();
+        };
+        let gcs_heartbeat = || {
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                mavtype: MavType::MAV_TYPE_GCS,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+                ..Default::default()
+            })
+        };
+        let mut buf = [0u8; 2048];
+        let mut c = TrafficCounters::default();
+        let mut samples = Vec::new();
+        let mut announced = false;
+        for _ in 0..100_000 {
+            if samples.len() >= n {
+                break;
+            }
+            let Ok((len, _)) = client.recv_from(&mut buf) else {
+                continue;
+            };
+            for (_, m) in link::decode_datagram(&buf[..len], &mut c) {
+                match m {
+                    MavMessage::HEARTBEAT(_) if !announced => {
+                        announced = true;
+                        send(gcs_heartbeat());
+                        send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+                            param_value: 1.0,
+                            target_system: 1,
+                            target_component: 1,
+                            param_id: "SIM_LOCKSTEP".into(),
+                            param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+                        }));
+                        send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                            param1: LOCAL_POSITION_NED_DATA::ID as f32,
+                            param2: 50_000.0,
+                            target_system: 1,
+                            target_component: 1,
+                            ..Default::default()
+                        }));
+                    }
+                    MavMessage::LOCAL_POSITION_NED(p) => {
+                        let k = samples.len();
+                        samples.push([
+                            p.time_boot_ms,
+                            p.x.to_bits(),
+                            p.y.to_bits(),
+                            p.vx.to_bits(),
+                        ]);
+                        std::thread::sleep(delay(k));
+                        if k == 0 {
+                            send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                                command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                                param1: 1.0,
+                                param2: crate::autopilot::FORCE_ARM_MAGIC,
+                                target_system: 1,
+                                target_component: 1,
+                                ..Default::default()
+                            }));
+                        }
+                        if k % 20 == 0 {
+                            send(gcs_heartbeat());
+                        }
+                        let x = ((5.0 - p.x) * 300.0).clamp(-1000.0, 1000.0) as i16;
+                        send(MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+                            x,
+                            z: 500,
+                            target: 1,
+                            ..Default::default()
+                        }));
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let summary = emu.stop().unwrap();
+        (samples, summary)
+    }
+
+    /// Lockstep: the same client flies bit for bit the same samples as fast as possible,
+    /// paced at 30x, and when it answers late (as on a loaded machine).
+    #[test]
+    fn lockstep_flies_the_same_at_any_speedup_and_answer_time() {
+        let n = 120;
+        let (fast, s1) = fly_lockstep(f64::INFINITY, n, |_| Duration::ZERO);
+        assert_eq!(fast.len(), n);
+        assert_eq!(s1.lockstep_timeouts, 0, "{s1:?}");
+        assert!(
+            fast.windows(2).all(|w| w[1][0] - w[0][0] == 50),
+            "one sample each 50 ms of vehicle time: {:?}",
+            fast.iter().map(|s| s[0]).take(12).collect::<Vec<_>>()
+        );
+        assert_eq!((fast[0][0] - 1000) % 50, 0, "sampled on boot + k·50 ms");
+        let x_end = f32::from_bits(fast[n - 1][1]);
+        assert!(x_end > 1.0, "the setpoints moved the vehicle: x = {x_end}");
+        let (paced, s2) = fly_lockstep(30.0, n, |_| Duration::ZERO);
+        assert_eq!(s2.lockstep_timeouts, 0, "{s2:?}");
+        assert_eq!(paced, fast, "paced at 30x");
+        let (late, s3) = fly_lockstep(f64::INFINITY, n, |k| {
+            Duration::from_micros((k as u64 * 7919) % 3000)
+        });
+        assert_eq!(s3.lockstep_timeouts, 0, "{s3:?}");
+        assert_eq!(late, fast, "answers 0..3 ms late");
+    }
+
+    /// Without a client's answer the emulator runs free after the timeout and says so.
+    #[test]
+    fn lockstep_without_a_client_runs_free_after_the_timeout_and_says_so() {
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: 20.0,
+            lockstep: true,
+            lockstep_timeout_s: 0.3,
+            unix_time_from_wall_clock: false,
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let msgs = recv_all(&client, Instant::now() + Duration::from_millis(1200));
+        let summary = emu.stop().unwrap();
+        let texts: Vec<String> = msgs
+            .iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_string()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            texts
+                .iter()
+                .filter(|t| t.starts_with("Lockstep: no client"))
+                .count(),
+            1,
+            "{texts:?}"
+        );
+        assert_eq!(summary.lockstep_timeouts, 1);
+        assert!(
+            summary.sim_time_s > 2.0,
+            "ran on after the wait: {summary:?}"
+        );
     }
 
     #[test]

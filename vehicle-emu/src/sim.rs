@@ -4,7 +4,14 @@
 //! No wall clock and no sockets: MAVLink messages come in through [`Sim::handle`] and
 //! everything the vehicle sends (replies, STATUSTEXT, HEARTBEAT, streams) collects in an
 //! outbox that [`Sim::drain_outbox`] empties. Time is simulated time only, so tests run it
-//! as fast as they like and get the same result.
+//! as fast as they like and get the same result. Telemetry is encoded by [`streams`] from a
+//! [`Telemetry`] snapshot the sim takes of itself.
+//!
+//! Lockstep (SIM_LOCKSTEP = 1) is decided here too, on simulated time alone: the sender of
+//! the PARAM_SET that turned it on is the client; each LOCAL_POSITION_NED sent to it opens a
+//! sample that its next setpoint (MANUAL_CONTROL or RC_CHANNELS_OVERRIDE) closes, and
+//! [`Sim::lockstep_hold`] says when time must not advance. Waiting for that on the wall
+//! clock, and giving up, is the server's part.
 
 use crate::autopilot::{
     Autopilot, ButtonAction, Estimate, FORCE_ARM_MAGIC, Joystick, N_CHANNELS, NEUTRAL_CHANNELS,
@@ -17,7 +24,7 @@ use crate::mixer::{self, PWM_DISARMED};
 use crate::param_table::{P, ParamTable, Stream};
 use crate::params::VehicleParams;
 use crate::physics::{Model, VehicleState};
-use crate::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule};
+use crate::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule, Telemetry};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, MessageData};
 
@@ -44,6 +51,8 @@ pub struct SimConfig {
     pub speedup: f64,
     /// Unix time at boot for SYSTEM_TIME, µs (0: not known, as before GPS time).
     pub unix_start_us: u64,
+    /// SIM_LOCKSTEP at boot: hold at boot until a lockstep client announces itself.
+    pub lockstep: bool,
 }
 
 impl Default for SimConfig {
@@ -59,6 +68,7 @@ impl Default for SimConfig {
             pos_delay_s: 41.0,
             speedup: 1.0,
             unix_start_us: 0,
+            lockstep: false,
         }
     }
 }
@@ -69,6 +79,25 @@ impl Default for SimConfig {
 pub struct Outgoing {
     pub link: Option<usize>,
     pub msg: MavMessage,
+}
+
+/// Why simulated time must not advance now (SIM_LOCKSTEP = 1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Hold {
+    /// A LOCAL_POSITION_NED went to the client and its setpoint has not arrived.
+    Sample,
+    /// Booted with lockstep on and no client has announced itself yet.
+    Client,
+}
+
+/// Lockstep protocol state: who the client is and whether a sample awaits its answer.
+#[derive(Debug, Clone, Default)]
+struct Lockstep {
+    /// (link, system id, component id) of the sender of the PARAM_SET SIM_LOCKSTEP = 1.
+    client: Option<(usize, u32, u8)>,
+    sample_open: bool,
+    /// Samples the client answered, and announcements (the server watches it move).
+    answers: u64,
 }
 
 /// RC overrides per channel, with the time each was last set.
@@ -129,6 +158,7 @@ pub struct Sim {
     next_stream_us: u64,
     schedules: Vec<StreamSchedule>,
     position_announced: bool,
+    lockstep: Lockstep,
     outbox: Vec<Outgoing>,
     texts: Vec<Text>,
     due_scratch: Vec<u32>,
@@ -146,6 +176,7 @@ impl Sim {
         params.set_internal(P::SimOdomNoise, e.odometry_pos_noise_std_m as f32);
         params.set_internal(P::SimPosDelay, cfg.pos_delay_s as f32);
         params.set_internal(P::SimSpeedup, cfg.speedup as f32);
+        params.set_internal(P::SimLockstep, if cfg.lockstep { 1.0 } else { 0.0 });
         let env = Environment::new(&vehicle.environment);
         let model = Model::new(&vehicle);
         let state = VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, cfg.home_depth_m), 0.0);
@@ -173,6 +204,7 @@ impl Sim {
             next_stream_us: BOOT_MS * 1000,
             schedules,
             position_announced: false,
+            lockstep: Lockstep::default(),
             outbox: Vec::new(),
             texts: Vec::new(),
             due_scratch: Vec::new(),
@@ -249,6 +281,92 @@ impl Sim {
         self.env.odometry_noise()
     }
 
+    /// The snapshot the telemetry is encoded from (no odometry noise drawn).
+    pub fn telemetry(&self) -> Telemetry {
+        let p = self.state.pos_ned_m;
+        Telemetry {
+            time_us: self.time_us,
+            armed: self.autopilot.armed,
+            mode: self.autopilot.mode.number(),
+            critical: self.failsafe.any_active() || self.booting(),
+            booting: self.booting(),
+            estimate: self.estimate(),
+            pos_ned_m: [p.x, p.y, p.z],
+            vel_ned_mps: self.vel_ned_mps(),
+            position_available: self.position_available(),
+            odom_noise_ned: None,
+            pwm: self.pwm,
+            channels: self.channels(),
+            pilot_gain: self.joystick.gain,
+            throttle_demand: self.autopilot.last_demand.throttle,
+            battery_voltage_v: self.battery_voltage_v(),
+            battery_current_a: self.battery_current_a(),
+            origin_lat_deg: self.cfg.origin_lat_deg,
+            origin_lon_deg: self.cfg.origin_lon_deg,
+            origin_alt_m: self.cfg.origin_alt_m,
+            unix_start_us: self.cfg.unix_start_us,
+        }
+    }
+
+    /// Builds telemetry message `id` now; a LOCAL_POSITION_NED draws its odometry noise.
+    fn build(&mut self, id: u32) -> Option<MavMessage> {
+        let mut t = self.telemetry();
+        if id == LOCAL_POSITION_NED_DATA::ID && t.position_available {
+            let (np, nv) = self.odom_noise();
+            t.odom_noise_ned = Some(([np.x, np.y], [nv.x, nv.y]));
+        }
+        streams::build(id, &t)
+    }
+
+    /// Whether simulated time must stop here until the lockstep client answers.
+    pub fn lockstep_hold(&self) -> Option<Hold> {
+        if self.params.get(P::SimLockstep) < 0.5 {
+            return None;
+        }
+        match self.lockstep.client {
+            Some(_) if self.lockstep.sample_open => Some(Hold::Sample),
+            Some(_) => None,
+            None if self.time_us >= BOOT_MS * 1000 => Some(Hold::Client),
+            None => None,
+        }
+    }
+
+    /// Whether a message on `link` with `header` comes from the lockstep client.
+    pub fn is_lockstep_client(&self, link: usize, header: &MavHeader) -> bool {
+        self.params.get(P::SimLockstep) >= 0.5
+            && self.lockstep.client == Some((link, header.system_id, header.component_id))
+    }
+
+    /// Samples answered by the lockstep client plus announcements: it moves whenever the
+    /// client shows it is there.
+    pub fn lockstep_answers(&self) -> u64 {
+        self.lockstep.answers
+    }
+
+    /// Queues a STATUSTEXT on every link (for what the server decides, e.g. lockstep given
+    /// up after a timeout).
+    pub fn say(&mut self, severity: MavSeverity, text: &str) {
+        self.texts.push(Text::new(severity, text));
+        self.flush_texts();
+    }
+
+    /// Queues a HEARTBEAT now, outside its 1 Hz schedule: while held waiting for a lockstep
+    /// client, so that a client that starts after the emulator finds it.
+    pub fn heartbeat_now(&mut self) {
+        self.outbox.push(Outgoing {
+            link: None,
+            msg: streams::heartbeat(&self.telemetry()),
+        });
+    }
+
+    /// A setpoint arrived: if it is the lockstep client's, it answers the open sample.
+    fn lockstep_setpoint(&mut self, link: usize, header: &MavHeader) {
+        if self.is_lockstep_client(link, header) {
+            self.lockstep.sample_open = false;
+            self.lockstep.answers += 1;
+        }
+    }
+
     pub fn battery_voltage_v(&self) -> f64 {
         16.0 - 0.02 * self.battery_current_a()
     }
@@ -318,7 +436,7 @@ impl Sim {
             self.next_heartbeat_us += HEARTBEAT_PERIOD_US;
             self.outbox.push(Outgoing {
                 link: None,
-                msg: streams::heartbeat(self),
+                msg: streams::heartbeat(&self.telemetry()),
             });
         }
         if !self.position_announced && self.position_available() {
@@ -328,7 +446,7 @@ impl Sim {
                 MavSeverity::MAV_SEVERITY_INFO,
                 "EKF3 IMU0 origin set",
             ));
-            if let Some(m) = streams::build(GPS_GLOBAL_ORIGIN_DATA::ID, self) {
+            if let Some(m) = self.build(GPS_GLOBAL_ORIGIN_DATA::ID) {
                 self.outbox.push(Outgoing { link: None, msg: m });
             }
         }
@@ -345,9 +463,14 @@ impl Sim {
         let mut next = u64::MAX;
         for (link, sched) in schedules.iter_mut().enumerate() {
             due.clear();
-            sched.due(now_us, self, &mut due);
+            sched.due(now_us, &self.params, &mut due);
             for &id in &due {
-                if let Some(msg) = streams::build(id, self) {
+                if let Some(msg) = self.build(id) {
+                    if id == LOCAL_POSITION_NED_DATA::ID
+                        && self.lockstep.client.is_some_and(|(l, _, _)| l == link)
+                    {
+                        self.lockstep.sample_open = true;
+                    }
                     self.outbox.push(Outgoing {
                         link: Some(link),
                         msg,
@@ -437,6 +560,7 @@ impl Sim {
                 self.failsafe.gcs_seen(now_ms);
             }
             MavMessage::MANUAL_CONTROL(m) => {
+                self.lockstep_setpoint(link, header);
                 if header.system_id != mygcs {
                     self.counters.wrong_sender += 1;
                     return;
@@ -466,6 +590,7 @@ impl Sim {
                 }
             }
             MavMessage::RC_CHANNELS_OVERRIDE(m) => {
+                self.lockstep_setpoint(link, header);
                 if header.system_id != mygcs {
                     self.counters.wrong_sender += 1;
                     return;
@@ -580,6 +705,9 @@ impl Sim {
                             Ok((_, v)) => {
                                 tracing::info!(%name, requested = m.param_value, stored = v, "parameter set");
                                 self.param_changed(i);
+                                if name == "SIM_LOCKSTEP" {
+                                    self.lockstep_announced(link, header, v);
+                                }
                             }
                             Err(e) => {
                                 tracing::warn!(%name, error = %e, "parameter write refused");
@@ -632,6 +760,27 @@ impl Sim {
             _ => {}
         }
         self.flush_texts();
+    }
+
+    /// PARAM_SET SIM_LOCKSTEP: 1 makes its sender the client (a new client starts with no
+    /// open sample), 0 ends lockstep.
+    fn lockstep_announced(&mut self, link: usize, header: &MavHeader, value: f32) {
+        if value >= 0.5 {
+            let client = (link, header.system_id, header.component_id);
+            tracing::info!(
+                link,
+                sysid = header.system_id,
+                compid = header.component_id,
+                now_ms = self.now_ms(),
+                "lockstep client"
+            );
+            self.lockstep.client = Some(client);
+            self.lockstep.answers += 1;
+        } else {
+            tracing::info!("lockstep off");
+            self.lockstep.client = None;
+        }
+        self.lockstep.sample_open = false;
     }
 
     fn param_value(&self, i: usize) -> MavMessage {
@@ -780,7 +929,7 @@ impl Sim {
                 let us = self
                     .schedules
                     .get(link)
-                    .map(|s| s.interval_us(id, self))
+                    .map(|s| s.interval_us(id, &self.params))
                     .unwrap_or(0);
                 let us = if id == HEARTBEAT_DATA::ID {
                     HEARTBEAT_PERIOD_US as i32
@@ -795,7 +944,7 @@ impl Sim {
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
                 let id = p[0] as u32;
-                match streams::build(id, self) {
+                match self.build(id) {
                     Some(m) => {
                         follow_up = Some(m);
                         R::MAV_RESULT_ACCEPTED
@@ -804,7 +953,7 @@ impl Sim {
                 }
             }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                follow_up = streams::build(AUTOPILOT_VERSION_DATA::ID, self);
+                follow_up = self.build(AUTOPILOT_VERSION_DATA::ID);
                 R::MAV_RESULT_ACCEPTED
             }
             other => {
@@ -1004,7 +1153,7 @@ mod tests {
         assert!(disarm_ms.unwrap() - last_input_ms <= 3025);
         assert!(!sim.autopilot.armed);
         assert!(neutral_ms.unwrap() - last_input_ms <= 3025);
-        let MavMessage::HEARTBEAT(h) = streams::heartbeat(&sim) else {
+        let MavMessage::HEARTBEAT(h) = streams::heartbeat(&sim.telemetry()) else {
             panic!()
         };
         assert_eq!(h.system_status, MavState::MAV_STATE_CRITICAL);
