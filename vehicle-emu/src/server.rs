@@ -381,6 +381,10 @@ async fn run_bound(
                         if let Some((i, bytes, peer)) = got {
                             let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: true };
                             inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
+                            if hold == Hold::Client {
+                                // Someone spoke (perhaps from a new udpin peer): greet it.
+                                ls.last_heartbeat = None;
+                            }
                         }
                     }
                     _ = tokio::time::sleep_until(wake) => {}
@@ -537,7 +541,9 @@ impl Inbox<'_> {
             links[i].dest = Some(peer);
         }
         for (h, m) in link::decode_datagram(bytes, counters) {
+            // Before the position estimate no sample will come to apply them at.
             let defer = self.sim.is_lockstep_client(i, &h)
+                && self.sim.position_available()
                 && ((self.locked && self.sim.lockstep_hold().is_none())
                     || !self.deferred.is_empty());
             if defer {
