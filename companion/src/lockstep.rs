@@ -22,9 +22,10 @@ use tracing::{debug, info};
 pub const PARAM: &str = "SIM_LOCKSTEP";
 
 /// Requests sent before concluding that the vehicle has no such parameter, and the wall
-/// time each waits: a lost datagram is retried, a real vehicle costs under a second.
-const ATTEMPTS: u32 = 3;
-const WAIT_EACH: Duration = Duration::from_millis(300);
+/// time each waits: lockstep only exists on loopback, where the emulator answers in
+/// microseconds, so a real vehicle costs half a second at start and no more.
+const ATTEMPTS: u32 = 2;
+const WAIT_EACH: Duration = Duration::from_millis(250);
 
 /// Announces us as the lockstep client if the vehicle has `SIM_LOCKSTEP`, and switches the
 /// link to answering each sample with a setpoint of `kind`. Returns whether lockstep is on.
@@ -102,14 +103,17 @@ mod tests {
     /// no SIM_LOCKSTEP), nothing changes.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn announces_to_the_emulator_and_not_to_a_vehicle_without_the_parameter() {
-        let emu = vehicle_emu::server::spawn(vehicle_emu::server::EmuConfig {
+        let cfg = vehicle_emu::server::EmuConfig {
             endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
             speedup: f64::INFINITY,
             lockstep: true,
             unix_time_from_wall_clock: false,
             ..Default::default()
-        })
-        .unwrap();
+        };
+        let emu = tokio::task::spawn_blocking(move || vehicle_emu::server::spawn(cfg))
+            .await
+            .unwrap()
+            .unwrap();
         let mut link = Link::open(
             Endpoint::UdpOut(emu.local_addrs[0]),
             LinkConfig::default(),
@@ -133,7 +137,10 @@ mod tests {
             link.recv(Duration::from_millis(100)).await.unwrap();
         }
         drop(link);
-        let s = emu.stop().unwrap();
+        let s = tokio::task::spawn_blocking(move || emu.stop())
+            .await
+            .unwrap()
+            .unwrap();
         assert!(s.lockstep_holds >= 10, "{s:?}");
 
         let port = std::net::UdpSocket::bind("127.0.0.1:0")

@@ -1,6 +1,10 @@
 //! End to end: the emulator and the companion as separate processes over real UDP, flying a
-//! small lawnmower plan at a speed-up; the outputs read back, the tlog with pymavlink; the
-//! companion's refusals and failsafes as exit codes.
+//! small lawnmower plan and the left seed mission; the outputs read back, the tlog with
+//! pymavlink; the companion's refusals and failsafes as exit codes.
+//!
+//! The missions run in lockstep (`vehicle-emu --lockstep`: the emulator's time advances with
+//! the companion's setpoints, as fast as the machine allows and the same on a loaded one),
+//! except the box mission, which keeps the paced path (20x against the wall clock) tested.
 
 mod common;
 
@@ -14,25 +18,33 @@ use std::time::{Duration, Instant};
 /// Missions are CPU-heavy (2-core CI): one at a time.
 static HEAVY: Mutex<()> = Mutex::new(());
 
-/// Emulator speed-up. The loop's latency in vehicle time grows with it (1 ms of wall-clock
-/// scheduling delay is 10 ms of vehicle time at 10x); the box mission (~300 s of vehicle
-/// time with the 41 s position delay) takes about 30 s of wall time at 10x. Override with
-/// SUBSWEEP_E2E_SPEEDUP.
+/// Speed-up of the one paced mission. The loop's latency in vehicle time grows with it
+/// (1 ms of wall-clock scheduling delay is 20 ms of vehicle time at 20x); the box mission
+/// (~300 s of vehicle time with the 41 s position delay) takes about 15 s of wall time at
+/// 20x. Override with SUBSWEEP_E2E_SPEEDUP.
 fn speedup() -> f64 {
     std::env::var("SUBSWEEP_E2E_SPEEDUP")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(10.0)
+        .unwrap_or(20.0)
 }
 
-fn emulator(port: u16, speedup: f64, current: Option<&str>) -> ChildGuard {
+/// How the emulator's clock runs.
+#[derive(Clone, Copy)]
+enum Pace {
+    /// `--lockstep`: held at each sample until the companion's setpoint, otherwise flat out.
+    Lockstep,
+    /// `--speedup N` against the wall clock, no lockstep.
+    Paced(f64),
+}
+
+fn emulator(port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
     let mut cmd = Command::new(bin("vehicle-emu"));
-    cmd.args([
-        "--out",
-        &format!("udpout:127.0.0.1:{port}"),
-        "--speedup",
-        &speedup.to_string(),
-    ]);
+    cmd.args(["--out", &format!("udpout:127.0.0.1:{port}")]);
+    match pace {
+        Pace::Lockstep => cmd.arg("--lockstep"),
+        Pace::Paced(s) => cmd.args(["--speedup", &s.to_string()]),
+    };
     if let Some(c) = current {
         cmd.args(["--current", c]);
     }
@@ -96,7 +108,7 @@ fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
     let plan = box_plan(dir);
     let out = dir.join("run");
     let port = free_udp_port();
-    let _emu = emulator(port, speedup(), current);
+    let _emu = emulator(port, Pace::Paced(speedup()), current);
     let r = run_to_report(companion_run(&plan, port, &out, &[]), &out, "box", current);
     (out, r)
 }
@@ -120,12 +132,12 @@ fn run_to_report(mut cmd: Command, out: &Path, what: &str, current: Option<&str>
 }
 
 /// The paper's left seed workspace flown with `companion mission params/missions/left.toml`
-/// against the emulator as a separate process over UDP at 20x.
+/// against the emulator as a separate process over UDP, in lockstep.
 fn fly_left(dir: &Path, current: Option<&str>) -> Value {
     let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
     let out = dir.join("left");
     let port = free_udp_port();
-    let _emu = emulator(port, 20.0, current);
+    let _emu = emulator(port, Pace::Lockstep, current);
     let mut cmd = Command::new(bin("companion"));
     cmd.arg("mission")
         .arg(common::params("missions/left.toml"))
@@ -279,6 +291,41 @@ for (t, s), n in sorted(counts.items()):
     assert!(String::from_utf8_lossy(&dump.stdout).contains("MANUAL_CONTROL"));
 }
 
+/// Lockstep makes a flight a function of its inputs: the box flown twice against separate
+/// emulator processes (the second started after the companion, so in the other order)
+/// gives a byte-identical control.csv.
+#[test]
+fn box_mission_in_lockstep_flies_bit_identical_twice() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let mut csvs = Vec::new();
+    for (k, emulator_first) in [true, false].into_iter().enumerate() {
+        let out = dir.path().join(format!("run{k}"));
+        let port = free_udp_port();
+        let mut cmd = companion_run(&plan, port, &out, &[]);
+        let _emu;
+        let r = if emulator_first {
+            _emu = emulator(port, Pace::Lockstep, None);
+            run_to_report(cmd, &out, "box (lockstep)", None)
+        } else {
+            let mut child = ChildGuard(cmd.stderr(Stdio::null()).spawn().unwrap());
+            std::thread::sleep(Duration::from_millis(300));
+            _emu = emulator(port, Pace::Lockstep, None);
+            let status = child.0.wait().unwrap();
+            assert!(status.success(), "companion started first: {status:?}");
+            report(&out)
+        };
+        assert_eq!(r["completed"], Value::Bool(true));
+        csvs.push(std::fs::read(out.join("control.csv")).unwrap());
+    }
+    assert!(csvs[0].len() > 1000, "control.csv has rows");
+    assert!(
+        csvs[0] == csvs[1],
+        "control.csv differs between two lockstep runs"
+    );
+}
+
 #[test]
 fn companion_exits_non_zero_when_no_vehicle_answers() {
     let dir = tempfile::tempdir().unwrap();
@@ -306,7 +353,7 @@ fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
     let plan = box_plan(dir.path());
     let out = dir.path().join("run");
     let port = free_udp_port();
-    let mut emu = emulator(port, speedup(), None);
+    let mut emu = emulator(port, Pace::Paced(speedup()), None);
     let mut child = ChildGuard(
         companion_run(&plan, port, &out, &[])
             .env("RUST_LOG", "warn")
