@@ -396,10 +396,10 @@ async fn run_bound(
             flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
         }
         if ls.since.take().is_some() {
-            // Wall time spent held is not simulated time: the schedule starts afresh.
+            // The schedule is not restarted: a short hold (the usual answer takes tens of
+            // µs) is made up at once, a long one slips the schedule by the lag rule.
             ls.holds += 1;
             ls.last_heartbeat = None;
-            sched.restart(sim.time_us());
         }
         if ls.free && sim.lockstep_answers() != ls.answers {
             ls.free = false;
