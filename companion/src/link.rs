@@ -740,6 +740,14 @@ impl Link {
                 self.vehicle.last_heartbeat = Some(Instant::now());
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
+                // A repeated sample (our emulator sends a held one again) is not a new one.
+                if self
+                    .vehicle
+                    .odometry
+                    .is_some_and(|o| o.time_boot_ms == p.time_boot_ms)
+                {
+                    return;
+                }
                 self.vehicle.odometry = Some(Odometry {
                     time_boot_ms: p.time_boot_ms,
                     pos_ned_m: [p.x as f64, p.y as f64, p.z as f64],

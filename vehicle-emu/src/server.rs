@@ -203,6 +203,15 @@ const MAX_LAG_WALL_S: f64 = 0.010;
 /// as possible": a client that stopped answering cannot follow an unpaced vehicle.
 const FREE_RUN_SPEEDUP: f64 = 1.0;
 
+/// Pace cap in lockstep before the first sample (the position delay, ~41 s): nothing holds
+/// the clock there, and a flat-out burst of telemetry overflows the client's socket buffer
+/// and loses the first sample. 250× costs 0.16 s.
+const LOCKSTEP_PRE_SAMPLE_SPEEDUP: f64 = 250.0;
+
+/// Held this long without an answer, the open sample is sent again (and every such
+/// period after).
+const RESEND_SAMPLE_AFTER: Duration = Duration::from_millis(100);
+
 /// The pacing schedule: simulated time `sim_us` is due at wall time `wall`.
 struct Schedule {
     wall: Instant,
@@ -246,6 +255,7 @@ struct LockstepWait {
     since: Option<Instant>,
     /// `Sim::lockstep_answers` when last looked at: a change while free ends the free run.
     answers: u64,
+    /// Last HEARTBEAT (waiting for a client) or sample sent again (waiting for an answer).
     last_heartbeat: Option<Instant>,
     holds: u64,
     timeouts: u64,
@@ -372,9 +382,19 @@ async fn run_bound(
                     sched.restart(sim.time_us());
                     continue;
                 }
-                let heartbeat_due = tokio::time::Instant::from_std(
-                    ls.last_heartbeat.unwrap_or(since) + Duration::from_secs(1),
-                );
+                if hold == Hold::Sample
+                    && ls.last_heartbeat.unwrap_or(since).elapsed() >= RESEND_SAMPLE_AFTER
+                {
+                    sim.resend_sample();
+                    ls.last_heartbeat = Some(Instant::now());
+                    flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
+                }
+                let period = match hold {
+                    Hold::Client => Duration::from_secs(1),
+                    Hold::Sample => RESEND_SAMPLE_AFTER,
+                };
+                let heartbeat_due =
+                    tokio::time::Instant::from_std(ls.last_heartbeat.unwrap_or(since) + period);
                 let wake = tokio::time::Instant::from_std(deadline).min(heartbeat_due);
                 tokio::select! {
                     got = rx.recv() => {
@@ -413,6 +433,8 @@ async fn run_bound(
 
         let speedup = if ls.free && afap {
             FREE_RUN_SPEEDUP
+        } else if !ls.free && sim.has_lockstep_client() && !sim.position_available() {
+            cfg.speedup.min(LOCKSTEP_PRE_SAMPLE_SPEEDUP)
         } else {
             cfg.speedup
         };

@@ -96,6 +96,8 @@ struct Lockstep {
     /// (link, system id, component id) of the sender of the PARAM_SET SIM_LOCKSTEP = 1.
     client: Option<(usize, u32, u8)>,
     sample_open: bool,
+    /// The open sample, to send again if it seems lost (the client drops duplicates).
+    sample: Option<MavMessage>,
     /// Samples the client answered, and announcements (the server watches it move).
     answers: u64,
 }
@@ -331,6 +333,26 @@ impl Sim {
         }
     }
 
+    /// Whether lockstep is on with a client announced.
+    pub fn has_lockstep_client(&self) -> bool {
+        self.params.get(P::SimLockstep) >= 0.5 && self.lockstep.client.is_some()
+    }
+
+    /// Sends the open sample again (a datagram lost on a full socket buffer would otherwise
+    /// stop the clock until the timeout). Same time stamp: the client ignores a duplicate.
+    pub fn resend_sample(&mut self) {
+        if let (Some((link, _, _)), true, Some(msg)) = (
+            self.lockstep.client,
+            self.lockstep.sample_open,
+            self.lockstep.sample.clone(),
+        ) {
+            self.outbox.push(Outgoing {
+                link: Some(link),
+                msg,
+            });
+        }
+    }
+
     /// Whether a message on `link` with `header` comes from the lockstep client.
     pub fn is_lockstep_client(&self, link: usize, header: &MavHeader) -> bool {
         self.params.get(P::SimLockstep) >= 0.5
@@ -470,6 +492,7 @@ impl Sim {
                         && self.lockstep.client.is_some_and(|(l, _, _)| l == link)
                     {
                         self.lockstep.sample_open = true;
+                        self.lockstep.sample = Some(msg.clone());
                     }
                     self.outbox.push(Outgoing {
                         link: Some(link),
