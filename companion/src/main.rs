@@ -12,6 +12,7 @@ use companion::params::{ControllerConfig, GuidanceMode};
 use companion::report::{self, ReportContext};
 use companion::run::{self, Ending, RunOptions, Timeouts};
 use planner::Plan;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -148,6 +149,9 @@ fn main() {
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // A closed stderr must not stop a flight: tracing's default reports its write
+        // errors with eprintln!, which panics there.
+        .log_internal_errors(false)
         .init();
     let cli = Cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -159,7 +163,7 @@ fn main() {
         Ok(code) => code,
         Err(e) => {
             error!("{e:#}");
-            eprintln!("companion: {e:#}");
+            let _ = writeln!(std::io::stderr(), "companion: {e:#}");
             1
         }
     };
@@ -357,7 +361,6 @@ async fn execute(
     report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
         .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
     // writeln!, not println!: a closed stdout must not panic after the flight.
-    use std::io::Write;
     let _ = writeln!(
         std::io::stdout(),
         "{}: {} in {:.1} s vehicle time; coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}, funnel violations {}; outputs in {}\nreport: {}",
@@ -380,7 +383,7 @@ async fn execute(
         Ending::Completed => 0,
         Ending::Interrupted => 130,
         Ending::Aborted(reason) => {
-            eprintln!("companion: mission aborted: {reason}");
+            let _ = writeln!(std::io::stderr(), "companion: mission aborted: {reason}");
             2
         }
     })

@@ -10,6 +10,7 @@
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use std::io::Write;
 use std::path::PathBuf;
 use vehicle_emu::link::Endpoint;
 use vehicle_emu::server::{self, EmuConfig};
@@ -240,6 +241,9 @@ fn main() -> std::process::ExitCode {
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        // A closed stderr must not stop a flight: tracing's default reports its write
+        // errors with eprintln!, which panics there.
+        .log_internal_errors(false)
         .init();
     let cli = Cli::parse();
     let rt = match tokio::runtime::Builder::new_current_thread()
@@ -248,7 +252,7 @@ fn main() -> std::process::ExitCode {
     {
         Ok(rt) => rt,
         Err(e) => {
-            eprintln!("vehicle-emu: tokio runtime: {e}");
+            let _ = writeln!(std::io::stderr(), "vehicle-emu: tokio runtime: {e}");
             return std::process::ExitCode::FAILURE;
         }
     };
@@ -264,7 +268,7 @@ fn main() -> std::process::ExitCode {
                 })
                 .await?;
                 if duration.is_some() {
-                    println!("{}", serde_json::to_string(&summary)?);
+                    let _ = writeln!(std::io::stdout(), "{}", serde_json::to_string(&summary)?);
                 }
                 Ok(())
             }
@@ -273,7 +277,7 @@ fn main() -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("vehicle-emu: {e:#}");
+            let _ = writeln!(std::io::stderr(), "vehicle-emu: {e:#}");
             std::process::ExitCode::FAILURE
         }
     }
