@@ -124,7 +124,6 @@ fn planned_coverage_and_path_length_do_not_change_under_rigid_motion() {
     // grid-astar is not: it is aligned with x and y).
     let opts = PlanOptions {
         transitions: TransitionKind::Visibility,
-        time_limit_s: 600.0,
         ..PlanOptions::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(7);

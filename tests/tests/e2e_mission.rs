@@ -1,6 +1,10 @@
 //! End to end: the emulator and the companion as separate processes over real UDP, flying a
-//! small lawnmower plan at a speed-up; the outputs read back, the tlog with pymavlink; the
-//! companion's refusals and failsafes as exit codes.
+//! small lawnmower plan and the left seed mission; the outputs read back, the tlog with
+//! pymavlink; the companion's refusals and failsafes as exit codes.
+//!
+//! The missions run in lockstep (`vehicle-emu --lockstep`: the emulator's time advances with
+//! the companion's setpoints, as fast as the machine allows and the same on a loaded one),
+//! except the box mission, which keeps the paced path (20x against the wall clock) tested.
 
 mod common;
 
@@ -14,25 +18,33 @@ use std::time::{Duration, Instant};
 /// Missions are CPU-heavy (2-core CI): one at a time.
 static HEAVY: Mutex<()> = Mutex::new(());
 
-/// Emulator speed-up. The loop's latency in vehicle time grows with it (1 ms of wall-clock
-/// scheduling delay is 10 ms of vehicle time at 10x); the box mission (~300 s of vehicle
-/// time with the 41 s position delay) takes about 30 s of wall time at 10x. Override with
-/// SUBSWEEP_E2E_SPEEDUP.
+/// Speed-up of the one paced mission. The loop's latency in vehicle time grows with it
+/// (1 ms of wall-clock scheduling delay is 20 ms of vehicle time at 20x); the box mission
+/// (~300 s of vehicle time with the 41 s position delay) takes about 15 s of wall time at
+/// 20x. Override with SUBSWEEP_E2E_SPEEDUP.
 fn speedup() -> f64 {
     std::env::var("SUBSWEEP_E2E_SPEEDUP")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(10.0)
+        .unwrap_or(20.0)
 }
 
-fn emulator(port: u16, speedup: f64, current: Option<&str>) -> ChildGuard {
+/// How the emulator's clock runs.
+#[derive(Clone, Copy)]
+enum Pace {
+    /// `--lockstep`: held at each sample until the companion's setpoint, otherwise flat out.
+    Lockstep,
+    /// `--speedup N` against the wall clock, no lockstep.
+    Paced(f64),
+}
+
+fn emulator(port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
     let mut cmd = Command::new(bin("vehicle-emu"));
-    cmd.args([
-        "--out",
-        &format!("udpout:127.0.0.1:{port}"),
-        "--speedup",
-        &speedup.to_string(),
-    ]);
+    cmd.args(["--out", &format!("udpout:127.0.0.1:{port}")]);
+    match pace {
+        Pace::Lockstep => cmd.arg("--lockstep"),
+        Pace::Paced(s) => cmd.args(["--speedup", &s.to_string()]),
+    };
     if let Some(c) = current {
         cmd.args(["--current", c]);
     }
@@ -96,13 +108,37 @@ fn fly(dir: &Path, current: Option<&str>) -> (PathBuf, Value) {
     let plan = box_plan(dir);
     let out = dir.join("run");
     let port = free_udp_port();
-    let _emu = emulator(port, speedup(), current);
-    let r = run_to_report(companion_run(&plan, port, &out, &[]), &out, "box", current);
+    let _emu = emulator(port, Pace::Paced(speedup()), current);
+    // Paced against the wall clock, the funnel depends on how fast this machine answers
+    // (each millisecond is 20 ms of vehicle time): a broken funnel (exit 3) is reported,
+    // not hidden, and asserted in the lockstep runs instead.
+    let r = run_to_report_codes(
+        companion_run(&plan, port, &out, &[]),
+        &out,
+        "box",
+        current,
+        &[0, 3],
+    );
     (out, r)
 }
 
-/// Runs the companion to its end, asserts it succeeded and returns its report.json.
-fn run_to_report(mut cmd: Command, out: &Path, what: &str, current: Option<&str>) -> Value {
+/// Runs the companion to its end, asserts it completed with the funnel held (exit 0) and
+/// returns its report.json.
+fn run_to_report(cmd: Command, out: &Path, what: &str, current: Option<&str>) -> Value {
+    let r = run_to_report_codes(cmd, out, what, current, &[0]);
+    assert_eq!(r["funnel_held"], Value::Bool(true), "{what}: {r}");
+    r
+}
+
+/// Runs the companion to its end, asserts its exit status is one of `codes` and returns
+/// its report.json.
+fn run_to_report_codes(
+    mut cmd: Command,
+    out: &Path,
+    what: &str,
+    current: Option<&str>,
+    codes: &[i32],
+) -> Value {
     let t = Instant::now();
     let output = cmd.output().unwrap();
     eprintln!(
@@ -111,7 +147,7 @@ fn run_to_report(mut cmd: Command, out: &Path, what: &str, current: Option<&str>
     );
     let stderr = String::from_utf8_lossy(&output.stderr).to_string();
     assert!(
-        output.status.success(),
+        output.status.code().is_some_and(|c| codes.contains(&c)),
         "companion failed ({:?}): {}",
         output.status,
         &stderr[stderr.len().saturating_sub(3000)..]
@@ -120,12 +156,12 @@ fn run_to_report(mut cmd: Command, out: &Path, what: &str, current: Option<&str>
 }
 
 /// The paper's left seed workspace flown with `companion mission params/missions/left.toml`
-/// against the emulator as a separate process over UDP at 20x.
+/// against the emulator as a separate process over UDP, in lockstep.
 fn fly_left(dir: &Path, current: Option<&str>) -> Value {
     let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
     let out = dir.join("left");
     let port = free_udp_port();
-    let _emu = emulator(port, 20.0, current);
+    let _emu = emulator(port, Pace::Lockstep, current);
     let mut cmd = Command::new(bin("companion"));
     cmd.arg("mission")
         .arg(common::params("missions/left.toml"))
@@ -156,13 +192,26 @@ fn left_seed_mission_covers_the_workspace_inside_its_funnel() {
     assert_eq!(r["completed"], Value::Bool(true));
     let coverage = f(&r, "coverage");
     let planned = f(&r, "planned_coverage");
-    assert!(coverage >= 0.95, "coverage {coverage}");
+    assert!(coverage >= 0.98, "coverage {coverage}");
     assert!(
         coverage >= 0.98 * planned,
         "coverage {coverage} < 0.98 x planned {planned}"
     );
+    // Section 4.3's funnels, unchanged, on the T200 model: held, within τ_max, on time.
     assert_eq!(f(&r, "funnel_violations"), 0.0);
+    assert_eq!(
+        r["funnel"]["feasible"],
+        Value::Bool(true),
+        "{}",
+        r["funnel"]
+    );
+    assert_eq!(
+        r["funnel"]["parameters"]["rho_p_inf"][0].as_f64(),
+        Some(0.1)
+    );
     assert_tau_within_limits(&r);
+    let nominal = f(&r, "path_length_over_cruise_speed_s");
+    assert!(f(&r, "mission_time_s") <= 1.3 * nominal, "{r}");
 }
 
 #[test]
@@ -172,9 +221,10 @@ fn left_seed_mission_completes_against_a_current() {
     assert_eq!(r["completed"], Value::Bool(true));
     let coverage = f(&r, "coverage");
     assert!(
-        coverage >= 0.93,
+        coverage >= 0.98,
         "coverage {coverage} with a 0.1 m/s current"
     );
+    assert_eq!(f(&r, "funnel_violations"), 0.0);
     assert_tau_within_limits(&r);
 }
 
@@ -279,6 +329,41 @@ for (t, s), n in sorted(counts.items()):
     assert!(String::from_utf8_lossy(&dump.stdout).contains("MANUAL_CONTROL"));
 }
 
+/// Lockstep makes a flight a function of its inputs: the box flown twice against separate
+/// emulator processes (the second started after the companion, so in the other order)
+/// gives a byte-identical control.csv.
+#[test]
+fn box_mission_in_lockstep_flies_bit_identical_twice() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let mut csvs = Vec::new();
+    for (k, emulator_first) in [true, false].into_iter().enumerate() {
+        let out = dir.path().join(format!("run{k}"));
+        let port = free_udp_port();
+        let mut cmd = companion_run(&plan, port, &out, &[]);
+        let _emu;
+        let r = if emulator_first {
+            _emu = emulator(port, Pace::Lockstep, None);
+            run_to_report(cmd, &out, "box (lockstep)", None)
+        } else {
+            let mut child = ChildGuard(cmd.stderr(Stdio::null()).spawn().unwrap());
+            std::thread::sleep(Duration::from_millis(300));
+            _emu = emulator(port, Pace::Lockstep, None);
+            let status = child.0.wait().unwrap();
+            assert!(status.success(), "companion started first: {status:?}");
+            report(&out)
+        };
+        assert_eq!(r["completed"], Value::Bool(true));
+        csvs.push(std::fs::read(out.join("control.csv")).unwrap());
+    }
+    assert!(csvs[0].len() > 1000, "control.csv has rows");
+    assert!(
+        csvs[0] == csvs[1],
+        "control.csv differs between two lockstep runs"
+    );
+}
+
 #[test]
 fn companion_exits_non_zero_when_no_vehicle_answers() {
     let dir = tempfile::tempdir().unwrap();
@@ -306,7 +391,7 @@ fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
     let plan = box_plan(dir.path());
     let out = dir.path().join("run");
     let port = free_udp_port();
-    let mut emu = emulator(port, speedup(), None);
+    let mut emu = emulator(port, Pace::Paced(speedup()), None);
     let mut child = ChildGuard(
         companion_run(&plan, port, &out, &[])
             .env("RUST_LOG", "warn")

@@ -251,7 +251,7 @@ fn the_emulator_reports_positions_on_the_shared_tangent_plane() {
         (-2121.3, 2121.3),
         (12.5, -7.25),
     ] {
-        let (lat_e7, lon_e7) = vehicle_emu::streams::ned_to_latlon_e7(&sim, n, e);
+        let (lat_e7, lon_e7) = vehicle_emu::streams::ned_to_latlon_e7(&sim.telemetry(), n, e);
         let [n2, e2] = tp.to_local(lon_e7 as f64 / 1e7, lat_e7 as f64 / 1e7);
         // Within MAVLink's 10⁻⁷° (1.1 cm in latitude, 0.9 cm in longitude here).
         assert!(
