@@ -284,12 +284,22 @@ pub fn defaults_for(path: &Path) -> Result<MissionFile, MissionError> {
         "workspace".into(),
         toml::Value::String(path.to_string_lossy().into_owned()),
     );
-    toml::Value::Table(table)
-        .try_into()
-        .map_err(|e: toml::de::Error| MissionError::Parse {
-            path: dp,
-            message: e.to_string(),
-        })
+    let mut file: MissionFile =
+        toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| MissionError::Parse {
+                path: dp.clone(),
+                message: e.to_string(),
+            })?;
+    // The defaults' own paths are relative to the defaults file, not to the workspace.
+    let dir = dp.parent().unwrap_or(Path::new("."));
+    if let Some(c) = &file.controller.path {
+        file.controller.path = Some(resolve(c, dir));
+    }
+    if let Some(v) = &file.vehicle.actuator.vehicle {
+        file.vehicle.actuator.vehicle = Some(resolve(v, dir));
+    }
+    Ok(file)
 }
 
 /// A survey at the surface only when asked for.
@@ -346,6 +356,20 @@ mod tests {
             }
         }
         assert!(n >= 1);
+    }
+
+    #[test]
+    fn a_bare_workspace_anywhere_takes_the_defaults_with_their_own_paths() {
+        let dir = tempfile::tempdir().unwrap();
+        let ws = dir.path().join("ws.toml");
+        std::fs::copy(repo_root().join("params/workspaces/fig5.toml"), &ws).unwrap();
+        let m = Mission::load(&ws).unwrap();
+        assert_eq!(m.vehicle.depth_m, Some(DEFAULT_SURVEY_DEPTH_M));
+        assert_eq!(m.controller, crate::params::ControllerConfig::default());
+        assert_eq!(
+            m.actuator_vehicle,
+            vehicle_emu::params::VehicleParams::default()
+        );
     }
 
     #[test]

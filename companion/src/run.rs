@@ -380,6 +380,10 @@ pub async fn fly(
     info!(endpoint = %opts.endpoint, "waiting for the vehicle's HEARTBEAT");
     link.wait_vehicle(Duration::from_secs_f64(opts.timeouts.vehicle_s))
         .await?;
+    // The firmware's dead-band offset is read before lockstep starts: a lockstep emulator
+    // holds its clock at boot until we announce ourselves, so this wait changes nothing
+    // it simulates.
+    let actuator = actuator_model(&mut link, &opts.actuator).await?;
     crate::lockstep::announce(&mut link, kind).await?;
     for id in [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE] {
         match link.set_message_interval(id, opts.control_rate_hz).await {
@@ -390,7 +394,6 @@ pub async fn fly(
             Err(e) => return Err(e.into()),
         }
     }
-    let actuator = actuator_model(&mut link, &opts.actuator).await?;
     let odometry_rate_hz = wait_position(&mut link, opts).await?;
 
     // Pilot gain: ArduSub reports it at 2 Hz; give it a moment.

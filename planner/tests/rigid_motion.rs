@@ -122,8 +122,11 @@ fn seed_workspaces_keep_their_sweeps_under_rigid_motion() {
 fn planned_coverage_and_path_length_do_not_change_under_rigid_motion() {
     // Visibility transitions are exact shortest paths, so rotation-invariant (the grid of
     // grid-astar is not: it is aligned with x and y).
+    // A GTSP budget large enough that the tour converges: the test is about the geometry,
+    // not about where a short search happens to stop.
     let opts = PlanOptions {
         transitions: TransitionKind::Visibility,
+        gtsp_iterations: Some(20_000),
         ..PlanOptions::default()
     };
     let mut rng = ChaCha8Rng::seed_from_u64(7);
