@@ -629,18 +629,13 @@ async fn execute(
     // a panic's.
     let _ = writeln!(
         std::io::stdout(),
-        "{}: {verdict}; {:.1} s vehicle time, coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}; outputs in {}",
+        "{}: {verdict}; {:.1} s vehicle time, coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}; report {}",
         rep.workspace,
         rep.mission_time_s,
         rep.coverage,
         rep.planned_coverage,
         rep.redundant_coverage,
         rep.max_error_ratio,
-        out_dir.display()
-    );
-    let _ = writeln!(
-        std::io::stdout(),
-        "report: {}",
         out_dir.join("report.svg").display()
     );
     Ok(exit_code(&outcome.ending, funnel_held))
