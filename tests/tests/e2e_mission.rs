@@ -366,6 +366,9 @@ fn box_mission_in_lockstep_flies_bit_identical_twice() {
 
 #[test]
 fn companion_exits_non_zero_when_no_vehicle_answers() {
+    // Serialised with the flights: a port freed by `free_udp_port` could otherwise be
+    // handed to two tests at once.
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
     let dir = tempfile::tempdir().unwrap();
     let plan = box_plan(dir.path());
     let port = free_udp_port();
@@ -410,10 +413,13 @@ fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
         if rows > 50 {
             break;
         }
-        assert!(
-            child.0.try_wait().unwrap().is_none(),
-            "companion ended before flying"
-        );
+        if let Some(status) = child.0.try_wait().unwrap() {
+            let mut err = String::new();
+            if let Some(mut e) = child.0.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut e, &mut err);
+            }
+            panic!("companion ended before flying ({status:?}): {err}");
+        }
         assert!(
             start.elapsed() < Duration::from_secs(120),
             "never started flying"
