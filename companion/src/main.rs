@@ -742,6 +742,10 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
             "funnel_violations": v.metrics.funnel_violations,
             "max_error_ratio": v.metrics.max_error_ratio,
             "max_abs_tau": v.metrics.max_abs_tau,
+            "saturated_fraction": [
+                v.metrics.saturated_steps[0] as f64 / v.metrics.steps.max(1) as f64,
+                v.metrics.saturated_steps[1] as f64 / v.metrics.steps.max(1) as f64,
+            ],
             "tau_max_effective": v.metrics.tau_max_effective,
             "mission_time_s": v.metrics.mission_time_s,
             "coverage": cov.coverage,

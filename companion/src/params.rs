@@ -50,8 +50,11 @@ pub struct PpcParams {
     /// used only to evaluate eqs. 8–9 at the end of the sample interval (implicit
     /// discretisation, see `ppc`), which removes the chattering of the high-gain law at
     /// 20 Hz; 0 gives the paper's explicit law. Overestimating is safe (a softer velocity
-    /// loop); underestimating by more than 2× brings chattering back. Default 8: about
-    /// twice our BlueROV2's (130 N / 18 kg ≈ 7 at full thrust, 3–4 at small τ).
+    /// loop); underestimating brings chattering back. Default 16: our BlueROV2 gives
+    /// 130 N / 19.9 kg ≈ 6.5 at every τ once `actuator` linearises the thrusters, and the
+    /// T200's 0.1 s lag behind the 20 Hz samples needs about 2.5× that (measured on the
+    /// left seed mission: b̂ = 8 let surge τ chatter between ±τ_max on 11 % of the steps
+    /// while holding position at the funnel floor, b̂ = 16 on none).
     pub accel_per_tau_mps2: [f64; 2],
     /// L, the actuation lag the law looks ahead by, seconds: eq. 7 uses the position
     /// error predicted L ahead (e + v L) and eqs. 8–9 the velocity predicted over h + L.
@@ -74,7 +77,7 @@ impl Default for PpcParams {
             k_p: [1.0; 2],
             k_v: [1.0; 2],
             tau_max: [0.3, 0.5],
-            accel_per_tau_mps2: [8.0, 8.0],
+            accel_per_tau_mps2: [16.0, 16.0],
             lead_s: 0.1,
         }
     }

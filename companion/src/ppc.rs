@@ -928,8 +928,8 @@ pub(crate) mod tests {
             vel_ned_mps: [0.0, 0.0],
             yaw_rad: 0.0,
         };
-        // 0.8 m short of the target after 5 s: inside ρ_p(5) ≈ 1 m, demand far above τ_max.
-        let tgt = Target::waypoint([0.8, 0.0]);
+        // 0.95 m short of the target after 5 s: inside ρ_p(5) ≈ 1 m, demand far above τ_max.
+        let tgt = Target::waypoint([0.95, 0.0]);
         let s = PpcState::new(0.0);
         let (s1, o1) = step(&s, &p, &Measurement { t_s: 5.0, ..m0 }, &tgt);
         assert!(o1.saturated[0] && !o1.funnel_broken_p[0], "{o1:?}");
