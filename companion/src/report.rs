@@ -35,6 +35,10 @@ pub struct Report {
     pub thruster_compensation: String,
     /// Mission time limit in force, vehicle seconds.
     pub time_limit_s: f64,
+    /// Where the local frame is on the Earth (a lon/lat workspace): the origin and the
+    /// flown track's ends and extent in degrees, for GIS. Absent for a local workspace.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lonlat: Option<LonLatSummary>,
     /// Vehicle time from the first control step to the end, seconds.
     pub mission_time_s: f64,
     /// Waypoints (targets) of the guidance, and how many were reached.
@@ -114,6 +118,49 @@ pub struct Rebuilt {
     /// Fields control.csv does not carry, left at zero / empty (or, for `ending`,
     /// taken from a previous report.json when there was one).
     pub not_in_log: Vec<&'static str>,
+}
+
+/// The geographic side of a report (WGS84 degrees, through the shared tangent plane).
+#[derive(Debug, Clone, Serialize)]
+pub struct LonLatSummary {
+    pub origin_lat_deg: f64,
+    pub origin_lon_deg: f64,
+    /// First and last flown positions, [lon, lat] (GeoJSON order).
+    pub track_start_lon_lat: Option<[f64; 2]>,
+    pub track_end_lon_lat: Option<[f64; 2]>,
+    /// Extent of the flown track: [min lon, min lat, max lon, max lat] (GeoJSON bbox).
+    pub track_bbox: Option<[f64; 4]>,
+}
+
+/// The lon/lat summary of a flight over a plan with a geographic origin.
+pub fn lonlat_summary(plan: &Plan, trajectory: &[[f64; 2]]) -> Option<LonLatSummary> {
+    let origin = plan.origin?;
+    let tp = geodesy::TangentPlane::new(origin);
+    let ll = |p: &[f64; 2]| {
+        let (lon, lat) = tp.to_geodetic(p[0], p[1]);
+        [lon, lat]
+    };
+    let bbox = trajectory
+        .iter()
+        .map(ll)
+        .fold(None, |b: Option<[f64; 4]>, q| {
+            Some(match b {
+                None => [q[0], q[1], q[0], q[1]],
+                Some(b) => [
+                    b[0].min(q[0]),
+                    b[1].min(q[1]),
+                    b[2].max(q[0]),
+                    b[3].max(q[1]),
+                ],
+            })
+        });
+    Some(LonLatSummary {
+        origin_lat_deg: origin.lat_deg,
+        origin_lon_deg: origin.lon_deg,
+        track_start_lon_lat: trajectory.first().map(ll),
+        track_end_lon_lat: trajectory.last().map(ll),
+        track_bbox: bbox,
+    })
 }
 
 /// context.json: what the report needs that neither plan.json nor control.csv carries,
@@ -255,6 +302,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         tau_max_effective: m.tau_max_effective,
         thruster_compensation: ctx.thruster_compensation.clone(),
         time_limit_s: m.time_limit_s,
+        lonlat: lonlat_summary(plan, &m.trajectory),
         mission_time_s: m.mission_time_s,
         waypoints: m.waypoints_total,
         waypoints_done: m.waypoints_done,
@@ -537,7 +585,7 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         .map(|p| Coord { x: p[0], y: p[1] })
         .collect();
     let flown = decimate(trajectory, ws.footprint_m / 20.0);
-    let title = format!(
+    let mut title = format!(
         "{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
         ws.name,
         report.coverage,
@@ -547,6 +595,12 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         report.max_error_ratio,
         report.funnel_violations
     );
+    if let Some(g) = &report.lonlat {
+        title.push_str(&format!(
+            "; origin {:.7}, {:.7} (lat, lon)",
+            g.origin_lat_deg, g.origin_lon_deg
+        ));
+    }
     let water = water_polygon(plan);
     // The swath is a polyline one footprint wide, so its pixel width needs the canvas's
     // scale: the same picture without it has the same extent.

@@ -147,6 +147,32 @@ fn a_lonlat_mission_flies_inside_the_drawn_polygon_about_the_vehicles_origin() {
         serde_json::from_str(&std::fs::read_to_string(out.join("plan.json")).unwrap()).unwrap();
     assert_eq!(plan["origin"]["lat_deg"], 33.81);
     assert_eq!(plan["origin"]["lon_deg"], -118.39);
+    // report.json carries where on the Earth it flew: the origin and the track's extent,
+    // inside the drawn polygon's.
+    let rep: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(rep["lonlat"]["origin_lat_deg"], 33.81);
+    let bbox: Vec<f64> = rep["lonlat"]["track_bbox"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let (lo_lon, hi_lon) = ring
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p[0]), b.max(p[0])));
+    let (lo_lat, hi_lat) = ring
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+    assert!(
+        bbox[0] >= lo_lon && bbox[2] <= hi_lon && bbox[1] >= lo_lat && bbox[3] <= hi_lat,
+        "{bbox:?}"
+    );
+    let svg = std::fs::read_to_string(out.join("report.svg")).unwrap();
+    assert!(
+        svg.contains("origin 33.8100000, -118.3900000"),
+        "report.svg names the origin"
+    );
     // The plan and the flown track as GeoJSON, in lon/lat about the vehicle's origin.
     let gj = std::fs::read_to_string(out.join("track.geojson")).unwrap();
     let track = planner::workspace::line_from_geojson(&gj, "track", ORIGIN).unwrap();
