@@ -832,11 +832,7 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
 
 fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
     let p = out_dir.join("plan.json");
-    // Planning wall times vary from run to run (they are in the log): leaving them out
-    // makes plan.json a function of the mission, seed and parameters alone.
-    let mut plan = plan.clone();
-    plan.timings_ms.clear();
-    std::fs::write(&p, serde_json::to_string_pretty(&plan)?)
+    std::fs::write(&p, report::plan_json(plan)?)
         .with_context(|| format!("cannot write {}", p.display()))
 }
 

@@ -353,6 +353,15 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
     }
 }
 
+/// plan.json as a run folder keeps it: without the planning wall times (they vary from
+/// run to run and are in the log), so that the same mission, seed and parameters give
+/// the same file.
+pub fn plan_json(plan: &Plan) -> serde_json::Result<String> {
+    let mut p = plan.clone();
+    p.timings_ms.clear();
+    serde_json::to_string_pretty(&p)
+}
+
 /// Writes plan.json, report.json, report.svg and funnel.svg (from the report's
 /// control.csv) into `out_dir`.
 pub fn write_all(
@@ -364,7 +373,7 @@ pub fn write_all(
     std::fs::create_dir_all(out_dir)?;
     std::fs::write(
         out_dir.join("plan.json"),
-        serde_json::to_string_pretty(plan).map_err(std::io::Error::other)?,
+        plan_json(plan).map_err(std::io::Error::other)?,
     )?;
     let rows = match csvlog::read(&report.files.control_csv) {
         Ok(rows) => rows,
