@@ -197,27 +197,29 @@ enum Cmd {
 }
 
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
-    let parts: Vec<_> = s.split(',').map(str::trim).collect();
-    if parts.len() != 2 {
-        return Err(format!("'{s}': expected SURGE,SWAY, e.g. 0.1,0.1"));
-    }
-    let a = parts[0].parse::<f64>().map_err(|e| format!("'{s}': {e}"))?;
-    let b = parts[1].parse::<f64>().map_err(|e| format!("'{s}': {e}"))?;
-    Ok([a, b])
+    parse_two(s, ["surge", "sway"], "0.1,0.1")
 }
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
+    parse_two(s, ["north", "east"], "0.1,0")
+}
+
+/// Two comma-separated numbers named `names` (for the error), e.g. `example`.
+fn parse_two(s: &str, names: [&str; 2], example: &str) -> Result<[f64; 2], String> {
     let parts: Vec<_> = s.split(',').map(str::trim).collect();
     if parts.len() != 2 {
-        return Err(format!("'{s}': expected N,E in m/s, e.g. 0.1,0"));
+        return Err(format!(
+            "'{s}': expected {},{}, e.g. {example}",
+            names[0].to_uppercase(),
+            names[1].to_uppercase()
+        ));
     }
-    let n = parts[0]
-        .parse::<f64>()
-        .map_err(|e| format!("'{s}': north: {e}"))?;
-    let e = parts[1]
-        .parse::<f64>()
-        .map_err(|e| format!("'{s}': east: {e}"))?;
-    Ok([n, e])
+    let num = |i: usize| {
+        parts[i]
+            .parse::<f64>()
+            .map_err(|e| format!("'{s}': {}: {e}", names[i]))
+    };
+    Ok([num(0)?, num(1)?])
 }
 
 fn default_out_dir() -> PathBuf {
