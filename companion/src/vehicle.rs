@@ -376,6 +376,7 @@ mod tests {
     }
 
     #[test]
+    #[allow(clippy::needless_update)] // fields differ with mav2-message-extensions
     fn statustexts_and_acks_stay_bounded_and_acks_are_claimed_by_command() {
         let now = Instant::now();
         let mut v = VehicleState::default();
