@@ -125,7 +125,7 @@ enum Cmd {
         /// Embedded emulator paced at this many simulated seconds per wall second, to watch
         /// it live (MAVProxy, QGroundControl). Default: lockstep as fast as the machine
         /// allows. With --no-lockstep the mission file's `[emulator] speedup` is the default.
-        #[arg(long, conflicts_with = "realtime")]
+        #[arg(long, conflicts_with = "realtime", value_parser = parse_speedup)]
         speedup: Option<f64>,
         /// Embedded emulator paced at real time (--speedup 1).
         #[arg(long)]
@@ -196,12 +196,31 @@ enum Cmd {
     },
 }
 
+/// A paced speed-up, simulated seconds per wall second.
+fn parse_speedup(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e6 => Ok(v),
+        _ => Err(format!(
+            "'{s}' must be a number in (0, 1e6] (leave --speedup out for lockstep as fast as \
+             the machine allows)"
+        )),
+    }
+}
+
 fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     parse_two(s, ["surge", "sway"], "0.1,0.1")
 }
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
-    parse_two(s, ["north", "east"], "0.1,0")
+    let c = parse_two(s, ["north", "east"], "0.1,0")?;
+    let max = vehicle_emu::params::MAX_CURRENT_MPS;
+    if c[0].hypot(c[1]) > max {
+        return Err(format!(
+            "'{s}': a current of {:.3} m/s is beyond the emulator's model (at most {max} m/s)",
+            c[0].hypot(c[1])
+        ));
+    }
+    Ok(c)
 }
 
 /// Two comma-separated numbers named `names` (for the error), e.g. `example`.
@@ -218,6 +237,11 @@ fn parse_two(s: &str, names: [&str; 2], example: &str) -> Result<[f64; 2], Strin
         parts[i]
             .parse::<f64>()
             .map_err(|e| format!("'{s}': {}: {e}", names[i]))
+            .and_then(|v| {
+                v.is_finite()
+                    .then_some(v)
+                    .ok_or_else(|| format!("'{s}': {} must be a finite number", names[i]))
+            })
     };
     Ok([num(0)?, num(1)?])
 }
@@ -245,7 +269,11 @@ fn main() {
         // errors with eprintln!, which panics there.
         .log_internal_errors(false)
         .init();
-    let cli = Cli::parse();
+    // Negative numbers reach the value checks (and their clear errors) instead of being
+    // taken for unknown flags.
+    let cmd = with_negative_numbers(<Cli as clap::CommandFactory>::command());
+    let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches())
+        .unwrap_or_else(|e| e.exit());
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -306,7 +334,14 @@ fn apply_fly_args(
     // Every number from the command line, checked before anything starts.
     let check = |name: &str, v: Option<f64>, lo: f64, hi: f64| match v {
         Some(x) if !(x.is_finite() && x > lo && x <= hi) => {
-            Err(anyhow!("--{name} {x}: must be a number in ({lo}, {hi}]"))
+            let shown = if x.abs() < 1e9 {
+                format!("{x}")
+            } else {
+                format!("{x:e}")
+            };
+            Err(anyhow!(
+                "--{name} {shown}: must be a number in ({lo}, {hi}]"
+            ))
         }
         _ => Ok(()),
     };
@@ -436,12 +471,6 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 "plan ready"
             );
             let speedup = if realtime { Some(1.0) } else { speedup };
-            if let Some(s) = speedup {
-                anyhow::ensure!(
-                    s.is_finite() && s > 0.0 && s <= 1e6,
-                    "--speedup {s} must be a number in (0, 1e6] (leave it out for lockstep as fast as the machine allows)"
-                );
-            }
             let lockstep = !no_lockstep;
             // Lockstep: paced only when asked; without lockstep the mission file's pace.
             let speedup_v = match (speedup, lockstep) {
@@ -490,7 +519,13 @@ async fn real_main(cli: Cli) -> Result<i32> {
             plan,
             connect,
             vehicle_timeout,
-        } => companion::upload::run_upload(&plan, &connect, vehicle_timeout).await,
+        } => {
+            anyhow::ensure!(
+                vehicle_timeout.is_finite() && vehicle_timeout > 0.0 && vehicle_timeout <= 86_400.0,
+                "--vehicle-timeout {vehicle_timeout}: must be a number in (0, 86400]"
+            );
+            companion::upload::run_upload(&plan, &connect, vehicle_timeout).await
+        }
     }
 }
 
@@ -909,4 +944,9 @@ async fn stop_emulator(h: vehicle_emu::server::EmuHandle) {
         Ok(Err(e)) => warn!("embedded emulator: {e:#}"),
         Err(e) => warn!("embedded emulator: {e}"),
     }
+}
+
+fn with_negative_numbers(c: clap::Command) -> clap::Command {
+    c.allow_negative_numbers(true)
+        .mut_subcommands(with_negative_numbers)
 }

@@ -91,6 +91,9 @@ struct RunArgs {
     set: Vec<(String, f32)>,
 }
 
+/// Above this a paced speed-up means nothing (the sim cannot run that fast): say "max".
+const MAX_SPEEDUP: f64 = 1e6;
+
 fn parse_speedup(s: &str) -> Result<f64, String> {
     if s.eq_ignore_ascii_case("max") {
         return Ok(f64::INFINITY);
@@ -100,6 +103,11 @@ fn parse_speedup(s: &str) -> Result<f64, String> {
         .map_err(|_| format!("speed-up {s:?} is not a number"))?;
     if !v.is_finite() || v < 0.0 {
         return Err(format!("speed-up {s:?} must be >= 0"));
+    }
+    if v > MAX_SPEEDUP {
+        return Err(format!(
+            "speed-up {s:?} is above {MAX_SPEEDUP:e}; use \"max\" (or 0) for as fast as possible"
+        ));
     }
     Ok(if v == 0.0 { f64::INFINITY } else { v })
 }
@@ -245,7 +253,11 @@ fn main() -> std::process::ExitCode {
         // errors with eprintln!, which panics there.
         .log_internal_errors(false)
         .init();
-    let cli = Cli::parse();
+    // Negative numbers reach the value checks (and their clear errors) instead of being
+    // taken for unknown flags.
+    let cmd = with_negative_numbers(<Cli as clap::CommandFactory>::command());
+    let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches())
+        .unwrap_or_else(|e| e.exit());
     let rt = match tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -281,4 +293,9 @@ fn main() -> std::process::ExitCode {
             std::process::ExitCode::FAILURE
         }
     }
+}
+
+fn with_negative_numbers(c: clap::Command) -> clap::Command {
+    c.allow_negative_numbers(true)
+        .mut_subcommands(with_negative_numbers)
 }

@@ -15,6 +15,11 @@ use crate::mixer::MixerParams;
 use crate::thrusters::T200Params;
 
 /// All parameters of the emulated vehicle.
+
+/// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
+/// can work in, and where the explicit 400 Hz integration of the quadratic damping still
+/// holds.
+pub const MAX_CURRENT_MPS: f64 = 5.0;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleParams {
@@ -312,6 +317,16 @@ impl VehicleParams {
         non_negative("mixer.fv_coupling_k", self.mixer.fv_coupling_k)?;
         let e = &self.environment;
         finite("environment.current_ned_mps", &e.current_ned_mps)?;
+        let speed = e.current_ned_mps.iter().map(|c| c * c).sum::<f64>().sqrt();
+        if speed > MAX_CURRENT_MPS {
+            return Err((
+                "environment.current_ned_mps".to_owned(),
+                format!(
+                    "a current of {speed:.3} m/s is beyond what this model covers \
+                     (at most {MAX_CURRENT_MPS} m/s; a BlueROV2 makes about 1.5 m/s)"
+                ),
+            ));
+        }
         non_negative("environment.current_variation_mps", e.current_variation_mps)?;
         positive(
             "environment.variation_time_constant_s",

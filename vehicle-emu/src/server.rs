@@ -156,6 +156,10 @@ pub async fn bind(endpoints: &[Endpoint]) -> anyhow::Result<Bound> {
 
 /// Builds the sim for a configuration (parameter overrides applied).
 pub fn build_sim(cfg: &EmuConfig) -> anyhow::Result<Sim> {
+    // Overrides from the command line or a mission bypass the file's validation.
+    cfg.vehicle
+        .validate()
+        .map_err(|(key, reason)| anyhow::anyhow!("vehicle parameter {key}: {reason}"))?;
     let mut sim_cfg = cfg.sim.clone();
     sim_cfg.n_links = cfg.endpoints.len().max(1);
     sim_cfg.lockstep = cfg.lockstep;

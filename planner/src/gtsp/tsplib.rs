@@ -20,10 +20,12 @@ pub enum TsplibError {
     },
     #[error("line {line}: {msg}")]
     Parse { line: usize, msg: String },
-    #[error("{path}: {source}")]
+    /// Not a `source` of the error: its text is already in this one's, and `{:#}` would
+    /// print it twice.
+    #[error("{path}: {inner}")]
     InFile {
         path: String,
-        source: Box<TsplibError>,
+        inner: Box<TsplibError>,
     },
 }
 
@@ -42,7 +44,7 @@ pub fn read(path: &Path) -> Result<GtspInstance, TsplibError> {
     })?;
     parse(&text).map_err(|e| TsplibError::InFile {
         path: path.display().to_string(),
-        source: Box::new(e),
+        inner: Box::new(e),
     })
 }
 
@@ -198,8 +200,31 @@ pub fn parse(text: &str) -> Result<GtspInstance, TsplibError> {
                     return err(line, format!("TYPE `{t}` is not GTSP or AGTSP"));
                 }
             }
-            "DIMENSION" => dim = Some(parse_count(value, "DIMENSION", line)?),
-            "GTSP_SETS" => sets = Some(parse_count(value, "GTSP_SETS", line)?),
+            "DIMENSION" => {
+                let n = parse_count(value, "DIMENSION", line)?;
+                if n > MAX_DIMENSION {
+                    return err(
+                        line,
+                        format!(
+                            "DIMENSION {n} is too large: its distance matrix would need {:.3e} bytes; \
+                             at most {MAX_DIMENSION} nodes ({:.1} GiB)",
+                            (n as f64).powi(2) * 8.0,
+                            (MAX_DIMENSION as f64).powi(2) * 8.0 / (1u64 << 30) as f64
+                        ),
+                    );
+                }
+                dim = Some(n);
+            }
+            "GTSP_SETS" => {
+                let m = parse_count(value, "GTSP_SETS", line)?;
+                if let Some(n) = dim.filter(|&n| m > n) {
+                    return err(
+                        line,
+                        format!("GTSP_SETS {m} exceeds DIMENSION {n}: a set needs a node"),
+                    );
+                }
+                sets = Some(m);
+            }
             "EDGE_WEIGHT_TYPE" => {
                 let t = match value {
                     "EUC_2D" => WeightType::Euc2d,
@@ -254,7 +279,7 @@ pub fn parse(text: &str) -> Result<GtspInstance, TsplibError> {
                     return err(line, "EDGE_WEIGHT_SECTION without an EDGE_WEIGHT_FORMAT");
                 };
                 let mut toks = Tokens::new(&lines, i);
-                let mut w = vec![0.0; n * n];
+                let mut w = matrix(n, line)?;
                 for a in 0..n {
                     let range = match f {
                         Format::Full => 0..n,
@@ -341,7 +366,7 @@ pub fn parse(text: &str) -> Result<GtspInstance, TsplibError> {
         let Some(c) = coords else {
             return err(wline, "coordinate weights but no NODE_COORD_SECTION");
         };
-        let mut d = vec![0.0; n * n];
+        let mut d = matrix(n, wline)?;
         for a in 0..n {
             for b in 0..n {
                 if a != b {
@@ -358,6 +383,26 @@ pub fn parse(text: &str) -> Result<GtspInstance, TsplibError> {
         line: last,
         msg: e.to_string(),
     })
+}
+
+/// The largest DIMENSION read: its dense n × n matrix of f64 is 3.0 GiB. Larger instances
+/// are refused with an error instead of an allocation failure (an abort, not a panic).
+pub const MAX_DIMENSION: usize = 20_000;
+
+/// A zeroed n × n matrix, or an error naming the line if memory cannot be had.
+fn matrix(n: usize, line: usize) -> Result<Vec<f64>, TsplibError> {
+    let len = n.checked_mul(n).filter(|_| n <= MAX_DIMENSION);
+    let mut v = Vec::new();
+    match len.map(|len| v.try_reserve_exact(len).map(|_| len)) {
+        Some(Ok(len)) => {
+            v.resize(len, 0.0);
+            Ok(v)
+        }
+        _ => err(
+            line,
+            format!("cannot allocate the {n} × {n} distance matrix"),
+        ),
+    }
 }
 
 fn parse_count(value: &str, key: &str, line: usize) -> Result<usize, TsplibError> {
@@ -456,6 +501,23 @@ mod tests {
             checked += 1;
         }
         assert_eq!(checked, 33);
+    }
+
+    #[test]
+    fn absurd_sizes_are_refused_not_allocated() {
+        let huge = "NAME: x\nTYPE: GTSP\nDIMENSION: 99999999999\nGTSP_SETS: 2\n";
+        let e = parse(huge).unwrap_err().to_string();
+        assert!(
+            e.contains("DIMENSION 99999999999 is too large") && e.contains("line 3"),
+            "{e}"
+        );
+        let sets = "NAME: x\nTYPE: GTSP\nDIMENSION: 3\nGTSP_SETS: 4\n";
+        let e = parse(sets).unwrap_err().to_string();
+        assert!(e.contains("GTSP_SETS 4 exceeds DIMENSION 3"), "{e}");
+        // Just below the cap the header is accepted (the matrix is only made for a section).
+        let ok = format!("NAME: x\nTYPE: GTSP\nDIMENSION: {MAX_DIMENSION}\nGTSP_SETS: 2\n");
+        let e = parse(&ok).unwrap_err().to_string();
+        assert!(!e.contains("too large"), "{e}");
     }
 
     #[test]
