@@ -14,12 +14,12 @@ use crate::environment::EnvironmentParams;
 use crate::mixer::MixerParams;
 use crate::thrusters::T200Params;
 
-/// All parameters of the emulated vehicle.
-
 /// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
 /// can work in, and where the explicit 400 Hz integration of the quadratic damping still
 /// holds.
 pub const MAX_CURRENT_MPS: f64 = 5.0;
+
+/// All parameters of the emulated vehicle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VehicleParams {
