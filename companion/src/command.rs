@@ -4,6 +4,7 @@
 
 use crate::link::{Link, LinkError};
 use crate::vehicle::mode;
+use mavedge::Transport;
 use mavlink::dialects::ardupilotmega::{
     COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult, PARAM_REQUEST_READ_DATA,
 };
@@ -11,7 +12,7 @@ use std::time::Duration;
 use tokio::time::Instant;
 use tracing::{debug, info, warn};
 
-impl Link {
+impl<T: Transport> Link<T> {
     /// Sends COMMAND_LONG and waits for its COMMAND_ACK, retrying (with the confirmation
     /// counter raised) when none comes within `wait_each`.
     pub async fn command(

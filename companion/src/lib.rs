@@ -26,7 +26,8 @@ pub mod setpoint;
 pub mod simloop;
 #[cfg(test)]
 mod testkit;
-pub mod tlog;
+/// The .tlog writer and reader live in the shared edge.
+pub use mavedge::tlog;
 pub mod tune;
 pub mod upload;
 pub mod vehicle;

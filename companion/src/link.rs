@@ -17,17 +17,14 @@ pub use crate::vehicle::{
     MAX_PENDING_ACKS, MAX_STATUSTEXTS, Odometry, StatusText, VehicleState, mode,
 };
 
-use crate::tlog::Tlog;
 use crate::vehicle::Heard;
+use mavedge::{PeerLock, Signing, Tlog, TrafficCounters, Transport, UdpTransport};
+use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
-use mavlink::{MavHeader, MavlinkReader, Message};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-use std::fmt;
 use std::net::SocketAddr;
-use std::str::FromStr;
 use std::time::Duration;
-use tokio::net::UdpSocket;
 use tokio::time::Instant;
 use tracing::{debug, error, info, warn};
 
@@ -36,44 +33,8 @@ pub const MSG_ID_LOCAL_POSITION_NED: u32 = 32;
 pub const MSG_ID_ATTITUDE: u32 = 30;
 
 /// Where the vehicle is: `udpin:ADDR:PORT` (we listen; ArduSub SITL and BlueOS send to
-/// 14550) or `udpout:HOST:PORT` (we send first).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Endpoint {
-    UdpIn(SocketAddr),
-    UdpOut(SocketAddr),
-}
-
-impl FromStr for Endpoint {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        let (kind, addr) = s.split_once(':').ok_or_else(|| {
-            format!("endpoint '{s}': expected udpin:ADDR:PORT or udpout:HOST:PORT")
-        })?;
-        let resolve = |a: &str| -> Result<SocketAddr, String> {
-            use std::net::ToSocketAddrs;
-            a.to_socket_addrs()
-                .map_err(|e| format!("endpoint '{s}': cannot resolve '{a}': {e}"))?
-                .next()
-                .ok_or_else(|| format!("endpoint '{s}': '{a}' resolves to no address"))
-        };
-        match kind {
-            "udpin" | "udp" => Ok(Endpoint::UdpIn(resolve(addr)?)),
-            "udpout" => Ok(Endpoint::UdpOut(resolve(addr)?)),
-            other => Err(format!(
-                "endpoint '{s}': unsupported transport '{other}' (use udpin: or udpout:)"
-            )),
-        }
-    }
-}
-
-impl fmt::Display for Endpoint {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Endpoint::UdpIn(a) => write!(f, "udpin:{a}"),
-            Endpoint::UdpOut(a) => write!(f, "udpout:{a}"),
-        }
-    }
-}
+/// 14550; `udp:` is the same, as in MAVProxy) or `udpout:HOST:PORT` (we send first).
+pub use mavedge::{Endpoint, EndpointKind};
 
 /// How we identify ourselves and pace our keep-alive traffic.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -118,6 +79,8 @@ pub struct LinkStats {
     pub heartbeats_out: u64,
     /// STATUSTEXTs dropped beyond [`MAX_STATUSTEXTS`].
     pub statustexts_dropped: u64,
+    /// Every datagram by kind: bad, foreign (not the locked peer), refused by signing.
+    pub traffic: TrafficCounters,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -141,11 +104,17 @@ pub enum LinkError {
     Timeout(String),
 }
 
-/// The connection: socket, peer, vehicle state, keep-alive schedule and telemetry log.
-pub struct Link {
-    socket: UdpSocket,
+/// The connection: transport, the peer it is locked on, signing, vehicle state, keep-alive
+/// schedule and telemetry log. UDP unless built on another [`Transport`] (tests drive it
+/// through `mavedge::MemoryTransport`).
+pub struct Link<T: Transport = UdpTransport> {
+    transport: T,
     endpoint: Endpoint,
-    peer: Option<SocketAddr>,
+    /// udpin: the vehicle's address, locked at its first HEARTBEAT (as ArduPilot locks a
+    /// udpin port on its first peer); others are ignored and counted. udpout: the
+    /// destination, and only it is heard.
+    peer: PeerLock,
+    signing: Option<Signing>,
     cfg: LinkConfig,
     seq: u8,
     pub vehicle: VehicleState,
@@ -167,7 +136,7 @@ pub struct Link {
     answered_odometry: u64,
 }
 
-impl Link {
+impl Link<UdpTransport> {
     /// Binds the socket. For `udpout` the peer is known at once; for `udpin` it is the
     /// source of the vehicle's first HEARTBEAT.
     pub async fn open(
@@ -175,25 +144,27 @@ impl Link {
         cfg: LinkConfig,
         tlog: Option<Tlog>,
     ) -> Result<Link, LinkError> {
-        let (bind, peer): (SocketAddr, _) = match endpoint {
-            Endpoint::UdpIn(a) => (a, None),
-            Endpoint::UdpOut(a) => {
-                let any: SocketAddr = if a.is_ipv4() {
-                    "0.0.0.0:0".parse().unwrap()
-                } else {
-                    "[::]:0".parse().unwrap()
-                };
-                (any, Some(a))
-            }
-        };
-        let socket = UdpSocket::bind(bind)
+        let transport = UdpTransport::bind(&endpoint)
             .await
             .map_err(|source| LinkError::Io { endpoint, source })?;
-        info!(%endpoint, local = %socket.local_addr().map(|a| a.to_string()).unwrap_or_default(), "MAVLink link open");
-        Ok(Link {
-            socket,
+        Ok(Link::with_transport(transport, endpoint, cfg, tlog))
+    }
+}
+
+impl<T: Transport> Link<T> {
+    /// A link over any transport; `endpoint` says how its peer is found.
+    pub fn with_transport(
+        transport: T,
+        endpoint: Endpoint,
+        cfg: LinkConfig,
+        tlog: Option<Tlog>,
+    ) -> Link<T> {
+        info!(%endpoint, local = %transport.local_addr().map(|a| a.to_string()).unwrap_or_default(), "MAVLink link open");
+        Link {
+            transport,
             endpoint,
-            peer,
+            peer: PeerLock::new(&endpoint),
+            signing: None,
             cfg,
             seq: 0,
             vehicle: VehicleState::default(),
@@ -205,19 +176,35 @@ impl Link {
             ka_last_wall: None,
             ka_last_vehicle_ms: None,
             pending: VecDeque::new(),
-            buf: vec![0u8; 65536],
+            buf: vec![0u8; mavedge::MAX_DATAGRAM_LEN + 1],
             warned_gain: false,
             lockstep: None,
             answered_odometry: 0,
-        })
+        }
+    }
+
+    /// Signs what we send and, when `signing.required()`, drops unsigned, wrongly signed
+    /// and replayed frames from anyone (the vehicle's telemetry included).
+    pub fn set_signing(&mut self, signing: Signing) {
+        info!(
+            link_id = signing.link_id(),
+            required = signing.required(),
+            "MAVLink 2 signing on"
+        );
+        self.signing = Some(signing);
     }
 
     pub fn endpoint(&self) -> Endpoint {
         self.endpoint
     }
 
+    /// Where we send: the destination (udpout) or the locked vehicle address (udpin).
+    pub fn peer(&self) -> Option<SocketAddr> {
+        self.peer.peer()
+    }
+
     pub fn local_addr(&self) -> Option<SocketAddr> {
-        self.socket.local_addr().ok()
+        self.transport.local_addr().ok()
     }
 
     pub fn config(&self) -> &LinkConfig {
@@ -248,7 +235,7 @@ impl Link {
     /// Sends one message with our GCS header. Before a `udpin` peer is known nothing can be
     /// sent; that returns `Ok(false)`.
     pub async fn send(&mut self, msg: &MavMessage) -> Result<bool, LinkError> {
-        let Some(peer) = self.peer else {
+        let Some(peer) = self.peer.peer() else {
             return Ok(false);
         };
         let header = MavHeader {
@@ -258,21 +245,25 @@ impl Link {
         };
         self.seq = self.seq.wrapping_add(1);
         let mut frame = Vec::with_capacity(64);
-        mavlink::write_v2_msg(&mut frame, header, msg).expect("writing to a Vec cannot fail");
+        mavedge::encode(header, msg, self.signing.as_mut(), &mut frame);
         if let Some(t) = self.tlog.as_mut()
             && let Err(e) = t.write_frame(&frame)
         {
             error!("writing the tlog failed: {e}");
         }
-        match self.socket.send_to(&frame, peer).await {
+        match self.transport.send_to(&frame, peer) {
             Ok(_) => {}
-            // ICMP port unreachable from a peer that is not (yet) listening: not fatal.
+            // ICMP port unreachable from a peer that is not (yet) listening, or a full
+            // socket buffer: the datagram is lost, as UDP may lose it anyway.
             Err(e)
                 if matches!(
                     e.kind(),
-                    std::io::ErrorKind::ConnectionRefused | std::io::ErrorKind::ConnectionReset
+                    std::io::ErrorKind::ConnectionRefused
+                        | std::io::ErrorKind::ConnectionReset
+                        | std::io::ErrorKind::WouldBlock
                 ) =>
             {
+                self.stats.traffic.send_errors += 1;
                 debug!("send to {peer}: {e}");
             }
             Err(source) => {
@@ -282,6 +273,7 @@ impl Link {
                 });
             }
         }
+        self.stats.traffic.messages_out += 1;
         self.stats.frames_out += 1;
         Ok(true)
     }
@@ -367,7 +359,7 @@ impl Link {
             self.hb_last_wall,
             self.hb_last_vehicle_ms,
             now_ms,
-        ) && self.peer.is_some()
+        ) && self.peer.is_locked()
         {
             self.send_heartbeat().await?;
             self.hb_last_wall = Some(Instant::now());
@@ -424,7 +416,7 @@ impl Link {
             }
             let wake = deadline.min(self.next_service_wall().max(now + Duration::from_millis(1)));
             let mut buf = std::mem::take(&mut self.buf);
-            let r = tokio::time::timeout_at(wake, self.socket.recv_from(&mut buf)).await;
+            let r = tokio::time::timeout_at(wake, self.transport.recv_from(&mut buf)).await;
             match r {
                 Err(_) => {}
                 Ok(Ok((n, from))) => self.ingest(&buf[..n], from),
@@ -449,63 +441,51 @@ impl Link {
         }
     }
 
-    /// Parses one datagram on its own, frame by frame.
+    /// Decodes one datagram on its own (`mavedge::decode_datagram`), if it comes from the
+    /// peer (or, before the lock, from anyone), and takes its frames into the state.
     fn ingest(&mut self, datagram: &[u8], from: SocketAddr) {
         self.stats.datagrams_in += 1;
-        let mut reader = MavlinkReader::new(datagram);
-        let mut any = false;
-        while let Ok(raw) = reader.read_any_raw_message::<MavMessage>() {
-            let (bytes, version) = match &raw {
-                mavlink::MAVLinkMessageRaw::V1(r) => (r.raw_bytes(), mavlink::MavlinkVersion::V1),
-                mavlink::MAVLinkMessageRaw::V2(r) => (r.raw_bytes(), mavlink::MavlinkVersion::V2),
-            };
-            let msg = match MavMessage::parse(version, raw.message_id(), raw.payload()) {
-                Ok(m) => m,
-                Err(e) => {
-                    debug!("undecodable frame id {}: {e:?}", raw.message_id());
-                    continue;
-                }
-            };
-            any = true;
+        let traffic = &mut self.stats.traffic;
+        if datagram.len() > mavedge::MAX_DATAGRAM_LEN {
+            traffic.datagrams_in += 1;
+            traffic.oversize += 1;
+            return;
+        }
+        if !self.peer.admits(from, traffic) {
+            traffic.datagrams_in += 1;
+            return;
+        }
+        let frames = mavedge::decode_datagram(datagram, traffic, self.signing.as_mut());
+        if frames.is_empty() {
+            self.stats.datagrams_without_frame += 1;
+        }
+        let required = self.signing.as_ref().is_some_and(|s| s.required());
+        for frame in frames {
             self.stats.frames_in += 1;
             if let Some(t) = self.tlog.as_mut()
-                && let Err(e) = t.write_frame(bytes)
+                && let Err(e) = t.write_frame(&frame.raw)
             {
                 error!("writing the tlog failed: {e}");
             }
-            let header = MavHeader {
-                system_id: raw.system_id(),
-                component_id: raw.component_id(),
-                sequence: raw.sequence(),
-            };
-            self.update_state(&header, &msg, from);
-            self.pending.push_back((header, msg));
+            let heard = self.vehicle.observe(
+                &frame.header,
+                &frame.msg,
+                self.cfg.vehicle_sysid,
+                Instant::now(),
+            );
+            if heard == Heard::Found
+                && self
+                    .peer
+                    .confirm(from, std::slice::from_ref(&frame), required)
+            {
+                info!(%from, "locked on the vehicle's address");
+            }
+            self.pending.push_back((frame.header, frame.msg));
         }
-        if !any {
-            self.stats.datagrams_without_frame += 1;
-        }
+        self.stats.statustexts_dropped = self.vehicle.statustexts_dropped;
         // Bound memory if nobody consumes (the state is what matters).
         while self.pending.len() > 4096 {
             self.pending.pop_front();
-        }
-    }
-
-    fn update_state(&mut self, header: &MavHeader, msg: &MavMessage, from: SocketAddr) {
-        let heard = self
-            .vehicle
-            .observe(header, msg, self.cfg.vehicle_sysid, Instant::now());
-        self.stats.statustexts_dropped = self.vehicle.statustexts_dropped;
-        if heard == Heard::Found {
-            info!(%from, "vehicle's address");
-        }
-        if heard != Heard::Other
-            && matches!(self.endpoint, Endpoint::UdpIn(_))
-            && self.peer != Some(from)
-        {
-            if self.peer.is_some() {
-                info!(%from, "vehicle now sends from a new address");
-            }
-            self.peer = Some(from);
         }
     }
 
@@ -516,14 +496,14 @@ impl Link {
         while self.vehicle.heartbeats == 0 {
             let left = timeout.saturating_sub(start.elapsed());
             if left.is_zero() {
-                let hint = match self.endpoint {
-                    Endpoint::UdpIn(_) => format!(
+                let hint = match self.endpoint.kind {
+                    EndpointKind::UdpIn => format!(
                         " (nothing was received: is the vehicle sending to this port? {} datagrams seen)",
                         self.stats.datagrams_in
                     ),
-                    Endpoint::UdpOut(a) => format!(
-                        " (sent {} heartbeats to {a}; {} datagrams came back)",
-                        self.stats.heartbeats_out, self.stats.datagrams_in
+                    EndpointKind::UdpOut => format!(
+                        " (sent {} heartbeats to {}; {} datagrams came back)",
+                        self.stats.heartbeats_out, self.endpoint.addr, self.stats.datagrams_in
                     ),
                 };
                 return Err(LinkError::NoVehicle {
@@ -579,14 +559,152 @@ mod tests {
     fn endpoints_parse_and_reject_clearly() {
         assert_eq!(
             "udpin:0.0.0.0:14550".parse::<Endpoint>().unwrap(),
-            Endpoint::UdpIn("0.0.0.0:14550".parse().unwrap())
+            Endpoint::udpin("0.0.0.0:14550".parse().unwrap())
+        );
+        assert_eq!(
+            "udp:0.0.0.0:14550".parse::<Endpoint>().unwrap(),
+            Endpoint::udpin("0.0.0.0:14550".parse().unwrap())
         );
         assert_eq!(
             "udpout:127.0.0.1:14551".parse::<Endpoint>().unwrap(),
-            Endpoint::UdpOut("127.0.0.1:14551".parse().unwrap())
+            Endpoint::udpout("127.0.0.1:14551".parse().unwrap())
         );
-        let e = "tcp:1.2.3.4:5".parse::<Endpoint>().unwrap_err();
+        let e = "tcp:1.2.3.4:5".parse::<Endpoint>().unwrap_err().to_string();
         assert!(e.contains("tcp"), "{e}");
         assert!("udpin".parse::<Endpoint>().is_err());
+    }
+
+    use mavedge::{MemoryTransport, SigningKey};
+    use mavlink::dialects::ardupilotmega::{
+        HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
+    };
+
+    const VEHICLE: &str = "10.0.0.2:14550";
+    const STRANGER: &str = "10.0.0.66:14550";
+
+    fn vehicle_heartbeat(armed: bool) -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 2,
+            mavtype: MavType::MAV_TYPE_SUBMARINE,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: if armed {
+                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            } else {
+                MavModeFlag::empty()
+            },
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn frame(msg: &MavMessage, seq: u8, signing: Option<&mut Signing>) -> Vec<u8> {
+        let mut out = Vec::new();
+        let header = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        mavedge::encode(header, msg, signing, &mut out);
+        out
+    }
+
+    fn udpin_link() -> (Link<MemoryTransport>, MemoryTransport) {
+        let ours: SocketAddr = "10.0.0.1:14550".parse().unwrap();
+        let (a, b) = MemoryTransport::pair(ours, VEHICLE.parse().unwrap(), 64);
+        let link = Link::with_transport(a, Endpoint::udpin(ours), LinkConfig::default(), None);
+        (link, b)
+    }
+
+    fn odometry(t: u32, x: f32) -> MavMessage {
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: t,
+            x,
+            ..Default::default()
+        })
+    }
+
+    /// The hijack of issue 11: one datagram from a stranger using the vehicle's system id
+    /// used to redirect our commands. Now the lock holds and the stranger is only counted.
+    #[tokio::test]
+    async fn udpin_keeps_the_vehicle_it_locked_on() {
+        let (mut link, vehicle) = udpin_link();
+        let inject = link.transport.injector();
+        // Garbage first: it neither locks nor stalls what follows.
+        inject
+            .send_from(STRANGER.parse().unwrap(), &[0xFD, 9, 0, 0])
+            .unwrap();
+        vehicle
+            .send_to(
+                &frame(&vehicle_heartbeat(false), 0, None),
+                "0.0.0.0:0".parse().unwrap(),
+            )
+            .unwrap();
+        link.wait_vehicle(Duration::from_secs(2)).await.unwrap();
+        assert_eq!(link.peer(), Some(VEHICLE.parse().unwrap()));
+        // The stranger forges an armed HEARTBEAT and odometry as system 1.
+        for (i, m) in [vehicle_heartbeat(true), odometry(500, 42.0)]
+            .iter()
+            .enumerate()
+        {
+            inject
+                .send_from(STRANGER.parse().unwrap(), &frame(m, i as u8, None))
+                .unwrap();
+        }
+        vehicle
+            .send_to(
+                &frame(&odometry(100, 1.0), 2, None),
+                "0.0.0.0:0".parse().unwrap(),
+            )
+            .unwrap();
+        link.pump_for(Duration::from_millis(200)).await.unwrap();
+        assert_eq!(link.peer(), Some(VEHICLE.parse().unwrap()), "peer hijacked");
+        assert!(!link.vehicle.armed, "a forged HEARTBEAT armed our view");
+        assert_eq!(link.vehicle.odometry.unwrap().pos_ned_m[0], 1.0);
+        assert_eq!(link.stats.traffic.foreign_peer, 2);
+        assert!(link.stats.traffic.garbage_datagrams >= 1);
+    }
+
+    /// With a key, telemetry that is unsigned or signed with another key is ignored; the
+    /// vehicle's signed frames are taken and what we send is signed.
+    #[tokio::test]
+    async fn with_signing_only_signed_telemetry_counts() {
+        let key = SigningKey::from_passphrase("reef survey");
+        let (mut link, vehicle) = udpin_link();
+        link.set_signing(Signing::new(key.clone(), 0, true));
+        let mut theirs = Signing::new(key.clone(), 1, true);
+        let mut wrong = Signing::new(SigningKey::from_passphrase("guess"), 1, true);
+        let to: SocketAddr = "0.0.0.0:0".parse().unwrap();
+        // Unsigned and wrongly signed HEARTBEATs: no vehicle, no lock.
+        vehicle
+            .send_to(&frame(&vehicle_heartbeat(false), 0, None), to)
+            .unwrap();
+        vehicle
+            .send_to(&frame(&vehicle_heartbeat(false), 1, Some(&mut wrong)), to)
+            .unwrap();
+        assert!(link.wait_vehicle(Duration::from_millis(300)).await.is_err());
+        assert_eq!(link.peer(), None);
+        assert_eq!(link.stats.traffic.unsigned_rejected, 1);
+        assert_eq!(link.stats.traffic.bad_signature, 1);
+        vehicle
+            .send_to(&frame(&vehicle_heartbeat(false), 2, Some(&mut theirs)), to)
+            .unwrap();
+        link.wait_vehicle(Duration::from_secs(2)).await.unwrap();
+        // Unsigned odometry from the vehicle's own address is ignored too.
+        vehicle
+            .send_to(&frame(&odometry(100, 7.0), 3, None), to)
+            .unwrap();
+        vehicle
+            .send_to(&frame(&odometry(200, 2.0), 4, Some(&mut theirs)), to)
+            .unwrap();
+        link.pump_for(Duration::from_millis(200)).await.unwrap();
+        assert_eq!(link.vehicle.odometry_count, 1);
+        assert_eq!(link.vehicle.odometry.unwrap().pos_ned_m[0], 2.0);
+        // Our heartbeat went out signed: the vehicle's check accepts it.
+        let mut buf = vec![0u8; 512];
+        let (n, _) = vehicle.recv_from(&mut buf).await.unwrap();
+        let mut c = TrafficCounters::default();
+        let got = mavedge::decode_datagram(&buf[..n], &mut c, Some(&mut theirs));
+        assert_eq!(got.len(), 1, "{c:?}");
+        assert!(got[0].signed);
     }
 }

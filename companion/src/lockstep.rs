@@ -115,7 +115,7 @@ mod tests {
             .unwrap()
             .unwrap();
         let mut link = Link::open(
-            Endpoint::UdpOut(emu.local_addrs[0]),
+            Endpoint::udpout(emu.local_addrs[0]),
             LinkConfig::default(),
             None,
         )
@@ -155,7 +155,7 @@ mod tests {
             port,
         )
         .await;
-        let mut link = Link::open(Endpoint::UdpIn(port), LinkConfig::default(), None)
+        let mut link = Link::open(Endpoint::udpin(port), LinkConfig::default(), None)
             .await
             .unwrap();
         link.wait_vehicle(Duration::from_secs(5)).await.unwrap();

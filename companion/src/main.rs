@@ -101,9 +101,33 @@ struct FlyArgs {
     /// Fly the funnels `companion tune` proposes when condition (10) fails for the given ones.
     #[arg(long)]
     auto_tune: bool,
+    /// MAVLink 2 signing key: a file of 32 bytes, or of 64 hex digits. What we send is
+    /// signed; unsigned, wrongly signed and replayed telemetry is ignored.
+    #[arg(long, value_name = "FILE", conflicts_with = "signing_passphrase")]
+    signing_key: Option<PathBuf>,
+    /// MAVLink 2 signing passphrase, turned into the key as MAVProxy's `signing setup`
+    /// does (SHA-256 of the passphrase).
+    #[arg(long, value_name = "TEXT")]
+    signing_passphrase: Option<String>,
     /// No progress line.
     #[arg(long)]
     quiet: bool,
+}
+
+impl FlyArgs {
+    /// The signing key asked for, if any.
+    fn signing_key(&self) -> Result<Option<mavedge::SigningKey>> {
+        match (&self.signing_key, &self.signing_passphrase) {
+            (Some(path), _) => Ok(Some(
+                mavedge::SigningKey::from_file(path).map_err(|e| anyhow!("--signing-key: {e}"))?,
+            )),
+            (None, Some(p)) if p.is_empty() => {
+                Err(anyhow!("--signing-passphrase: the passphrase is empty"))
+            }
+            (None, Some(p)) => Ok(Some(mavedge::SigningKey::from_passphrase(p))),
+            (None, None) => Ok(None),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -417,7 +441,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 .as_deref()
                 .unwrap_or("udpin:0.0.0.0:14550")
                 .parse()
-                .map_err(|e: String| anyhow!(e))?;
+                .map_err(|e: mavedge::EndpointError| anyhow!(e))?;
             let flight = Flight {
                 plan: plan_v,
                 controller,
@@ -480,7 +504,12 @@ async fn real_main(cli: Cli) -> Result<i32> {
             };
             let current_v = current.unwrap_or(m.emulator.current_ned_mps);
             let (endpoint, emu, speedup_r, current_r) = match connect {
-                Some(c) => (c.parse().map_err(|e: String| anyhow!(e))?, None, None, None),
+                Some(c) => (
+                    c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
+                    None,
+                    None,
+                    None,
+                ),
                 None => {
                     let extra = emu_out.or(m.emulator.extra_out.clone());
                     let emu = EmbeddedEmulator {
@@ -531,7 +560,9 @@ async fn real_main(cli: Cli) -> Result<i32> {
 
 /// The EKF origin of the vehicle at `connect`, on a short link of its own.
 async fn vehicle_origin(connect: &str, fly: &FlyArgs) -> Result<geodesy::GeoOrigin> {
-    let endpoint: Endpoint = connect.parse().map_err(|e: String| anyhow!(e))?;
+    let endpoint: Endpoint = connect
+        .parse()
+        .map_err(|e: mavedge::EndpointError| anyhow!(e))?;
     let cfg = LinkConfig {
         gcs_sysid: fly.gcs_sysid.unwrap_or(255),
         ..LinkConfig::default()
@@ -583,6 +614,7 @@ async fn execute(
     opts.actuator = f.actuator.clone();
     opts.watchdog = f.watchdog.clone();
     opts.auto_tune = fly.auto_tune;
+    opts.signing_key = fly.signing_key()?;
     opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
     opts.coverage_water = Some((
         report::water_polygon(&f.plan),
@@ -931,7 +963,7 @@ async fn start_emulator(
         current = ?e.current_ned_mps,
         "embedded emulator started"
     );
-    Ok((Endpoint::UdpOut(addr), handle))
+    Ok((Endpoint::udpout(addr), handle))
 }
 
 async fn stop_emulator(h: vehicle_emu::server::EmuHandle) {

@@ -683,7 +683,7 @@ mod tests {
             .port();
         let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
         let controller = ControllerConfig::default();
-        let mut opts = RunOptions::new(Endpoint::UdpIn(addr), controller, dir.path().into());
+        let mut opts = RunOptions::new(Endpoint::udpin(addr), controller, dir.path().into());
         opts.progress = false;
         opts.timeouts.mission_s = Some(60.0);
         let ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);

@@ -88,6 +88,8 @@ pub struct RunOptions {
     pub auto_tune: bool,
     /// Water current speed the funnel check assumes, m/s (the embedded emulator's).
     pub current_mps: f64,
+    /// MAVLink 2 signing: sign what we send, accept only validly signed frames.
+    pub signing_key: Option<mavedge::SigningKey>,
 }
 
 /// The vehicle model the actuator compensation uses, and how to apply it.
@@ -96,6 +98,10 @@ pub struct ActuatorSetup {
     pub params: ActuatorParams,
     pub vehicle: vehicle_emu::params::VehicleParams,
 }
+
+/// Our signing link id (MAVLink 2 signing: replay protection is per link id, system and
+/// component). 0, as MAVProxy's first link.
+pub const SIGNING_LINK_ID: u8 = 0;
 
 impl RunOptions {
     pub fn new(endpoint: Endpoint, controller: ControllerConfig, out_dir: PathBuf) -> Self {
@@ -114,6 +120,7 @@ impl RunOptions {
             watchdog: WatchdogParams::default(),
             auto_tune: false,
             current_mps: 0.0,
+            signing_key: None,
         }
     }
 }
@@ -375,6 +382,9 @@ pub async fn fly(
     let tlog = Tlog::create(&tlog_path).map_err(io_err(&tlog_path))?;
     let mut csv = ControlCsv::create(&csv_path).map_err(io_err(&csv_path))?;
     let mut link = Link::open(opts.endpoint, opts.link.clone(), Some(tlog)).await?;
+    if let Some(key) = &opts.signing_key {
+        link.set_signing(mavedge::Signing::new(key.clone(), SIGNING_LINK_ID, true));
+    }
     let kind = opts.setpoint;
     // 1. Vehicle, streams, position.
     info!(endpoint = %opts.endpoint, "waiting for the vehicle's HEARTBEAT");
@@ -769,7 +779,7 @@ mod tests {
             .port();
         let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
         let mut o = RunOptions::new(
-            Endpoint::UdpIn(addr),
+            Endpoint::udpin(addr),
             ControllerConfig::default(),
             dir.to_path_buf(),
         );

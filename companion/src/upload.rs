@@ -340,7 +340,9 @@ pub async fn run_upload(
         .or(wps.first().map(|w| (w.lat_deg, w.lon_deg)))
         .ok_or_else(|| anyhow!("{file}: no items and no plannedHomePosition"))?;
     let items = items_from_plan(home, &wps)?;
-    let endpoint: crate::link::Endpoint = connect.parse().map_err(|e: String| anyhow!(e))?;
+    let endpoint: crate::link::Endpoint = connect
+        .parse()
+        .map_err(|e: mavedge::EndpointError| anyhow!(e))?;
     let mut link = Link::open(endpoint, crate::link::LinkConfig::default(), None).await?;
     link.wait_vehicle(Duration::from_secs_f64(vehicle_timeout_s))
         .await?;

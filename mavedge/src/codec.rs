@@ -26,6 +26,8 @@ pub struct Frame {
     pub version: MavlinkVersion,
     /// The frame carried a signature (checked valid when a [`Signing`] was given).
     pub signed: bool,
+    /// The frame's bytes as received (signature included): what a .tlog records.
+    pub raw: Vec<u8>,
 }
 
 /// Message id of a frame starting at `b[0]`, if the header is complete.
@@ -63,6 +65,10 @@ pub fn decode_datagram(
                 tracing::debug!(error = %e, "undecodable MAVLink frame");
                 continue;
             }
+        };
+        let bytes = match &raw {
+            MAVLinkMessageRaw::V1(r) => r.raw_bytes(),
+            MAVLinkMessageRaw::V2(r) => r.raw_bytes(),
         };
         let (version, header, msgid, payload, signed) = match &raw {
             MAVLinkMessageRaw::V1(r) => (
@@ -137,6 +143,7 @@ pub fn decode_datagram(
                 msg,
                 version,
                 signed,
+                raw: bytes.to_vec(),
             }),
             Err(e) => {
                 counters.parse_errors += 1;

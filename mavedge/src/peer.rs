@@ -105,6 +105,7 @@ mod tests {
             msg: MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
             version: MavlinkVersion::V2,
             signed,
+            raw: Vec::new(),
         }
     }
 

@@ -55,7 +55,7 @@ fn a_plan_uploaded_to_the_emulator_downloads_as_the_same_items() {
             .unwrap()
             .unwrap();
         let mut link = Link::open(
-            Endpoint::UdpOut(emu.local_addrs[0]),
+            Endpoint::udpout(emu.local_addrs[0]),
             LinkConfig::default(),
             None,
         )
