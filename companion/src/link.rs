@@ -707,4 +707,103 @@ mod tests {
         assert_eq!(got.len(), 1, "{c:?}");
         assert!(got[0].signed);
     }
+
+    /// Fuzz of the companion's receive path (edge decode + vehicle-state machine): random
+    /// bytes, truncated and mutated frames, v1 frames, other systems. No panic, bounded
+    /// memory, and the valid odometry that follows is still taken. CI runs 256 cases; the
+    /// long run is `PROPTEST_CASES=1000000 cargo test --release -p companion --lib
+    /// receive_path_survives`.
+    mod fuzz {
+        use super::*;
+        use mavlink::dialects::ardupilotmega::{
+            COMMAND_ACK_DATA, MavCmd, MavResult, MavSeverity, PARAM_VALUE_DATA, STATUSTEXT_DATA,
+        };
+        use proptest::prelude::*;
+
+        fn message(kind: u8, n: u32) -> MavMessage {
+            match kind % 5 {
+                0 => vehicle_heartbeat(n % 2 == 0),
+                1 => odometry(n, n as f32),
+                2 => MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                    severity: MavSeverity::MAV_SEVERITY_INFO,
+                    text: "x".into(),
+                    ..Default::default()
+                }),
+                3 => MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                    result: MavResult::MAV_RESULT_ACCEPTED,
+                    ..Default::default()
+                }),
+                _ => MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                    param_value: n as f32,
+                    param_id: "MOT_DZ_PWM".into(),
+                    ..Default::default()
+                }),
+            }
+        }
+
+        /// One hostile datagram: (what, message kind, sysid, cut, flip position, flip mask).
+        fn datagram(
+            what: u8,
+            kind: u8,
+            sysid: u8,
+            cut: usize,
+            at: usize,
+            mask: u8,
+            bytes: &[u8],
+        ) -> Vec<u8> {
+            let header = MavHeader {
+                system_id: sysid as u32,
+                component_id: 1,
+                sequence: kind,
+            };
+            let mut v = Vec::new();
+            match what % 5 {
+                0 => return bytes.to_vec(),
+                1 => mavedge::encode_v1(header, &message(kind, cut as u32), &mut v),
+                _ => mavedge::encode(header, &message(kind, cut as u32), None, &mut v),
+            }
+            match what % 5 {
+                3 if !v.is_empty() => v.truncate(cut % v.len()),
+                4 if !v.is_empty() => {
+                    let i = at % v.len();
+                    v[i] ^= mask.max(1);
+                }
+                _ => {}
+            }
+            v
+        }
+
+        proptest! {
+            #![proptest_config(ProptestConfig {
+                cases: std::env::var("PROPTEST_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(256),
+                failure_persistence: None,
+                ..ProptestConfig::default()
+            })]
+            #[test]
+            fn receive_path_survives(
+                input in proptest::collection::vec(
+                    (any::<u8>(), any::<u8>(), prop_oneof![Just(1u8), any::<u8>()], any::<usize>(), any::<usize>(), any::<u8>(),
+                     proptest::collection::vec(any::<u8>(), 0..300)),
+                    0..40),
+            ) {
+                let (mut link, _vehicle) = udpin_link();
+                let from: SocketAddr = VEHICLE.parse().unwrap();
+                link.ingest(&frame(&vehicle_heartbeat(false), 0, None), from);
+                prop_assert!(link.vehicle.sysid == Some(1));
+                for (what, kind, sysid, cut, at, mask, bytes) in &input {
+                    let d = datagram(*what, *kind, *sysid, *cut, *at, *mask, bytes);
+                    link.ingest(&d, from);
+                }
+                prop_assert!(link.vehicle.statustexts.len() <= MAX_STATUSTEXTS);
+                prop_assert!(link.vehicle.acks.len() <= MAX_PENDING_ACKS);
+                prop_assert!(link.pending.len() <= 4096);
+                let before = link.vehicle.odometry_count;
+                let next = link.vehicle.odometry.map_or(1, |o| o.time_boot_ms.wrapping_add(1));
+                link.ingest(&frame(&odometry(next, 3.5), 9, None), from);
+                prop_assert_eq!(link.vehicle.odometry_count, before + 1);
+                prop_assert_eq!(link.vehicle.odometry.unwrap().pos_ned_m[0], 3.5);
+            }
+        }
+    }
 }
