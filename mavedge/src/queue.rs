@@ -22,6 +22,7 @@ pub struct BoundedQueue<T> {
     items: Mutex<VecDeque<T>>,
     capacity: usize,
     dropped: AtomicU64,
+    reported: AtomicU64,
     closed: AtomicBool,
     notify: Notify,
 }
@@ -34,6 +35,7 @@ impl<T> BoundedQueue<T> {
             items: Mutex::new(VecDeque::with_capacity(capacity.min(1024))),
             capacity,
             dropped: AtomicU64::new(0),
+            reported: AtomicU64::new(0),
             closed: AtomicBool::new(false),
             notify: Notify::new(),
         }
@@ -105,9 +107,11 @@ impl<T> BoundedQueue<T> {
         self.dropped.load(Ordering::Relaxed)
     }
 
-    /// Sets `counters.queue_dropped` to the drops so far (one queue per counter set).
+    /// Adds the drops not reported before to `counters.queue_dropped`.
     pub fn report_into(&self, counters: &mut TrafficCounters) {
-        counters.queue_dropped = self.dropped();
+        let now = self.dropped();
+        let before = self.reported.swap(now, Ordering::Relaxed);
+        counters.queue_dropped += now.saturating_sub(before);
     }
 }
 
@@ -126,7 +130,8 @@ mod tests {
         assert_eq!(q.dropped(), 2);
         let mut c = TrafficCounters::default();
         q.report_into(&mut c);
-        assert_eq!(c.queue_dropped, 2);
+        q.report_into(&mut c);
+        assert_eq!(c.queue_dropped, 2, "each drop reported once");
         assert_eq!(
             (q.try_pop(), q.try_pop(), q.try_pop(), q.try_pop()),
             (Some(2), Some(3), Some(4), None)

@@ -173,7 +173,7 @@ fn speedup_group(c: &mut Criterion) {
                 sim.step();
                 for o in sim.drain_outbox() {
                     buf.clear();
-                    vehicle_emu::link::encode_v2(header, &o.msg, &mut buf);
+                    mavedge::encode(header, &o.msg, None, &mut buf);
                     black_box(&buf);
                 }
             }

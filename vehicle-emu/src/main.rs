@@ -5,14 +5,15 @@
 //!             [--lockstep [--lockstep-timeout 2]]
 //!             [--params params/vehicle/bluerov2.toml] [--current 0.2,-0.1] [--seed 1]
 //!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
+//!             [--signing-key FILE | --signing-passphrase TEXT]
 //! vehicle-emu bench [--sim-seconds 120]
 //! ```
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use mavedge::{Endpoint, SigningKey};
 use std::io::Write;
 use std::path::PathBuf;
-use vehicle_emu::link::Endpoint;
 use vehicle_emu::server::{self, EmuConfig};
 
 #[derive(Parser, Debug)]
@@ -42,7 +43,7 @@ enum Cmd {
 #[derive(Args, Debug)]
 struct RunArgs {
     /// Endpoint, repeatable: udpout:HOST:PORT (send to a GCS) or udpin:ADDR:PORT (listen,
-    /// reply to the last sender). Default udpout:127.0.0.1:14550.
+    /// answer the first sender, as ArduPilot; udp: = udpin). Default udpout:127.0.0.1:14550.
     #[arg(long = "out", value_name = "ENDPOINT")]
     out: Vec<Endpoint>,
     /// MAVLink system id (SYSID_THISMAV).
@@ -89,6 +90,14 @@ struct RunArgs {
     /// Set a parameter at boot, NAME=VALUE (repeatable), e.g. --set FS_PILOT_TIMEOUT=1.5.
     #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
     set: Vec<(String, f32)>,
+    /// MAVLink 2 signing key file (32 raw bytes, or 64 hex digits): every link signs what
+    /// it sends and ignores unsigned, wrongly signed and replayed messages. Without it,
+    /// SETUP_SIGNING can still install a key (kept until the process ends).
+    #[arg(long, value_name = "FILE", conflicts_with = "signing_passphrase")]
+    signing_key: Option<PathBuf>,
+    /// Signing key as a passphrase, hashed (SHA-256) as MAVProxy's `signing setup` does.
+    #[arg(long, value_name = "TEXT")]
+    signing_passphrase: Option<String>,
 }
 
 fn parse_speedup(s: &str) -> Result<f64, String> {
@@ -186,8 +195,19 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         anyhow::ensure!(d.is_finite() && d >= 0.0, "--pos-delay {d} must be >= 0 s");
         cfg.sim.pos_delay_s = d;
     }
+    if let Some(d) = a.duration {
+        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be > 0 s");
+    }
     cfg.max_sim_time_s = a.duration;
     cfg.param_overrides = a.set.clone();
+    cfg.signing = match (&a.signing_key, &a.signing_passphrase) {
+        (Some(f), _) => Some(SigningKey::from_file(f)?),
+        (None, Some(p)) => {
+            anyhow::ensure!(!p.is_empty(), "--signing-passphrase must not be empty");
+            Some(SigningKey::from_passphrase(p))
+        }
+        (None, None) => None,
+    };
     Ok(cfg)
 }
 
@@ -205,10 +225,10 @@ async fn bench(mut cfg: EmuConfig, sim_seconds: f64) -> anyhow::Result<()> {
         let (done, decoded) = (done.clone(), decoded.clone());
         std::thread::spawn(move || {
             let mut buf = [0u8; 2048];
-            let mut c = vehicle_emu::link::TrafficCounters::default();
+            let mut c = mavedge::TrafficCounters::default();
             while !done.load(Ordering::Relaxed) {
                 if let Ok((n, _)) = client.recv_from(&mut buf) {
-                    let k = vehicle_emu::link::decode_datagram(&buf[..n], &mut c).len();
+                    let k = mavedge::decode_datagram(&buf[..n], &mut c, None).len();
                     decoded.fetch_add(k as u64, Ordering::Relaxed);
                 }
             }

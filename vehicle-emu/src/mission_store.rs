@@ -62,6 +62,22 @@ pub struct MissionStore {
     home_e7: (i32, i32),
 }
 
+/// Whether `msg` belongs to the mission protocol (what [`MissionStore::handle`] takes).
+pub fn is_mission_message(msg: &MavMessage) -> bool {
+    matches!(
+        msg,
+        MavMessage::MISSION_COUNT(_)
+            | MavMessage::MISSION_ITEM_INT(_)
+            | MavMessage::MISSION_ITEM(_)
+            | MavMessage::MISSION_REQUEST_LIST(_)
+            | MavMessage::MISSION_REQUEST_INT(_)
+            | MavMessage::MISSION_REQUEST(_)
+            | MavMessage::MISSION_CLEAR_ALL(_)
+            | MavMessage::MISSION_SET_CURRENT(_)
+            | MavMessage::MISSION_ACK(_)
+    )
+}
+
 impl MissionStore {
     /// The stored items (item 0 as uploaded).
     pub fn items(&self) -> &[MISSION_ITEM_INT_DATA] {

@@ -9,10 +9,15 @@
 //! Embedding: [`spawn`] runs the emulator on its own thread and returns an [`EmuHandle`]
 //! with the bound local addresses, a live [`EmuStatus`], and `stop()`.
 
-use crate::link::{self, Endpoint, EndpointKind, TrafficCounters};
 use crate::params::VehicleParams;
-use crate::sim::{Hold, Sim, SimConfig};
+use crate::sim::{Hold, SigningSetup, Sim, SimConfig};
 use anyhow::Context;
+use mavedge::queue::BoundedQueue;
+use mavedge::signing::ONE_MINUTE;
+use mavedge::{
+    Endpoint, PeerLock, Signing, SigningKey, TrafficCounters, Transport, UdpTransport,
+    decode_datagram, encode,
+};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::{MavMessage, MavSeverity};
 use std::collections::VecDeque;
@@ -21,7 +26,6 @@ use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 
 /// Default endpoint, as ArduSub SITL with `--serial0 udpclient:` and BlueOS.
@@ -54,6 +58,12 @@ pub struct EmuConfig {
     /// SYSTEM_TIME reports the Unix time read from the wall clock when the run starts
     /// (else `sim.unix_start_us`).
     pub unix_time_from_wall_clock: bool,
+    /// MAVLink 2 signing key at boot: with one, every link signs what it sends and refuses
+    /// unsigned, wrongly signed and replayed frames. SETUP_SIGNING can set, change or clear
+    /// it while running; it lives as long as the process (the emulator has no flash).
+    pub signing: Option<SigningKey>,
+    /// Datagrams queued between the receive tasks and the loop (oldest dropped beyond).
+    pub inbound_capacity: usize,
 }
 
 impl Default for EmuConfig {
@@ -68,6 +78,8 @@ impl Default for EmuConfig {
             lockstep: false,
             lockstep_timeout_s: DEFAULT_LOCKSTEP_TIMEOUT_S,
             unix_time_from_wall_clock: true,
+            signing: None,
+            inbound_capacity: mavedge::queue::DEFAULT_CAPACITY,
         }
     }
 }
@@ -106,11 +118,12 @@ pub struct EmuStatus {
 }
 
 struct LinkSocket {
-    socket: Arc<UdpSocket>,
-    kind: EndpointKind,
-    /// Where to send: the fixed address (udpout) or the last sender (udpin).
-    dest: Option<SocketAddr>,
+    transport: Arc<UdpTransport>,
+    /// Where to send and whom to listen to: the fixed address (udpout) or the first
+    /// accepted sender (udpin).
+    lock: PeerLock,
     sequence: u8,
+    signing: Option<Signing>,
 }
 
 /// Sockets bound for a configuration, before the loop starts.
@@ -127,28 +140,15 @@ pub async fn bind(endpoints: &[Endpoint]) -> anyhow::Result<Bound> {
     let mut links = Vec::new();
     let mut local_addrs = Vec::new();
     for e in endpoints {
-        let (bind_addr, dest) = match e.kind {
-            EndpointKind::UdpIn => (e.addr, None),
-            EndpointKind::UdpOut => {
-                let any: SocketAddr = if e.addr.is_ipv4() {
-                    "0.0.0.0:0".parse()?
-                } else {
-                    "[::]:0".parse()?
-                };
-                (any, Some(e.addr))
-            }
-        };
-        let socket = UdpSocket::bind(bind_addr)
-            .await
-            .with_context(|| format!("endpoint {e}: cannot bind {bind_addr}"))?;
-        let local = socket.local_addr()?;
+        let transport = UdpTransport::bind(e).await?;
+        let local = transport.local_addr()?;
         tracing::info!(endpoint = %e, local = %local, "MAVLink endpoint");
         local_addrs.push(local);
         links.push(LinkSocket {
-            socket: Arc::new(socket),
-            kind: e.kind,
-            dest,
+            transport: Arc::new(transport),
+            lock: PeerLock::new(e),
             sequence: 0,
+            signing: None,
         });
     }
     Ok(Bound { links, local_addrs })
@@ -276,6 +276,10 @@ async fn run_bound(
     }
     let mut sim = build_sim(&cfg)?;
     let mut links = bound.links;
+    if let Some(key) = &cfg.signing {
+        install_signing(&mut links, key, 0);
+        tracing::info!("MAVLink 2 signing required on every link");
+    }
     let afap = cfg.as_fast_as_possible();
     let max_us = cfg.max_sim_time_s.map(|s| (s * 1e6) as u64);
     let lockstep_timeout = Duration::from_secs_f64(cfg.lockstep_timeout_s.max(0.0));
@@ -291,20 +295,22 @@ async fn run_bound(
         });
     }
 
-    // One receive task per socket; datagrams reach the loop whole, with their sender.
-    let (tx, mut rx) = mpsc::unbounded_channel::<(usize, Vec<u8>, SocketAddr)>();
+    // One receive task per socket; datagrams reach the loop whole, with their sender,
+    // through a bounded queue that drops the oldest when a flood outruns the loop. A
+    // datagram longer than MAX_DATAGRAM_LEN arrives as MAX + 1 bytes and is counted there.
+    let rx = Arc::new(BoundedQueue::<(usize, Vec<u8>, SocketAddr)>::new(
+        cfg.inbound_capacity,
+    ));
     let mut recv_tasks = Vec::new();
     for (i, l) in links.iter().enumerate() {
-        let socket = l.socket.clone();
-        let tx = tx.clone();
+        let transport = l.transport.clone();
+        let tx = rx.clone();
         recv_tasks.push(tokio::spawn(async move {
-            let mut buf = vec![0u8; 65_536];
+            let mut buf = vec![0u8; mavedge::MAX_DATAGRAM_LEN + 1];
             loop {
-                match socket.recv_from(&mut buf).await {
+                match transport.recv_from(&mut buf).await {
                     Ok((n, peer)) => {
-                        if tx.send((i, buf[..n].to_vec(), peer)).is_err() {
-                            break;
-                        }
+                        tx.push((i, buf[..n].to_vec(), peer));
                     }
                     // ICMP port unreachable from an earlier send and the like: keep going.
                     Err(e) => {
@@ -315,9 +321,9 @@ async fn run_bound(
             }
         }));
     }
-    drop(tx);
 
     let mut link_counters = TrafficCounters::default();
+    let mut warned = SigningWarnings::default();
     let mut out_buf = Vec::with_capacity(512);
     let wall_start = Instant::now();
     let sim_start_us = sim.time_us();
@@ -342,14 +348,16 @@ async fn run_bound(
 
     'outer: loop {
         // Incoming first, so input applies at the current simulated time.
-        while let Ok((i, bytes, peer)) = rx.try_recv() {
+        while let Some((i, bytes, peer)) = rx.try_pop() {
             let mut inbox = Inbox {
                 sim: &mut sim,
                 deferred: &mut deferred,
                 locked: !ls.free,
+                warned: &mut warned,
             };
             inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
         }
+        rx.report_into(&mut link_counters);
         if stop.load(Ordering::SeqCst) {
             break;
         }
@@ -360,7 +368,7 @@ async fn run_bound(
             while sim.lockstep_hold().is_some()
                 && let Some((i, h, m)) = deferred.pop_front()
             {
-                sim.handle(i, &h, &m);
+                handle(&mut sim, &mut links, &mut warned, i, &h, &m);
             }
             if sim.lockstep_hold().is_some() {
                 let since = *ls.since.get_or_insert_with(Instant::now);
@@ -377,7 +385,7 @@ async fn run_bound(
                 if Instant::now() >= deadline {
                     give_up(&mut sim, &mut ls, hold, cfg.lockstep_timeout_s);
                     for (i, h, m) in deferred.drain(..) {
-                        sim.handle(i, &h, &m);
+                        handle(&mut sim, &mut links, &mut warned, i, &h, &m);
                     }
                     sched.restart(sim.time_us());
                     continue;
@@ -397,9 +405,9 @@ async fn run_bound(
                     tokio::time::Instant::from_std(ls.last_heartbeat.unwrap_or(since) + period);
                 let wake = tokio::time::Instant::from_std(deadline).min(heartbeat_due);
                 tokio::select! {
-                    got = rx.recv() => {
+                    got = rx.pop() => {
                         if let Some((i, bytes, peer)) = got {
-                            let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: true };
+                            let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: true, warned: &mut warned };
                             inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
                             if hold == Hold::Client {
                                 // Someone spoke (perhaps from a new udpin peer): greet it.
@@ -484,9 +492,9 @@ async fn run_bound(
                 tokio::time::Instant::from_std(sched.due(sim.time_us() + sim.dt_us(), speedup));
             tokio::select! {
                 _ = tokio::time::sleep_until(due) => {}
-                got = rx.recv() => {
+                got = rx.pop() => {
                     if let Some((i, bytes, peer)) = got {
-                        let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: !ls.free };
+                        let mut inbox = Inbox { sim: &mut sim, deferred: &mut deferred, locked: !ls.free, warned: &mut warned };
                         inbox.receive(&mut links, &mut link_counters, i, &bytes, peer);
                     }
                 }
@@ -497,6 +505,7 @@ async fn run_bound(
     for t in recv_tasks {
         t.abort();
     }
+    rx.report_into(&mut link_counters);
     let wall = wall_start.elapsed().as_secs_f64();
     let sim_s = (sim.time_us() - sim_start_us) as f64 * 1e-6;
     let mut traffic = link_counters;
@@ -538,6 +547,120 @@ fn give_up(sim: &mut Sim, ls: &mut LockstepWait, hold: Hold, timeout_s: f64) {
     sim.say(MavSeverity::MAV_SEVERITY_WARNING, &text);
 }
 
+/// Most of the lockstep client's messages held for the next sample; beyond, the oldest
+/// are dropped (counted as `queue_dropped`). A client sends about three per sample.
+const MAX_DEFERRED: usize = 1024;
+
+/// Signing refusals already logged (once each kind) and whether the one STATUSTEXT went out.
+#[derive(Debug, Default)]
+struct SigningWarnings {
+    unsigned: bool,
+    bad_signature: bool,
+    replayed: bool,
+    said: bool,
+}
+
+impl SigningWarnings {
+    /// Logs each kind of refusal the first time it happens and says so once in a
+    /// STATUSTEXT (GCSs show it; a GCS without the key still reads unsigned... and signed
+    /// frames, since only a keyed receiver checks signatures).
+    fn note(
+        &mut self,
+        sim: &mut Sim,
+        link: usize,
+        before: &TrafficCounters,
+        now: &TrafficCounters,
+    ) {
+        let kinds = [
+            (
+                now.unsigned_rejected > before.unsigned_rejected,
+                &mut self.unsigned,
+                "unsigned",
+            ),
+            (
+                now.bad_signature > before.bad_signature,
+                &mut self.bad_signature,
+                "wrongly signed",
+            ),
+            (
+                now.replayed > before.replayed,
+                &mut self.replayed,
+                "replayed",
+            ),
+        ];
+        for (happened, logged, what) in kinds {
+            if happened && !*logged {
+                *logged = true;
+                tracing::warn!(
+                    link,
+                    "signing: ignoring {what} MAVLink messages (commands, setpoints, parameters)"
+                );
+                if !self.said {
+                    self.said = true;
+                    sim.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Signing required: ignoring {what} messages"),
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// Installs `key` on every link (each with its own link id and replay table), as
+/// ArduPilot's `load_signing_key` enables signing on all channels; `initial_timestamp`
+/// plus a minute is where the timestamps start, as there.
+fn install_signing(links: &mut [LinkSocket], key: &SigningKey, initial_timestamp: u64) {
+    for (i, l) in links.iter_mut().enumerate() {
+        let mut s = Signing::new(key.clone(), i as u8, true);
+        if initial_timestamp > 0 {
+            s.advance_timestamp_to(initial_timestamp.saturating_add(ONE_MINUTE));
+        }
+        l.signing = Some(s);
+    }
+}
+
+/// A SETUP_SIGNING accepted by the sim: new key, or signing off (all zero).
+fn apply_signing_setup(
+    links: &mut [LinkSocket],
+    setup: &SigningSetup,
+    warned: &mut SigningWarnings,
+) {
+    if setup.disables() {
+        for l in links.iter_mut() {
+            l.signing = None;
+        }
+        tracing::warn!(
+            link = setup.link,
+            "SETUP_SIGNING: signing disabled (all-zero key)"
+        );
+    } else {
+        install_signing(links, &setup.key, setup.initial_timestamp);
+        tracing::info!(
+            link = setup.link,
+            initial_timestamp = setup.initial_timestamp,
+            "SETUP_SIGNING: new key installed on every link, signing required (kept for the life of the process)"
+        );
+    }
+    *warned = SigningWarnings::default();
+}
+
+/// Hands one message to the sim and installs a SETUP_SIGNING it accepted before the next
+/// frame is decoded.
+fn handle(
+    sim: &mut Sim,
+    links: &mut [LinkSocket],
+    warned: &mut SigningWarnings,
+    i: usize,
+    h: &MavHeader,
+    m: &MavMessage,
+) {
+    sim.handle(i, h, m);
+    if let Some(setup) = sim.take_signing_setup() {
+        apply_signing_setup(links, &setup, warned);
+    }
+}
+
 /// Where a received message goes: into the sim now, or, for the lockstep client's messages
 /// while time runs between two samples, to the back of the queue applied at the next one.
 struct Inbox<'a> {
@@ -545,9 +668,12 @@ struct Inbox<'a> {
     deferred: &'a mut VecDeque<(usize, MavHeader, MavMessage)>,
     /// Lockstep is being honoured (not given up after a timeout).
     locked: bool,
+    warned: &'a mut SigningWarnings,
 }
 
 impl Inbox<'_> {
+    /// One datagram from `peer` on link `i`: size and peer checks, decoding with the
+    /// link's signing, then each frame to the sim (or deferred for lockstep).
     fn receive(
         &mut self,
         links: &mut [LinkSocket],
@@ -556,22 +682,38 @@ impl Inbox<'_> {
         bytes: &[u8],
         peer: SocketAddr,
     ) {
-        if links[i].kind == EndpointKind::UdpIn {
-            if links[i].dest != Some(peer) {
-                tracing::info!(link = i, %peer, "udpin peer");
-            }
-            links[i].dest = Some(peer);
+        if bytes.len() > mavedge::MAX_DATAGRAM_LEN {
+            counters.datagrams_in += 1;
+            counters.oversize += 1;
+            tracing::debug!(link = i, len = bytes.len(), "oversize datagram dropped");
+            return;
         }
-        for (h, m) in link::decode_datagram(bytes, counters) {
+        let link = &mut links[i];
+        if !link.lock.admits(peer, counters) {
+            return;
+        }
+        let before = *counters;
+        let required = link.signing.as_ref().is_some_and(|s| s.required());
+        let frames = decode_datagram(bytes, counters, link.signing.as_mut());
+        link.lock.confirm(peer, &frames, required);
+        if counters.signing_rejected() > before.signing_rejected() {
+            self.warned.note(self.sim, i, &before, counters);
+        }
+        for f in frames {
+            let (h, m) = (f.header, f.msg);
             // Before the position estimate no sample will come to apply them at.
             let defer = self.sim.is_lockstep_client(i, &h)
                 && self.sim.position_available()
                 && ((self.locked && self.sim.lockstep_hold().is_none())
                     || !self.deferred.is_empty());
             if defer {
+                if self.deferred.len() >= MAX_DEFERRED {
+                    self.deferred.pop_front();
+                    counters.queue_dropped += 1;
+                }
                 self.deferred.push_back((i, h, m));
             } else {
-                self.sim.handle(i, &h, &m);
+                handle(self.sim, links, self.warned, i, &h, &m);
             }
         }
     }
@@ -589,12 +731,12 @@ fn flush(
             if o.link.is_some_and(|k| k != i) {
                 continue;
             }
-            let Some(dest) = l.dest else { continue };
+            let Some(dest) = l.lock.peer() else { continue };
             header.sequence = l.sequence;
             l.sequence = l.sequence.wrapping_add(1);
             buf.clear();
-            link::encode_v2(header, &o.msg, buf);
-            match l.socket.try_send_to(buf, dest) {
+            encode(header, &o.msg, l.signing.as_mut(), buf);
+            match l.transport.send_to(buf, dest) {
                 Ok(_) => counters.messages_out += 1,
                 Err(e) => {
                     counters.send_errors += 1;
@@ -688,6 +830,7 @@ pub fn spawn(cfg: EmuConfig) -> anyhow::Result<EmuHandle> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mavedge::{Signing, SigningKey};
     use mavlink::MessageData;
     use mavlink::dialects::ardupilotmega::*;
 
@@ -697,7 +840,11 @@ mod tests {
         let mut c = TrafficCounters::default();
         while Instant::now() < until {
             if let Ok((n, _)) = sock.recv_from(&mut buf) {
-                out.extend(link::decode_datagram(&buf[..n], &mut c));
+                out.extend(
+                    decode_datagram(&buf[..n], &mut c, None)
+                        .into_iter()
+                        .map(|f| (f.header, f.msg)),
+                );
             }
         }
         out
@@ -746,7 +893,7 @@ mod tests {
     }
 
     #[test]
-    fn udpin_replies_to_the_last_sender_only_after_it_spoke() {
+    fn udpin_replies_only_after_the_gcs_spoke() {
         let cfg = EmuConfig {
             endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
             speedup: 50.0,
@@ -761,13 +908,14 @@ mod tests {
         let silent = recv_all(&client, Instant::now() + Duration::from_millis(150));
         assert!(silent.is_empty(), "nothing before the GCS speaks");
         let mut buf = Vec::new();
-        link::encode_v2(
+        mavedge::encode(
             MavHeader {
                 system_id: 255,
                 component_id: 190,
                 sequence: 0,
             },
             &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            None,
             &mut buf,
         );
         // Garbage first: must not delay the heartbeat behind it.
@@ -782,6 +930,261 @@ mod tests {
         assert_eq!(st.traffic.garbage_datagrams, 1);
         let summary = emu.stop().unwrap();
         assert_eq!(summary.traffic.messages_in, 1);
+    }
+
+    fn gcs_hdr(seq: u8) -> MavHeader {
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        }
+    }
+
+    fn frame(m: &MavMessage, signing: Option<&mut Signing>) -> Vec<u8> {
+        let mut buf = Vec::new();
+        mavedge::encode(gcs_hdr(0), m, signing, &mut buf);
+        buf
+    }
+
+    fn force_arm() -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 1.0,
+            param2: crate::autopilot::FORCE_ARM_MAGIC,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    }
+
+    fn disarm() -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1: 0.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    }
+
+    fn wait_for(emu: &EmuHandle, what: impl Fn(&EmuStatus) -> bool) -> bool {
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(3) {
+            if what(&emu.status()) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        false
+    }
+
+    /// The hijack of issue 11: on udpin the first sender with a valid frame is the peer for
+    /// good; junk first does not take the lock; a second sender is ignored and counted.
+    #[test]
+    fn udpin_locks_on_the_first_valid_sender_and_ignores_others() {
+        let cfg = EmuConfig {
+            endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
+            speedup: 20.0,
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let addr = emu.local_addrs[0];
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let intruder = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        for s in [&gcs, &intruder] {
+            s.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        }
+        let hb = frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()), None);
+        intruder.send_to(&[0xFD, 0x09, 0, 0, 0], addr).unwrap();
+        gcs.send_to(&hb, addr).unwrap();
+        assert!(!recv_all(&gcs, Instant::now() + Duration::from_millis(300)).is_empty());
+        // The intruder speaks valid MAVLink as the same GCS and force-arms: ignored.
+        intruder.send_to(&hb, addr).unwrap();
+        intruder.send_to(&frame(&force_arm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| s.traffic.foreign_peer == 2));
+        assert!(recv_all(&intruder, Instant::now() + Duration::from_millis(200)).is_empty());
+        assert!(!emu.status().armed);
+        // The peer itself still commands the vehicle (a fresh heartbeat first: the GCS
+        // failsafe has fired in the seconds of vehicle time since the last one).
+        gcs.send_to(&hb, addr).unwrap();
+        gcs.send_to(&frame(&force_arm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| s.armed), "{:?}", emu.status());
+        let s = emu.stop().unwrap();
+        assert_eq!(s.traffic.garbage_datagrams, 1);
+        assert_eq!(s.traffic.foreign_peer, 2);
+    }
+
+    /// Signing required (key at boot): unsigned, wrongly signed and replayed commands are
+    /// ignored, counted, and one STATUSTEXT says so; the key's holder arms; everything the
+    /// emulator sends is validly signed.
+    #[test]
+    fn signing_refuses_unsigned_wrong_and_replayed_commands() {
+        let key = SigningKey::from_passphrase("reef");
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: 20.0,
+            signing: Some(key.clone()),
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let addr: SocketAddr = format!("127.0.0.1:{}", emu.local_addrs[0].port())
+            .parse()
+            .unwrap();
+        let mut ours = Signing::new(key.clone(), 0, true);
+        let mut wrong = Signing::new(SigningKey::from_passphrase("guess"), 0, true);
+        client.send_to(&frame(&force_arm(), None), addr).unwrap();
+        client
+            .send_to(&frame(&force_arm(), Some(&mut wrong)), addr)
+            .unwrap();
+        assert!(wait_for(&emu, |s| s.traffic.unsigned_rejected == 1
+            && s.traffic.bad_signature == 1));
+        assert!(!emu.status().armed);
+        let arm = frame(&force_arm(), Some(&mut ours));
+        client.send_to(&arm, addr).unwrap();
+        assert!(wait_for(&emu, |s| s.armed));
+        client
+            .send_to(&frame(&disarm(), Some(&mut ours)), addr)
+            .unwrap();
+        assert!(wait_for(&emu, |s| !s.armed));
+        client.send_to(&arm, addr).unwrap();
+        assert!(wait_for(&emu, |s| s.traffic.replayed == 1));
+        std::thread::sleep(Duration::from_millis(50));
+        assert!(!emu.status().armed, "a replayed arm is refused");
+        // What the emulator sent: all signed with the key, and one STATUSTEXT about it.
+        let mut check = Signing::new(key, 1, true);
+        let mut c = TrafficCounters::default();
+        let mut texts = Vec::new();
+        let mut buf = [0u8; 2048];
+        let until = Instant::now() + Duration::from_millis(400);
+        while Instant::now() < until {
+            if let Ok((n, _)) = client.recv_from(&mut buf) {
+                for f in decode_datagram(&buf[..n], &mut c, Some(&mut check)) {
+                    assert!(f.signed);
+                    if let MavMessage::STATUSTEXT(t) = f.msg {
+                        texts.push(t.text.to_str().unwrap().to_string());
+                    }
+                }
+            }
+        }
+        let s = emu.stop().unwrap();
+        assert!(c.messages_in > 10, "{c:?}");
+        assert_eq!(c.signing_rejected(), 0, "every frame validly signed: {c:?}");
+        let said: Vec<_> = texts
+            .iter()
+            .filter(|t| t.starts_with("Signing required"))
+            .collect();
+        assert_eq!(
+            said,
+            ["Signing required: ignoring unsigned messages"],
+            "{texts:?}"
+        );
+        assert_eq!(
+            (
+                s.traffic.unsigned_rejected,
+                s.traffic.bad_signature,
+                s.traffic.replayed
+            ),
+            (1, 1, 1)
+        );
+    }
+
+    /// SETUP_SIGNING, as MAVProxy's `signing setup` sends it, installs a key on every link:
+    /// from then on unsigned commands are ignored and the frames sent are signed. Refused
+    /// while armed; an all-zero key turns signing off again.
+    #[test]
+    fn setup_signing_installs_and_clears_the_key() {
+        let key = SigningKey::from_passphrase("setup");
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: 20.0,
+            ..Default::default()
+        };
+        let emu = spawn(cfg).unwrap();
+        let addr: SocketAddr = format!("127.0.0.1:{}", emu.local_addrs[0].port())
+            .parse()
+            .unwrap();
+        let setup = |k: [u8; 32], ts: u64| {
+            MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+                initial_timestamp: ts,
+                target_system: 1,
+                target_component: 1,
+                secret_key: k,
+            })
+        };
+        // Armed: refused with ArduPilot's text; the vehicle still takes unsigned commands.
+        client.send_to(&frame(&force_arm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| s.armed));
+        client
+            .send_to(
+                &frame(
+                    &setup(key.0, mavedge::signing::wall_clock_timestamp()),
+                    None,
+                ),
+                addr,
+            )
+            .unwrap();
+        let msgs = recv_all(&client, Instant::now() + Duration::from_millis(200));
+        assert!(
+            msgs.iter()
+                .any(|(_, m)| matches!(m, MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap() == "ERROR: Won't setup signing when armed"))
+        );
+        client.send_to(&frame(&disarm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| !s.armed));
+        client
+            .send_to(
+                &frame(
+                    &setup(key.0, mavedge::signing::wall_clock_timestamp()),
+                    None,
+                ),
+                addr,
+            )
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        client.send_to(&frame(&force_arm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| s.traffic.unsigned_rejected >= 1));
+        assert!(!emu.status().armed);
+        let mut ours = Signing::new(key.clone(), 0, true);
+        let mut check = Signing::new(key, 1, true);
+        let mut c = TrafficCounters::default();
+        let mut buf = [0u8; 2048];
+        // What was sent before the key took effect may still be in our socket buffer.
+        recv_all(&client, Instant::now() + Duration::from_millis(50));
+        let until = Instant::now() + Duration::from_millis(200);
+        while Instant::now() < until {
+            if let Ok((n, _)) = client.recv_from(&mut buf) {
+                assert!(
+                    decode_datagram(&buf[..n], &mut c, Some(&mut check))
+                        .iter()
+                        .all(|f| f.signed)
+                );
+            }
+        }
+        assert!(c.messages_in > 0 && c.signing_rejected() == 0, "{c:?}");
+        client
+            .send_to(&frame(&force_arm(), Some(&mut ours)), addr)
+            .unwrap();
+        assert!(wait_for(&emu, |s| s.armed));
+        client
+            .send_to(&frame(&disarm(), Some(&mut ours)), addr)
+            .unwrap();
+        assert!(wait_for(&emu, |s| !s.armed));
+        // All zero, signed with the current key: off again, unsigned commands work.
+        client
+            .send_to(&frame(&setup([0; 32], 0), Some(&mut ours)), addr)
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        client.send_to(&frame(&force_arm(), None), addr).unwrap();
+        assert!(wait_for(&emu, |s| s.armed));
+        emu.stop().unwrap();
     }
 
     /// A scripted lockstep client: announces itself, asks for 20 Hz odometry, force-arms on
@@ -811,13 +1214,14 @@ mod tests {
         let mut seq = 0u8;
         let mut send = |m: MavMessage| {
             let mut buf = Vec::new();
-            link::encode_v2(
+            mavedge::encode(
                 MavHeader {
                     system_id: 255,
                     component_id: 190,
                     sequence: seq,
                 },
                 &m,
+                None,
                 &mut buf,
             );
             seq = seq.wrapping_add(1);
@@ -841,7 +1245,8 @@ mod tests {
             let Ok((len, _)) = client.recv_from(&mut buf) else {
                 continue;
             };
-            for (_, m) in link::decode_datagram(&buf[..len], &mut c) {
+            for f in decode_datagram(&buf[..len], &mut c, None) {
+                let m = f.msg;
                 match m {
                     MavMessage::HEARTBEAT(_) if !announced => {
                         announced = true;

@@ -19,14 +19,15 @@ use crate::autopilot::{
 };
 use crate::environment::Environment;
 use crate::failsafe::{Failsafe, FailsafeAction, GCS_CHECK_PERIOD_MS, PILOT_CHECK_PERIOD_MS};
-use crate::link::TrafficCounters;
 use crate::mixer::{self, PWM_DISARMED};
 use crate::param_table::{P, ParamTable, Stream};
 use crate::params::VehicleParams;
 use crate::physics::{Model, VehicleState};
 use crate::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule, Telemetry};
+use mavedge::{SigningKey, TrafficCounters};
 use mavlink::dialects::ardupilotmega::*;
-use mavlink::{MavHeader, MessageData};
+use mavlink::{MavHeader, Message, MessageData};
+use std::collections::HashMap;
 
 /// Everything that fixes a run besides the vehicle parameters (current, odometry noise
 /// and seed are in `VehicleParams::environment`; the physics rate in its `integrator`).
@@ -79,6 +80,32 @@ impl Default for SimConfig {
 pub struct Outgoing {
     pub link: Option<usize>,
     pub msg: MavMessage,
+}
+
+/// PARAM_VALUEs of a PARAM_REQUEST_LIST sent per [`PARAM_SEND_PERIOD_US`] on a link:
+/// ArduPilot's `queued_param_send` sends at most 5 per call on a link without flow control
+/// (and at most 30 % of the link's bandwidth), so a request never becomes a burst.
+pub const PARAM_SEND_MAX: usize = 5;
+/// Period of the parameter stream, µs of simulated time (500 PARAM_VALUE/s at most).
+pub const PARAM_SEND_PERIOD_US: u64 = 10_000;
+/// PARAM_REQUEST_READs answered per link at one simulated instant: ArduPilot queues at most
+/// 20 (`param_requests(20)`) and drops requests beyond.
+pub const PARAM_READS_PER_INSTANT: u32 = 20;
+
+/// A SETUP_SIGNING the vehicle accepted, for the server to install on every link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SigningSetup {
+    pub key: SigningKey,
+    pub initial_timestamp: u64,
+    /// The link it came in on.
+    pub link: usize,
+}
+
+impl SigningSetup {
+    /// All-zero key and timestamp: signing off (ArduPilot's `load_signing_key`).
+    pub fn disables(&self) -> bool {
+        self.key.is_zero() && self.initial_timestamp == 0
+    }
 }
 
 /// Why simulated time must not advance now (SIM_LOCKSTEP = 1).
@@ -166,6 +193,17 @@ pub struct Sim {
     due_scratch: Vec<u32>,
     /// The mission protocol's storage side (upload, download, clear).
     pub mission: crate::mission_store::MissionStore,
+    /// Per link: the index of the next PARAM_VALUE of a PARAM_REQUEST_LIST, if one is
+    /// being sent.
+    param_stream: Vec<Option<usize>>,
+    next_param_send_us: u64,
+    /// Per link: (simulated instant, PARAM_REQUEST_READs answered at it).
+    param_reads: Vec<(u64, u32)>,
+    /// (link, message id) → simulated instant a MAV_CMD_REQUEST_MESSAGE was last answered:
+    /// requests for the same message at one instant get one message, as ArduPilot's
+    /// deferred-message bitmask sends a pushed message once.
+    requested_at: HashMap<(usize, u32), u64>,
+    signing_setup: Option<SigningSetup>,
 }
 
 impl Sim {
@@ -186,7 +224,8 @@ impl Sim {
         let state = VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, cfg.home_depth_m), 0.0);
         let dt_us = (model.dt_s() * 1.0e6).round().max(1.0) as u64;
         let joystick = Joystick::new(&params);
-        let schedules = (0..cfg.n_links.max(1)).map(StreamSchedule::new).collect();
+        let n_links = cfg.n_links.max(1);
+        let schedules = (0..n_links).map(StreamSchedule::new).collect();
         Sim {
             cfg,
             params,
@@ -213,7 +252,22 @@ impl Sim {
             texts: Vec::new(),
             due_scratch: Vec::new(),
             mission: Default::default(),
+            param_stream: vec![None; n_links],
+            next_param_send_us: 0,
+            param_reads: vec![(u64::MAX, 0); n_links],
+            requested_at: HashMap::new(),
+            signing_setup: None,
         }
+    }
+
+    /// A SETUP_SIGNING accepted since the last call: the server installs it on its links.
+    pub fn take_signing_setup(&mut self) -> Option<SigningSetup> {
+        self.signing_setup.take()
+    }
+
+    /// Whether a PARAM_REQUEST_LIST is still being answered on `link`.
+    pub fn param_list_pending(&self, link: usize) -> bool {
+        self.param_stream.get(link).is_some_and(|s| s.is_some())
     }
 
     /// Simulated time since boot, µs.
@@ -479,6 +533,28 @@ impl Sim {
         if now_us >= self.next_stream_us {
             self.poll_streams();
         }
+        if now_us >= self.next_param_send_us {
+            self.next_param_send_us = now_us + PARAM_SEND_PERIOD_US;
+            self.send_queued_params();
+        }
+    }
+
+    /// The next few PARAM_VALUEs of each link's PARAM_REQUEST_LIST.
+    fn send_queued_params(&mut self) {
+        for link in 0..self.param_stream.len() {
+            let Some(mut next) = self.param_stream[link] else {
+                continue;
+            };
+            for _ in 0..PARAM_SEND_MAX {
+                if next >= self.params.len() {
+                    break;
+                }
+                let v = self.param_value(next);
+                self.reply(link, v);
+                next += 1;
+            }
+            self.param_stream[link] = (next < self.params.len()).then_some(next);
+        }
     }
 
     fn poll_streams(&mut self) {
@@ -589,7 +665,19 @@ impl Sim {
         .to_e7();
         self.mission.set_home_e7(lat_e7, lon_e7);
         let mut replies = self.mission.poll(now_ms);
-        replies.extend(self.mission.handle(header, msg, now_ms).unwrap_or_default());
+        // Mission messages for another vehicle are not ours (ArduPilot routes them on).
+        let for_us = match (msg.target_system_id(), msg.target_component_id()) {
+            (Some(s), c) => {
+                (s == 0 || s as f32 == self.params.get(P::SysidThismav))
+                    && c.is_none_or(|c| c == 0 || c == self.cfg.compid)
+            }
+            (None, _) => true,
+        };
+        if for_us {
+            replies.extend(self.mission.handle(header, msg, now_ms).unwrap_or_default());
+        } else if crate::mission_store::is_mission_message(msg) {
+            self.counters.wrong_target += 1;
+        }
         for r in replies {
             self.reply(link, r);
         }
@@ -697,15 +785,30 @@ impl Sim {
                 if !self.addressed(m.target_system, m.target_component) {
                     return;
                 }
-                for i in 0..self.params.len() {
-                    let v = self.param_value(i);
-                    self.reply(link, v);
+                // As ArduPilot's handle_param_request_list: (re)start this link's queued
+                // stream, sent a few at a time by the timers. A flood of requests restarts
+                // one stream; it never multiplies the replies.
+                if let Some(s) = self.param_stream.get_mut(link) {
+                    *s = Some(0);
                 }
             }
             MavMessage::PARAM_REQUEST_READ(m) => {
                 if !self.addressed(m.target_system, m.target_component) {
                     return;
                 }
+                let now_us = self.time_us;
+                let Some(reads) = self.param_reads.get_mut(link) else {
+                    return;
+                };
+                if reads.0 != now_us {
+                    *reads = (now_us, 0);
+                }
+                if reads.1 >= PARAM_READS_PER_INSTANT {
+                    // ArduPilot's request queue is full: the request is dropped.
+                    self.counters.out_of_range += 1;
+                    return;
+                }
+                reads.1 += 1;
                 let index = if m.param_index >= 0 {
                     Some(m.param_index as usize).filter(|&i| i < self.params.len())
                 } else {
@@ -760,6 +863,27 @@ impl Sim {
                         let v = self.param_value(i);
                         self.outbox.push(Outgoing { link: None, msg: v });
                     }
+                }
+            }
+            MavMessage::SETUP_SIGNING(m) => {
+                if !self.addressed(m.target_system, m.target_component) {
+                    return;
+                }
+                // ArduPilot (GCS_Signing.cpp): refused while armed; otherwise the key is
+                // stored and activated on every link at once. With a key active, only a
+                // validly signed SETUP_SIGNING gets here (the links drop the rest).
+                if self.autopilot.armed {
+                    tracing::warn!(link, "SETUP_SIGNING refused: armed");
+                    self.texts.push(Text::new(
+                        MavSeverity::MAV_SEVERITY_ERROR,
+                        "ERROR: Won't setup signing when armed",
+                    ));
+                } else {
+                    self.signing_setup = Some(SigningSetup {
+                        key: SigningKey(m.secret_key),
+                        initial_timestamp: m.initial_timestamp,
+                        link,
+                    });
                 }
             }
             MavMessage::REQUEST_DATA_STREAM(m) => {
@@ -982,8 +1106,13 @@ impl Sim {
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
                 let id = p[0] as u32;
+                let now = self.time_us;
+                let again = self.requested_at.get(&(link, id)) == Some(&now);
                 match self.build(id) {
+                    Some(_) if again => R::MAV_RESULT_ACCEPTED,
                     Some(m) => {
+                        // Bounded: one entry per (link, message id of the dialect).
+                        self.requested_at.insert((link, id), now);
                         follow_up = Some(m);
                         R::MAV_RESULT_ACCEPTED
                     }
@@ -1333,8 +1462,31 @@ mod tests {
                 target_component: 1,
             }),
         );
-        let out: Vec<_> = sim.drain_outbox().collect();
-        assert_eq!(out.len(), sim.params.len());
+        // Queued, not a burst: nothing at once, then at most PARAM_SEND_MAX per period.
+        assert_eq!(sim.drain_outbox().count(), 0);
+        let n = sim.params.len();
+        let mut got = Vec::new();
+        let t0 = sim.time_us();
+        while sim.param_list_pending(0) {
+            sim.step();
+            let pv: Vec<u16> = sim
+                .drain_outbox()
+                .filter_map(|o| match o.msg {
+                    MavMessage::PARAM_VALUE(v) => Some(v.param_index),
+                    _ => None,
+                })
+                .collect();
+            assert!(pv.len() <= PARAM_SEND_MAX, "{} in one step", pv.len());
+            got.extend(pv);
+        }
+        assert_eq!(
+            got,
+            (0..n as u16).collect::<Vec<_>>(),
+            "every parameter once, in order"
+        );
+        let took_us = sim.time_us() - t0;
+        let min_us = (n.div_ceil(PARAM_SEND_MAX) as u64 - 1) * PARAM_SEND_PERIOD_US;
+        assert!(took_us >= min_us, "{took_us} µs for {n}");
         let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
             param_value: 9.0,
             target_system: 1,
@@ -1361,6 +1513,134 @@ mod tests {
         sim.handle(0, &gcs(), &set);
         sim.run_until(20_000_000);
         assert!(sim.state.pos_ned_m.y > 1.0, "{:?}", sim.state.pos_ned_m);
+    }
+
+    /// Issue 11's amplifier: a flood of PARAM_REQUEST_LIST, PARAM_REQUEST_READ and
+    /// REQUEST_MESSAGE must not multiply the replies. 1000 of each per simulated second,
+    /// for 2 s: PARAM_VALUEs stay at the stream's rate, reads at 20 an instant, a
+    /// requested message at one an instant.
+    #[test]
+    fn request_floods_do_not_amplify() {
+        let mut sim = Sim::new(SimConfig::default(), Default::default());
+        let list = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        });
+        let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+            param_index: 3,
+            target_system: 1,
+            target_component: 1,
+            param_id: "".into(),
+        });
+        let req = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: AUTOPILOT_VERSION_DATA::ID as f32,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        });
+        let (mut pv, mut av, mut requests) = (0usize, 0usize, 0usize);
+        let end = sim.time_us() + 2_000_000;
+        while sim.time_us() < end {
+            // Three of each per 2.5 ms step: 1200 per simulated second.
+            for _ in 0..3 {
+                for m in [&list, &read, &req] {
+                    sim.handle(0, &gcs(), m);
+                    requests += 1;
+                }
+            }
+            sim.step();
+            for o in sim.drain_outbox() {
+                match o.msg {
+                    MavMessage::PARAM_VALUE(_) => pv += 1,
+                    MavMessage::AUTOPILOT_VERSION(_) => av += 1,
+                    _ => {}
+                }
+            }
+        }
+        let steps = 800;
+        // Reads: 3 an instant (under the 20 cap) = 2400; the list stream adds at most
+        // 5 per 10 ms = 1000, restarted by each request but never more than that rate.
+        assert!(
+            pv <= 3 * steps + 2 * 500 + 5,
+            "{pv} PARAM_VALUE for {requests} requests"
+        );
+        assert_eq!(
+            av, steps,
+            "one AUTOPILOT_VERSION an instant, not one a request"
+        );
+        // 21 reads at one instant: the 21st is dropped, as ArduPilot's full queue.
+        let n = sim.drain_outbox().count();
+        assert_eq!(n, 0);
+        for _ in 0..21 {
+            sim.handle(0, &gcs(), &read);
+        }
+        let replies = sim
+            .drain_outbox()
+            .filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_)))
+            .count();
+        assert_eq!(replies, PARAM_READS_PER_INSTANT as usize);
+    }
+
+    #[test]
+    #[allow(deprecated)]
+    fn mission_messages_for_another_vehicle_are_not_ours() {
+        let mut sim = Sim::new(SimConfig::default(), Default::default());
+        let count = |target_system| {
+            MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                count: 3,
+                target_system,
+                target_component: 1,
+            })
+        };
+        sim.handle(0, &gcs(), &count(7));
+        assert_eq!(sim.drain_outbox().count(), 0);
+        assert_eq!(sim.counters.wrong_target, 1);
+        sim.handle(0, &gcs(), &count(1));
+        assert!(
+            sim.drain_outbox()
+                .any(|o| matches!(o.msg, MavMessage::MISSION_REQUEST(_)))
+        );
+    }
+
+    #[test]
+    fn setup_signing_is_refused_while_armed_and_passed_on_when_not() {
+        let mut sim = Sim::new(SimConfig::default(), Default::default());
+        let setup = |k: [u8; 32], ts, target_system| {
+            MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+                initial_timestamp: ts,
+                target_system,
+                target_component: 1,
+                secret_key: k,
+            })
+        };
+        sim.handle(0, &gcs(), &setup([5; 32], 99, 8));
+        assert_eq!(sim.take_signing_setup(), None, "for another vehicle");
+        sim.run_until(4_000_000);
+        sim.force_arm_for_test();
+        sim.drain_outbox().for_each(drop);
+        sim.handle(0, &gcs(), &setup([5; 32], 99, 1));
+        assert_eq!(sim.take_signing_setup(), None);
+        let out: Vec<_> = sim.drain_outbox().collect();
+        assert_eq!(texts(&out), vec!["ERROR: Won't setup signing when armed"]);
+        sim.autopilot.disarm(&mut Vec::new());
+        sim.handle(1, &gcs(), &setup([5; 32], 99, 1));
+        let got = sim.take_signing_setup().expect("accepted disarmed");
+        assert_eq!(
+            (got.key.clone(), got.initial_timestamp, got.link),
+            (SigningKey([5; 32]), 99, 1)
+        );
+        assert!(!got.disables());
+        sim.handle(0, &gcs(), &setup([0; 32], 0, 0));
+        assert!(
+            sim.take_signing_setup().unwrap().disables(),
+            "all zero, broadcast"
+        );
+        sim.handle(0, &gcs(), &setup([0; 32], 1, 1));
+        assert!(
+            !sim.take_signing_setup().unwrap().disables(),
+            "ArduPilot: a zero key with a timestamp is a key"
+        );
     }
 
     /// Flies with the real BlueROV2 model: GCS heartbeats at 1 Hz and MANUAL_CONTROL
