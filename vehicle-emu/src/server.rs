@@ -1187,6 +1187,83 @@ mod tests {
         emu.stop().unwrap();
     }
 
+    /// Lockstep with signing required: an unsigned (forged) setpoint from the client's ids
+    /// does not answer the sample; the signed one does.
+    #[test]
+    fn lockstep_ignores_a_refused_setpoint() {
+        let key = SigningKey([3; 32]);
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(20)))
+            .unwrap();
+        let mut cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: f64::INFINITY,
+            lockstep: true,
+            signing: Some(key.clone()),
+            unix_time_from_wall_clock: false,
+            ..Default::default()
+        };
+        cfg.sim.pos_delay_s = 2.0;
+        let emu = spawn(cfg).unwrap();
+        let addr: SocketAddr = format!("127.0.0.1:{}", emu.local_addrs[0].port())
+            .parse()
+            .unwrap();
+        let mut ours = Signing::new(key.clone(), 0, true);
+        let mut check = Signing::new(key, 1, true);
+        let setpoint = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+            z: 500,
+            target: 1,
+            ..Default::default()
+        });
+        let mut c = TrafficCounters::default();
+        let mut buf = [0u8; 2048];
+        // Next LOCAL_POSITION_NED time after `after`, within `wall`.
+        let mut next_sample = |after: u32, wall: Duration| -> Option<u32> {
+            let until = Instant::now() + wall;
+            while Instant::now() < until {
+                if let Ok((n, _)) = client.recv_from(&mut buf) {
+                    for f in decode_datagram(&buf[..n], &mut c, Some(&mut check)) {
+                        if let MavMessage::LOCAL_POSITION_NED(p) = f.msg
+                            && p.time_boot_ms > after
+                        {
+                            return Some(p.time_boot_ms);
+                        }
+                    }
+                }
+            }
+            None
+        };
+        std::thread::sleep(Duration::from_millis(100));
+        for m in [
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: 1.0,
+                target_system: 1,
+                target_component: 1,
+                param_id: "SIM_LOCKSTEP".into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+            }),
+        ] {
+            client.send_to(&frame(&m, Some(&mut ours)), addr).unwrap();
+        }
+        let t1 = next_sample(0, Duration::from_secs(3)).expect("first sample");
+        client.send_to(&frame(&setpoint, None), addr).unwrap();
+        assert_eq!(
+            next_sample(t1, Duration::from_millis(400)),
+            None,
+            "held: the forged answer does not count"
+        );
+        client
+            .send_to(&frame(&setpoint, Some(&mut ours)), addr)
+            .unwrap();
+        let t2 = next_sample(t1, Duration::from_secs(1)).expect("the signed answer releases it");
+        assert!(t2 > t1);
+        let s = emu.stop().unwrap();
+        assert_eq!(s.traffic.unsigned_rejected, 1);
+        assert_eq!(s.lockstep_timeouts, 0);
+    }
+
     /// A scripted lockstep client: announces itself, asks for 20 Hz odometry, force-arms on
     /// the first sample and steers north to x = 5 m, answering each sample with one
     /// MANUAL_CONTROL after `delay(k)`. Returns the first `n` samples bit for bit.
