@@ -828,6 +828,10 @@ pub fn spawn(cfg: EmuConfig) -> anyhow::Result<EmuHandle> {
 }
 
 #[cfg(test)]
+#[path = "server_fuzz.rs"]
+mod fuzz;
+
+#[cfg(test)]
 mod tests {
     use super::*;
     use mavedge::{Signing, SigningKey};

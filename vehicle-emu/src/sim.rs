@@ -260,6 +260,18 @@ impl Sim {
         }
     }
 
+    /// Lengths of the sim's growable state: outbox, pending STATUSTEXTs, answered
+    /// REQUEST_MESSAGEs, stored mission items. Each is bounded (drained every step, one
+    /// entry per link and message id, MAX_ITEMS); the fuzz tests check it under attack.
+    pub fn state_sizes(&self) -> [usize; 4] {
+        [
+            self.outbox.len(),
+            self.texts.len(),
+            self.requested_at.len(),
+            self.mission.items().len(),
+        ]
+    }
+
     /// A SETUP_SIGNING accepted since the last call: the server installs it on its links.
     pub fn take_signing_setup(&mut self) -> Option<SigningSetup> {
         self.signing_setup.take()
