@@ -23,6 +23,7 @@ pub mod run;
 pub mod simloop;
 #[cfg(test)]
 mod testkit;
+pub mod timesync;
 pub mod tlog;
 pub mod tune;
 pub mod upload;

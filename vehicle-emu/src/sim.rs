@@ -795,6 +795,23 @@ impl Sim {
                 }
                 self.next_stream_us = self.next_stream_us.min(self.time_us);
             }
+            // As ArduPilot's GCS_MAVLINK::handle_timesync: only a request (tc1 == 0) is
+            // answered, on the link it came in on, with ts1 mirrored and tc1 our boot clock
+            // at reception in ns (simulated time here; never 0, which would read as a
+            // request). ArduPilot leaves the target_system/target_component extensions at 0,
+            // and rust-mavlink 0.21 without `mav2-message-extensions` has no such fields.
+            #[allow(clippy::needless_update)]
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                let tc1 = (self.time_us.max(1) as i64).saturating_mul(1000);
+                self.reply(
+                    link,
+                    MavMessage::TIMESYNC(TIMESYNC_DATA {
+                        tc1,
+                        ts1: t.ts1,
+                        ..Default::default()
+                    }),
+                );
+            }
             _ => {}
         }
         self.flush_texts();
