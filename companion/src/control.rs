@@ -10,8 +10,9 @@ use crate::actuator::ActuatorModel;
 use crate::csvlog::ControlRecord;
 use crate::guidance::{Guidance, GuidanceError};
 use crate::link::{Setpoint, SetpointKind, encode_setpoint};
-use crate::params::{ControllerConfig, PpcParams};
+use crate::params::{ControllerConfig, LatencyParams, PpcParams};
 use crate::ppc::{self, Measurement, PpcOutput, PpcState};
+use crate::timesync::TimeSyncStats;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use planner::types::Leg;
 use serde::{Deserialize, Serialize};
@@ -103,9 +104,28 @@ pub struct FlightMetrics {
     pub tau_max_effective: [f64; 2],
     /// Mission time limit in force, vehicle seconds.
     pub time_limit_s: f64,
+    /// The link's measured delay and the dead time the law predicted over.
+    pub latency: LatencyMetrics,
     /// Flown trajectory (x, y) in local NED, one point per control step.
     #[serde(skip)]
     pub trajectory: Vec<[f64; 2]>,
+}
+
+/// The delay the controller saw and used, for report.json.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct LatencyMetrics {
+    /// `[latency] compensate` as flown.
+    pub compensation: bool,
+    /// The extra prediction horizon D the law took (`ppc::step_with_dead_time`; the
+    /// measured dead time times `[latency] prediction_gain`), over the control steps:
+    /// mean, largest, and at the last step, ms.
+    pub dead_time_mean_ms: f64,
+    pub dead_time_max_ms: f64,
+    pub dead_time_last_ms: f64,
+    /// The TIMESYNC round trips of the link (set by the loop that owns the link).
+    pub timesync: Option<TimeSyncStats>,
+    #[serde(skip)]
+    dead_time_sum_s: f64,
 }
 
 /// How a step ended the mission, if it did.
@@ -152,6 +172,9 @@ pub struct Controller {
     watchdog: WatchdogParams,
     cruise_speed_mps: f64,
     state: PpcState,
+    latency: LatencyParams,
+    /// The link's filtered round trip, as the loop last set it.
+    rtt_s: Option<f64>,
     t_start_s: Option<f64>,
     last_pos: Option<[f64; 2]>,
     best_progress_m: f64,
@@ -179,12 +202,33 @@ impl Controller {
             watchdog,
             cruise_speed_mps: controller.guidance.cruise_speed_mps,
             state: PpcState::new(0.0),
+            latency: controller.latency.clone(),
+            rtt_s: None,
             t_start_s: None,
             last_pos: None,
             best_progress_m: 0.0,
             progress_at_s: 0.0,
-            metrics: FlightMetrics::default(),
+            metrics: FlightMetrics {
+                latency: LatencyMetrics {
+                    compensation: controller.latency.compensate,
+                    ..LatencyMetrics::default()
+                },
+                ..FlightMetrics::default()
+            },
         })
+    }
+
+    /// The link's filtered round trip (`TimeSync::rtt_s`), s, set by the loop before each
+    /// step; `None` where there is none or it does not apply (lockstep: the setpoint acts at
+    /// the sample's own instant). The step turns it into the dead time it predicts over
+    /// (`LatencyParams::dead_time_s`); it never reads a clock.
+    pub fn set_measured_rtt(&mut self, rtt_s: Option<f64>) {
+        self.rtt_s = rtt_s;
+    }
+
+    /// The dead time the next step predicts over, s.
+    pub fn dead_time_s(&self) -> f64 {
+        self.latency.dead_time_s(self.rtt_s)
     }
 
     /// The actuator model in use.
@@ -291,7 +335,9 @@ impl Controller {
             self.state = self.state.reinit(t_s);
             m.funnel_resets += 1;
         }
-        let (next, out) = ppc::step(&self.state, &self.ppc_eff, meas, &g.target);
+        let dead_time_s = self.latency.dead_time_s(self.rtt_s);
+        let (next, out) =
+            ppc::step_with_dead_time(&self.state, &self.ppc_eff, meas, &g.target, dead_time_s);
         self.state = next;
         let u = self.actuator.command_for(out.tau_sat);
         let sp = Setpoint {
@@ -319,6 +365,11 @@ impl Controller {
             m.saturated_steps[i] += out.saturated[i] as u64;
         }
         m.max_error_ratio = m.max_error_ratio.max(ratio);
+        let lat = &mut m.latency;
+        lat.dead_time_sum_s += out.dead_time_s;
+        lat.dead_time_mean_ms = 1e3 * lat.dead_time_sum_s / m.steps as f64;
+        lat.dead_time_max_ms = lat.dead_time_max_ms.max(1e3 * out.dead_time_s);
+        lat.dead_time_last_ms = 1e3 * out.dead_time_s;
         m.funnel_violations += out.funnel_broken_p.iter().any(|&b| b) as u64;
         m.velocity_funnel_breaks += out.funnel_broken_v.iter().any(|&b| b) as u64;
         if let Some(lp) = self.last_pos {

@@ -360,7 +360,14 @@ pub struct Link {
     lockstep: Option<SetpointKind>,
     /// `vehicle.odometry_count` when the last setpoint was sent.
     answered_odometry: u64,
+    /// The link's round trips, from TIMESYNC requests every `TIMESYNC_PERIOD` of wall time.
+    pub timesync: crate::timesync::TimeSync, // timesync
+    ts_epoch: Instant,        // timesync
+    ts_last: Option<Instant>, // timesync
 }
+
+/// Wall time between TIMESYNC requests. // timesync
+pub const TIMESYNC_PERIOD: Duration = Duration::from_secs(1); // timesync
 
 impl Link {
     /// Binds the socket. For `udpout` the peer is known at once; for `udpin` it is the
@@ -405,6 +412,9 @@ impl Link {
             warned_gain: false,
             lockstep: None,
             answered_odometry: 0,
+            timesync: Default::default(), // timesync
+            ts_epoch: Instant::now(),     // timesync
+            ts_last: None,                // timesync
         })
     }
 
@@ -568,6 +578,14 @@ impl Link {
             self.send_heartbeat().await?;
             self.hb_last_wall = Some(Instant::now());
             self.hb_last_vehicle_ms = now_ms;
+        }
+        // timesync: a request a wall second, stamped with our monotonic clock in ns.
+        if self.peer.is_some() && self.ts_last.is_none_or(|t| t.elapsed() >= TIMESYNC_PERIOD) {
+            let msg = self
+                .timesync
+                .request(self.ts_epoch.elapsed().as_nanos() as i64);
+            self.send(&msg).await?;
+            self.ts_last = Some(Instant::now());
         }
         if let Some(kind) = self.lockstep {
             if self.vehicle.odometry_count > self.answered_odometry {
@@ -804,6 +822,11 @@ impl Link {
                     severity,
                     text,
                 });
+            }
+            MavMessage::TIMESYNC(t) => {
+                // timesync
+                let now_ns = self.ts_epoch.elapsed().as_nanos() as i64;
+                self.timesync.on_timesync(t, now_ns);
             }
             MavMessage::COMMAND_ACK(ack) => {
                 debug!(command = ?ack.command, result = ?ack.result, "COMMAND_ACK");

@@ -170,6 +170,22 @@ enum Cmd {
         /// Loop delay (sample to setpoint), s: checked, and flown with --verify.
         #[arg(long, default_value_t = 0.0)]
         loop_delay: f64,
+        /// With --verify: a simulated link, this mean delay each way, ms (checked too).
+        #[arg(long, default_value_t = 0.0)]
+        link_delay: f64,
+        /// With --verify: uniform jitter of the link's delay, ± ms each way (reorders).
+        #[arg(long, default_value_t = 0.0)]
+        link_jitter: f64,
+        /// With --verify: probability that a message is lost, each way, in [0, 1).
+        #[arg(long, default_value_t = 0.0)]
+        link_loss: f64,
+        /// With --verify: seed of the link's delays and losses.
+        #[arg(long, default_value_t = 1)]
+        link_seed: u64,
+        /// With --verify: the controller ignores the measured delay (`[latency] compensate
+        /// = false`).
+        #[arg(long)]
+        no_latency_compensation: bool,
         /// Print the verdict as JSON.
         #[arg(long)]
         json: bool,
@@ -328,6 +344,11 @@ async fn real_main(cli: Cli) -> Result<i32> {
             verify,
             as_given,
             loop_delay,
+            link_delay,
+            link_jitter,
+            link_loss,
+            link_seed,
+            no_latency_compensation,
             json,
             guidance,
         } => tune_cmd(
@@ -339,6 +360,13 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 pilot_gain,
                 verify: verify.then_some(as_given),
                 loop_delay_s: loop_delay,
+                link: companion::simloop::LinkModel::symmetric(
+                    link_delay / 1e3,
+                    link_jitter / 1e3,
+                    link_loss,
+                    link_seed,
+                ),
+                latency_compensation: !no_latency_compensation,
                 json,
             },
         ),
@@ -664,6 +692,9 @@ struct TuneArgs {
     /// Fly a verification: `Some(true)` the given funnels, `Some(false)` the proposal.
     verify: Option<bool>,
     loop_delay_s: f64,
+    /// The simulated link the verification flies over.
+    link: companion::simloop::LinkModel,
+    latency_compensation: bool,
     json: bool,
 }
 
@@ -676,8 +707,11 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         pilot_gain,
         verify,
         loop_delay_s,
+        link,
+        latency_compensation,
         json,
     } = a;
+    link.validate().map_err(|e| anyhow!("--link-*: {e}"))?;
     if !(loop_delay_s.is_finite() && (0.0..=2.0).contains(&loop_delay_s)) {
         return Err(anyhow!(
             "--loop-delay must be in [0, 2] s, got {loop_delay_s}"
@@ -685,6 +719,7 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     }
     let m = Mission::load(file)?;
     let mut controller = m.controller.clone();
+    controller.latency.compensate &= latency_compensation;
     apply_guidance(&mut controller, guidance);
     if let Some(t) = tau_max {
         controller.ppc.tau_max = t;
@@ -712,7 +747,7 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         tau_reachable: actuator.reachable_tau(u_limit),
         actuator,
         control_rate_hz: m.vehicle.control_rate_hz,
-        link_delay_s: loop_delay_s / 2.0,
+        link_delay_s: loop_delay_s / 2.0 + link.down.delay_s.max(link.up.delay_s),
         current_mps: cur,
         path: plan.path.clone(),
     };
@@ -737,10 +772,19 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
         sf.sim.speedup = 0.0;
         sf.loop_delay_s = loop_delay_s;
+        sf.link = link;
         let v = companion::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
         let cov = companion::report::flown_coverage(&plan, &v.metrics.trajectory);
         Some(serde_json::json!({
             "ending": format!("{:?}", v.ending),
+            "link": {
+                "delay_ms": link.down.delay_s * 1e3,
+                "jitter_ms": link.down.jitter_s * 1e3,
+                "loss": link.down.loss,
+                "seed": link.seed,
+                "lost_down_up": v.link_lost,
+            },
+            "latency": v.metrics.latency,
             "funnel_violations": v.metrics.funnel_violations,
             "max_error_ratio": v.metrics.max_error_ratio,
             "max_abs_tau": v.metrics.max_abs_tau,

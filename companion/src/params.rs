@@ -272,12 +272,85 @@ impl GuidanceParams {
     }
 }
 
-/// `params/controller/ppc.toml`: `[ppc]` and `[guidance]`.
+/// Latency-aware control (`[latency]`, not in the paper): the loop's dead time, measured
+/// by TIMESYNC round trips (`crate::timesync`), taken into the law's prediction as the
+/// thrusters' lag `lead_s` is (`ppc::step_with_dead_time`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatencyParams {
+    /// Predict over the measured dead time. Off = the law as on loopback, whatever the
+    /// link. Default on: without a measurement (no TIMESYNC answer, lockstep) the dead
+    /// time is 0 anyway.
+    pub compensate: bool,
+    /// Added to the round trip: the vehicle takes a setpoint at its next main-loop tick,
+    /// half of ArduSub's 400 Hz loop on average, seconds.
+    pub input_hold_s: f64,
+    /// Seconds of prediction per second of measured dead time. A pure delay costs the
+    /// loop more phase than the first-order thruster lag that `lead_s` answers one to one,
+    /// and the law's own velocity response adds to it: flown in `simloop` (left seed
+    /// mission, 50 ms each way), 1 crawls (8244 s against 3082 s without delay), 2 takes
+    /// 3785 s, 3 takes 3247 s, 4 3217 s but breaks the funnel at 0 ms with 20 % loss on the
+    /// box; all with the paper's funnels held. Default 3.
+    pub prediction_gain: f64,
+}
+
+/// Longest measured dead time (round trip + hold) the law is told of, seconds: 150 ms
+/// each way. Beyond it the paper's funnels do not hold whatever the prediction (100 ± 50 ms
+/// each way already breaks them, see the README's table), so a larger measurement is a
+/// stalled or bogus one and is held here.
+pub const MAX_MEASURED_DEAD_TIME_S: f64 = 0.3;
+
+impl Default for LatencyParams {
+    fn default() -> Self {
+        LatencyParams {
+            compensate: true,
+            input_hold_s: 0.00125,
+            prediction_gain: 3.0,
+        }
+    }
+}
+
+impl LatencyParams {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.input_hold_s.is_finite() && (0.0..=0.1).contains(&self.input_hold_s)) {
+            return Err(format!(
+                "latency.input_hold_s must be in [0, 0.1] s, got {}",
+                self.input_hold_s
+            ));
+        }
+        if !(self.prediction_gain.is_finite() && (0.0..=10.0).contains(&self.prediction_gain)) {
+            return Err(format!(
+                "latency.prediction_gain must be in [0, 10], got {}",
+                self.prediction_gain
+            ));
+        }
+        Ok(())
+    }
+
+    /// The measured dead time for a filtered round trip: RTT + hold, held below
+    /// [`MAX_MEASURED_DEAD_TIME_S`]; 0 without a measurement or with compensation off.
+    pub fn measured_dead_time_s(&self, rtt_s: Option<f64>) -> f64 {
+        match rtt_s {
+            Some(r) if self.compensate && r.is_finite() && r >= 0.0 => {
+                (r + self.input_hold_s).min(MAX_MEASURED_DEAD_TIME_S)
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// The extra prediction horizon the law takes (`ppc::step_with_dead_time`), s.
+    pub fn dead_time_s(&self, rtt_s: Option<f64>) -> f64 {
+        self.prediction_gain * self.measured_dead_time_s(rtt_s)
+    }
+}
+
+/// `params/controller/ppc.toml`: `[ppc]`, `[guidance]` and `[latency]`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     pub ppc: PpcParams,
     pub guidance: GuidanceParams,
+    pub latency: LatencyParams,
 }
 
 /// Why a controller parameter file could not be used.
@@ -311,10 +384,11 @@ impl ControllerConfig {
         Ok(cfg)
     }
 
-    /// Both sections' range checks.
+    /// The sections' range checks.
     pub fn validate(&self) -> Result<(), String> {
         self.ppc.validate()?;
-        self.guidance.validate()
+        self.guidance.validate()?;
+        self.latency.validate()
     }
 }
 
@@ -378,6 +452,33 @@ mod tests {
         assert_eq!(cfg.guidance.acceptance_radius(&cfg.ppc), 0.2);
         assert_eq!(cfg.ppc, PpcParams::default());
         assert_eq!(GuidanceParams::default().acceptance_radius(&cfg.ppc), 0.1);
+    }
+
+    #[test]
+    fn latency_dead_time_is_the_round_trip_plus_the_hold_bounded_and_switchable() {
+        let l = LatencyParams::default();
+        assert_eq!(l.dead_time_s(None), 0.0);
+        assert!((l.measured_dead_time_s(Some(0.1)) - 0.10125).abs() < 1e-12);
+        assert!((l.dead_time_s(Some(0.1)) - 3.0 * 0.10125).abs() < 1e-12);
+        assert_eq!(l.measured_dead_time_s(Some(7.0)), MAX_MEASURED_DEAD_TIME_S);
+        assert!(l.dead_time_s(Some(7.0)) <= crate::ppc::MAX_DEAD_TIME_S);
+        assert_eq!(l.dead_time_s(Some(f64::NAN)), 0.0);
+        let off = LatencyParams {
+            compensate: false,
+            ..l
+        };
+        assert_eq!(off.dead_time_s(Some(0.1)), 0.0);
+        let err = ControllerConfig::from_toml_str(
+            "[latency]\ninput_hold_s = -1.0\n",
+            Path::new("l.toml"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("latency.input_hold_s"), "{err}");
+        let cfg =
+            ControllerConfig::from_toml_str("[latency]\ncompensate = false\n", Path::new("l.toml"))
+                .unwrap();
+        assert!(!cfg.latency.compensate);
     }
 
     #[test]

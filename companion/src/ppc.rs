@@ -39,6 +39,17 @@
 //! b/b̂ share of the error), reduces to the paper's law as h → 0 or with b̂ = 0, and keeps
 //! the property that v_mod only changes by decay while τ is not saturated.
 //!
+//! # Dead time of the loop
+//! Over a link, the sample is already old when it arrives (down-link delay) and the
+//! setpoint acts later still (up-link delay, the vehicle's input sampling): a dead time D
+//! between the measured state and the thrust it answers with. [`step_with_dead_time`] takes
+//! D exactly as the thrusters' lag is taken, so the lead becomes L + D in both places:
+//! v_d = −k_p T((e + v (L + D))/ρ_p) and b̂ (h + L + D). D is an input of the step, set by
+//! the caller from the measured delay (`crate::timesync`, `LatencyParams::dead_time_s`: the
+//! round trip times a prediction gain); the step reads no clock. D = 0
+//! is [`step`]. A non-finite or negative D counts as 0, and D above [`MAX_DEAD_TIME_S`] is
+//! held there: see that constant for why.
+//!
 //! # Broken funnels
 //! Where ξ would leave (−1, 1) (the saturation condition (10) fails, or a target starts
 //! outside its funnel), ξ is held at ±(1 − [`XI_LIMIT_EPS`]), the step is flagged in
@@ -54,6 +65,14 @@ pub const MAX_HORIZON_S: f64 = 0.2;
 
 /// Sample interval assumed before two samples were seen, seconds (20 Hz).
 pub const DEFAULT_SAMPLE_INTERVAL_S: f64 = 0.05;
+
+/// Longest extra prediction horizon D the law takes, seconds: ten times the thrusters'
+/// lag. A second of extrapolation at the paper's cruise speed (0.3 m/s) is 0.3 m, three
+/// funnel floors ρ_p∞: beyond that the extrapolation, not the measurement, would decide
+/// where the law thinks the vehicle is, and the velocity lead b̂ (h + L + D) would soften the
+/// velocity loop until it no longer holds ρ_v. Held here, a bogus input (a stalled link
+/// measured as a 5 s round trip) costs at most a softer loop, never an unbounded prediction.
+pub const MAX_DEAD_TIME_S: f64 = 1.0;
 
 /// One odometry sample, local NED frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -157,8 +176,11 @@ pub struct PpcOutput {
     pub rho_v: [f64; 2],
     /// Normalised position error e/ρ_p (eq. 6) as measured, held inside (−1, 1).
     pub xi_p: [f64; 2],
-    /// (e + v L)/ρ_p, the normalised error predicted `lead_s` ahead that eq. 7 uses.
+    /// (e + v (L + D))/ρ_p, the normalised error predicted `lead_s` plus the dead time
+    /// ahead that eq. 7 uses.
     pub xi_p_lead: [f64; 2],
+    /// The loop dead time D the step predicted over (after the clamp), seconds.
+    pub dead_time_s: f64,
     /// Normalised modified velocity error (eq. 8), held inside (−1, 1).
     pub xi_v: [f64; 2],
     /// Virtual velocity v_d (eq. 7), m/s.
@@ -347,6 +369,24 @@ pub fn step(
     meas: &Measurement,
     target: &Target,
 ) -> (PpcState, PpcOutput) {
+    step_with_dead_time(state, params, meas, target, 0.0)
+}
+
+/// [`step`] with the loop's dead time `dead_time_s` (down-link age of the sample plus the
+/// time until the setpoint acts) added to the thrusters' lead; see the module doc.
+pub fn step_with_dead_time(
+    state: &PpcState,
+    params: &PpcParams,
+    meas: &Measurement,
+    target: &Target,
+    dead_time_s: f64,
+) -> (PpcState, PpcOutput) {
+    let dead_time_s = if dead_time_s.is_finite() {
+        dead_time_s.clamp(0.0, MAX_DEAD_TIME_S)
+    } else {
+        0.0
+    };
+    let lead_s = params.lead_s + dead_time_s;
     let finite = meas.t_s.is_finite()
         && meas.yaw_rad.is_finite()
         && meas.pos_ned_m.iter().all(|v| v.is_finite())
@@ -390,6 +430,7 @@ pub fn step(
         t_rel_s: t_rel,
         e_body_m: e_body,
         vel_rel_body_mps: v_body,
+        dead_time_s,
         ..PpcOutput::default()
     };
     for i in 0..2 {
@@ -407,7 +448,7 @@ pub fn step(
         );
         let (xi_p, broken_p) = hold_inside(e_body[i] / rho_p);
         // The law acts on the error predicted L ahead (actuation lag); see the module doc.
-        let (xi_p_lead, _) = hold_inside((e_body[i] + v_body[i] * params.lead_s) / rho_p);
+        let (xi_p_lead, _) = hold_inside((e_body[i] + v_body[i] * lead_s) / rho_p);
         let v_d = -params.k_p[i] * transform(xi_p_lead);
 
         // Eq. 5 over dt: exact decay, implicit coupling (see the module doc).
@@ -421,7 +462,7 @@ pub fn step(
         let v_mod_a = bound_modification(state.v_mod_mps[i] * decay, v_d);
         let xi_a = (v_body[i] - v_d - v_mod_a) / rho_v;
         let broken_v = xi_a.is_nan() || xi_a.abs() >= 1.0;
-        let lead = params.accel_per_tau_mps2[i] * (horizon_s + params.lead_s);
+        let lead = params.accel_per_tau_mps2[i] * (horizon_s + lead_s);
         let xi_v = if xi_a.is_nan() {
             0.0
         } else {
@@ -677,6 +718,89 @@ pub(crate) mod tests {
 
     fn axis(outs: &[PpcOutput], f: impl Fn(&PpcOutput) -> f64) -> Vec<f64> {
         outs.iter().map(f).collect()
+    }
+
+    /// Flies `plant` with the loop's dead time `dead_s` (each demand acts `dead_s` after the
+    /// sample it answers, held until the next one arrives), the law told `told_s` of it.
+    fn fly_delayed(
+        plant: &mut Plant,
+        p: &PpcParams,
+        target: Target,
+        dur_s: f64,
+        dt: f64,
+        dead_s: f64,
+        told_s: f64,
+    ) -> Run {
+        let mut s = PpcState::new(plant.t_s);
+        let mut outs = Vec::new();
+        let lag = (dead_s / dt).round() as usize;
+        let mut queue = std::collections::VecDeque::from(vec![[0.0; 2]; lag]);
+        for _ in 0..(dur_s / dt).round() as usize {
+            let (s1, o) = step_with_dead_time(&s, p, &plant.meas(), &target, told_s);
+            s = s1;
+            outs.push(o);
+            queue.push_back(o.tau_sat);
+            plant.advance(queue.pop_front().unwrap(), dt);
+        }
+        Run { outs, state: s }
+    }
+
+    #[test]
+    fn dead_time_zero_is_the_plain_step_and_bogus_values_are_held() {
+        let p = PpcParams::default();
+        let m = Measurement {
+            t_s: 0.05,
+            pos_ned_m: [0.0, 0.0],
+            vel_ned_mps: [0.2, -0.1],
+            yaw_rad: 0.3,
+        };
+        let s = PpcState::new(0.0);
+        let tgt = Target::waypoint([1.0, 0.5]);
+        assert_eq!(
+            step(&s, &p, &m, &tgt),
+            step_with_dead_time(&s, &p, &m, &tgt, 0.0)
+        );
+        for bogus in [f64::NAN, -1.0, f64::NEG_INFINITY] {
+            assert_eq!(
+                step_with_dead_time(&s, &p, &m, &tgt, bogus),
+                step(&s, &p, &m, &tgt)
+            );
+        }
+        let (_, capped) = step_with_dead_time(&s, &p, &m, &tgt, 5.0);
+        let (_, at_max) = step_with_dead_time(&s, &p, &m, &tgt, MAX_DEAD_TIME_S);
+        assert_eq!(capped, at_max);
+        assert_eq!(capped.dead_time_s, MAX_DEAD_TIME_S);
+        // The prediction moves with D: e + v (L + D).
+        let (_, o) = step_with_dead_time(&s, &p, &m, &tgt, 0.1);
+        let e = o.e_body_m[0] + o.vel_rel_body_mps[0] * (p.lead_s + 0.1);
+        assert!((o.xi_p_lead[0] - e / o.rho_p[0]).abs() < 1e-12, "{o:?}");
+    }
+
+    /// A 150 ms loop dead time (a tether's 75 ms each way) on the realistic plant at the
+    /// funnel floor: ignored, the 20 Hz loop rings out of ρ_p∞; predicted over, it holds.
+    #[test]
+    fn predicting_over_the_dead_time_holds_the_funnel_the_delay_breaks() {
+        let p = PpcParams::default();
+        let fly = |told: f64| {
+            let mut plant = Plant::realistic(0.4);
+            plant.dist_ned_n = [-2.0, 1.5];
+            fly_delayed(
+                &mut plant,
+                &p,
+                Target::waypoint([1.2, 0.9]),
+                120.0,
+                0.05,
+                0.15,
+                told,
+            )
+        };
+        let ignored = fly(0.0);
+        let told = fly(0.15);
+        let breaks =
+            |r: &Run| r.state.position_funnel_breaks[0] + r.state.position_funnel_breaks[1];
+        assert!(breaks(&ignored) > 0, "the delay must matter for this test");
+        assert_eq!(breaks(&told), 0, "{:?}", told.state.position_funnel_breaks);
+        assert!(told.outs.iter().all(|o| o.dead_time_s == 0.15));
     }
 
     #[test]

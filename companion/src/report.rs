@@ -92,6 +92,8 @@ pub struct Report {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub current_ned_mps: Option<[f64; 2]>,
     pub link: LinkStats,
+    /// The link's delay as TIMESYNC measured it and the dead time the law predicted over.
+    pub latency: crate::control::LatencyMetrics,
     pub vehicle_messages: Vec<StatusText>,
     pub files: ReportFiles,
     /// Present when `companion report` rebuilt this from control.csv.
@@ -341,6 +343,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         speedup: ctx.speedup,
         current_ned_mps: ctx.current_ned_mps,
         link: outcome.link,
+        latency: m.latency.clone(),
         vehicle_messages: outcome.statustexts.clone(),
         files: ReportFiles {
             control_csv: outcome.csv_path.clone(),

@@ -497,6 +497,7 @@ pub async fn fly(
     link.set_keepalive(None);
     link.flush();
     let _ = csv.flush();
+    ctrl.metrics.latency.timesync = Some(link.timesync.stats());
     Ok(FlightOutcome {
         ending,
         funnel: Some(check),
@@ -696,6 +697,9 @@ async fn control_loop(
             yaw_rad: link.vehicle.yaw_rad.unwrap_or(0.0),
         };
         let gain = link.pilot_gain();
+        // The measured round trip is the loop's dead time, except in lockstep, where each
+        // setpoint acts at its sample's own instant.
+        ctrl.set_measured_rtt(link.timesync.rtt_s().filter(|_| !link.in_lockstep()));
         let (out, gain_changed) = ctrl.step(p.time_boot_ms, &meas, p.z as f64, gain);
         if gain_changed {
             let eff = ctrl.tau_max_effective();

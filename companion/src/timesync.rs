@@ -364,7 +364,10 @@ mod tests {
         assert!(b > a);
         let c = ts1_of(&ts.request(30 * MS));
         // Someone's request, a reply to a stamp we never sent.
-        assert_eq!(ts.on_timesync(&reply(a, 0), 40 * MS), TimeSyncEvent::Request);
+        assert_eq!(
+            ts.on_timesync(&reply(a, 0), 40 * MS),
+            TimeSyncEvent::Request
+        );
         assert_eq!(
             ts.on_timesync(&reply(12_345, 7), 40 * MS),
             TimeSyncEvent::Unknown
