@@ -785,6 +785,8 @@ impl Link {
                 });
                 self.vehicle.odometry_count += 1;
                 self.vehicle.last_odometry = Some(Instant::now());
+                let now_ns = self.ts_epoch.elapsed().as_nanos() as i64; // timesync
+                self.timesync.observe_sample_age(p.time_boot_ms, now_ns); // timesync
             }
             MavMessage::ATTITUDE(a) => {
                 self.vehicle.yaw_rad = Some(a.yaw as f64);
