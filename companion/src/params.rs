@@ -296,8 +296,9 @@ pub struct LatencyParams {
 
 /// Longest measured dead time (round trip + hold) the law is told of, seconds: 150 ms
 /// each way. Beyond it the paper's funnels do not hold whatever the prediction (100 ± 50 ms
-/// each way already breaks them, see the README's table), so a larger measurement is a
-/// stalled or bogus one and is held here.
+/// each way already breaks them: `companion tune MISSION --verify --as-given --link-delay
+/// 100 --link-jitter 50`), so a larger measurement is a stalled or bogus one and is held
+/// here.
 pub const MAX_MEASURED_DEAD_TIME_S: f64 = 0.3;
 
 impl Default for LatencyParams {
