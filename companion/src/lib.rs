@@ -28,6 +28,7 @@ pub mod simloop;
 mod testkit;
 /// The .tlog writer and reader live in the shared edge.
 pub use mavedge::tlog;
+pub mod timesync;
 pub mod tune;
 pub mod upload;
 pub mod vehicle;

@@ -134,7 +134,15 @@ pub struct Link<T: Transport = UdpTransport> {
     lockstep: Option<SetpointKind>,
     /// `vehicle.odometry_count` when the last setpoint was sent.
     answered_odometry: u64,
+    /// The link's round trips, from TIMESYNC requests every `TIMESYNC_PERIOD` of wall time.
+    pub timesync: crate::timesync::TimeSync,
+    /// Our monotonic clock for TIMESYNC (ns since the link opened).
+    ts_epoch: Instant,
+    ts_last: Option<Instant>,
 }
+
+/// Wall time between TIMESYNC requests.
+pub const TIMESYNC_PERIOD: Duration = Duration::from_secs(1);
 
 impl Link<UdpTransport> {
     /// Binds the socket. For `udpout` the peer is known at once; for `udpin` it is the
@@ -180,6 +188,9 @@ impl<T: Transport> Link<T> {
             warned_gain: false,
             lockstep: None,
             answered_odometry: 0,
+            timesync: Default::default(),
+            ts_epoch: Instant::now(),
+            ts_last: None,
         }
     }
 
@@ -365,6 +376,15 @@ impl<T: Transport> Link<T> {
             self.hb_last_wall = Some(Instant::now());
             self.hb_last_vehicle_ms = now_ms;
         }
+        // A TIMESYNC request a wall second, stamped with our monotonic clock in ns: the
+        // round trip is the loop's dead time (crate::timesync).
+        if self.peer.is_locked() && self.ts_last.is_none_or(|t| t.elapsed() >= TIMESYNC_PERIOD) {
+            let msg = self
+                .timesync
+                .request(self.ts_epoch.elapsed().as_nanos() as i64);
+            self.send(&msg).await?;
+            self.ts_last = Some(Instant::now());
+        }
         if let Some(kind) = self.lockstep {
             if self.vehicle.odometry_count > self.answered_odometry {
                 let (kind, sp) = self.keepalive.unwrap_or((kind, Setpoint::NEUTRAL));
@@ -467,12 +487,24 @@ impl<T: Transport> Link<T> {
             {
                 error!("writing the tlog failed: {e}");
             }
+            let samples = self.vehicle.odometry_count;
             let heard = self.vehicle.observe(
                 &frame.header,
                 &frame.msg,
                 self.cfg.vehicle_sysid,
                 Instant::now(),
             );
+            let now_ns = self.ts_epoch.elapsed().as_nanos() as i64;
+            match (&frame.msg, heard) {
+                (_, Heard::Other) => {}
+                (MavMessage::TIMESYNC(ts), _) => {
+                    self.timesync.on_timesync(ts, now_ns);
+                }
+                (MavMessage::LOCAL_POSITION_NED(p), _) if self.vehicle.odometry_count > samples => {
+                    self.timesync.observe_sample_age(p.time_boot_ms, now_ns);
+                }
+                _ => {}
+            }
             if heard == Heard::Found
                 && self
                     .peer
@@ -720,9 +752,10 @@ mod tests {
         };
         use proptest::prelude::*;
 
+        #[allow(clippy::needless_update)] // fields differ with mav2-message-extensions
         fn message(kind: u8, n: u32) -> MavMessage {
             match kind % 5 {
-                0 => vehicle_heartbeat(n % 2 == 0),
+                0 => vehicle_heartbeat(n.is_multiple_of(2)),
                 1 => odometry(n, n as f32),
                 2 => MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                     severity: MavSeverity::MAV_SEVERITY_INFO,

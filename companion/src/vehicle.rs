@@ -80,6 +80,8 @@ pub struct VehicleState {
     pub statustexts: Vec<StatusText>,
     /// STATUSTEXTs dropped beyond [`MAX_STATUSTEXTS`].
     pub statustexts_dropped: u64,
+    /// LOCAL_POSITION_NED samples older than the latest (reordered on the link): ignored.
+    pub stale_odometry: u64,
     /// COMMAND_ACKs not yet claimed by the command protocol (bounded, oldest dropped).
     pub acks: VecDeque<COMMAND_ACK_DATA>,
 }
@@ -91,6 +93,10 @@ impl VehicleState {
             .unwrap_or_else(|| "unknown".into())
     }
 }
+
+/// A vehicle clock that goes back by more than this (ms) has rebooted; less is a sample
+/// reordered on the link.
+pub const REBOOT_JUMP_MS: i64 = 10_000;
 
 /// What one frame was, to the state machine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -159,7 +165,13 @@ impl VehicleState {
         if !self.is_vehicle(header) {
             return Heard::Other;
         }
-        if let Some(t) = time_boot_ms_of(msg) {
+        // The vehicle's clock only moves forward, but for a reboot: a message overtaken on
+        // the link does not set it back.
+        if let Some(t) = time_boot_ms_of(msg)
+            && self
+                .time_boot_ms
+                .is_none_or(|now| t >= now || (now as i64 - t as i64) >= REBOOT_JUMP_MS)
+        {
             self.time_boot_ms = Some(t);
         }
         match msg {
@@ -184,12 +196,19 @@ impl VehicleState {
                 self.last_heartbeat = Some(now);
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
-                // A repeated sample (our emulator sends a held one again) is not a new one.
-                if self
-                    .odometry
-                    .is_some_and(|o| o.time_boot_ms == p.time_boot_ms)
-                {
-                    return heard;
+                // A repeated sample (our emulator sends a held one again) is not a new one,
+                // nor is one overtaken on the link by a newer one: acting on it would step the
+                // controller back in time. A jump back by more than `REBOOT_JUMP_MS` is a
+                // reboot, and starts the clock again.
+                if let Some(o) = self.odometry {
+                    let back = o.time_boot_ms as i64 - p.time_boot_ms as i64;
+                    if back == 0 {
+                        return heard;
+                    }
+                    if back > 0 && back < REBOOT_JUMP_MS {
+                        self.stale_odometry += 1;
+                        return heard;
+                    }
                 }
                 self.odometry = Some(Odometry {
                     time_boot_ms: p.time_boot_ms,
