@@ -528,15 +528,29 @@ impl<T: Transport> Link<T> {
         while self.vehicle.heartbeats == 0 {
             let left = timeout.saturating_sub(start.elapsed());
             if left.is_zero() {
-                let hint = match self.endpoint.kind {
-                    EndpointKind::UdpIn => format!(
-                        " (nothing was received: is the vehicle sending to this port? {} datagrams seen)",
-                        self.stats.datagrams_in
-                    ),
-                    EndpointKind::UdpOut => format!(
-                        " (sent {} heartbeats to {}; {} datagrams came back)",
-                        self.stats.heartbeats_out, self.endpoint.addr, self.stats.datagrams_in
-                    ),
+                let tr = &self.stats.traffic;
+                let refused = tr.signing_rejected();
+                let hint = if refused > 0 {
+                    format!(
+                        " ({refused} frames refused by signing: {} unsigned, {} with a bad \
+                         signature, {} replayed; is the key the vehicle's?)",
+                        tr.unsigned_rejected, tr.bad_signature, tr.replayed
+                    )
+                } else {
+                    match self.endpoint.kind {
+                        EndpointKind::UdpIn if self.stats.datagrams_in == 0 => {
+                            " (nothing was received: is the vehicle sending to this port?)"
+                                .to_string()
+                        }
+                        EndpointKind::UdpIn => format!(
+                            " ({} datagrams seen, none a vehicle HEARTBEAT)",
+                            self.stats.datagrams_in
+                        ),
+                        EndpointKind::UdpOut => format!(
+                            " (sent {} heartbeats to {}; {} datagrams came back)",
+                            self.stats.heartbeats_out, self.endpoint.addr, self.stats.datagrams_in
+                        ),
+                    }
                 };
                 return Err(LinkError::NoVehicle {
                     endpoint: self.endpoint,

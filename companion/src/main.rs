@@ -117,16 +117,10 @@ struct FlyArgs {
 impl FlyArgs {
     /// The signing key asked for, if any.
     fn signing_key(&self) -> Result<Option<mavedge::SigningKey>> {
-        match (&self.signing_key, &self.signing_passphrase) {
-            (Some(path), _) => Ok(Some(
-                mavedge::SigningKey::from_file(path).map_err(|e| anyhow!("--signing-key: {e}"))?,
-            )),
-            (None, Some(p)) if p.is_empty() => {
-                Err(anyhow!("--signing-passphrase: the passphrase is empty"))
-            }
-            (None, Some(p)) => Ok(Some(mavedge::SigningKey::from_passphrase(p))),
-            (None, None) => Ok(None),
-        }
+        Ok(mavedge::SigningKey::from_options(
+            self.signing_key.as_deref(),
+            self.signing_passphrase.as_deref(),
+        )?)
     }
 }
 
@@ -546,6 +540,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                         current_ned_mps: current_v,
                         extra_out: extra,
                         origin: plan.origin,
+                        signing: fly.signing_key()?,
                     };
                     let (ep, handle) = start_emulator(&emu)
                         .await
@@ -974,6 +969,8 @@ struct EmbeddedEmulator {
     extra_out: Option<String>,
     /// The plan's geographic origin (a lon/lat workspace): the emulator's EKF origin.
     origin: Option<geodesy::GeoOrigin>,
+    /// MAVLink 2 signing: the emulator requires it with the companion's key.
+    signing: Option<mavedge::SigningKey>,
 }
 
 /// Starts our emulator in-process, listening on a free loopback port; we connect to it.
@@ -984,6 +981,7 @@ async fn start_emulator(
         endpoints: vec!["udpin:127.0.0.1:0".parse().map_err(|e| anyhow!("{e}"))?],
         speedup: e.speedup,
         lockstep: e.lockstep,
+        signing: e.signing.clone(),
         ..Default::default()
     };
     // A lon/lat plan: the emulator's EKF origin is the plan's.

@@ -71,9 +71,25 @@ pub enum SigningKeyError {
     BadFile { path: PathBuf, len: usize },
     #[error("signing key: {0}")]
     Hex(String),
+    #[error("--signing-passphrase: the passphrase is empty")]
+    EmptyPassphrase,
 }
 
 impl SigningKey {
+    /// The key of the command-line pair `--signing-key FILE` / `--signing-passphrase TEXT`
+    /// that both binaries take (the file wins; neither = no signing).
+    pub fn from_options(
+        file: Option<&Path>,
+        passphrase: Option<&str>,
+    ) -> Result<Option<Self>, SigningKeyError> {
+        match (file, passphrase) {
+            (Some(f), _) => SigningKey::from_file(f).map(Some),
+            (None, Some("")) => Err(SigningKeyError::EmptyPassphrase),
+            (None, Some(p)) => Ok(Some(SigningKey::from_passphrase(p))),
+            (None, None) => Ok(None),
+        }
+    }
+
     /// The key MAVProxy's `signing setup PASSPHRASE` installs: SHA-256 of the passphrase
     /// (MAVProxy/modules/mavproxy_signing.py, `passphrase_to_key`, over its UTF-8 bytes).
     pub fn from_passphrase(passphrase: &str) -> Self {

@@ -452,3 +452,62 @@ fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
     let r = report(&out);
     assert_eq!(r["completed"], Value::Bool(false));
 }
+
+/// MAVLink 2 signing end to end, two processes over UDP: with the same passphrase the box
+/// is flown as usual and every frame in the tlog, both ways, is signed; with another
+/// passphrase the companion hears no vehicle (its telemetry is not validly signed) and
+/// exits non-zero without arming it.
+#[test]
+fn box_mission_flies_signed_and_a_wrong_key_hears_no_vehicle() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let signed_emulator = |port: u16| {
+        ChildGuard(
+            Command::new(bin("vehicle-emu"))
+                .args(["--out", &format!("udpout:127.0.0.1:{port}"), "--lockstep"])
+                .args(["--signing-passphrase", "reef survey"])
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("start vehicle-emu"),
+        )
+    };
+    let out = dir.path().join("signed");
+    let port = free_udp_port();
+    let _emu = signed_emulator(port);
+    let cmd = companion_run(&plan, port, &out, &["--signing-passphrase", "reef survey"]);
+    let r = run_to_report(cmd, &out, "box (signed)", None);
+    assert!(f(&r, "coverage") > 0.9, "{r}");
+    let traffic = &r["link"]["traffic"];
+    for k in ["unsigned_rejected", "bad_signature", "replayed"] {
+        assert_eq!(traffic[k], 0, "{k}: {traffic}");
+    }
+    let tlog = std::fs::read(out.join("telemetry.tlog")).unwrap();
+    let frames = mavedge::read_frames(&tlog).unwrap();
+    assert!(frames.len() > 1000, "{} frames", frames.len());
+    // MAVLink 2 frame: byte 2 holds the incompatibility flags, 0x01 = signed.
+    let unsigned = frames
+        .iter()
+        .filter(|(_, f)| !(f[0] == 0xFD && f[2] & 0x01 == 1))
+        .count();
+    assert_eq!(unsigned, 0, "unsigned frames in the tlog");
+    drop(_emu);
+
+    let out = dir.path().join("wrong");
+    let port = free_udp_port();
+    let _emu = signed_emulator(port);
+    let mut cmd = companion_run(
+        &plan,
+        port,
+        &out,
+        &["--signing-passphrase", "guess", "--vehicle-timeout", "3"],
+    );
+    let o = cmd.stderr(Stdio::piped()).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{o:?}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no vehicle HEARTBEAT") && err.contains("refused by signing"),
+        "{err}"
+    );
+}

@@ -208,14 +208,8 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
     }
     cfg.max_sim_time_s = a.duration;
     cfg.param_overrides = a.set.clone();
-    cfg.signing = match (&a.signing_key, &a.signing_passphrase) {
-        (Some(f), _) => Some(SigningKey::from_file(f)?),
-        (None, Some(p)) => {
-            anyhow::ensure!(!p.is_empty(), "--signing-passphrase must not be empty");
-            Some(SigningKey::from_passphrase(p))
-        }
-        (None, None) => None,
-    };
+    cfg.signing =
+        SigningKey::from_options(a.signing_key.as_deref(), a.signing_passphrase.as_deref())?;
     Ok(cfg)
 }
 
