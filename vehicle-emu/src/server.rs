@@ -261,6 +261,9 @@ struct LockstepWait {
     answers: u64,
     /// Last HEARTBEAT (waiting for a client) or sample sent again (waiting for an answer).
     last_heartbeat: Option<Instant>,
+    /// HEARTBEAT sent while holding a sample: the wall clock keeps the client's link-loss
+    /// check fed while simulated time (and with it the 1 Hz stream) stands still.
+    hold_heartbeat: Option<Instant>,
     holds: u64,
     timeouts: u64,
 }
@@ -343,6 +346,7 @@ async fn run_bound(
         since: None,
         answers: sim.lockstep_answers(),
         last_heartbeat: None,
+        hold_heartbeat: None,
         holds: 0,
         timeouts: 0,
     };
@@ -398,6 +402,14 @@ async fn run_bound(
                     && ls.last_heartbeat.unwrap_or(since).elapsed() >= RESEND_SAMPLE_AFTER
                 {
                     sim.resend_sample();
+                    if since.elapsed() >= Duration::from_secs(1)
+                        && ls
+                            .hold_heartbeat
+                            .is_none_or(|h| h.elapsed() >= Duration::from_secs(1))
+                    {
+                        sim.heartbeat_now();
+                        ls.hold_heartbeat = Some(Instant::now());
+                    }
                     ls.last_heartbeat = Some(Instant::now());
                     flush(&mut sim, &mut links, &mut link_counters, &mut out_buf);
                 }
@@ -432,6 +444,7 @@ async fn run_bound(
             // µs) is made up at once, a long one slips the schedule by the lag rule.
             ls.holds += 1;
             ls.last_heartbeat = None;
+            ls.hold_heartbeat = None;
         }
         if ls.free && sim.lockstep_answers() != ls.answers {
             ls.free = false;
