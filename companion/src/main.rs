@@ -104,6 +104,10 @@ struct FlyArgs {
     /// No progress line.
     #[arg(long)]
     quiet: bool,
+    /// After the vehicle's failsafe disarmed it across a link gap: end the mission (exit
+    /// 2), or re-arm in ALT_HOLD and continue.
+    #[arg(long, value_enum, default_value_t = run::AfterFailsafeDisarm::Abort)]
+    after_failsafe_disarm: run::AfterFailsafeDisarm,
 }
 
 #[derive(Subcommand)]
@@ -114,6 +118,11 @@ enum Cmd {
         plan: PathBuf,
         #[command(flatten)]
         fly: FlyArgs,
+        /// Do not take lockstep when the vehicle offers it (our emulator's SIM_LOCKSTEP):
+        /// fly against the wall clock as with a real vehicle (a lossy link in lockstep
+        /// waits out the emulator's lockstep timeout at each lost setpoint).
+        #[arg(long)]
+        no_lockstep: bool,
     },
     /// Plan a workspace (or a mission file) and fly it; with no --connect, against the
     /// emulator started in-process on loopback.
@@ -276,6 +285,8 @@ struct Flight {
     current: Option<[f64; 2]>,
     actuator: ActuatorSetup,
     watchdog: WatchdogParams,
+    /// Take lockstep if the vehicle offers it.
+    lockstep: bool,
 }
 
 /// The mission's vehicle, actuator and watchdog sections with the command line's overrides.
@@ -361,7 +372,11 @@ async fn real_main(cli: Cli) -> Result<i32> {
             );
             Ok(0)
         }
-        Cmd::Run { plan, fly } => {
+        Cmd::Run {
+            plan,
+            fly,
+            no_lockstep,
+        } => {
             let text = std::fs::read_to_string(&plan)
                 .with_context(|| format!("cannot read plan {}", plan.display()))?;
             let plan_v: Plan = serde_json::from_str(&text)
@@ -399,6 +414,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                     vehicle: actuator_vehicle,
                 },
                 watchdog: defaults.watchdog.clone(),
+                lockstep: !no_lockstep,
             };
             execute(flight, &fly, None).await
         }
@@ -483,6 +499,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                     vehicle: m.actuator_vehicle.clone(),
                 },
                 watchdog: m.watchdog.clone(),
+                lockstep,
             };
             execute(flight, &fly, emu).await
         }
@@ -542,11 +559,13 @@ async fn execute(
         vehicle_s: fly.vehicle_timeout,
         position_s: f.position_timeout_s,
         mission_s: fly.max_time,
+        after_failsafe_disarm: fly.after_failsafe_disarm,
         ..Timeouts::default()
     };
     opts.progress = !fly.quiet;
     opts.actuator = f.actuator.clone();
     opts.watchdog = f.watchdog.clone();
+    opts.lockstep = f.lockstep;
     opts.auto_tune = fly.auto_tune;
     opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
     opts.coverage_water = Some((

@@ -47,6 +47,43 @@ pub struct Timeouts {
     pub dive_s: f64,
     /// Whole mission, wall clock; `None` = no limit.
     pub mission_s: Option<f64>,
+    /// What to do when the vehicle's own failsafe disarmed it across a link gap.
+    pub after_failsafe_disarm: AfterFailsafeDisarm,
+}
+
+/// What the companion does after the vehicle's failsafe (ArduSub's pilot-input or GCS
+/// failsafe, `ArduSub/failsafe.cpp`) disarmed it because it could not hear us.
+///
+/// A disarm counts as the failsafe's when the vehicle's failsafe STATUSTEXT ("Lost manual
+/// control", "MYGCS: …, heartbeat lost") arrived, or when we had lost its odometry between
+/// the last HEARTBEAT that showed it armed and the first that showed it disarmed (the
+/// STATUSTEXT is then usually lost in the same gap). A disarm on a healthy link is the
+/// pilot's and always ends the mission.
+///
+/// The default is `Abort`: ArduSub itself never re-arms after a failsafe, the vehicle has
+/// drifted with its thrusters off meanwhile, and nobody has confirmed that starting them
+/// again is safe (a diver, a snagged tether, a pilot on another console), so re-arming on
+/// our own is a choice the operator makes in advance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum AfterFailsafeDisarm {
+    /// End the mission (exit 2, [`AbortReason::FailsafeDisarm`]).
+    #[default]
+    Abort,
+    /// Re-arm in ALT_HOLD, dive back to the survey depth and continue from where it was,
+    /// at most [`MAX_FAILSAFE_RESUMES`] times.
+    Resume,
+}
+
+/// Resumes after failsafe disarms per flight: a link that keeps dropping for longer than
+/// the vehicle's timeouts is not one to keep flying on.
+pub const MAX_FAILSAFE_RESUMES: u32 = 3;
+
+/// ArduSub's failsafe texts (`ArduSub/failsafe.cpp`: `failsafe_pilot_input_check`,
+/// `failsafe_gcs_check`).
+fn is_failsafe_text(text: &str) -> bool {
+    text == "Lost manual control"
+        || (text.starts_with("MYGCS: ") && text.ends_with("heartbeat lost"))
 }
 
 impl Default for Timeouts {
@@ -59,6 +96,7 @@ impl Default for Timeouts {
             heartbeat_loss_s: 5.0,
             dive_s: 120.0,
             mission_s: None,
+            after_failsafe_disarm: AfterFailsafeDisarm::Abort,
         }
     }
 }
@@ -88,6 +126,9 @@ pub struct RunOptions {
     pub auto_tune: bool,
     /// Water current speed the funnel check assumes, m/s (the embedded emulator's).
     pub current_mps: f64,
+    /// Take lockstep when the vehicle offers it (`crate::lockstep`); off flies against
+    /// the wall clock as with a real vehicle, whatever the emulator offers.
+    pub lockstep: bool,
 }
 
 /// The vehicle model the actuator compensation uses, and how to apply it.
@@ -114,6 +155,7 @@ impl RunOptions {
             watchdog: WatchdogParams::default(),
             auto_tune: false,
             current_mps: 0.0,
+            lockstep: true,
         }
     }
 }
@@ -126,6 +168,13 @@ pub enum AbortReason {
     LinkLost { after_s: f64 },
     /// The vehicle disarmed (pilot, or a vehicle failsafe); its last STATUSTEXT.
     Disarmed { last_text: Option<String> },
+    /// The vehicle's failsafe disarmed it across a link gap and the configuration
+    /// ([`AfterFailsafeDisarm`]) says abort, or resuming failed or was used up.
+    FailsafeDisarm {
+        failsafe_text: Option<String>,
+        resumes: u32,
+        resume_error: Option<String>,
+    },
     /// The vehicle left ALT_HOLD: the pilot took over.
     ModeChanged { mode: String },
     /// No progress along the path for `for_s` vehicle seconds.
@@ -162,6 +211,23 @@ impl std::fmt::Display for AbortReason {
                     write!(f, " (last vehicle message: \"{t}\")")?;
                 }
                 Ok(())
+            }
+            AbortReason::FailsafeDisarm {
+                failsafe_text,
+                resumes,
+                resume_error,
+            } => {
+                write!(f, "the vehicle's failsafe disarmed it across a link gap")?;
+                if let Some(t) = failsafe_text {
+                    write!(f, " (\"{t}\")")?;
+                }
+                match resume_error {
+                    Some(e) => write!(f, "; resuming failed: {e}"),
+                    None if *resumes >= MAX_FAILSAFE_RESUMES => {
+                        write!(f, "; already resumed {resumes} times")
+                    }
+                    None => write!(f, "; after_failsafe_disarm = abort"),
+                }
             }
             AbortReason::ModeChanged { mode } => {
                 write!(
@@ -384,7 +450,9 @@ pub async fn fly(
     // holds its clock at boot until we announce ourselves, so this wait changes nothing
     // it simulates.
     let actuator = actuator_model(&mut link, &opts.actuator).await?;
-    crate::lockstep::announce(&mut link, kind).await?;
+    if opts.lockstep {
+        crate::lockstep::announce(&mut link, kind).await?;
+    }
     for id in [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE] {
         match link.set_message_interval(id, opts.control_rate_hz).await {
             Ok(()) => {}
@@ -580,6 +648,24 @@ async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), St
     Ok(())
 }
 
+/// After a failsafe disarm: neutral input, ALT_HOLD, arm, back to the survey depth.
+async fn resume_after_failsafe(link: &mut Link, opts: &RunOptions) -> Result<(), String> {
+    let kind = opts.setpoint;
+    link.set_keepalive(Some(kind));
+    if link.vehicle.custom_mode != Some(mode::ALT_HOLD) {
+        link.set_mode(mode::ALT_HOLD, Duration::from_secs(15))
+            .await
+            .map_err(|e| format!("cannot set ALT_HOLD: {e}"))?;
+    }
+    link.arm(Duration::from_secs_f64(opts.timeouts.arm_s))
+        .await
+        .map_err(|e| format!("cannot arm: {e}"))?;
+    if let Some(depth) = opts.depth_m {
+        dive(link, opts, depth).await?;
+    }
+    Ok(())
+}
+
 /// Checks of the vehicle's state that end a flight, on the wall clock and its heartbeat.
 fn vehicle_check(link: &Link, opts: &RunOptions, start_wall: Instant) -> Option<AbortReason> {
     if let Some(t) = link.vehicle.last_heartbeat
@@ -624,6 +710,13 @@ async fn control_loop(
     let start_wall = Instant::now();
     let mut last_ms: Option<u32> = None;
     let mut odometry_lost = false;
+    // Failsafe-disarm detection (see `AfterFailsafeDisarm`): odometry was lost since the
+    // last HEARTBEAT that showed the vehicle armed; the vehicle's failsafe STATUSTEXT and
+    // the armed HEARTBEATs seen since it.
+    let mut gap_since_armed = false;
+    let mut failsafe_text: Option<(String, u32)> = None;
+    let mut resumes = 0u32;
+    let mut fresh_funnel = false;
     let sysid = link.vehicle.sysid.map(|s| s as u32);
     // From here on our own setpoints feed the vehicle: one per odometry sample.
     link.set_keepalive(None);
@@ -633,6 +726,44 @@ async fn control_loop(
             break Ending::Interrupted;
         }
         if let Some(r) = vehicle_check(link, opts, start_wall) {
+            if matches!(r, AbortReason::Disarmed { .. })
+                && (gap_since_armed || failsafe_text.is_some())
+            {
+                let failsafe_text = failsafe_text.take().map(|(t, _)| t);
+                warn!(
+                    ?failsafe_text,
+                    policy = ?opts.timeouts.after_failsafe_disarm,
+                    "the vehicle's failsafe disarmed it across a link gap"
+                );
+                if opts.timeouts.after_failsafe_disarm == AfterFailsafeDisarm::Abort
+                    || resumes >= MAX_FAILSAFE_RESUMES
+                {
+                    break Ending::Aborted(AbortReason::FailsafeDisarm {
+                        failsafe_text,
+                        resumes,
+                        resume_error: None,
+                    });
+                }
+                match resume_after_failsafe(link, opts).await {
+                    Ok(()) => {
+                        resumes += 1;
+                        info!(resumes, "re-armed in ALT_HOLD: resuming the mission");
+                        gap_since_armed = false;
+                        odometry_lost = false;
+                        last_ms = None;
+                        fresh_funnel = true;
+                        link.set_keepalive(None);
+                        continue;
+                    }
+                    Err(e) => {
+                        break Ending::Aborted(AbortReason::FailsafeDisarm {
+                            failsafe_text,
+                            resumes,
+                            resume_error: Some(e),
+                        });
+                    }
+                }
+            }
             break Ending::Aborted(r);
         }
         let odo_age = link
@@ -647,6 +778,7 @@ async fn control_loop(
                 odo_age
             );
             odometry_lost = true;
+            gap_since_armed = true;
             ctrl.metrics.odometry_losses += 1;
             link.set_keepalive(Some(kind));
         }
@@ -663,6 +795,7 @@ async fn control_loop(
                 (now - last) as f64 / 1000.0
             );
             odometry_lost = true;
+            gap_since_armed = true;
             ctrl.metrics.odometry_losses += 1;
             link.set_keepalive(Some(kind));
         }
@@ -671,20 +804,46 @@ async fn control_loop(
             Ok(None) => continue,
             Err(e) => break Ending::Aborted(AbortReason::LinkError(e.to_string())),
         };
-        let (header, MavMessage::LOCAL_POSITION_NED(p)) = msg else {
-            continue;
-        };
-        if Some(header.system_id) != sysid {
+        if Some(msg.0.system_id) != sysid {
             continue;
         }
+        let p = match msg {
+            (_, MavMessage::LOCAL_POSITION_NED(p)) => p,
+            (_, MavMessage::HEARTBEAT(_)) => {
+                if link.vehicle.armed && !odometry_lost {
+                    gap_since_armed = false;
+                    // ArduSub disarms in the step that sends its failsafe text: two armed
+                    // HEARTBEATs after it, the failsafe did not disarm.
+                    if let Some((_, n)) = &mut failsafe_text {
+                        *n += 1;
+                        if *n >= 2 {
+                            failsafe_text = None;
+                        }
+                    }
+                }
+                continue;
+            }
+            (_, MavMessage::STATUSTEXT(_)) => {
+                if let Some(t) = link.vehicle.statustexts.last()
+                    && is_failsafe_text(&t.text)
+                {
+                    failsafe_text = Some((t.text.clone(), 0));
+                }
+                continue;
+            }
+            _ => continue,
+        };
         if last_ms.is_some_and(|l| p.time_boot_ms <= l) {
             continue; // duplicate or out of order
         }
         last_ms = Some(p.time_boot_ms);
         let t_s = p.time_boot_ms as f64 / 1000.0;
-        if odometry_lost {
-            info!("odometry is back");
+        if odometry_lost || fresh_funnel {
+            if odometry_lost {
+                info!("odometry is back");
+            }
             odometry_lost = false;
+            fresh_funnel = false;
             link.set_keepalive(None);
             // The error may have left the funnel meanwhile: start a fresh one.
             ctrl.reset_funnel(t_s);
@@ -794,6 +953,31 @@ mod tests {
             log.disarmed_by_failsafe.is_none(),
             "{:?}",
             log.disarmed_by_failsafe
+        );
+    }
+
+    #[test]
+    fn a_failsafe_disarm_aborts_by_default_and_reads_ardusubs_texts() {
+        assert_eq!(
+            Timeouts::default().after_failsafe_disarm,
+            AfterFailsafeDisarm::Abort
+        );
+        let t: Timeouts = serde_json::from_str(r#"{"after_failsafe_disarm": "resume"}"#).unwrap();
+        assert_eq!(t.after_failsafe_disarm, AfterFailsafeDisarm::Resume);
+        assert!(serde_json::from_str::<Timeouts>(r#"{"after_failsafe_disarm": "retry"}"#).is_err());
+        assert!(is_failsafe_text("Lost manual control"));
+        assert!(is_failsafe_text("MYGCS: 255, heartbeat lost"));
+        assert!(!is_failsafe_text("GCS Failsafe Cleared"));
+        assert!(!is_failsafe_text("Disarming motors"));
+        let r = AbortReason::FailsafeDisarm {
+            failsafe_text: Some("Lost manual control".into()),
+            resumes: 0,
+            resume_error: None,
+        };
+        assert!(r.link_alive());
+        assert_eq!(
+            r.to_string(),
+            "the vehicle's failsafe disarmed it across a link gap (\"Lost manual control\"); after_failsafe_disarm = abort"
         );
     }
 
