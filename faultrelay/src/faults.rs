@@ -104,7 +104,7 @@ impl std::str::FromStr for Blackout {
                 .trim()
                 .parse()
                 .map_err(|_| format!("blackout {s:?}: {what} {x:?} is not a number"))?;
-            if !v.is_finite() || v < 0.0 || v > 1e9 {
+            if !v.is_finite() || !(0.0..=1e9).contains(&v) {
                 return Err(format!(
                     "blackout {s:?}: {what} {x:?} must be within [0, 1e9] s"
                 ));

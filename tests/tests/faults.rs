@@ -479,7 +479,7 @@ fn assert_blackout_handled_as_ardusub_would(b: &BlackoutRun) -> usize {
     );
     eprintln!("Lost manual control {lo_s:.2}–{hi_s:.2} s (vehicle) after the last input");
     assert!(
-        lo_s <= 3.05 && hi_s >= 2.95 && hi_s <= 3.3,
+        lo_s <= 3.05 && (2.95..=3.3).contains(&hi_s),
         "[{lo_s}, {hi_s}]"
     );
     assert!(evs[lost].wall_us < end_us, "during the blackout");
