@@ -11,6 +11,9 @@
 //! FS_PILOT_TIMEOUT (3 s) → "Lost manual control", neutral controls and, with
 //! FS_PILOT_INPUT = 2 (default), disarm; no GCS heartbeat for FS_GCS_TIMEOUT (5 s) →
 //! "MYGCS: 255, heartbeat lost" (and its action only if still armed).
+//!
+//! The long runs (box and left mission at real time through 0–100 ms and 20 % loss, and
+//! memory under a flood) are `scripts/faults`.
 
 mod common;
 
@@ -791,4 +794,75 @@ fn a_short_mission_completes_through_20_percent_loss_and_50_ms_jitter_each_way()
         );
         assert!(lo >= 20.0 && hi <= 80.0, "{d}: [{lo}, {hi}]");
     }
+}
+
+/// SIGTERM (a supervisor) and SIGHUP (the SSH session gone) mid-mission wind down as
+/// Ctrl-C does: neutral, disarm by the companion (before any vehicle failsafe), every
+/// output, exit 130.
+#[test]
+fn sigterm_and_sighup_mid_mission_wind_down_as_ctrl_c_does() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    for sig in ["-TERM", "-HUP"] {
+        let dir = tempfile::tempdir().unwrap();
+        let plan = lawnmower(dir.path(), 6, 10.0);
+        let out = dir.path().join("run");
+        let port = free_udp_port();
+        let listener = Listener::start();
+        let _emu = emulator(port, &listener, SPEEDUP, dir.path(), &[]);
+        let mut c = spawn_companion(companion(&plan, port, &out, &[]), dir.path());
+        wait_flying(&mut c, &out, 500, dir.path());
+        let sent_us = unix_us();
+        signal(&c, sig);
+        let status = wait_exit(&mut c, Duration::from_secs(20), dir.path());
+        assert_eq!(
+            status.code(),
+            Some(130),
+            "{sig}: {}",
+            read(dir.path(), "companion.log")
+        );
+        let r = report(&out);
+        assert_eq!(r["ending"]["kind"], "interrupted", "{sig}");
+        assert!(out.join("control.csv").exists() && out.join("report.svg").exists());
+        std::thread::sleep(Duration::from_millis(500));
+        let evs = listener.events();
+        let at = evs.iter().position(|e| e.wall_us > sent_us).unwrap();
+        let disarmed = find_heartbeat(&evs, at, false).expect("disarmed");
+        let (lo, _) = vehicle_time(&evs, disarmed);
+        let (s0, _) = vehicle_time(&evs, at);
+        assert!(
+            (lo as f64 - s0 as f64) / 1000.0 < 3.0,
+            "{sig}: disarmed by the companion, before ArduSub's 3 s failsafe"
+        );
+        let failsafe = find_text(&evs, at, |t| t == "Lost manual control");
+        assert!(
+            failsafe.is_none_or(|i| i > disarmed),
+            "{sig}: no pilot-input failsafe before the disarm"
+        );
+    }
+}
+
+/// With stdout and stderr closed (the terminal gone), the companion keeps flying to the end
+/// and exits with its documented status, never 101 (a panic on a write).
+#[test]
+fn a_mission_with_stdout_and_stderr_closed_flies_to_the_end() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = lawnmower(dir.path(), 2, 6.0);
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let listener = Listener::start();
+    let _emu = emulator(port, &listener, SPEEDUP, dir.path(), &[]);
+    let mut cmd = companion(&plan, port, &out, &[]);
+    let mut child = ChildGuard(
+        cmd.stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap(),
+    );
+    drop(child.0.stdout.take());
+    drop(child.0.stderr.take());
+    let status = wait_exit(&mut child, Duration::from_secs(120), dir.path());
+    assert!(matches!(status.code(), Some(0 | 3)), "{status:?}");
+    let r = report(&out);
+    assert_eq!(r["completed"], true, "{r}");
 }
