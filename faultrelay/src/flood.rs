@@ -63,13 +63,13 @@ impl FloodConfig {
     pub fn validate(&self) -> Result<(), String> {
         if !self.rate.is_finite() || self.rate <= 0.0 || self.rate > MAX_RATE {
             return Err(format!(
-                "--rate {} must be within (0, {MAX_RATE}] datagrams/s",
+                "--rate {:?} must be within (0, {MAX_RATE:?}] datagrams/s",
                 self.rate
             ));
         }
         if !self.seconds.is_finite() || self.seconds <= 0.0 || self.seconds > 86_400.0 {
             return Err(format!(
-                "--seconds {} must be within (0, 86400]",
+                "--seconds {:?} must be within (0, 86400]",
                 self.seconds
             ));
         }
