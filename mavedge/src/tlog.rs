@@ -5,14 +5,19 @@
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 /// Appends frames to a .tlog file; both directions go into the same file, in the order seen.
 pub struct Tlog {
     path: PathBuf,
     out: BufWriter<File>,
     frames: u64,
+    last_flush: Instant,
 }
+
+/// Longest a frame waits in the buffer: what a `kill -9` or a power cut can take from the
+/// log (a frame a millisecond would otherwise lose seconds).
+pub const FLUSH_EVERY: Duration = Duration::from_millis(250);
 
 impl Tlog {
     pub fn create(path: &Path) -> std::io::Result<Tlog> {
@@ -21,6 +26,7 @@ impl Tlog {
             path: path.to_path_buf(),
             out: BufWriter::new(file),
             frames: 0,
+            last_flush: Instant::now(),
         })
     }
 
@@ -38,6 +44,9 @@ impl Tlog {
         self.out.write_all(&unix_usec.to_be_bytes())?;
         self.out.write_all(frame)?;
         self.frames += 1;
+        if self.last_flush.elapsed() >= FLUSH_EVERY {
+            self.flush()?;
+        }
         Ok(())
     }
 
@@ -50,6 +59,7 @@ impl Tlog {
     }
 
     pub fn flush(&mut self) -> std::io::Result<()> {
+        self.last_flush = Instant::now();
         self.out.flush()
     }
 }
@@ -61,37 +71,36 @@ impl Drop for Tlog {
 }
 
 /// Splits a .tlog back into `(unix_usec, frame)` pairs, for tests and post-processing.
-/// Frame lengths come from the MAVLink header (v2: 0xFD, v1: 0xFE).
+/// Frame lengths come from the MAVLink header (v2: 0xFD, v1: 0xFE). A record cut short at
+/// the very end (the writer was killed mid-write) ends the log; anything else malformed is
+/// an error.
 pub fn read_frames(bytes: &[u8]) -> Result<Vec<(u64, Vec<u8>)>, String> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < bytes.len() {
         if i + 9 > bytes.len() {
-            return Err(format!("truncated record at byte {i}"));
+            break; // a cut-off last record
         }
         let usec = u64::from_be_bytes(bytes[i..i + 8].try_into().unwrap());
         let stx = bytes[i + 8];
-        let len = *bytes
-            .get(i + 9)
-            .ok_or_else(|| format!("truncated header at byte {i}"))? as usize;
-        let frame_len = match stx {
-            0xFD => {
-                let flags = *bytes
-                    .get(i + 10)
-                    .ok_or_else(|| format!("truncated header at byte {i}"))?;
-                12 + len + if flags & 1 != 0 { 13 } else { 0 }
-            }
-            0xFE => 8 + len,
-            other => {
-                return Err(format!(
-                    "byte {}: 0x{other:02X} is not a MAVLink STX",
-                    i + 8
-                ));
-            }
+        if stx != 0xFD && stx != 0xFE {
+            return Err(format!(
+                "byte {}: 0x{stx:02X} is not a MAVLink STX",
+                i + 8
+            ));
+        }
+        let (Some(&len), Some(&flags)) = (bytes.get(i + 9), bytes.get(i + 10)) else {
+            break; // a cut-off last record
+        };
+        let len = len as usize;
+        let frame_len = if stx == 0xFD {
+            12 + len + if flags & 1 != 0 { 13 } else { 0 }
+        } else {
+            8 + len
         };
         let end = i + 8 + frame_len;
         if end > bytes.len() {
-            return Err(format!("truncated frame at byte {i}"));
+            break; // a cut-off last record
         }
         out.push((usec, bytes[i + 8..end].to_vec()));
         i = end;
@@ -138,5 +147,28 @@ mod tests {
     #[test]
     fn garbage_is_reported_not_misread() {
         assert!(read_frames(&[0u8; 9]).is_err());
+    }
+
+    /// A writer killed mid-record leaves a cut-off tail: the frames before it are read.
+    #[test]
+    fn a_cut_off_last_record_ends_the_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.tlog");
+        let mut t = Tlog::create(&p).unwrap();
+        let mut f = Vec::new();
+        crate::codec::encode(
+            MavHeader::default(),
+            &MavMessage::HEARTBEAT(Default::default()),
+            None,
+            &mut f,
+        );
+        t.write_frame_at(1, &f).unwrap();
+        t.write_frame_at(2, &f).unwrap();
+        drop(t);
+        let bytes = std::fs::read(&p).unwrap();
+        for cut in 1..(8 + f.len()) {
+            let frames = read_frames(&bytes[..bytes.len() - cut]).unwrap();
+            assert_eq!(frames.len(), 1, "cut {cut}");
+        }
     }
 }
