@@ -49,7 +49,7 @@ fn flood_keeps_memory_bounded_and_the_peer_answered() {
     let port = free_udp_port();
     let speedup = 5.0;
     // Long enough for boot, the flood and the check after it; then it prints its summary.
-    let duration = (secs + 6.0) * speedup;
+    let duration = (secs + 10.0) * speedup;
     let mut emu = Command::new(bin("vehicle-emu"))
         .args(["--out", &format!("udpin:127.0.0.1:{port}")])
         .args(["--speedup", &speedup.to_string()])
@@ -147,8 +147,12 @@ fn flood_keeps_memory_bounded_and_the_peer_answered() {
     let rss_after = vm_rss_kib(pid);
     rss_peak = rss_peak.max(rss_after);
     // Afterwards the peer is still answered: a heartbeat and a parameter read.
+    // Drop what queued up during the flood (for a bounded time: telemetry never stops).
+    let drain_until = Instant::now() + Duration::from_millis(100);
+    while Instant::now() < drain_until {
+        let _ = gcs.recv_from(&mut buf);
+    }
     gcs.set_nonblocking(false).unwrap();
-    while gcs.recv_from(&mut buf).is_ok() {}
     let mut answered = false;
     let t1 = Instant::now();
     while t1.elapsed() < Duration::from_secs(2) && !answered {
