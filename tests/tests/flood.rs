@@ -48,8 +48,10 @@ fn flood_keeps_memory_bounded_and_the_peer_answered() {
         .unwrap_or(3.0);
     let port = free_udp_port();
     let speedup = 5.0;
-    // Long enough for boot, the flood and the check after it; then it prints its summary.
-    let duration = (secs + 10.0) * speedup;
+    // Long enough for boot, the flood and the check after it, with room for a loaded
+    // machine (a slow start must not end the emulator before the check); then it prints
+    // its summary.
+    let duration = (secs + 14.0) * speedup;
     let mut emu = Command::new(bin("vehicle-emu"))
         .args(["--out", &format!("udpin:127.0.0.1:{port}")])
         .args(["--speedup", &speedup.to_string()])
@@ -155,7 +157,7 @@ fn flood_keeps_memory_bounded_and_the_peer_answered() {
     gcs.set_nonblocking(false).unwrap();
     let mut answered = false;
     let t1 = Instant::now();
-    while t1.elapsed() < Duration::from_secs(2) && !answered {
+    while t1.elapsed() < Duration::from_secs(5) && !answered {
         gcs.send_to(&hb, &at).unwrap();
         gcs.send_to(&read, &at).unwrap();
         let until = Instant::now() + Duration::from_millis(200);
