@@ -39,7 +39,9 @@ pub struct Timeouts {
     pub position_s: f64,
     /// Arming accepted (ArduSub refuses in its first seconds).
     pub arm_s: f64,
-    /// No odometry for this long: neutral setpoints, wait for it to return.
+    /// No odometry for this long: neutral setpoints, wait for it to return. 0.8 s so that,
+    /// with one receive tick (0.1 s) on top, a dead link gets neutral within 1 s: 16 samples
+    /// of ArduSub's 20 Hz stream, never a jittery one.
     pub odometry_loss_s: f64,
     /// No vehicle HEARTBEAT for this long: neutral, abort.
     pub heartbeat_loss_s: f64,
@@ -92,7 +94,7 @@ impl Default for Timeouts {
             vehicle_s: 15.0,
             position_s: 120.0,
             arm_s: 60.0,
-            odometry_loss_s: 1.0,
+            odometry_loss_s: 0.8,
             heartbeat_loss_s: 5.0,
             dive_s: 120.0,
             mission_s: None,

@@ -417,8 +417,8 @@ fn assert_blackout_handled_as_ardusub_would(b: &BlackoutRun) -> usize {
     );
 
     // The companion: its last sample before the blackout, its answer, then neutral
-    // keep-alives only, the first within odometry_loss_s (1.0 s) of the last sample plus
-    // one receive tick (0.1 s) and one keep-alive period (0.1 s).
+    // keep-alives only, the first within odometry_loss_s (0.8 s) of the last sample plus
+    // one receive tick (0.1 s) and one keep-alive period (0.1 s): within 1 s of the blackout.
     let frames = tlog(&b.out);
     let last_pos = frames
         .iter()
@@ -447,10 +447,10 @@ fn assert_blackout_handled_as_ardusub_would(b: &BlackoutRun) -> usize {
         "neutral {after_sample_s:.3} s after the last sample, {after_blackout_s:.3} s after the blackout began"
     );
     assert!(
-        (1.0..=1.2).contains(&after_sample_s),
+        (0.8..=1.0).contains(&after_sample_s),
         "neutral {after_sample_s:.3} s after the last sample"
     );
-    assert!(after_blackout_s <= 1.2, "{after_blackout_s:.3}");
+    assert!(after_blackout_s <= 1.0, "{after_blackout_s:.3}");
     let log = read(b.dir.path(), "companion.log");
     assert!(
         log.contains("no LOCAL_POSITION_NED for"),
