@@ -821,6 +821,36 @@ mod tests {
             v
         }
 
+        /// The shared regression corpus (mavedge/fuzz-corpus) through the companion's side:
+        /// nothing in it panics, and the valid odometry after each file is still taken.
+        #[test]
+        fn receive_path_replays_the_corpus() {
+            let dir =
+                std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../mavedge/fuzz-corpus");
+            let mut files: Vec<_> = std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .filter(|p| p.extension().is_some_and(|x| x == "bin"))
+                .collect();
+            files.sort();
+            assert!(files.len() >= 10, "corpus at {}", dir.display());
+            let (mut link, _vehicle) = udpin_link();
+            let from: SocketAddr = VEHICLE.parse().unwrap();
+            link.ingest(&frame(&vehicle_heartbeat(false), 0, None), from);
+            for (k, f) in files.iter().enumerate() {
+                let bytes = std::fs::read(f).unwrap();
+                link.ingest(&bytes, from);
+                let t = 1000 * (k as u32 + 1);
+                link.ingest(&frame(&odometry(t, k as f32), 1, None), from);
+                assert_eq!(
+                    link.vehicle.odometry.map(|o| o.time_boot_ms),
+                    Some(t),
+                    "after {}",
+                    f.display()
+                );
+            }
+        }
+
         proptest! {
             #![proptest_config(ProptestConfig {
                 cases: std::env::var("PROPTEST_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(256),

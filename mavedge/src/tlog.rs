@@ -84,10 +84,7 @@ pub fn read_frames(bytes: &[u8]) -> Result<Vec<(u64, Vec<u8>)>, String> {
         let usec = u64::from_be_bytes(bytes[i..i + 8].try_into().unwrap());
         let stx = bytes[i + 8];
         if stx != 0xFD && stx != 0xFE {
-            return Err(format!(
-                "byte {}: 0x{stx:02X} is not a MAVLink STX",
-                i + 8
-            ));
+            return Err(format!("byte {}: 0x{stx:02X} is not a MAVLink STX", i + 8));
         }
         let (Some(&len), Some(&flags)) = (bytes.get(i + 9), bytes.get(i + 10)) else {
             break; // a cut-off last record
