@@ -95,6 +95,9 @@ pub struct FlightMetrics {
     pub funnel_resets: u64,
     pub distance_travelled_m: f64,
     pub odometry_losses: u64,
+    /// Times the mission re-armed and went on after the vehicle's failsafe disarmed it
+    /// (`after_failsafe_disarm = "resume"`).
+    pub failsafe_resumes: u32,
     pub odometry_rate_hz: Option<f64>,
     pub pilot_gain: Option<f64>,
     /// τ_max that cannot be reached at the vehicle's pilot gain (MANUAL_CONTROL): [surge, sway].

@@ -82,6 +82,7 @@ pub struct Report {
     pub odometry_rate_hz: Option<f64>,
     pub funnel_resets: u64,
     pub odometry_losses: u64,
+    pub failsafe_resumes: u32,
     pub clipped_setpoints: u64,
     pub workspace: String,
     pub footprint_m: f64,
@@ -336,6 +337,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         odometry_rate_hz: m.odometry_rate_hz,
         funnel_resets: m.funnel_resets,
         odometry_losses: m.odometry_losses,
+        failsafe_resumes: m.failsafe_resumes,
         clipped_setpoints: m.clipped_setpoints,
         workspace: plan.workspace.name.clone(),
         footprint_m: plan.workspace.footprint_m,
@@ -503,6 +505,7 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
             "vehicle_messages",
             "velocity_funnel_breaks",
             "odometry_losses",
+            "failsafe_resumes",
             "clipped_setpoints",
         ],
     });

@@ -760,6 +760,7 @@ async fn control_loop(
                 match resume_after_failsafe(link, opts).await {
                     Ok(()) => {
                         resumes += 1;
+                        ctrl.metrics.failsafe_resumes = resumes;
                         info!(resumes, "re-armed in ALT_HOLD: resuming the mission");
                         gap_since_armed = false;
                         odometry_lost = false;

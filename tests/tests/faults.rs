@@ -551,6 +551,7 @@ fn a_blackout_mid_mission_resumes_in_alt_hold_when_configured_and_completes() {
     assert!(log.contains("resuming the mission"), "{log}");
     let r = report(&b.out);
     assert_eq!(r["completed"], true, "{r}");
+    assert_eq!(r["failsafe_resumes"], 1, "{r}");
     let coverage = r["coverage"].as_f64().unwrap();
     eprintln!(
         "resumed: coverage {coverage:.3}, mission time {} s, funnel violations {}",
