@@ -301,22 +301,8 @@ fn default_out_dir() -> PathBuf {
 }
 
 fn main() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        // A closed stderr must not stop a flight: tracing's default reports its write
-        // errors with eprintln!, which panics there.
-        .log_internal_errors(false)
-        .init();
-    // Negative numbers reach the value checks (and their clear errors) instead of being
-    // taken for unknown flags.
-    let cmd = with_negative_numbers(<Cli as clap::CommandFactory>::command());
-    let cli = <Cli as clap::FromArgMatches>::from_arg_matches(&cmd.get_matches())
-        .unwrap_or_else(|e| e.exit());
+    mavedge::cli::init_tracing();
+    let cli: Cli = mavedge::cli::parse();
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -1037,9 +1023,4 @@ async fn stop_emulator(h: vehicle_emu::server::EmuHandle) {
         Ok(Err(e)) => warn!("embedded emulator: {e:#}"),
         Err(e) => warn!("embedded emulator: {e}"),
     }
-}
-
-fn with_negative_numbers(c: clap::Command) -> clap::Command {
-    c.allow_negative_numbers(true)
-        .mut_subcommands(with_negative_numbers)
 }

@@ -243,16 +243,8 @@ async fn run_relay(a: RelayArgs) -> anyhow::Result<()> {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .log_internal_errors(false)
-        .init();
-    let cli = Cli::parse();
+    mavedge::cli::init_tracing();
+    let cli: Cli = mavedge::cli::parse();
     let result = match cli.cmd {
         Some(Cmd::Flood {
             target,

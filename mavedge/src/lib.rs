@@ -9,7 +9,9 @@
 //! - [`transport`]: UDP sockets and an in-memory pair behind one trait.
 //! - [`counters`]: traffic counters, bad traffic by kind.
 //! - [`tlog`]: the `.tlog` writer and reader.
+//! - [`cli`]: the start-up the edge's binaries share (logging, argument parsing).
 
+pub mod cli;
 pub mod codec;
 pub mod counters;
 pub mod endpoint;
