@@ -43,7 +43,7 @@ pub struct Timeouts {
     /// with one receive tick (0.1 s) on top, a dead link gets neutral within 1 s: 16 samples
     /// of ArduSub's 20 Hz stream, never a jittery one.
     pub odometry_loss_s: f64,
-    /// No vehicle HEARTBEAT for this long: neutral, abort.
+    /// Nothing from the vehicle (no HEARTBEAT, no telemetry) for this long: neutral, abort.
     pub heartbeat_loss_s: f64,
     /// Dive: give up reaching the depth after this long.
     pub dive_s: f64,
@@ -173,7 +173,7 @@ impl RunOptions {
 /// status are decided on the cause, not on its wording.
 #[derive(Debug, Clone, PartialEq)]
 pub enum AbortReason {
-    /// No vehicle HEARTBEAT for `after_s` (wall clock): the link is gone.
+    /// Nothing from the vehicle for `after_s` (wall clock): the link is gone.
     LinkLost { after_s: f64 },
     /// The vehicle disarmed (pilot, or a vehicle failsafe); its last STATUSTEXT.
     Disarmed { last_text: Option<String> },
@@ -212,7 +212,7 @@ impl std::fmt::Display for AbortReason {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             AbortReason::LinkLost { after_s } => {
-                write!(f, "no vehicle HEARTBEAT for {after_s:.0} s: link lost")
+                write!(f, "nothing from the vehicle for {after_s:.0} s: link lost")
             }
             AbortReason::Disarmed { last_text } => {
                 write!(f, "the vehicle disarmed (pilot or vehicle failsafe)")?;
@@ -418,11 +418,11 @@ async fn wait_position(link: &mut Link, opts: &RunOptions) -> Result<Option<f64>
 }
 
 fn check_heartbeat(link: &Link, opts: &RunOptions) -> Result<(), RunError> {
-    if let Some(t) = link.vehicle.last_heartbeat
+    if let Some(t) = link.vehicle.last_heard
         && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
     {
         return Err(RunError::Vehicle(format!(
-            "no vehicle HEARTBEAT for {:.0} s: link lost",
+            "nothing from the vehicle for {:.0} s: link lost",
             opts.timeouts.heartbeat_loss_s
         )));
     }
@@ -681,7 +681,7 @@ async fn resume_after_failsafe(link: &mut Link, opts: &RunOptions) -> Result<(),
 
 /// Checks of the vehicle's state that end a flight, on the wall clock and its heartbeat.
 fn vehicle_check(link: &Link, opts: &RunOptions, start_wall: Instant) -> Option<AbortReason> {
-    if let Some(t) = link.vehicle.last_heartbeat
+    if let Some(t) = link.vehicle.last_heard
         && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
     {
         return Some(AbortReason::LinkLost {

@@ -67,6 +67,10 @@ pub struct VehicleState {
     pub heartbeats: u64,
     /// Wall time of the last vehicle HEARTBEAT (the link failsafe is timed on the wall clock).
     pub last_heartbeat: Option<Instant>,
+    /// Wall time of the last frame of any kind from the vehicle: what says the link is
+    /// alive (as MAVProxy's "link down"), since a 1 Hz HEARTBEAT alone over a link that
+    /// loses 20 % misses 5 s in a row every hour or so of flight.
+    pub last_heard: Option<Instant>,
     /// Latest vehicle clock (`time_boot_ms` of any timed message).
     pub time_boot_ms: Option<u32>,
     pub odometry: Option<Odometry>,
@@ -165,6 +169,7 @@ impl VehicleState {
         if !self.is_vehicle(header) {
             return Heard::Other;
         }
+        self.last_heard = Some(now);
         // The vehicle's clock only moves forward, but for a reboot: a message overtaken on
         // the link does not set it back.
         if let Some(t) = time_boot_ms_of(msg)
@@ -392,6 +397,40 @@ mod tests {
         assert_eq!(v.odometry_count, 2);
         assert_eq!(v.time_boot_ms, Some(200));
         assert_eq!(v.odometry.unwrap().pos_ned_m[0], 2.0);
+    }
+
+    /// A sample overtaken on the link by a newer one is dropped and counted, and the
+    /// vehicle clock does not step back; a jump back of more than `REBOOT_JUMP_MS` is a
+    /// reboot and starts the clock again. Any frame of the vehicle says the link is alive.
+    #[test]
+    fn reordered_samples_never_step_back_and_every_frame_keeps_the_link_alive() {
+        let now = Instant::now();
+        let mut v = VehicleState::default();
+        let sub = heartbeat(MavType::MAV_TYPE_SUBMARINE, false);
+        v.observe(&hdr(1), &sub, None, now);
+        v.observe(&hdr(1), &odometry(200, 2.0), None, now);
+        v.observe(&hdr(1), &odometry(150, 9.0), None, now);
+        assert_eq!(v.odometry_count, 1);
+        assert_eq!(v.stale_odometry, 1);
+        assert_eq!(v.odometry.unwrap().pos_ned_m[0], 2.0);
+        assert_eq!(v.time_boot_ms, Some(200));
+        let reboot = 200 + REBOOT_JUMP_MS as u32 + 1;
+        v.observe(&hdr(1), &odometry(reboot, 3.0), None, now);
+        v.observe(&hdr(1), &odometry(50, 4.0), None, now);
+        assert_eq!(v.odometry_count, 3);
+        assert_eq!(v.odometry.unwrap().pos_ned_m[0], 4.0);
+        assert_eq!(v.time_boot_ms, Some(50));
+        let later = now + std::time::Duration::from_secs(3);
+        v.observe(&hdr(1), &odometry(60, 1.0), None, later);
+        assert_eq!(v.last_heard, Some(later));
+        assert_eq!(v.last_heartbeat, Some(now));
+        let much_later = later + std::time::Duration::from_secs(1);
+        v.observe(&hdr(7), &odometry(70, 1.0), None, much_later);
+        assert_eq!(
+            v.last_heard,
+            Some(later),
+            "another system is not the vehicle"
+        );
     }
 
     #[test]

@@ -448,7 +448,10 @@ fn companion_stops_and_exits_non_zero_when_the_emulator_dies() {
         .unwrap()
         .read_to_string(&mut stderr)
         .unwrap();
-    assert!(stderr.contains("HEARTBEAT"), "{stderr}");
+    assert!(
+        stderr.contains("nothing from the vehicle for 5 s"),
+        "{stderr}"
+    );
     let r = report(&out);
     assert_eq!(r["completed"], Value::Bool(false));
 }

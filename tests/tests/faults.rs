@@ -712,7 +712,7 @@ fn a_killed_emulator_ends_the_mission_within_the_heartbeat_timeout_with_every_ou
     let stdout = read(dir.path(), "companion.stdout");
     let last = stdout.lines().last().unwrap_or("");
     assert!(
-        last.contains("ABORTED: no vehicle HEARTBEAT for 5 s"),
+        last.contains("ABORTED: nothing from the vehicle for 5 s"),
         "{last}"
     );
     let r = report(&out);
