@@ -69,17 +69,14 @@ impl Default for LinkConfig {
     }
 }
 
-/// Counters for the report.
+/// Counters for the report: the edge's counts of every datagram and frame, and ours.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct LinkStats {
-    pub datagrams_in: u64,
-    pub frames_in: u64,
-    pub frames_out: u64,
-    pub datagrams_without_frame: u64,
     pub heartbeats_out: u64,
-    /// STATUSTEXTs dropped beyond [`MAX_STATUSTEXTS`].
+    /// STATUSTEXTs dropped beyond [`MAX_STATUSTEXTS`] (the vehicle state's count).
     pub statustexts_dropped: u64,
-    /// Every datagram by kind: bad, foreign (not the locked peer), refused by signing.
+    /// Every datagram by kind: bad, foreign (not the locked peer), refused by signing;
+    /// frames in (`messages_in`) and out (`messages_out`).
     pub traffic: TrafficCounters,
 }
 
@@ -285,7 +282,6 @@ impl<T: Transport> Link<T> {
             }
         }
         self.stats.traffic.messages_out += 1;
-        self.stats.frames_out += 1;
         Ok(true)
     }
 
@@ -464,7 +460,6 @@ impl<T: Transport> Link<T> {
     /// Decodes one datagram on its own (`mavedge::decode_datagram`), if it comes from the
     /// peer (or, before the lock, from anyone), and takes its frames into the state.
     fn ingest(&mut self, datagram: &[u8], from: SocketAddr) {
-        self.stats.datagrams_in += 1;
         let traffic = &mut self.stats.traffic;
         if datagram.len() > mavedge::MAX_DATAGRAM_LEN {
             traffic.datagrams_in += 1;
@@ -476,12 +471,8 @@ impl<T: Transport> Link<T> {
             return;
         }
         let frames = mavedge::decode_datagram(datagram, traffic, self.signing.as_mut());
-        if frames.is_empty() {
-            self.stats.datagrams_without_frame += 1;
-        }
         let required = self.signing.as_ref().is_some_and(|s| s.required());
         for frame in frames {
-            self.stats.frames_in += 1;
             if let Some(t) = self.tlog.as_mut()
                 && let Err(e) = t.write_frame(&frame.raw)
             {
@@ -514,7 +505,6 @@ impl<T: Transport> Link<T> {
             }
             self.pending.push_back((frame.header, frame.msg));
         }
-        self.stats.statustexts_dropped = self.vehicle.statustexts_dropped;
         // Bound memory if nobody consumes (the state is what matters).
         while self.pending.len() > 4096 {
             self.pending.pop_front();
@@ -538,17 +528,19 @@ impl<T: Transport> Link<T> {
                     )
                 } else {
                     match self.endpoint.kind {
-                        EndpointKind::UdpIn if self.stats.datagrams_in == 0 => {
+                        EndpointKind::UdpIn if self.stats.traffic.datagrams_in == 0 => {
                             " (nothing was received: is the vehicle sending to this port?)"
                                 .to_string()
                         }
                         EndpointKind::UdpIn => format!(
                             " ({} datagrams seen, none a vehicle HEARTBEAT)",
-                            self.stats.datagrams_in
+                            self.stats.traffic.datagrams_in
                         ),
                         EndpointKind::UdpOut => format!(
                             " (sent {} heartbeats to {}; {} datagrams came back)",
-                            self.stats.heartbeats_out, self.endpoint.addr, self.stats.datagrams_in
+                            self.stats.heartbeats_out,
+                            self.endpoint.addr,
+                            self.stats.traffic.datagrams_in
                         ),
                     }
                 };
@@ -586,6 +578,14 @@ impl<T: Transport> Link<T> {
                 return Ok(());
             }
             self.recv(left).await?;
+        }
+    }
+
+    /// The counters for the report.
+    pub fn stats(&self) -> LinkStats {
+        LinkStats {
+            statustexts_dropped: self.vehicle.statustexts_dropped,
+            ..self.stats
         }
     }
 

@@ -583,7 +583,7 @@ pub async fn fly(
         funnel: Some(check),
         controller,
         metrics: ctrl.metrics,
-        link: link.stats,
+        link: link.stats(),
         statustexts: link.vehicle.statustexts.clone(),
         tlog_path,
         csv_path,
@@ -1037,7 +1037,9 @@ mod tests {
         let csv = std::fs::read_to_string(&out.csv_path).unwrap();
         assert_eq!(csv.lines().count() as u64, out.metrics.steps + 1);
         let frames = crate::tlog::read_frames(&std::fs::read(&out.tlog_path).unwrap()).unwrap();
-        assert!(frames.len() as u64 >= out.link.frames_in + out.link.frames_out - 5);
+        assert!(
+            frames.len() as u64 >= out.link.traffic.messages_in + out.link.traffic.messages_out - 5
+        );
         assert!(log.gcs_heartbeats >= 3);
     }
 
