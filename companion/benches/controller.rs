@@ -2,9 +2,9 @@
 //! the funnel floor (unsaturated), saturated (the implicit solve iterates most), and a
 //! guidance + controller step in cruise mode.
 
-use companion::guidance::Guidance;
-use companion::params::{GuidanceParams, PpcParams};
-use companion::ppc::{Measurement, PpcState, Target, step};
+use companion::config::controller::{GuidanceParams, PpcParams};
+use companion::control::guidance::Guidance;
+use companion::control::ppc::{Measurement, PpcState, Target, step};
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 

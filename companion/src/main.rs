@@ -7,13 +7,13 @@
 
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, Subcommand, ValueEnum};
-use companion::actuator::Compensation;
+use companion::config::controller::{ControllerConfig, GuidanceMode};
+use companion::config::mission::{self, Mission};
 use companion::control::WatchdogParams;
+use companion::control::actuator::Compensation;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
-use companion::mission::{self, Mission};
-use companion::params::{ControllerConfig, GuidanceMode};
-use companion::report;
-use companion::run::{self, ActuatorSetup, Ending, RunOptions, Timeouts};
+use companion::mission::run::{self, ActuatorSetup, Ending, RunOptions, Timeouts};
+use companion::output::report;
 use planner::Plan;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -256,7 +256,7 @@ fn parse_pair(s: &str) -> Result<[f64; 2], String> {
 
 fn parse_current(s: &str) -> Result<[f64; 2], String> {
     let c = parse_two(s, ["north", "east"], "0.1,0")?;
-    let max = vehicle_emu::params::MAX_CURRENT_MPS;
+    let max = vehicle_emu::model::params::MAX_CURRENT_MPS;
     if c[0].hypot(c[1]) > max {
         return Err(format!(
             "'{s}': a current of {:.3} m/s is beyond the emulator's model (at most {max} m/s)",
@@ -410,7 +410,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 pilot_gain,
                 verify: verify.then_some(as_given),
                 loop_delay_s: loop_delay,
-                link: companion::simloop::LinkModel::symmetric(
+                link: companion::mission::simloop::LinkModel::symmetric(
                     link_delay / 1e3,
                     link_jitter / 1e3,
                     link_loss,
@@ -457,7 +457,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 .controller
                 .clone()
                 .unwrap_or_else(|| mission::repo_root().join("params/controller/ppc.toml"));
-            let mut controller = companion::params::load(&controller_path)?;
+            let mut controller = companion::config::controller::load(&controller_path)?;
             apply_guidance(&mut controller, fly.guidance);
             let endpoint: Endpoint = fly
                 .connect
@@ -499,14 +499,14 @@ async fn real_main(cli: Cli) -> Result<i32> {
             let connect = fly.connect.clone().or(m.vehicle.connect.clone());
             let mut controller = m.controller.clone();
             if let Some(p) = &fly.controller {
-                controller = companion::params::load(p)?;
+                controller = companion::config::controller::load(p)?;
             }
             apply_guidance(&mut controller, fly.guidance);
             info!(workspace = %m.workspace_path.display(), "planning");
             // A lon/lat workspace is placed about the vehicle's EKF origin; the embedded
             // emulator instead takes the workspace's own origin.
             let origin = match &connect {
-                Some(c) if companion::origin::is_lonlat(&m.workspace_path) => {
+                Some(c) if companion::link::origin::is_lonlat(&m.workspace_path) => {
                     Some(vehicle_origin(c, &fly).await?)
                 }
                 _ => None,
@@ -579,7 +579,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 vehicle_timeout.is_finite() && vehicle_timeout > 0.0 && vehicle_timeout <= 86_400.0,
                 "--vehicle-timeout {vehicle_timeout}: must be a number in (0, 86400]"
             );
-            companion::upload::run_upload(&plan, &connect, vehicle_timeout).await
+            companion::link::upload::run_upload(&plan, &connect, vehicle_timeout).await
         }
     }
 }
@@ -598,7 +598,7 @@ async fn vehicle_origin(connect: &str, fly: &FlyArgs) -> Result<geodesy::GeoOrig
         .await?;
     let wait = std::time::Duration::from_secs_f64(fly.position_timeout.unwrap_or(120.0));
     Ok(
-        companion::origin::vehicle_origin(&mut link, wait, std::time::Duration::from_secs(2))
+        companion::link::origin::vehicle_origin(&mut link, wait, std::time::Duration::from_secs(2))
             .await?,
     )
 }
@@ -760,13 +760,13 @@ struct TuneArgs {
     verify: Option<bool>,
     loop_delay_s: f64,
     /// The simulated link the verification flies over.
-    link: companion::simloop::LinkModel,
+    link: companion::mission::simloop::LinkModel,
     latency_compensation: bool,
     json: bool,
 }
 
 fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
-    use companion::tune;
+    use companion::mission::tune;
     let TuneArgs {
         tau_max,
         current,
@@ -799,7 +799,8 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     }
     let plan = plan_mission(&m, None)?;
     let compensate = m.vehicle.actuator.compensation != Compensation::Off;
-    let actuator = companion::actuator::ActuatorModel::new(&m.actuator_vehicle, compensate, 0.0);
+    let actuator =
+        companion::control::actuator::ActuatorModel::new(&m.actuator_vehicle, compensate, 0.0);
     let u_limit = match m.vehicle.setpoint {
         SetpointKind::ManualControl => pilot_gain,
         SetpointKind::RcOverride => 1.0,
@@ -827,21 +828,23 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         proposal.apply(&controller)
     };
     let verification = if verify.is_some() {
-        let mut sf = companion::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
+        let mut sf =
+            companion::mission::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
         sf.actuator = inputs.actuator.clone();
         sf.kind = m.vehicle.setpoint;
         sf.watchdog = m.watchdog.clone();
         sf.depth_m = m
             .vehicle
             .depth_m
-            .unwrap_or(companion::mission::DEFAULT_SURVEY_DEPTH_M);
+            .unwrap_or(companion::config::mission::DEFAULT_SURVEY_DEPTH_M);
         sf.control_rate_hz = m.vehicle.control_rate_hz;
         sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
         sf.sim.speedup = 0.0;
         sf.loop_delay_s = loop_delay_s;
         sf.link = link;
-        let v = companion::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
-        let cov = companion::report::flown_coverage(&plan, &v.metrics.trajectory);
+        let v = companion::mission::simloop::fly(&plan.path, &plan.legs, &sf)
+            .map_err(|e| anyhow!(e))?;
+        let cov = companion::output::report::flown_coverage(&plan, &v.metrics.trajectory);
         Some(serde_json::json!({
             "ending": format!("{:?}", v.ending),
             "link": {

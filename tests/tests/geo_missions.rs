@@ -5,8 +5,8 @@
 mod common;
 
 use common::{ChildGuard, bin, free_udp_port};
+use companion::link::upload::{UploadOptions, differences, download, items_from_plan, upload};
 use companion::link::{Endpoint, Link, LinkConfig};
-use companion::upload::{UploadOptions, differences, download, items_from_plan, upload};
 use geo::{Contains, Distance, Euclidean};
 use geodesy::{GeoOrigin, TangentPlane};
 use std::process::{Command, Stdio};
@@ -277,7 +277,8 @@ fn the_emulator_reports_positions_on_the_shared_tangent_plane() {
         (-2121.3, 2121.3),
         (12.5, -7.25),
     ] {
-        let (lat_e7, lon_e7) = vehicle_emu::streams::ned_to_latlon_e7(&sim.telemetry(), n, e);
+        let (lat_e7, lon_e7) =
+            vehicle_emu::protocol::streams::ned_to_latlon_e7(&sim.telemetry(), n, e);
         let [n2, e2] = tp.to_local(lon_e7 as f64 / 1e7, lat_e7 as f64 / 1e7);
         // Within MAVLink's 10⁻⁷° (1.1 cm in latitude, 0.9 cm in longitude here).
         assert!(

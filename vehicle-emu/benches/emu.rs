@@ -21,10 +21,10 @@ use std::time::Duration;
 use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
-use vehicle_emu::environment::EnvSample;
-use vehicle_emu::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
-use vehicle_emu::params::VehicleParams;
-use vehicle_emu::physics::{self, Model, VehicleState};
+use vehicle_emu::model::environment::EnvSample;
+use vehicle_emu::model::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
+use vehicle_emu::model::params::VehicleParams;
+use vehicle_emu::model::physics::{self, Model, VehicleState};
 
 /// CPU time consumed by the calling thread.
 fn thread_cpu_time() -> Duration {

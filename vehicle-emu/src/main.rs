@@ -168,7 +168,7 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         cfg.endpoints = a.out.clone();
     }
     if let Some(p) = &a.params {
-        cfg.vehicle = vehicle_emu::params::load(p)
+        cfg.vehicle = vehicle_emu::model::params::load(p)
             .with_context(|| format!("loading vehicle parameters {}", p.display()))?;
     }
     if let Some(c) = a.current {

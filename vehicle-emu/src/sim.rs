@@ -13,17 +13,19 @@
 //! [`Sim::lockstep_hold`] says when time must not advance. Waiting for that on the wall
 //! clock, and giving up, is the server's part.
 
+use crate::autopilot::failsafe::{
+    Failsafe, FailsafeAction, GCS_CHECK_PERIOD_MS, PILOT_CHECK_PERIOD_MS,
+};
+use crate::autopilot::param_table::{P, ParamTable, Stream};
 use crate::autopilot::{
     Autopilot, ButtonAction, Estimate, FORCE_ARM_MAGIC, Joystick, N_CHANNELS, NEUTRAL_CHANNELS,
     PWM_TRIM, Sticks, Text,
 };
-use crate::environment::Environment;
-use crate::failsafe::{Failsafe, FailsafeAction, GCS_CHECK_PERIOD_MS, PILOT_CHECK_PERIOD_MS};
-use crate::mixer::{self, PWM_DISARMED};
-use crate::param_table::{P, ParamTable, Stream};
-use crate::params::VehicleParams;
-use crate::physics::{Model, VehicleState};
-use crate::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule, Telemetry};
+use crate::model::environment::Environment;
+use crate::model::mixer::{self, PWM_DISARMED};
+use crate::model::params::VehicleParams;
+use crate::model::physics::{Model, VehicleState};
+use crate::protocol::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule, Telemetry};
 use mavedge::{SigningKey, TrafficCounters};
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::{MavHeader, Message, MessageData};
@@ -192,7 +194,7 @@ pub struct Sim {
     texts: Vec<Text>,
     due_scratch: Vec<u32>,
     /// The mission protocol's storage side (upload, download, clear).
-    pub mission: crate::mission_store::MissionStore,
+    pub mission: crate::protocol::mission_store::MissionStore,
     /// Per link: the index of the next PARAM_VALUE of a PARAM_REQUEST_LIST, if one is
     /// being sent.
     param_stream: Vec<Option<usize>>,
@@ -687,7 +689,7 @@ impl Sim {
         };
         if for_us {
             replies.extend(self.mission.handle(header, msg, now_ms).unwrap_or_default());
-        } else if crate::mission_store::is_mission_message(msg) {
+        } else if crate::protocol::mission_store::is_mission_message(msg) {
             self.counters.wrong_target += 1;
         }
         for r in replies {
@@ -991,7 +993,7 @@ impl Sim {
         &mut self,
         name: &str,
         value: f32,
-    ) -> Result<f32, crate::param_table::ParamError> {
+    ) -> Result<f32, crate::autopilot::param_table::ParamError> {
         let (i, v) = self.params.set_by_name(name, value)?;
         self.param_changed(i);
         Ok(v)

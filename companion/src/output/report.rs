@@ -1,0 +1,790 @@
+//! What a mission produced: report.json (coverage of the flown trajectory, funnel and
+//! saturation figures, timing), report.svg (workspace, planned path, flown trajectory,
+//! covered area) and funnel.svg (the funnels over time, see [`crate::output::funnel_svg`]),
+//! beside control.csv, telemetry.tlog, plan.json and context.json.
+//!
+//! context.json is written before the flight with what the report needs besides the
+//! plan and the log (controller parameters, setpoint, endpoint), so that [`rebuild`]
+//! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
+
+use crate::config::controller::ControllerConfig;
+use crate::link::{Endpoint, LinkStats, SetpointKind, StatusText};
+use crate::mission::run::{AbortReason, Ending, FlightMetrics, FlightOutcome};
+use crate::output::csvlog::{self, ControlRecord};
+use geo::{Coord, LineString, Polygon};
+use planner::Plan;
+use planner::svg::{Style, SvgCanvas};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use tracing::warn;
+
+/// report.json.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    pub completed: bool,
+    pub ending: Ending,
+    /// Completed with every control step inside the position funnel (Theorem 1's promise):
+    /// the verdict a survey is accepted on.
+    pub funnel_held: bool,
+    /// Condition (10) checked for this plan before flying, and the funnel parameters flown.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub funnel: Option<crate::mission::tune::FunnelCheck>,
+    /// The saturation level the law flew (τ_max, or less where the pilot gain limits it).
+    pub tau_max_effective: [f64; 2],
+    /// Thruster compensation: "model" (dead band and curve inverted), "off".
+    pub thruster_compensation: String,
+    /// Mission time limit in force, vehicle seconds.
+    pub time_limit_s: f64,
+    /// Where the local frame is on the Earth (a lon/lat workspace): the origin and the
+    /// flown track's ends and extent in degrees, for GIS. Absent for a local workspace.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lonlat: Option<LonLatSummary>,
+    /// Vehicle time from the first control step to the end, seconds.
+    pub mission_time_s: f64,
+    /// Waypoints (targets) of the guidance, and how many were reached.
+    pub waypoints: usize,
+    pub waypoints_done: usize,
+    /// Free water within half a footprint of the flown trajectory / free water.
+    pub coverage: f64,
+    /// The same for the planned path (from plan.json).
+    pub planned_coverage: f64,
+    /// Free water the flown trajectory came back over, more than 3 footprints of path
+    /// after first covering it / free water (see `planner::coverage`): flying back over
+    /// a line just swept counts, the overlap of a U-turn with its sweep ends does not.
+    pub redundant_coverage: f64,
+    pub covered_area_m2: f64,
+    pub free_area_m2: f64,
+    /// max over the mission and both axes of |e_i| / ρ_p,i.
+    pub max_error_ratio: f64,
+    /// Per axis `[surge, sway]`.
+    pub max_error_ratio_axis: [f64; 2],
+    /// Control steps where the position error reached its funnel on some axis.
+    pub funnel_violations: u64,
+    pub velocity_funnel_breaks: u64,
+    /// Fraction of control steps at the saturation limit, `[surge, sway]`.
+    pub saturated_fraction: [f64; 2],
+    /// Largest |sat(τ)| sent, `[surge, sway]` (normalised thrust).
+    pub max_abs_tau: [f64; 2],
+    /// Largest |τ| the control law asked for before saturation.
+    pub max_abs_tau_unsaturated: [f64; 2],
+    pub tau_max: [f64; 2],
+    /// τ_max that the vehicle's pilot gain cannot deliver through MANUAL_CONTROL.
+    pub tau_max_unreachable: [bool; 2],
+    pub pilot_gain: Option<f64>,
+    pub distance_travelled_m: f64,
+    pub guidance: String,
+    pub setpoint: String,
+    pub path_length_m: f64,
+    pub cruise_speed_mps: f64,
+    /// The cruise-speed lower bound on the mission time, for comparison.
+    pub path_length_over_cruise_speed_s: f64,
+    pub control_steps: u64,
+    pub odometry_rate_hz: Option<f64>,
+    pub funnel_resets: u64,
+    pub odometry_losses: u64,
+    pub failsafe_resumes: u32,
+    pub clipped_setpoints: u64,
+    pub workspace: String,
+    pub footprint_m: f64,
+    pub endpoint: String,
+    /// Embedded emulator only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speedup: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub current_ned_mps: Option<[f64; 2]>,
+    pub link: LinkStats,
+    /// The link's delay as TIMESYNC measured it and the dead time the law predicted over.
+    pub latency: crate::control::LatencyMetrics,
+    pub vehicle_messages: Vec<StatusText>,
+    pub files: ReportFiles,
+    /// Present when `companion report` rebuilt this from control.csv.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rebuilt: Option<Rebuilt>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ReportFiles {
+    pub control_csv: PathBuf,
+    pub telemetry_tlog: PathBuf,
+    pub plan_json: PathBuf,
+    pub report_svg: PathBuf,
+    pub funnel_svg: PathBuf,
+}
+
+/// How a rebuilt report was made, and what it could not know.
+#[derive(Debug, Clone, Serialize)]
+pub struct Rebuilt {
+    /// Rows of control.csv used.
+    pub rows: usize,
+    /// Where the controller parameters came from: context.json or a fallback file.
+    pub context: PathBuf,
+    /// Fields control.csv does not carry, left at zero / empty (or, for `ending`,
+    /// taken from a previous report.json when there was one).
+    pub not_in_log: Vec<&'static str>,
+}
+
+/// The geographic side of a report (WGS84 degrees, through the shared tangent plane).
+#[derive(Debug, Clone, Serialize)]
+pub struct LonLatSummary {
+    pub origin_lat_deg: f64,
+    pub origin_lon_deg: f64,
+    /// First and last flown positions, [lon, lat] (GeoJSON order).
+    pub track_start_lon_lat: Option<[f64; 2]>,
+    pub track_end_lon_lat: Option<[f64; 2]>,
+    /// Extent of the flown track: [min lon, min lat, max lon, max lat] (GeoJSON bbox).
+    pub track_bbox: Option<[f64; 4]>,
+}
+
+/// The lon/lat summary of a flight over a plan with a geographic origin.
+pub fn lonlat_summary(plan: &Plan, trajectory: &[[f64; 2]]) -> Option<LonLatSummary> {
+    let origin = plan.origin?;
+    let tp = geodesy::TangentPlane::new(origin);
+    let ll = |p: &[f64; 2]| {
+        let (lon, lat) = tp.to_geodetic(p[0], p[1]);
+        [lon, lat]
+    };
+    let bbox = trajectory
+        .iter()
+        .map(ll)
+        .fold(None, |b: Option<[f64; 4]>, q| {
+            Some(match b {
+                None => [q[0], q[1], q[0], q[1]],
+                Some(b) => [
+                    b[0].min(q[0]),
+                    b[1].min(q[1]),
+                    b[2].max(q[0]),
+                    b[3].max(q[1]),
+                ],
+            })
+        });
+    Some(LonLatSummary {
+        origin_lat_deg: origin.lat_deg,
+        origin_lon_deg: origin.lon_deg,
+        track_start_lon_lat: trajectory.first().map(ll),
+        track_end_lon_lat: trajectory.last().map(ll),
+        track_bbox: bbox,
+    })
+}
+
+/// context.json: what the report needs that neither plan.json nor control.csv carries,
+/// written before the flight.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunContext {
+    pub controller: ControllerConfig,
+    pub setpoint: SetpointKind,
+    pub endpoint: String,
+    /// Embedded emulator only.
+    pub speedup: Option<f64>,
+    pub current_ned_mps: Option<[f64; 2]>,
+    /// Thruster compensation flown ("model", "off").
+    #[serde(default)]
+    pub thruster_compensation: Option<String>,
+}
+
+impl RunContext {
+    pub fn new(
+        controller: &ControllerConfig,
+        setpoint: SetpointKind,
+        endpoint: &Endpoint,
+        speedup: Option<f64>,
+        current_ned_mps: Option<[f64; 2]>,
+    ) -> Self {
+        RunContext {
+            controller: controller.clone(),
+            setpoint,
+            endpoint: endpoint.to_string(),
+            speedup,
+            current_ned_mps,
+            thruster_compensation: None,
+        }
+    }
+
+    /// The report's context for this run.
+    pub fn report_context(&self) -> ReportContext {
+        ReportContext {
+            guidance: format!("{:?}", self.controller.guidance.mode).to_lowercase(),
+            setpoint: setpoint_name(self.setpoint).into(),
+            cruise_speed_mps: self.controller.guidance.cruise_speed_mps,
+            tau_max: self.controller.ppc.tau_max,
+            endpoint: self.endpoint.clone(),
+            speedup: self.speedup,
+            current_ned_mps: self.current_ned_mps,
+            funnel: None,
+            thruster_compensation: self
+                .thruster_compensation
+                .clone()
+                .unwrap_or_else(|| "unknown".into()),
+        }
+    }
+}
+
+/// The setpoint message as report.json names it.
+pub fn setpoint_name(kind: SetpointKind) -> &'static str {
+    match kind {
+        SetpointKind::ManualControl => "manual-control",
+        SetpointKind::RcOverride => "rc-override",
+    }
+}
+
+/// Writes context.json into `out_dir` (before the flight).
+pub fn write_context(out_dir: &Path, ctx: &RunContext) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    std::fs::write(
+        out_dir.join("context.json"),
+        serde_json::to_string_pretty(ctx).map_err(std::io::Error::other)?,
+    )
+}
+
+/// Context of the run that the outcome does not carry.
+#[derive(Debug, Clone)]
+pub struct ReportContext {
+    pub guidance: String,
+    pub setpoint: String,
+    pub cruise_speed_mps: f64,
+    pub tau_max: [f64; 2],
+    pub endpoint: String,
+    pub speedup: Option<f64>,
+    pub current_ned_mps: Option<[f64; 2]>,
+    pub funnel: Option<crate::mission::tune::FunnelCheck>,
+    pub thruster_compensation: String,
+}
+
+/// Free water of a plan: its boundary with the obstacles as holes.
+pub fn water_polygon(plan: &Plan) -> Polygon<f64> {
+    let ring =
+        |v: &[[f64; 2]]| LineString::from(v.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>());
+    Polygon::new(
+        ring(&plan.workspace.boundary),
+        plan.workspace.obstacles.iter().map(|o| ring(o)).collect(),
+    )
+}
+
+/// Drops trajectory samples closer than `min_step_m` to the last kept one (the raster
+/// does not need 20 Hz samples of a slow vehicle), always keeping the last.
+pub fn decimate(traj: &[[f64; 2]], min_step_m: f64) -> Vec<Coord<f64>> {
+    let mut out: Vec<Coord<f64>> = Vec::with_capacity(traj.len() / 4 + 2);
+    for p in traj {
+        let c = Coord { x: p[0], y: p[1] };
+        if out
+            .last()
+            .is_none_or(|l| (l.x - c.x).hypot(l.y - c.y) >= min_step_m)
+        {
+            out.push(c);
+        }
+    }
+    if let (Some(last), Some(kept)) = (traj.last(), out.last())
+        && (kept.x != last[0] || kept.y != last[1])
+    {
+        out.push(Coord {
+            x: last[0],
+            y: last[1],
+        });
+    }
+    out
+}
+
+/// Coverage of the flown trajectory (radius = half a footprint).
+pub fn flown_coverage(plan: &Plan, traj: &[[f64; 2]]) -> planner::coverage::CoverageStats {
+    let water = water_polygon(plan);
+    let r = plan.workspace.footprint_m / 2.0;
+    let pts = decimate(traj, r / 10.0);
+    planner::coverage::coverage(&water, &pts, r)
+}
+
+/// Builds the report from the outcome; `out_dir` holds the files.
+pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir: &Path) -> Report {
+    let m = &outcome.metrics;
+    let cov = flown_coverage(plan, &m.trajectory);
+    let steps = m.steps.max(1) as f64;
+    Report {
+        completed: outcome.ending == Ending::Completed,
+        ending: outcome.ending.clone(),
+        funnel_held: outcome.ending == Ending::Completed && m.funnel_violations == 0,
+        funnel: ctx.funnel.clone(),
+        tau_max_effective: m.tau_max_effective,
+        thruster_compensation: ctx.thruster_compensation.clone(),
+        time_limit_s: m.time_limit_s,
+        lonlat: lonlat_summary(plan, &m.trajectory),
+        mission_time_s: m.mission_time_s,
+        waypoints: m.waypoints_total,
+        waypoints_done: m.waypoints_done,
+        coverage: cov.coverage,
+        planned_coverage: plan.planned_coverage,
+        redundant_coverage: cov.redundant_coverage,
+        covered_area_m2: cov.covered_area_m2,
+        free_area_m2: cov.free_area_m2,
+        max_error_ratio: m.max_error_ratio,
+        max_error_ratio_axis: m.max_error_ratio_axis,
+        funnel_violations: m.funnel_violations,
+        velocity_funnel_breaks: m.velocity_funnel_breaks,
+        saturated_fraction: [
+            m.saturated_steps[0] as f64 / steps,
+            m.saturated_steps[1] as f64 / steps,
+        ],
+        max_abs_tau: m.max_abs_tau,
+        max_abs_tau_unsaturated: m.max_abs_tau_unsaturated,
+        tau_max: ctx.tau_max,
+        tau_max_unreachable: m.tau_max_unreachable,
+        pilot_gain: m.pilot_gain,
+        distance_travelled_m: m.distance_travelled_m,
+        guidance: ctx.guidance.clone(),
+        setpoint: ctx.setpoint.clone(),
+        path_length_m: plan.path_length_m,
+        cruise_speed_mps: ctx.cruise_speed_mps,
+        path_length_over_cruise_speed_s: plan.path_length_m / ctx.cruise_speed_mps.max(1e-9),
+        control_steps: m.steps,
+        odometry_rate_hz: m.odometry_rate_hz,
+        funnel_resets: m.funnel_resets,
+        odometry_losses: m.odometry_losses,
+        failsafe_resumes: m.failsafe_resumes,
+        clipped_setpoints: m.clipped_setpoints,
+        workspace: plan.workspace.name.clone(),
+        footprint_m: plan.workspace.footprint_m,
+        endpoint: ctx.endpoint.clone(),
+        speedup: ctx.speedup,
+        current_ned_mps: ctx.current_ned_mps,
+        link: outcome.link,
+        latency: m.latency.clone(),
+        vehicle_messages: outcome.statustexts.clone(),
+        files: ReportFiles {
+            control_csv: outcome.csv_path.clone(),
+            telemetry_tlog: outcome.tlog_path.clone(),
+            plan_json: out_dir.join("plan.json"),
+            report_svg: out_dir.join("report.svg"),
+            funnel_svg: out_dir.join("funnel.svg"),
+        },
+        rebuilt: None,
+    }
+}
+
+/// plan.json as a run folder keeps it: without the planning wall times (they vary from
+/// run to run and are in the log), so that the same mission, seed and parameters give
+/// the same file.
+pub fn plan_json(plan: &Plan) -> serde_json::Result<String> {
+    let mut p = plan.clone();
+    p.timings_ms.clear();
+    serde_json::to_string_pretty(&p)
+}
+
+/// Writes plan.json, report.json, report.svg and funnel.svg (from the report's
+/// control.csv) into `out_dir`.
+pub fn write_all(
+    out_dir: &Path,
+    plan: &Plan,
+    report: &Report,
+    trajectory: &[[f64; 2]],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    std::fs::write(
+        out_dir.join("plan.json"),
+        plan_json(plan).map_err(std::io::Error::other)?,
+    )?;
+    let rows = match csvlog::read(&report.files.control_csv) {
+        Ok(rows) => rows,
+        Err(e) => {
+            warn!("funnel.svg: {e}");
+            Vec::new()
+        }
+    };
+    write_report_files(out_dir, plan, report, trajectory, &rows)
+}
+
+/// report.json, report.svg and funnel.svg (from `rows`, none if empty).
+fn write_report_files(
+    out_dir: &Path,
+    plan: &Plan,
+    report: &Report,
+    trajectory: &[[f64; 2]],
+    rows: &[ControlRecord],
+) -> std::io::Result<()> {
+    std::fs::write(
+        out_dir.join("report.json"),
+        serde_json::to_string_pretty(report).map_err(std::io::Error::other)?,
+    )?;
+    std::fs::write(out_dir.join("report.svg"), svg(plan, report, trajectory))?;
+    if !rows.is_empty() {
+        std::fs::write(
+            out_dir.join("funnel.svg"),
+            crate::output::funnel_svg::svg(
+                rows,
+                report.tau_max,
+                &report.workspace,
+                report.waypoints,
+            ),
+        )?;
+    }
+    Ok(())
+}
+
+/// Why `companion report RUN_DIR` could not rebuild the report.
+#[derive(Debug, thiserror::Error)]
+pub enum RebuildError {
+    #[error("cannot read {path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Invalid { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Log(#[from] csvlog::ReadError),
+    #[error("{0}: no control steps logged: nothing to report")]
+    NoRows(PathBuf),
+    #[error(transparent)]
+    Controller(#[from] crate::config::controller::ParamsError),
+}
+
+/// Rebuilds report.json, report.svg and funnel.svg in `run_dir` from its control.csv,
+/// plan.json and context.json (or, for a run without context.json, the controller file
+/// `fallback_controller`). What the log does not carry (link counters, vehicle messages,
+/// velocity-funnel breaks, odometry losses, clipped setpoints) is listed in
+/// `rebuilt.not_in_log`; the ending is taken from an earlier report.json if there is
+/// one, else it is an abort "stopped without a report".
+pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, RebuildError> {
+    let read = |name: &str| {
+        let path = run_dir.join(name);
+        std::fs::read_to_string(&path).map_err(|source| RebuildError::Io { path, source })
+    };
+    let invalid = |name: &str, e: &dyn std::fmt::Display| RebuildError::Invalid {
+        path: run_dir.join(name),
+        reason: e.to_string(),
+    };
+    let plan: Plan =
+        serde_json::from_str(&read("plan.json")?).map_err(|e| invalid("plan.json", &e))?;
+    let context_path = run_dir.join("context.json");
+    let (run_ctx, context) = if context_path.exists() {
+        let c: RunContext = serde_json::from_str(&read("context.json")?)
+            .map_err(|e| invalid("context.json", &e))?;
+        (c, context_path)
+    } else {
+        warn!(
+            "{} is missing: taking the controller parameters from {}",
+            context_path.display(),
+            fallback_controller.display()
+        );
+        let controller = crate::config::controller::load(fallback_controller)?;
+        let c = RunContext {
+            controller,
+            setpoint: SetpointKind::default(),
+            endpoint: "unknown".into(),
+            speedup: None,
+            current_ned_mps: None,
+            thruster_compensation: None,
+        };
+        (c, fallback_controller.to_path_buf())
+    };
+    let csv_path = run_dir.join("control.csv");
+    let rows = csvlog::read(&csv_path)?;
+    if rows.is_empty() {
+        return Err(RebuildError::NoRows(csv_path));
+    }
+    let previous_ending = read("report.json")
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| ending_from_json(&v["ending"]));
+    let metrics = metrics_from_log(&rows, &plan, &run_ctx);
+    let ending = previous_ending.unwrap_or_else(|| {
+        Ending::Aborted(AbortReason::Recorded(format!(
+            "stopped without a report (rebuilt from control.csv): last step at t = {:.1} s, \
+             waypoint {} of {}",
+            metrics.mission_time_s, metrics.waypoints_done, metrics.waypoints_total
+        )))
+    });
+    let outcome = FlightOutcome {
+        ending,
+        funnel: None,
+        controller: run_ctx.controller.clone(),
+        metrics,
+        link: LinkStats::default(),
+        statustexts: Vec::new(),
+        tlog_path: run_dir.join("telemetry.tlog"),
+        csv_path,
+    };
+    let mut report = build(&plan, &outcome, &run_ctx.report_context(), run_dir);
+    report.rebuilt = Some(Rebuilt {
+        rows: rows.len(),
+        context,
+        not_in_log: vec![
+            "link",
+            "vehicle_messages",
+            "velocity_funnel_breaks",
+            "odometry_losses",
+            "failsafe_resumes",
+            "clipped_setpoints",
+        ],
+    });
+    write_report_files(run_dir, &plan, &report, &outcome.metrics.trajectory, &rows).map_err(
+        |source| RebuildError::Io {
+            path: run_dir.to_path_buf(),
+            source,
+        },
+    )?;
+    Ok(report)
+}
+
+/// The ending as report.json wrote it (`{"kind": …, "reason": …}`).
+fn ending_from_json(v: &serde_json::Value) -> Option<Ending> {
+    match v["kind"].as_str()? {
+        "completed" => Some(Ending::Completed),
+        "interrupted" => Some(Ending::Interrupted),
+        "aborted" => Some(Ending::Aborted(AbortReason::Recorded(
+            v["reason"].as_str()?.to_string(),
+        ))),
+        _ => None,
+    }
+}
+
+/// The loop's metrics again, from the rows it logged (see [`rebuild`] for what the log
+/// cannot give).
+fn metrics_from_log(rows: &[ControlRecord], plan: &Plan, ctx: &RunContext) -> FlightMetrics {
+    let ppc = &ctx.controller.ppc;
+    let mut m = FlightMetrics {
+        steps: rows.len() as u64,
+        ..Default::default()
+    };
+    let mut last: Option<[f64; 2]> = None;
+    for r in rows {
+        let mut ratio = 0.0f64;
+        for i in 0..2 {
+            let q = r.e_m[i].abs() / r.rho_p_m[i].max(1e-12);
+            m.max_error_ratio_axis[i] = m.max_error_ratio_axis[i].max(q);
+            ratio = ratio.max(q);
+            m.max_abs_tau[i] = m.max_abs_tau[i].max(r.tau_sat[i].abs());
+            m.max_abs_tau_unsaturated[i] = m.max_abs_tau_unsaturated[i].max(r.tau[i].abs());
+            // As the law decides it (|τ| ≥ τ_max), to the log's five decimals.
+            m.saturated_steps[i] += (r.tau[i].abs() >= ppc.tau_max[i] - 5e-6) as u64;
+        }
+        m.max_error_ratio = m.max_error_ratio.max(ratio);
+        m.funnel_violations += r.funnel_broken_p.iter().any(|&b| b) as u64;
+        m.funnel_resets += r.funnel_reset as u64;
+        let p = [r.x_m, r.y_m];
+        if let Some(l) = last {
+            m.distance_travelled_m += (p[0] - l[0]).hypot(p[1] - l[1]);
+        }
+        last = Some(p);
+        m.trajectory.push(p);
+    }
+    let (first, end) = (&rows[0], &rows[rows.len() - 1]);
+    m.mission_time_s = end.t_s;
+    m.waypoints_done = end.waypoint_index;
+    let span_s = end.time_boot_ms.wrapping_sub(first.time_boot_ms) as f64 / 1000.0;
+    m.odometry_rate_hz = (rows.len() > 1 && span_s > 0.0).then(|| (rows.len() - 1) as f64 / span_s);
+    m.pilot_gain = Some(end.pilot_gain);
+    if ctx.setpoint == SetpointKind::ManualControl {
+        for i in 0..2 {
+            m.tau_max_unreachable[i] = ppc.tau_max[i] > end.pilot_gain + 1e-9;
+        }
+    }
+    // The guidance's waypoint count: the plan's path with the approach from where the
+    // vehicle was at the first step, as the loop built it.
+    m.waypoints_total = crate::control::guidance::Guidance::new(
+        &plan.path,
+        &plan.legs,
+        ppc,
+        &ctx.controller.guidance,
+    )
+    .map(|mut g| {
+        g.update(&crate::control::ppc::Measurement {
+            t_s: first.time_boot_ms as f64 / 1000.0,
+            pos_ned_m: [first.x_m, first.y_m],
+            vel_ned_mps: [first.vx_mps, first.vy_mps],
+            yaw_rad: first.yaw_rad,
+        })
+        .waypoints_total
+    })
+    .unwrap_or(0)
+    .max(end.waypoint_index);
+    m
+}
+
+/// report.svg, drawn with the planner's canvas (north up, east right, scale bar, legend):
+/// the workspace, the water the flown footprint swept (green), the planned path (blue,
+/// dashed) and the flown trajectory (red).
+pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
+    let ws = &plan.workspace;
+    let planned: Vec<Coord<f64>> = plan
+        .path
+        .iter()
+        .map(|p| Coord { x: p[0], y: p[1] })
+        .collect();
+    let flown = decimate(trajectory, ws.footprint_m / 20.0);
+    let mut title = format!(
+        "{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
+        ws.name,
+        report.coverage,
+        report.planned_coverage,
+        report.redundant_coverage,
+        report.mission_time_s,
+        report.max_error_ratio,
+        report.funnel_violations
+    );
+    if let Some(g) = &report.lonlat {
+        title.push_str(&format!(
+            "; origin {:.7}, {:.7} (lat, lon)",
+            g.origin_lat_deg, g.origin_lon_deg
+        ));
+    }
+    let water = water_polygon(plan);
+    // The swath is a polyline one footprint wide, so its pixel width needs the canvas's
+    // scale: the same picture without it has the same extent.
+    let canvas = |swath_px: Option<f64>| {
+        let mut c = SvgCanvas::new(&water).title(&title);
+        if let Some(px) = swath_px
+            && flown.len() >= 2
+        {
+            c = c.polyline(
+                &flown,
+                Style::new("#22c55e", px)
+                    .opacity(0.35)
+                    .label("covered (flown footprint)"),
+            );
+        }
+        c = c.polyline(
+            &planned,
+            Style::new("#2563eb", 1.2)
+                .dashed("4 3")
+                .label("planned path"),
+        );
+        if flown.len() >= 2 {
+            c = c.polyline(&flown, Style::trajectory());
+        }
+        c
+    };
+    let scale = canvas(None).mapping().scale;
+    canvas(Some(ws.footprint_m * scale)).render()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decimation_keeps_ends_and_spacing() {
+        let traj: Vec<[f64; 2]> = (0..=100).map(|i| [i as f64 * 0.01, 0.0]).collect();
+        let d = decimate(&traj, 0.1);
+        assert_eq!(d.first().unwrap().x, 0.0);
+        assert_eq!(d.last().unwrap().x, 1.0);
+        assert!(d.len() >= 10 && d.len() <= 12, "{}", d.len());
+        for w in d.windows(2).take(d.len() - 2) {
+            assert!((w[1].x - w[0].x) >= 0.1 - 1e-9);
+        }
+    }
+
+    /// issue 11: after a crash (no report.json), `companion report RUN_DIR` makes the
+    /// report again from control.csv, plan.json and context.json, with the figures the
+    /// flight itself reported.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_run_without_its_report_is_rebuilt_from_its_log() {
+        use crate::link::Endpoint;
+        use crate::mission::run::{self, RunOptions};
+        use crate::testkit::{self, FakeVehicleConfig};
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, Ordering};
+
+        let dir = tempfile::tempdir().unwrap();
+        let ws = planner::types::Workspace {
+            name: "box".into(),
+            footprint_m: 1.0,
+            polygon: geo::Rect::new((0.0, 0.0), (3.0, 2.0)).to_polygon(),
+            origin: None,
+            source: String::new(),
+        };
+        let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+        let controller = ControllerConfig::default();
+        let mut opts = RunOptions::new(Endpoint::udpin(addr), controller, dir.path().into());
+        opts.progress = false;
+        opts.timeouts.mission_s = Some(60.0);
+        let ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        write_context(dir.path(), &ctx).unwrap();
+        let v = testkit::spawn(
+            FakeVehicleConfig {
+                speedup: 20.0,
+                position_after_s: 1.0,
+                arm_after_s: 0.0,
+                ..Default::default()
+            },
+            addr,
+        )
+        .await;
+        let out = run::fly(
+            &plan.path,
+            &plan.legs,
+            &opts,
+            Arc::new(AtomicBool::new(false)),
+        )
+        .await
+        .unwrap();
+        v.stop.store(true, Ordering::SeqCst);
+        assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
+        let original = build(&plan, &out, &ctx.report_context(), dir.path());
+        write_all(dir.path(), &plan, &original, &out.metrics.trajectory).unwrap();
+        let funnel = std::fs::read_to_string(dir.path().join("funnel.svg")).unwrap();
+        assert!(funnel.contains("box: "), "{}", &funnel[..300]);
+
+        let original_json = std::fs::read_to_string(dir.path().join("report.json")).unwrap();
+        for f in ["report.json", "report.svg", "funnel.svg"] {
+            std::fs::remove_file(dir.path().join(f)).unwrap();
+        }
+        let again = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
+        for f in ["report.json", "report.svg", "funnel.svg"] {
+            assert!(dir.path().join(f).exists(), "{f}");
+        }
+        assert!(original.control_steps > 50, "{}", original.control_steps);
+        assert!(original.max_error_ratio > 0.0 && original.distance_travelled_m > 3.0);
+        assert_eq!(again.control_steps, original.control_steps);
+        assert_eq!(again.funnel_violations, original.funnel_violations);
+        assert_eq!(again.funnel_resets, original.funnel_resets);
+        assert_eq!(again.waypoints, original.waypoints);
+        assert_eq!(again.waypoints_done, original.waypoints_done);
+        // control.csv keeps positions to 0.1 mm and e, ρ_p to 10 µm.
+        assert!(
+            (again.coverage - original.coverage).abs() < 1e-3,
+            "{} vs {}",
+            again.coverage,
+            original.coverage
+        );
+        // Redundancy of a 6 m² box is a few hundred raster cells: a few flip with the
+        // rounding of the logged positions.
+        assert!(
+            (again.redundant_coverage - original.redundant_coverage).abs()
+                < 0.02 * original.redundant_coverage + 2e-3,
+            "{} vs {}",
+            again.redundant_coverage,
+            original.redundant_coverage
+        );
+        let rel =
+            (again.max_error_ratio - original.max_error_ratio).abs() / original.max_error_ratio;
+        assert!(
+            rel < 1e-3,
+            "{} vs {}",
+            again.max_error_ratio,
+            original.max_error_ratio
+        );
+        for i in 0..2 {
+            assert!((again.max_abs_tau[i] - original.max_abs_tau[i]).abs() < 1e-5);
+            assert!((again.saturated_fraction[i] - original.saturated_fraction[i]).abs() < 0.01);
+        }
+        assert!((again.mission_time_s - original.mission_time_s).abs() < 0.1);
+        assert!((again.distance_travelled_m - original.distance_travelled_m).abs() < 0.01);
+        assert_eq!(again.tau_max, original.tau_max);
+        assert_eq!(again.guidance, original.guidance);
+        // What the log cannot know is said, not invented.
+        let r = again.rebuilt.as_ref().unwrap();
+        assert!(r.not_in_log.contains(&"link") && r.context.ends_with("context.json"));
+        match &again.ending {
+            Ending::Aborted(why) => assert!(why.to_string().contains("without a report"), "{why}"),
+            e => panic!("{e:?}"),
+        }
+        // With the flight's own report.json present, its ending is kept.
+        std::fs::write(dir.path().join("report.json"), original_json).unwrap();
+        let kept = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
+        assert_eq!(kept.ending, Ending::Completed);
+    }
+}
