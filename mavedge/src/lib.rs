@@ -9,8 +9,10 @@
 //! - [`transport`]: UDP sockets and an in-memory pair behind one trait.
 //! - [`counters`]: traffic counters, bad traffic by kind.
 //! - [`tlog`]: the `.tlog` writer and reader.
+//! - [`ardusub`]: ArduSub's mode numbers and pulse widths, one set for both sides.
 //! - [`cli`]: the start-up the edge's binaries share (logging, argument parsing).
 
+pub mod ardusub;
 pub mod cli;
 pub mod codec;
 pub mod counters;

@@ -2,6 +2,7 @@
 //! (MANUAL_CONTROL scaled by the vehicle's pilot gain, or RC_CHANNELS_OVERRIDE), as
 //! ArduSub reads them (joystick.cpp: channel = 1500 + x·0.4·gain).
 
+use mavedge::ardusub::{PWM_HALF_RANGE_US, PWM_NEUTRAL_US};
 use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
     RC_CHANNELS_OVERRIDE_DATA,
@@ -55,7 +56,7 @@ pub fn throttle_from_heave(heave: f64, pilot_gain: f64) -> i16 {
 
 /// RC channel pulse width for a normalised demand.
 pub fn pwm_from_tau(tau: f64) -> u16 {
-    (1500.0 + 400.0 * tau.clamp(-1.0, 1.0)).round() as u16
+    (PWM_NEUTRAL_US as f64 + PWM_HALF_RANGE_US * tau.clamp(-1.0, 1.0)).round() as u16
 }
 
 /// Encodes a setpoint for vehicle `target`; the flag says a demand was clipped.

@@ -17,26 +17,11 @@ use tracing::{debug, info, warn};
 
 /// ArduSub flight-mode numbers (HEARTBEAT `custom_mode`), matched only here.
 pub mod mode {
-    pub const STABILIZE: u32 = 0;
-    pub const ALT_HOLD: u32 = 2;
-    pub const MANUAL: u32 = 19;
-
-    pub fn name(mode: u32) -> String {
-        match mode {
-            0 => "STABILIZE".into(),
-            1 => "ACRO".into(),
-            2 => "ALT_HOLD".into(),
-            3 => "AUTO".into(),
-            4 => "GUIDED".into(),
-            7 => "CIRCLE".into(),
-            9 => "SURFACE".into(),
-            16 => "POSHOLD".into(),
-            19 => "MANUAL".into(),
-            20 => "MOTOR_DETECT".into(),
-            21 => "SURFTRAK".into(),
-            other => format!("mode {other}"),
-        }
-    }
+    use mavedge::ardusub::Mode;
+    pub const STABILIZE: u32 = Mode::Stabilize.number();
+    pub const ALT_HOLD: u32 = Mode::AltHold.number();
+    pub const MANUAL: u32 = Mode::Manual.number();
+    pub use mavedge::ardusub::mode_name as name;
 }
 
 /// One LOCAL_POSITION_NED sample: the vehicle's own estimate in its local NED frame.

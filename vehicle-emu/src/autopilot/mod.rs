@@ -16,47 +16,16 @@ use crate::autopilot::param_table::{P, ParamTable};
 use crate::model::mixer::AxisDemand;
 use mavlink::dialects::ardupilotmega::MavSeverity;
 
-/// ArduSub flight modes that the emulator flies. The wire numbers (HEARTBEAT
-/// `custom_mode`, DO_SET_MODE param2) are matched here and nowhere else.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    Stabilize,
-    AltHold,
-    Surface,
-    Manual,
-}
+/// ArduSub's flight modes; their wire numbers are `mavedge::ardusub`'s, shared with the companion.
+pub use mavedge::ardusub::Mode;
 
-impl Mode {
-    /// ArduSub's mode number (`ArduSub/mode.h`).
-    pub fn number(self) -> u32 {
-        match self {
-            Mode::Stabilize => 0,
-            Mode::AltHold => 2,
-            Mode::Surface => 9,
-            Mode::Manual => 19,
-        }
-    }
-
-    pub fn from_number(n: u32) -> Result<Mode, ModeRefusal> {
-        match n {
-            0 => Ok(Mode::Stabilize),
-            2 => Ok(Mode::AltHold),
-            9 => Ok(Mode::Surface),
-            19 => Ok(Mode::Manual),
-            // ACRO, AUTO, GUIDED, CIRCLE, POSHOLD, MOTOR_DETECT, SURFTRAK exist in ArduSub
-            // but are not emulated: ArduSub's answer when a mode's init fails.
-            1 | 3 | 4 | 7 | 16 | 20 | 21 => Err(ModeRefusal::NotEmulated(n)),
-            _ => Err(ModeRefusal::Unknown(n)),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Stabilize => "STABILIZE",
-            Mode::AltHold => "ALT_HOLD",
-            Mode::Surface => "SURFACE",
-            Mode::Manual => "MANUAL",
-        }
+/// The mode with wire number `n` if the emulator flies it: ArduSub refuses a mode whose init fails, and
+/// a number it has no mode for.
+pub fn mode_from_number(n: u32) -> Result<Mode, ModeRefusal> {
+    match Mode::from_number(n) {
+        Some(m @ (Mode::Stabilize | Mode::AltHold | Mode::Surface | Mode::Manual)) => Ok(m),
+        Some(_) => Err(ModeRefusal::NotEmulated(n)),
+        None => Err(ModeRefusal::Unknown(n)),
     }
 }
 
@@ -99,21 +68,22 @@ pub struct Estimate {
     pub vel_down_mps: f64,
 }
 
-/// RC channel indices in ArduSub's fixed map (0-based: channel n is `n-1`).
+/// RC channel indices in ArduSub's fixed map (0-based: channel n is `n-1`; `mavedge::ardusub::channel`).
 pub mod ch {
-    pub const PITCH: usize = 0;
-    pub const ROLL: usize = 1;
-    pub const THROTTLE: usize = 2;
-    pub const YAW: usize = 3;
-    pub const FORWARD: usize = 4;
-    pub const LATERAL: usize = 5;
+    use mavedge::ardusub::channel;
+    pub const PITCH: usize = channel::PITCH - 1;
+    pub const ROLL: usize = channel::ROLL - 1;
+    pub const THROTTLE: usize = channel::THROTTLE - 1;
+    pub const YAW: usize = channel::YAW - 1;
+    pub const FORWARD: usize = channel::FORWARD - 1;
+    pub const LATERAL: usize = channel::LATERAL - 1;
 }
 
 /// Number of RC channels the emulator reads.
 pub const N_CHANNELS: usize = 6;
-pub const PWM_MIN: u16 = 1100;
-pub const PWM_MAX: u16 = 1900;
-pub const PWM_TRIM: u16 = 1500;
+pub use mavedge::ardusub::{
+    PWM_MAX_US as PWM_MAX, PWM_MIN_US as PWM_MIN, PWM_NEUTRAL_US as PWM_TRIM,
+};
 /// All channels centred: what `set_neutral_controls` writes.
 pub const NEUTRAL_CHANNELS: [u16; N_CHANNELS] = [PWM_TRIM; N_CHANNELS];
 
@@ -433,7 +403,7 @@ impl Autopilot {
         now_ms: u64,
         texts: &mut Vec<Text>,
     ) -> Result<Mode, ModeRefusal> {
-        let mode = match Mode::from_number(number) {
+        let mode = match mode_from_number(number) {
             Ok(m) => m,
             Err(e) => {
                 if let ModeRefusal::NotEmulated(_) = e {
@@ -541,7 +511,8 @@ impl Autopilot {
                 forward,
                 lateral,
             },
-            Mode::Stabilize | Mode::AltHold | Mode::Surface => {
+            // STABILIZE, ALT_HOLD, SURFACE: `mode_from_number` admits no other mode.
+            _ => {
                 let (roll, pitch, yaw) = self.attitude(now_ms, chans, est, gain);
                 let throttle = match self.mode {
                     Mode::Stabilize => norm_input(chans[ch::THROTTLE]),
@@ -705,12 +676,12 @@ mod tests {
     #[test]
     fn mode_numbers_round_trip() {
         for m in [Mode::Stabilize, Mode::AltHold, Mode::Surface, Mode::Manual] {
-            assert_eq!(Mode::from_number(m.number()), Ok(m));
+            assert_eq!(mode_from_number(m.number()), Ok(m));
         }
         assert_eq!(Mode::Manual.number(), 19);
         assert_eq!(Mode::AltHold.number(), 2);
-        assert_eq!(Mode::from_number(4), Err(ModeRefusal::NotEmulated(4)));
-        assert_eq!(Mode::from_number(99), Err(ModeRefusal::Unknown(99)));
+        assert_eq!(mode_from_number(4), Err(ModeRefusal::NotEmulated(4)));
+        assert_eq!(mode_from_number(99), Err(ModeRefusal::Unknown(99)));
     }
 
     #[test]

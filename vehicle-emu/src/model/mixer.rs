@@ -10,7 +10,7 @@
 use serde::{Deserialize, Serialize};
 
 /// Pulse width sent to every motor while disarmed (and in ground idle), µs.
-pub const PWM_DISARMED: u16 = 1500;
+pub const PWM_DISARMED: u16 = mavedge::ardusub::PWM_NEUTRAL_US;
 
 /// ArduSub's `forward_coupling_direction[]`: which motors form the "rear" pair whose
 /// forward demand is limited while throttle is applied (−1: when moving backwards,
@@ -128,9 +128,9 @@ pub fn output_to_pwm(out: f64) -> u16 {
         0.0
     };
     // calc_thrust_to_pwm uses (PWM_MAX − 1500) up and (1500 − PWM_MIN) down; equal here.
-    let range = 400.0;
+    let range = mavedge::ardusub::PWM_HALF_RANGE_US;
     // C++ assigns a float to int16_t: truncation towards zero of the whole expression.
-    (1500.0 + out * range).trunc() as u16
+    (PWM_DISARMED as f64 + out * range).trunc() as u16
 }
 
 #[cfg(test)]
