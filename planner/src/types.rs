@@ -142,7 +142,7 @@ pub struct Plan {
     pub timings_ms: BTreeMap<String, f64>,
     /// What `transition_length_m` and the transition legs' lengths measure.
     #[serde(default = "default_length_basis")]
-    pub transition_lengths: crate::transition::LengthBasis,
+    pub transition_lengths: LengthBasis,
     /// Transitions whose centre line crosses land or an obstacle (the unshrunk water's
     /// boundary), a stricter failure than leaving the clearance region.
     #[serde(default)]
@@ -165,8 +165,8 @@ pub struct Plan {
     pub notes: Vec<String>,
 }
 
-fn default_length_basis() -> crate::transition::LengthBasis {
-    crate::transition::LengthBasis::Grid
+fn default_length_basis() -> LengthBasis {
+    LengthBasis::Grid
 }
 
 /// serde for `geo::Polygon` as `{ "exterior": [[x,y],..], "holes": [[[x,y],..],..] }`.
@@ -203,4 +203,18 @@ pub mod polygon_serde {
             r.holes.iter().map(|h| vec_to_ring(h)).collect(),
         ))
     }
+}
+
+/// What the reported transition lengths measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LengthBasis {
+    /// Length of the 8-connected grid path (the paper's cost).
+    Grid,
+    /// Grid path string-pulled through free space (the GTSP costs stay grid lengths).
+    Smoothed,
+    /// Exact shortest path in the free region.
+    Exact,
+    /// Dubins curve length.
+    Dubins,
 }

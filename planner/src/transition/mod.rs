@@ -63,19 +63,7 @@ pub struct Transition {
     pub length_m: f64,
 }
 
-/// What the reported transition lengths measure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LengthBasis {
-    /// Length of the 8-connected grid path (the paper's cost).
-    Grid,
-    /// Grid path string-pulled through free space (the GTSP costs stay grid lengths).
-    Smoothed,
-    /// Exact shortest path in the free region.
-    Exact,
-    /// Dubins curve length.
-    Dubins,
-}
+pub use crate::types::LengthBasis;
 
 /// A transition strategy: prepares the costs between every departure pose and every
 /// arrival pose.

@@ -1,7 +1,7 @@
 //! `--clip-obstacles`: obstacles cut back to the boundary, overlapping ones merged, outside
 //! ones dropped, and water cut off from the rest dropped; each change a [`Note`].
 
-use super::validate::{CleanRing, note, rings_meet};
+use super::ring::{CleanRing, at_of, note, rings_meet};
 use super::{At, Note, NoteKind};
 use geo::{Area, BooleanOps, Centroid, Contains, LineString, MultiPolygon, Polygon};
 
@@ -95,12 +95,6 @@ pub(super) fn clipped_polygon(
         );
     }
     orient_polygon(&main)
-}
-
-pub(super) fn at_of(p: &Polygon<f64>) -> At {
-    p.centroid()
-        .map(|c| At::from(c.0))
-        .unwrap_or(At(f64::NAN, f64::NAN))
 }
 
 /// Exterior counter-clockwise, holes clockwise, no closing-vertex duplicates beyond geo's own.

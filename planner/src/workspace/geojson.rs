@@ -1,7 +1,8 @@
 //! Workspaces in GeoJSON (RFC 7946, `[lon, lat]` on WGS84), projected onto the tangent
 //! plane about an origin.
 
-use super::validate::{RawRings, build, note};
+use super::ring::note;
+use super::validate::{RawRings, build};
 use super::{
     DEFAULT_FOOTPRINT_M, LoadOptions, Loaded, Note, NoteKind, Ring, RingRef, WorkspaceError,
     project,

@@ -45,6 +45,7 @@
 mod clip;
 mod geojson;
 pub mod qgc;
+mod ring;
 mod toml;
 mod validate;
 
@@ -353,7 +354,7 @@ pub fn unproject(origin: GeoOrigin, p: Point) -> (f64, f64) {
 #[cfg(test)]
 pub(super) mod test_util {
 
-    pub(crate) use super::validate::*;
+    pub(super) use super::ring::*;
     pub(crate) use super::*;
     pub(crate) use crate::types::GeoOrigin;
     pub(crate) use geo::{Area, Line, LineString, Polygon};
