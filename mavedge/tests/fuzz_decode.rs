@@ -91,7 +91,8 @@ fn message() -> impl Strategy<Value = MavMessage> {
             MISSION_COUNT_DATA {
                 count,
                 target_system: t,
-                target_component: 1
+                target_component: 1,
+                ..Default::default()
             }
         )),
     ]

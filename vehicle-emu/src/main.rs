@@ -5,6 +5,7 @@
 //!             [--lockstep [--lockstep-timeout 2]]
 //!             [--params params/vehicle/bluerov2.toml] [--current 0.2,-0.1] [--seed 1]
 //!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
+//!             [--world params/worlds/quay-ahead.toml]
 //!             [--signing-key FILE | --signing-passphrase TEXT]
 //! vehicle-emu bench [--sim-seconds 120]
 //! ```
@@ -84,6 +85,13 @@ struct RunArgs {
     /// Seconds after boot before LOCAL_POSITION_NED is sent (SIM_POS_DELAY; ArduSub SITL ~41).
     #[arg(long)]
     pos_delay: Option<f64>,
+    /// World file (TOML or GeoJSON, the forms of a workspace file): its obstacles stand in
+    /// the water (each up to its `height_m`, default through the surface), its `[floor]`
+    /// sets the sea floor, its boundary is ignored. The hull stops at them (a "SIM: contact"
+    /// STATUSTEXT and a count in the summary) and the sonars see them. GeoJSON is placed
+    /// about --origin.
+    #[arg(long, value_name = "FILE")]
+    world: Option<PathBuf>,
     /// Stop after this many simulated seconds and print a JSON summary.
     #[arg(long)]
     duration: Option<f64>,
@@ -192,6 +200,20 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
     if let Some((lat, lon)) = a.origin {
         cfg.sim.origin_lat_deg = lat;
         cfg.sim.origin_lon_deg = lon;
+    }
+    if let Some(path) = &a.world {
+        let origin = geodesy::GeoOrigin {
+            lat_deg: cfg.sim.origin_lat_deg,
+            lon_deg: cfg.sim.origin_lon_deg,
+        };
+        let world = vehicle_emu::model::world::load(path, origin)?;
+        tracing::info!(
+            world = %world.name,
+            obstacles = world.obstacles.len(),
+            floor = ?world.floor,
+            "world loaded"
+        );
+        cfg.sim.world = Some(world);
     }
     anyhow::ensure!(
         a.home_depth.is_finite() && a.home_depth >= 0.0,

@@ -25,6 +25,8 @@ use crate::model::environment::Environment;
 use crate::model::mixer::{self, PWM_DISARMED};
 use crate::model::params::VehicleParams;
 use crate::model::physics::{Model, VehicleState};
+use crate::model::surroundings::Surroundings;
+use crate::model::world::World;
 use crate::protocol::streams::{self, BOOT_MS, HEARTBEAT_PERIOD_US, StreamSchedule, Telemetry};
 use mavedge::{SigningKey, TrafficCounters};
 use mavlink::dialects::ardupilotmega::*;
@@ -56,6 +58,9 @@ pub struct SimConfig {
     pub unix_start_us: u64,
     /// SIM_LOCKSTEP at boot: hold at boot until a lockstep client announces itself.
     pub lockstep: bool,
+    /// The world beside the workspace (`--world`): obstacles the hull stops at, the floor,
+    /// what the sonars see. None: open water, no contact watched.
+    pub world: Option<World>,
 }
 
 impl Default for SimConfig {
@@ -72,6 +77,7 @@ impl Default for SimConfig {
             speedup: 1.0,
             unix_start_us: 0,
             lockstep: false,
+            world: None,
         }
     }
 }
@@ -173,6 +179,8 @@ pub struct Sim {
     model: Model,
     pub env: Environment,
     pub state: VehicleState,
+    /// The world, contact with it and the sonars (`model::surroundings`).
+    pub surroundings: Surroundings,
     pub autopilot: Autopilot,
     pub joystick: Joystick,
     pub failsafe: Failsafe,
@@ -222,6 +230,7 @@ impl Sim {
         params.set_internal(P::SimSpeedup, cfg.speedup as f32);
         params.set_internal(P::SimLockstep, if cfg.lockstep { 1.0 } else { 0.0 });
         let env = Environment::new(&vehicle.environment);
+        let surroundings = Surroundings::new(cfg.world.clone(), &vehicle, BOOT_MS as f64 * 1e-3);
         let model = Model::new(&vehicle);
         let state = VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, cfg.home_depth_m), 0.0);
         let dt_us = (model.dt_s() * 1.0e6).round().max(1.0) as u64;
@@ -235,6 +244,7 @@ impl Sim {
             model,
             env,
             state,
+            surroundings,
             autopilot: Autopilot::new(),
             joystick,
             failsafe: Failsafe::new(),
@@ -491,10 +501,19 @@ impl Sim {
         } else {
             [PWM_DISARMED; 6]
         };
-        let sample = self.env.sample();
-        self.state = self.model.step(&self.state, &self.pwm, &sample, dt_s);
+        let mut sample = self.env.sample();
+        sample.floor_depth_m = self.surroundings.floor_depth_under(&self.state);
+        let before = self.state;
+        self.state = self.model.step(&before, &self.pwm, &sample, dt_s);
         self.env.advance(dt_s);
         self.time_us += self.dt_us;
+        let t_s = self.time_us as f64 * 1e-6;
+        for e in self.surroundings.step(&before, &mut self.state, t_s) {
+            let text = e.statustext();
+            tracing::warn!(time_s = e.time_s, speed_mps = e.speed_mps, "{text}");
+            self.texts
+                .push(Text::new(MavSeverity::MAV_SEVERITY_WARNING, text));
+        }
         self.run_timers();
     }
 
@@ -1622,6 +1641,7 @@ mod tests {
                 count: 3,
                 target_system,
                 target_component: 1,
+                ..Default::default()
             })
         };
         sim.handle(0, &gcs(), &count(7));

@@ -1,9 +1,14 @@
 //! The vehicle as water and hardware see it: the 6-DOF rigid body in water (`physics`), the T200 thrusters
 //! (`thrusters`), the vectored frame's motor factors (`mixer`), currents and the floor (`environment`) and the
-//! vehicle file that parameterises them (`params`). Everything here is a pure function of state, inputs and `dt`.
+//! vehicle file that parameterises them (`params`), the world beside the workspace (`world`: obstacles, floor,
+//! contact) and the sonars that see it (`sonar`), stepped together after the physics (`surroundings`).
+//! Everything here is a pure function of state, inputs and `dt`.
 
 pub mod environment;
 pub mod mixer;
 pub mod params;
 pub mod physics;
+pub mod sonar;
+pub mod surroundings;
 pub mod thrusters;
+pub mod world;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
+use crate::model::sonar::{EchosounderParams, ScanningSonarParams};
 use crate::model::thrusters::T200Params;
 
 /// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
@@ -31,6 +32,10 @@ pub struct VehicleParams {
     pub mixer: MixerParams,
     pub environment: EnvironmentParams,
     pub integrator: IntegratorParams,
+    /// The Ping360-like scanning sonar (OBSTACLE_DISTANCE).
+    pub scanning_sonar: ScanningSonarParams,
+    /// The Ping-like echosounder (DISTANCE_SENSOR).
+    pub echosounder: EchosounderParams,
 }
 
 /// Mass, inertia and hydrostatics.
@@ -56,6 +61,11 @@ pub struct RigidBodyParams {
     /// Hull height, m: buoyancy fades out over this band as the centre of buoyancy crosses
     /// the surface (half above, half below).
     pub height_m: f64,
+    /// Frame length (along x), m: with `width_m` the footprint the contact with a world's
+    /// obstacles uses (`model::world::Hull`). Blue Robotics: 0.457 m.
+    pub length_m: f64,
+    /// Frame width (along y), m. Blue Robotics: 0.338 m (standard frame).
+    pub width_m: f64,
 }
 
 /// Hydrodynamic coefficients, in DOF order surge, sway, heave, roll, pitch, yaw.
@@ -112,6 +122,8 @@ impl Default for RigidBodyParams {
             water_density_kg_m3: 1000.0,
             gravity_mps2: 9.81,
             height_m: 0.254,
+            length_m: 0.457,
+            width_m: 0.338,
         }
     }
 }
@@ -168,6 +180,8 @@ impl Default for VehicleParams {
             mixer: MixerParams::default(),
             environment: EnvironmentParams::default(),
             integrator: IntegratorParams::default(),
+            scanning_sonar: ScanningSonarParams::default(),
+            echosounder: EchosounderParams::default(),
         }
     }
 }
@@ -255,6 +269,8 @@ impl VehicleParams {
         positive("rigid_body.water_density_kg_m3", rb.water_density_kg_m3)?;
         positive("rigid_body.gravity_mps2", rb.gravity_mps2)?;
         positive("rigid_body.height_m", rb.height_m)?;
+        positive("rigid_body.length_m", rb.length_m)?;
+        positive("rigid_body.width_m", rb.width_m)?;
         let h = &self.hydrodynamics;
         for (name, arr) in [
             ("added_mass", &h.added_mass),
@@ -351,6 +367,8 @@ impl VehicleParams {
             e.odometry_vel_noise_std_mps,
         )?;
         positive("integrator.rate_hz", self.integrator.rate_hz)?;
+        self.scanning_sonar.validate()?;
+        self.echosounder.validate()?;
         Ok(())
     }
 

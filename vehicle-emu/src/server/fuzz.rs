@@ -276,6 +276,7 @@ fn message() -> impl Strategy<Value = MavMessage> {
                 count,
                 target_system: t,
                 target_component: 1,
+                ..Default::default()
             })
         }),
         (any::<u16>(), any::<[i32; 2]>(), any::<f32>()).prop_map(|(seq, xy, z)| {
@@ -296,12 +297,14 @@ fn message() -> impl Strategy<Value = MavMessage> {
                 seq,
                 target_system: 1,
                 target_component: 1,
+                ..Default::default()
             })
         ),
         Just(MavMessage::MISSION_REQUEST_LIST(
             MISSION_REQUEST_LIST_DATA {
                 target_system: 1,
                 target_component: 1,
+                ..Default::default()
             }
         )),
         // SETUP_SIGNING: another key, or all zero (signing off); realistic timestamps

@@ -105,6 +105,10 @@ pub struct EmuSummary {
     /// wait for a client), and times it gave up waiting.
     pub lockstep_holds: u64,
     pub lockstep_timeouts: u64,
+    /// Contacts of the hull with the world's obstacles and floor (only with a world file;
+    /// each also said as a "SIM: contact with …" STATUSTEXT), and the first of them.
+    pub contacts: u64,
+    pub contact_events: Vec<crate::model::world::ContactEvent>,
 }
 
 /// Live view of a running emulator, refreshed every pacing batch.
@@ -169,6 +173,17 @@ pub fn build_sim(cfg: &EmuConfig) -> anyhow::Result<Sim> {
         cfg.speedup
     };
     let mut sim = Sim::new(sim_cfg, cfg.vehicle.clone());
+    let home = sim.state.pos_ned_m;
+    if let Some(k) = sim.surroundings.inside_obstacle([home.x, home.y, home.z]) {
+        let w = sim.surroundings.world();
+        anyhow::bail!(
+            "world {}: the vehicle starts at ({:.2}, {:.2}, {:.2}) inside obstacle {k}; move the obstacle or the vehicle's home",
+            w.source,
+            home.x,
+            home.y,
+            home.z
+        );
+    }
     for (name, value) in &cfg.param_overrides {
         sim.set_param(name, *value)
             .with_context(|| format!("--set {name}={value}"))?;
@@ -537,6 +552,8 @@ async fn run_bound(
         mode: sim.autopilot.mode.number(),
         lockstep_holds: ls.holds,
         lockstep_timeouts: ls.timeouts,
+        contacts: sim.surroundings.contacts().count(),
+        contact_events: sim.surroundings.contacts().events().to_vec(),
     };
     tracing::info!(
         sim_s = format!("{sim_s:.1}"),
