@@ -14,6 +14,12 @@
 //! rates encoded to MAVLink 2 bytes), wall time; throughput is simulated seconds per second,
 //! i.e. the speed-up the sim alone allows. Target: at least 200x. The same with real UDP to a
 //! decoding client: `vehicle-emu bench`. Run: `cargo bench -p vehicle-emu --bench emu -- speedup`.
+//!
+//! Group `lockstep`: one lockstep sample, LOCAL_POSITION_NED to the client at 20 Hz answered by one
+//! MANUAL_CONTROL. `sim_sample` is the sim alone (the 20 physics steps, the streams and the protocol of
+//! one sample, in-process); `udp_round_trip` is the emulator's server on its own thread over loopback UDP,
+//! measured at the client from its setpoint sent to the next sample received (wall time; it includes the
+//! server's wake-up on a shared machine). Run: `cargo bench -p vehicle-emu --bench emu -- lockstep`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -188,4 +194,161 @@ criterion_group! {
     config = Criterion::default();
     targets = speedup_group
 }
-criterion_main!(physics, speedup);
+/// The lockstep client's PARAM_SET SIM_LOCKSTEP = 1 and 20 Hz odometry request.
+fn lockstep_announcement() -> [mavlink::dialects::ardupilotmega::MavMessage; 3] {
+    use mavlink::dialects::ardupilotmega::*;
+    use mavlink::MessageData;
+    [
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        }),
+        MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: 1.0,
+            target_system: 1,
+            target_component: 1,
+            param_id: "SIM_LOCKSTEP".into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+        }),
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            param1: LOCAL_POSITION_NED_DATA::ID as f32,
+            param2: 50_000.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    ]
+}
+
+fn lockstep_setpoint() -> mavlink::dialects::ardupilotmega::MavMessage {
+    use mavlink::dialects::ardupilotmega::*;
+    MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        z: 500,
+        target: 1,
+        ..Default::default()
+    })
+}
+
+fn lockstep_group(c: &mut Criterion) {
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::MavMessage;
+    use std::time::Instant;
+    use vehicle_emu::sim::{Sim, SimConfig};
+    let gcs = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let mut g = c.benchmark_group("lockstep");
+    g.throughput(Throughput::Elements(1));
+
+    let cfg = SimConfig {
+        pos_delay_s: 0.0,
+        lockstep: true,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, VehicleParams::default());
+    for m in lockstep_announcement() {
+        sim.handle(0, &gcs, &m);
+    }
+    let header = sim.header();
+    let mut buf = Vec::with_capacity(512);
+    let setpoint = lockstep_setpoint();
+    g.bench_function("sim_sample", |b| {
+        b.iter(|| {
+            // Run to the next sample held for the client, encode what went out, answer it.
+            let mut steps = 0;
+            while sim.lockstep_hold().is_none() {
+                sim.step();
+                steps += 1;
+                assert!(steps <= 1000, "no lockstep sample within 2.5 s");
+            }
+            for o in sim.drain_outbox() {
+                buf.clear();
+                mavedge::encode(header, &o.msg, None, &mut buf);
+                black_box(&buf);
+            }
+            sim.handle(0, &gcs, &setpoint);
+        });
+    });
+
+    let client = std::net::UdpSocket::bind("127.0.0.1:0").expect("client socket");
+    client
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .expect("read timeout");
+    let mut emu_cfg = vehicle_emu::server::EmuConfig {
+        endpoints: vec![mavedge::Endpoint::udpout(
+            client.local_addr().expect("client address"),
+        )],
+        speedup: f64::INFINITY,
+        lockstep: true,
+        unix_time_from_wall_clock: false,
+        ..Default::default()
+    };
+    emu_cfg.sim.pos_delay_s = 0.0;
+    let emu = vehicle_emu::server::spawn(emu_cfg).expect("emulator");
+    let emu_addr = std::net::SocketAddr::from(([127, 0, 0, 1], emu.local_addrs[0].port()));
+    let mut seq = 0u8;
+    let mut send = |m: &MavMessage| {
+        let mut out = Vec::with_capacity(64);
+        mavedge::encode(
+            MavHeader {
+                sequence: seq,
+                ..gcs
+            },
+            m,
+            None,
+            &mut out,
+        );
+        seq = seq.wrapping_add(1);
+        client.send_to(&out, emu_addr).expect("send");
+    };
+    let mut rbuf = [0u8; 2048];
+    let mut counters = mavedge::TrafficCounters::default();
+    // The next LOCAL_POSITION_NED from the emulator, skipping everything else.
+    let mut next_sample = || loop {
+        let (n, _) = client.recv_from(&mut rbuf).expect("a sample within 5 s");
+        if mavedge::decode_datagram(&rbuf[..n], &mut counters, None)
+            .iter()
+            .any(|f| matches!(f.msg, MavMessage::LOCAL_POSITION_NED(_)))
+        {
+            return;
+        }
+    };
+    // Wait for the emulator's first HEARTBEAT (it holds there for a client), then announce.
+    loop {
+        let (n, _) = client.recv_from(&mut rbuf).expect("a heartbeat within 5 s");
+        if mavedge::decode_datagram(&rbuf[..n], &mut counters, None)
+            .iter()
+            .any(|f| matches!(f.msg, MavMessage::HEARTBEAT(_)))
+        {
+            break;
+        }
+    }
+    for m in lockstep_announcement() {
+        send(&m);
+    }
+    next_sample();
+    g.bench_function("udp_round_trip", |b| {
+        b.iter_custom(|iters| {
+            let t0 = Instant::now();
+            for _ in 0..iters {
+                send(&setpoint);
+                next_sample();
+            }
+            t0.elapsed()
+        });
+    });
+    g.finish();
+    let summary = emu.stop().expect("emulator summary");
+    assert_eq!(summary.lockstep_timeouts, 0, "{summary:?}");
+}
+
+criterion_group! {
+    name = lockstep;
+    config = Criterion::default();
+    targets = lockstep_group
+}
+criterion_main!(physics, speedup, lockstep);
