@@ -307,36 +307,29 @@ fn lockstep_group(c: &mut Criterion) {
     };
     let mut rbuf = [0u8; 2048];
     let mut counters = mavedge::TrafficCounters::default();
-    // The next LOCAL_POSITION_NED from the emulator, skipping everything else.
-    let mut next_sample = || loop {
-        let (n, _) = client.recv_from(&mut rbuf).expect("a sample within 5 s");
+    // The next message from the emulator that `want` picks, skipping everything else.
+    let mut next = |want: fn(&MavMessage) -> bool| loop {
+        let (n, _) = client.recv_from(&mut rbuf).expect("a message within 5 s");
         if mavedge::decode_datagram(&rbuf[..n], &mut counters, None)
             .iter()
-            .any(|f| matches!(f.msg, MavMessage::LOCAL_POSITION_NED(_)))
+            .any(|f| want(&f.msg))
         {
             return;
         }
     };
+    let is_sample: fn(&MavMessage) -> bool = |m| matches!(m, MavMessage::LOCAL_POSITION_NED(_));
     // Wait for the emulator's first HEARTBEAT (it holds there for a client), then announce.
-    loop {
-        let (n, _) = client.recv_from(&mut rbuf).expect("a heartbeat within 5 s");
-        if mavedge::decode_datagram(&rbuf[..n], &mut counters, None)
-            .iter()
-            .any(|f| matches!(f.msg, MavMessage::HEARTBEAT(_)))
-        {
-            break;
-        }
-    }
+    next(|m| matches!(m, MavMessage::HEARTBEAT(_)));
     for m in lockstep_announcement() {
         send(&m);
     }
-    next_sample();
+    next(is_sample);
     g.bench_function("udp_round_trip", |b| {
         b.iter_custom(|iters| {
             let t0 = Instant::now();
             for _ in 0..iters {
                 send(&setpoint);
-                next_sample();
+                next(is_sample);
             }
             t0.elapsed()
         });
