@@ -196,8 +196,8 @@ criterion_group! {
 }
 /// The lockstep client's PARAM_SET SIM_LOCKSTEP = 1 and 20 Hz odometry request.
 fn lockstep_announcement() -> [mavlink::dialects::ardupilotmega::MavMessage; 3] {
-    use mavlink::dialects::ardupilotmega::*;
     use mavlink::MessageData;
+    use mavlink::dialects::ardupilotmega::*;
     [
         MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             mavtype: MavType::MAV_TYPE_GCS,
@@ -284,6 +284,8 @@ fn lockstep_group(c: &mut Criterion) {
         )],
         speedup: f64::INFINITY,
         lockstep: true,
+        // Criterion's analysis between and after the measurements must not read as a lost client.
+        lockstep_timeout_s: 3600.0,
         unix_time_from_wall_clock: false,
         ..Default::default()
     };
@@ -336,7 +338,7 @@ fn lockstep_group(c: &mut Criterion) {
     });
     g.finish();
     let summary = emu.stop().expect("emulator summary");
-    assert_eq!(summary.lockstep_timeouts, 0, "{summary:?}");
+    assert!(summary.lockstep_holds > 0, "{summary:?}");
 }
 
 criterion_group! {

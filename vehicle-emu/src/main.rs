@@ -56,10 +56,11 @@ struct RunArgs {
     /// "max" with --lockstep.
     #[arg(long, value_parser = parse_speedup)]
     speedup: Option<f64>,
-    /// Lockstep (SIM_LOCKSTEP = 1): simulated time stops at boot until a client sets
-    /// SIM_LOCKSTEP to 1 (the companion does when it finds the parameter), then at each
+    /// Offer lockstep (SIM_LOCKSTEP = 1): simulated time stops at boot until a client sets
+    /// SIM_LOCKSTEP to 1 (the companion does when it finds it at 1), then at each
     /// LOCAL_POSITION_NED sent to it until its MANUAL_CONTROL / RC_CHANNELS_OVERRIDE arrives.
-    /// Without an answer for --lockstep-timeout it runs free (paced) and says so.
+    /// Without an answer for --lockstep-timeout it runs free (paced) and says so. Without this
+    /// flag SIM_LOCKSTEP reads 0 and is read only: no client can make the clock wait.
     #[arg(long)]
     lockstep: bool,
     /// Wall seconds the lockstep waits for its client before running free.

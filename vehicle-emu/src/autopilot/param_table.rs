@@ -90,7 +90,7 @@ params! {
     SimCurrentVar = "SIM_CURRENT_VAR", 0.0, 0.0, 1.0, Real32, false,
         "m/s standard deviation of the slow random current variation";
     SimLockstep = "SIM_LOCKSTEP", 0.0, 0.0, 1.0, Int8, false,
-        "lockstep: 1 = simulated time stops at each LOCAL_POSITION_NED sent to the client (the sender of the PARAM_SET that set 1) until its MANUAL_CONTROL / RC_CHANNELS_OVERRIDE arrives; 0 = paced";
+        "lockstep: 1 = simulated time stops at each LOCAL_POSITION_NED sent to the client (the sender of the PARAM_SET that set 1) until its MANUAL_CONTROL / RC_CHANNELS_OVERRIDE arrives; 0 = paced. 1 at boot with --lockstep; without it, 0 and read only";
     SimOdomNoise = "SIM_ODOM_NOISE", 0.0, 0.0, 1.0, Real32, false,
         "m standard deviation of noise on reported positions";
     SimPosDelay = "SIM_POS_DELAY", 41.0, 0.0, 600.0, Real32, false,
@@ -165,6 +165,12 @@ pub enum ParamError {
     Unknown(String),
     #[error("parameter {0} is read only")]
     ReadOnly(&'static str),
+    /// Read only in this configuration of the simulator (see [`ParamTable::lock`]).
+    #[error("parameter {name} is read only here: {why}")]
+    Locked {
+        name: &'static str,
+        why: &'static str,
+    },
     #[error("parameter {name}: value {value} is not a finite number")]
     NotFinite { name: &'static str, value: f32 },
 }
@@ -177,6 +183,8 @@ pub struct ParamTable {
     /// Names of the stream parameters, owned (they are built per link).
     stream_names: Vec<&'static str>,
     n_links: usize,
+    /// Parameters made read only by the simulator's configuration, with the reason.
+    locked: Vec<(usize, &'static str)>,
 }
 
 impl ParamTable {
@@ -208,7 +216,18 @@ impl ParamTable {
             values,
             stream_names,
             n_links,
+            locked: Vec::new(),
         }
+    }
+
+    /// Makes `p` read only for PARAM_SET (and [`ParamTable::set_by_name`]) because of how the
+    /// simulator was started, `why` in a few words (it ends the "Param write denied" STATUSTEXT):
+    /// SIM_LOCKSTEP on an emulator started without lockstep. Code can still set it
+    /// ([`ParamTable::set_internal`]).
+    pub fn lock(&mut self, p: P, why: &'static str) {
+        let i = p as usize;
+        self.locked.retain(|(j, _)| *j != i);
+        self.locked.push((i, why));
     }
 
     pub fn len(&self) -> usize {
@@ -278,6 +297,9 @@ impl ParamTable {
         let d = self.defs[i];
         if d.read_only && !internal {
             return Err(ParamError::ReadOnly(d.name));
+        }
+        if !internal && let Some(&(_, why)) = self.locked.iter().find(|(j, _)| *j == i) {
+            return Err(ParamError::Locked { name: d.name, why });
         }
         if !value.is_finite() {
             return Err(ParamError::NotFinite {
@@ -363,5 +385,31 @@ mod tests {
         assert_eq!(t.get(P::JsGainMax), 1.0);
         t.set_stream_hz(0, Stream::Position, 100.0);
         assert_eq!(t.stream_hz(0, Stream::Position), 50.0);
+    }
+
+    #[test]
+    fn a_locked_parameter_refuses_writes_with_its_reason() {
+        let mut t = ParamTable::new(1);
+        assert_eq!(t.set_by_name("SIM_LOCKSTEP", 1.0).unwrap().1, 1.0);
+        t.set_internal(P::SimLockstep, 0.0);
+        t.lock(P::SimLockstep, "no --lockstep");
+        let e = t.set_by_name("SIM_LOCKSTEP", 1.0).unwrap_err();
+        assert_eq!(
+            e,
+            ParamError::Locked {
+                name: "SIM_LOCKSTEP",
+                why: "no --lockstep"
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "parameter SIM_LOCKSTEP is read only here: no --lockstep"
+        );
+        assert_eq!(t.get(P::SimLockstep), 0.0);
+        assert_eq!(t.set_internal(P::SimLockstep, 1.0), 1.0, "code still may");
+        assert_eq!(
+            t.set_by_name("SIM_SPEEDUP", 2.0),
+            Err(ParamError::ReadOnly("SIM_SPEEDUP"))
+        );
     }
 }

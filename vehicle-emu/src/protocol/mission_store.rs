@@ -10,8 +10,9 @@
 //!   (here the EKF origin at the surface, relative altitude 0);
 //! - requests go out as MISSION_REQUEST (`queued_request_send`), and a request not answered
 //!   within 1 s is sent again; an upload with no item for 8 s is cancelled
-//!   (MAV_MISSION_OPERATION_CANCELLED). Those timers are checked when a message arrives
-//!   (the GCS heartbeat at 1 Hz is enough), not by a clock of their own;
+//!   (MAV_MISSION_OPERATION_CANCELLED, and "Mission upload timeout" on the uploading link). Those timers
+//!   are [`MissionStore::poll`]'s, which the sim calls every step of simulated time, whether or not
+//!   anything arrives;
 //! - an item with the wrong seq is answered MAV_MISSION_INVALID_SEQUENCE and the upload
 //!   goes on (the GCS resends); an item from another GCS is MAV_MISSION_DENIED, and so is
 //!   a download while an upload is in progress;
@@ -27,11 +28,13 @@
 // that this mavlink build leaves out; with them, they must default to the mission type.
 #![allow(clippy::needless_update)]
 
-use mavlink::MavHeader;
-
+use crate::protocol::outbox::{Addressee, Outbox, Sender};
+use mavedge::TrafficCounters;
+use mavlink::Message;
 use mavlink::dialects::ardupilotmega::{
     MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_DATA,
     MISSION_ITEM_INT_DATA, MISSION_REQUEST_DATA, MavFrame, MavMessage, MavMissionResult,
+    MavSeverity,
 };
 
 /// ArduPilot's `upload_timeout_ms`.
@@ -45,7 +48,9 @@ pub const MAX_ITEMS: usize = 5000;
 /// An upload in progress.
 #[derive(Debug, Clone)]
 struct Upload {
+    /// The uploading GCS (system, component) and the link its MISSION_COUNT came in on.
     from: (u8, u8),
+    link: usize,
     items: Vec<MISSION_ITEM_INT_DATA>,
     count: u16,
     last_receive_ms: u64,
@@ -89,15 +94,42 @@ impl MissionStore {
         self.home_e7 = (lat_e7, lon_e7);
     }
 
+    /// A received message: a mission message addressed to `us` is handled and answered on the link it
+    /// came in on; one for another vehicle is not ours (ArduPilot routes it on) and is counted as
+    /// `wrong_target`; any other message is left alone.
+    pub fn receive(
+        &mut self,
+        from: Sender,
+        msg: &MavMessage,
+        now_ms: u64,
+        us: Addressee,
+        out: &mut Outbox,
+        counters: &mut TrafficCounters,
+    ) {
+        if !is_mission_message(msg) {
+            return;
+        }
+        let for_us = msg
+            .target_system_id()
+            .is_none_or(|s| us.accepts(s, msg.target_component_id().unwrap_or(0)));
+        if !for_us {
+            counters.wrong_target += 1;
+            return;
+        }
+        for r in self.handle(from, msg, now_ms).unwrap_or_default() {
+            out.reply(from.link, r);
+        }
+    }
+
     /// Handles one message if it belongs to the mission protocol: `Some(replies)` (for the
-    /// link it came on), `None` for any other message. Call [`MissionStore::poll`] too.
+    /// link it came on), `None` for any other message. [`MissionStore::poll`] runs the timers.
     pub fn handle(
         &mut self,
-        header: &MavHeader,
+        sender: Sender,
         msg: &MavMessage,
         now_ms: u64,
     ) -> Option<Vec<MavMessage>> {
-        let from = (header.system_id as u8, header.component_id);
+        let from = sender.target();
         let ack = |r: MavMissionResult| {
             MavMessage::MISSION_ACK(MISSION_ACK_DATA {
                 target_system: from.0,
@@ -131,6 +163,7 @@ impl MissionStore {
                 }
                 self.upload = Some(Upload {
                     from,
+                    link: sender.link,
                     items: Vec::with_capacity(m.count as usize),
                     count: m.count,
                     last_receive_ms: now_ms,
@@ -226,30 +259,36 @@ impl MissionStore {
         Some(out)
     }
 
-    /// Upload timers (ArduPilot's `MissionItemProtocol::update`): the request resent after
-    /// [`REQUEST_RESEND_MS`], the upload cancelled after [`UPLOAD_TIMEOUT_MS`] without an
-    /// item. Replies go to the uploading GCS's link.
-    pub fn poll(&mut self, now_ms: u64) -> Vec<MavMessage> {
+    /// Upload timers (ArduPilot's `MissionItemProtocol::update`) at `now_ms` of simulated time: the
+    /// request sent again after [`REQUEST_RESEND_MS`] unanswered, the upload cancelled after
+    /// [`UPLOAD_TIMEOUT_MS`] without an item. Replies go to the uploading GCS's link.
+    pub fn poll(&mut self, now_ms: u64, out: &mut Outbox) {
         let Some(u) = self.upload.as_mut() else {
-            return Vec::new();
+            return;
         };
+        let (from, link) = (u.from, u.link);
         if now_ms.saturating_sub(u.last_receive_ms) > UPLOAD_TIMEOUT_MS {
-            let from = u.from;
             self.upload = None;
-            tracing::warn!("mission upload timed out");
-            return vec![MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-                target_system: from.0,
-                target_component: from.1,
-                mavtype: MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
-                ..Default::default()
-            })];
-        }
-        if now_ms.saturating_sub(u.last_request_ms) > REQUEST_RESEND_MS {
+            tracing::warn!(now_ms, "mission upload timed out");
+            out.say_on(
+                link,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Mission upload timeout",
+            );
+            out.reply(
+                link,
+                MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+                    target_system: from.0,
+                    target_component: from.1,
+                    mavtype: MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
+                    ..Default::default()
+                }),
+            );
+        } else if now_ms.saturating_sub(u.last_request_ms) > REQUEST_RESEND_MS {
             u.last_request_ms = now_ms;
             let seq = u.items.len() as u16;
-            return vec![self.request(seq)];
+            out.reply(link, self.request(seq));
         }
-        Vec::new()
     }
 
     fn request(&self, seq: u16) -> MavMessage {
@@ -313,12 +352,19 @@ mod tests {
         MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd,
     };
 
-    fn gcs() -> MavHeader {
-        MavHeader {
+    fn gcs() -> Sender {
+        Sender {
+            link: 0,
             system_id: 255,
             component_id: 190,
-            sequence: 0,
         }
+    }
+
+    /// What `poll` sends at `now_ms`.
+    fn poll(s: &mut MissionStore, now_ms: u64) -> Vec<MavMessage> {
+        let mut out = Outbox::default();
+        s.poll(now_ms, &mut out);
+        out.drain().map(|o| o.msg).collect()
     }
 
     fn item(seq: u16) -> MISSION_ITEM_INT_DATA {
@@ -349,7 +395,7 @@ mod tests {
         s.set_home_e7(1, 2);
         let r = s
             .handle(
-                &gcs(),
+                gcs(),
                 &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                     count: 3,
                     ..Default::default()
@@ -366,13 +412,13 @@ mod tests {
         ));
         // A wrong seq is refused and the upload goes on.
         let r = s
-            .handle(&gcs(), &MavMessage::MISSION_ITEM_INT(item(1)), 10)
+            .handle(gcs(), &MavMessage::MISSION_ITEM_INT(item(1)), 10)
             .unwrap();
         assert_eq!(acks(&r), [MavMissionResult::MAV_MISSION_INVALID_SEQUENCE]);
         // Unanswered for over a second: the request goes out again.
-        assert!(s.poll(500).is_empty());
+        assert!(poll(&mut s, 500).is_empty());
         assert!(matches!(
-            s.poll(1200)[..],
+            poll(&mut s, 1200)[..],
             [MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA {
                 seq: 0,
                 ..
@@ -380,7 +426,7 @@ mod tests {
         ));
         for k in 0..3 {
             let r = s
-                .handle(&gcs(), &MavMessage::MISSION_ITEM_INT(item(k)), 1300)
+                .handle(gcs(), &MavMessage::MISSION_ITEM_INT(item(k)), 1300)
                 .unwrap();
             if k < 2 {
                 assert!(
@@ -392,7 +438,7 @@ mod tests {
         }
         let r = s
             .handle(
-                &gcs(),
+                gcs(),
                 &MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA::default()),
                 2000,
             )
@@ -408,7 +454,7 @@ mod tests {
         for k in 0..3u16 {
             let r = s
                 .handle(
-                    &gcs(),
+                    gcs(),
                     &MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
                         seq: k,
                         ..Default::default()
@@ -437,7 +483,7 @@ mod tests {
         }
         let r = s
             .handle(
-                &gcs(),
+                gcs(),
                 &MavMessage::MISSION_CLEAR_ALL(Default::default()),
                 3000,
             )
@@ -450,20 +496,20 @@ mod tests {
     fn a_silent_upload_is_cancelled_and_another_gcs_is_denied() {
         let mut s = MissionStore::default();
         s.handle(
-            &gcs(),
+            gcs(),
             &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                 count: 2,
                 ..Default::default()
             }),
             0,
         );
-        let other = MavHeader {
+        let other = Sender {
             system_id: 254,
             ..gcs()
         };
         let r = s
             .handle(
-                &other,
+                other,
                 &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                     count: 1,
                     ..Default::default()
@@ -474,21 +520,28 @@ mod tests {
         assert_eq!(acks(&r), [MavMissionResult::MAV_MISSION_DENIED]);
         let r = s
             .handle(
-                &gcs(),
+                gcs(),
                 &MavMessage::MISSION_REQUEST_LIST(Default::default()),
                 10,
             )
             .unwrap();
         assert_eq!(acks(&r), [MavMissionResult::MAV_MISSION_DENIED]);
+        let cancel = poll(&mut s, UPLOAD_TIMEOUT_MS + 1);
         assert_eq!(
-            acks(&s.poll(UPLOAD_TIMEOUT_MS + 1)),
+            acks(&cancel),
             [MavMissionResult::MAV_MISSION_OPERATION_CANCELLED]
+        );
+        assert!(matches!(&cancel[0], MavMessage::STATUSTEXT(t)
+            if t.text.to_str().unwrap() == "Mission upload timeout"));
+        assert!(
+            poll(&mut s, UPLOAD_TIMEOUT_MS + 2000).is_empty(),
+            "cancelled once"
         );
         // Nothing was stored; a new upload may start.
         assert!(s.items().is_empty());
         let r = s
             .handle(
-                &other,
+                other,
                 &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
                     count: 1,
                     ..Default::default()

@@ -1,5 +1,7 @@
 //! Telemetry: HEARTBEAT at 1 Hz outside the stream system, and ArduSub's streams per link
-//! at their `SRn_*` rates, overridden per message by MAV_CMD_SET_MESSAGE_INTERVAL.
+//! at their `SRn_*` rates (set by PARAM_SET or REQUEST_DATA_STREAM), overridden per message by
+//! MAV_CMD_SET_MESSAGE_INTERVAL. [`Streams`] keeps the schedules of every link; the builders below
+//! encode a [`Telemetry`] snapshot.
 //!
 //! Message builders encode a [`Telemetry`] snapshot that the sim takes of itself, and stamp
 //! its simulated time (`time_boot_ms`, `time_usec`); they never read a clock of their own
@@ -10,7 +12,9 @@
 #![allow(clippy::needless_update)]
 
 use crate::autopilot::param_table::{ParamTable, Stream};
-use crate::autopilot::{Estimate, N_CHANNELS, Text};
+use crate::autopilot::{Estimate, N_CHANNELS};
+use crate::protocol::outbox::{Addressee, Sender};
+use mavedge::TrafficCounters;
 use mavlink::dialects::ardupilotmega::*;
 
 /// First HEARTBEAT and first stream message, after boot (observed: ~1 s).
@@ -157,6 +161,147 @@ impl StreamSchedule {
     }
 }
 
+/// The telemetry schedules of every link and the 1 Hz HEARTBEAT, on simulated time: which messages are
+/// due when ([`Streams::due`]), and the messages that set their rates (REQUEST_DATA_STREAM here;
+/// MAV_CMD_SET/GET_MESSAGE_INTERVAL through the sim's commands). The sim builds what is due from a
+/// [`Telemetry`] snapshot.
+#[derive(Debug, Clone)]
+pub struct Streams {
+    schedules: Vec<StreamSchedule>,
+    /// Earliest time any stream message is due, µs (nothing to look at before).
+    next_due_us: u64,
+    next_heartbeat_us: u64,
+    /// Scratch for one link's due ids (no allocation per step).
+    ids: Vec<u32>,
+}
+
+impl Streams {
+    pub fn new(n_links: usize) -> Self {
+        Streams {
+            schedules: (0..n_links.max(1)).map(StreamSchedule::new).collect(),
+            next_due_us: BOOT_MS * 1000,
+            next_heartbeat_us: BOOT_MS * 1000,
+            ids: Vec::new(),
+        }
+    }
+
+    /// Whether the 1 Hz HEARTBEAT is due at `now_us` (first at boot, then every second).
+    pub fn heartbeat_due(&mut self, now_us: u64) -> bool {
+        if now_us < self.next_heartbeat_us {
+            return false;
+        }
+        self.next_heartbeat_us += HEARTBEAT_PERIOD_US;
+        true
+    }
+
+    /// (link, message id) of every stream message due at `now_us`, link by link, advancing their
+    /// schedules.
+    pub fn due(&mut self, now_us: u64, params: &ParamTable, out: &mut Vec<(usize, u32)>) {
+        if now_us < self.next_due_us {
+            return;
+        }
+        let mut next = u64::MAX;
+        for (link, sched) in self.schedules.iter_mut().enumerate() {
+            self.ids.clear();
+            sched.due(now_us, params, &mut self.ids);
+            out.extend(self.ids.iter().map(|&id| (link, id)));
+            next = next.min(sched.next_due_us());
+        }
+        self.next_due_us = next;
+    }
+
+    /// MAV_CMD_SET_MESSAGE_INTERVAL on `link` ([`StreamSchedule::set_interval`]); false for a message
+    /// it cannot stream or a link it does not have.
+    pub fn set_interval(
+        &mut self,
+        link: usize,
+        msg_id: u32,
+        interval_us: i64,
+        now_us: u64,
+    ) -> bool {
+        let ok = self
+            .schedules
+            .get_mut(link)
+            .is_some_and(|s| s.set_interval(msg_id, interval_us, now_us));
+        if ok {
+            self.next_due_us = self.next_due_us.min(now_us);
+        }
+        ok
+    }
+
+    /// MESSAGE_INTERVAL of `msg_id` on `link`, as MAV_CMD_GET_MESSAGE_INTERVAL answers (HEARTBEAT: 1 s).
+    pub fn message_interval(&self, link: usize, msg_id: u32, params: &ParamTable) -> MavMessage {
+        let interval_us = if msg_id == HEARTBEAT_DATA::ID {
+            HEARTBEAT_PERIOD_US as i32
+        } else {
+            self.schedules
+                .get(link)
+                .map(|s| s.interval_us(msg_id, params))
+                .unwrap_or(0)
+        };
+        MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: msg_id as u16,
+        })
+    }
+
+    /// A rate changed: the messages of `stream` (None: all) on `link` (None: every link) restart now.
+    pub fn restart(&mut self, link: Option<usize>, stream: Option<Stream>, now_us: u64) {
+        for (i, s) in self.schedules.iter_mut().enumerate() {
+            if link.is_none_or(|l| l == i) {
+                s.restart_stream(stream, now_us);
+            }
+        }
+        self.next_due_us = self.next_due_us.min(now_us);
+    }
+
+    /// REQUEST_DATA_STREAM addressed to `us` (deprecated in MAVLink; ArduSub and most GCSs still use
+    /// it): sets the `SRn_*` rate of the stream (or all) on the link it came in on, and restarts it.
+    /// Any other message is left alone.
+    #[allow(deprecated)]
+    pub fn handle(
+        &mut self,
+        from: Sender,
+        msg: &MavMessage,
+        now_us: u64,
+        us: Addressee,
+        params: &mut ParamTable,
+        counters: &mut TrafficCounters,
+    ) {
+        let MavMessage::REQUEST_DATA_STREAM(m) = msg else {
+            return;
+        };
+        if !us.check(m.target_system, m.target_component, counters) {
+            return;
+        }
+        let hz = if m.start_stop == 0 {
+            0.0
+        } else {
+            m.req_message_rate as f32
+        };
+        let stream = match m.req_stream_id {
+            MavDataStream::MAV_DATA_STREAM_ALL => None,
+            MavDataStream::MAV_DATA_STREAM_RAW_SENSORS => Some(Stream::RawSens),
+            MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => Some(Stream::ExtStat),
+            MavDataStream::MAV_DATA_STREAM_RC_CHANNELS => Some(Stream::RcChan),
+            MavDataStream::MAV_DATA_STREAM_RAW_CONTROLLER => Some(Stream::RawCtrl),
+            MavDataStream::MAV_DATA_STREAM_POSITION => Some(Stream::Position),
+            MavDataStream::MAV_DATA_STREAM_EXTRA1 => Some(Stream::Extra1),
+            MavDataStream::MAV_DATA_STREAM_EXTRA2 => Some(Stream::Extra2),
+            MavDataStream::MAV_DATA_STREAM_EXTRA3 => Some(Stream::Extra3),
+        };
+        match stream {
+            Some(s) => params.set_stream_hz(from.link, s, hz),
+            None => {
+                for s in Stream::ALL {
+                    params.set_stream_hz(from.link, s, hz);
+                }
+            }
+        }
+        self.restart(Some(from.link), stream, now_us);
+    }
+}
+
 /// What the telemetry reports, taken by the sim of itself at one instant of simulated time
 /// ([`crate::sim::Sim::telemetry`]). Plain data: the builders below only encode it.
 #[derive(Debug, Clone, Default)]
@@ -225,22 +370,6 @@ pub fn heartbeat(t: &Telemetry) -> MavMessage {
         base_mode: base,
         system_status: status,
         mavlink_version: 3,
-    })
-}
-
-pub fn statustext(t: &Text) -> MavMessage {
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity: t.severity,
-        text: t.text.as_str().into(),
-        ..Default::default()
-    })
-}
-
-pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
-    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command,
-        result,
-        ..Default::default()
     })
 }
 

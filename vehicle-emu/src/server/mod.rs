@@ -10,7 +10,9 @@
 //! with the bound local addresses, a live [`EmuStatus`], and `stop()`.
 
 use crate::model::params::VehicleParams;
-use crate::sim::{Hold, SigningSetup, Sim, SimConfig};
+use crate::protocol::lockstep::Hold;
+use crate::protocol::signing::SigningSetup;
+use crate::sim::{Sim, SimConfig};
 use anyhow::Context;
 use mavedge::queue::BoundedQueue;
 use mavedge::signing::ONE_MINUTE;
@@ -1467,6 +1469,90 @@ mod tests {
             summary.sim_time_s > 2.0,
             "ran on after the wait: {summary:?}"
         );
+    }
+
+    /// Lockstep only where it was offered: to an emulator started without it, a client's
+    /// PARAM_SET SIM_LOCKSTEP = 1 is refused (the parameter stays 0, a STATUSTEXT says why),
+    /// and its clock never waits for that client's setpoints.
+    #[test]
+    fn without_lockstep_a_client_cannot_hold_the_clock() {
+        let client = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        client
+            .set_read_timeout(Some(Duration::from_millis(200)))
+            .unwrap();
+        let mut cfg = EmuConfig {
+            endpoints: vec![Endpoint::udpout(client.local_addr().unwrap())],
+            speedup: 50.0,
+            unix_time_from_wall_clock: false,
+            ..Default::default()
+        };
+        cfg.sim.pos_delay_s = 0.0;
+        let emu = spawn(cfg).unwrap();
+        let addr: SocketAddr = format!("127.0.0.1:{}", emu.local_addrs[0].port())
+            .parse()
+            .unwrap();
+        let mut buf = [0u8; 2048];
+        let mut c = TrafficCounters::default();
+        let mut announced = false;
+        let (mut value, mut denied) = (None, Vec::new());
+        let mut samples: Vec<u32> = Vec::new();
+        for _ in 0..2_000 {
+            if samples.len() >= 40 && value.is_some() && !denied.is_empty() {
+                break;
+            }
+            let Ok((n, _)) = client.recv_from(&mut buf) else {
+                continue;
+            };
+            for f in decode_datagram(&buf[..n], &mut c, None) {
+                match f.msg {
+                    MavMessage::HEARTBEAT(_) if !announced => {
+                        announced = true;
+                        for m in [
+                            MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+                            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                                param_value: 1.0,
+                                target_system: 1,
+                                target_component: 1,
+                                param_id: "SIM_LOCKSTEP".into(),
+                                param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+                            }),
+                            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                                command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                                param1: LOCAL_POSITION_NED_DATA::ID as f32,
+                                param2: 50_000.0,
+                                target_system: 1,
+                                target_component: 1,
+                                ..Default::default()
+                            }),
+                        ] {
+                            client.send_to(&frame(&m, None), addr).unwrap();
+                        }
+                    }
+                    MavMessage::PARAM_VALUE(v)
+                        if v.param_id.to_str().unwrap() == "SIM_LOCKSTEP" =>
+                    {
+                        value = Some(v.param_value);
+                    }
+                    MavMessage::STATUSTEXT(t) => {
+                        let t = t.text.to_str().unwrap().to_string();
+                        if t.starts_with("Param write denied") {
+                            denied.push(t);
+                        }
+                    }
+                    // Never answered with a setpoint.
+                    MavMessage::LOCAL_POSITION_NED(p) if value.is_some() => {
+                        samples.push(p.time_boot_ms)
+                    }
+                    _ => {}
+                }
+            }
+        }
+        let s = emu.stop().unwrap();
+        assert_eq!(value, Some(0.0), "the refused PARAM_SET is answered with 0");
+        assert_eq!(denied, ["Param write denied (SIM_LOCKSTEP): no --lockstep"]);
+        assert!(samples.len() >= 40, "{} samples, {s:?}", samples.len());
+        assert!(samples.windows(2).all(|w| w[1] > w[0]));
+        assert_eq!((s.lockstep_holds, s.lockstep_timeouts), (0, 0), "{s:?}");
     }
 
     #[test]

@@ -1,0 +1,847 @@
+//! The sim as a whole: the protocol handlers composed with the autopilot and the model, on simulated time.
+
+use super::*;
+use crate::autopilot::FORCE_ARM_MAGIC;
+use crate::protocol::mission_store::{REQUEST_RESEND_MS, UPLOAD_TIMEOUT_MS};
+use crate::protocol::params::{PARAM_READS_PER_INSTANT, PARAM_SEND_MAX, PARAM_SEND_PERIOD_US};
+use mavedge::SigningKey;
+use mavlink::dialects::ardupilotmega::*;
+
+fn gcs() -> MavHeader {
+    MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    }
+}
+
+fn texts(out: &[Outgoing]) -> Vec<String> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect()
+}
+
+fn acks(out: &[Outgoing]) -> Vec<(MavCmd, MavResult)> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::COMMAND_ACK(a) => Some((a.command, a.result)),
+            _ => None,
+        })
+        .collect()
+}
+
+fn arm_cmd() -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        param1: 1.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+fn manual(x: i16, z: i16) -> MavMessage {
+    MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+        x,
+        z,
+        target: 1,
+        ..Default::default()
+    })
+}
+
+fn hb() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    })
+}
+
+/// Runs `secs` of simulated time with the GCS sending heartbeats at 1 Hz and (when
+/// `input` is Some) MANUAL_CONTROL at 10 Hz; returns everything sent.
+fn fly(sim: &mut Sim, secs: f64, input: Option<(i16, i16)>) -> Vec<Outgoing> {
+    let end = sim.time_us() + (secs * 1e6) as u64;
+    let mut out = Vec::new();
+    while sim.time_us() < end {
+        let t = sim.time_us();
+        if t.is_multiple_of(1_000_000) {
+            sim.handle(0, &gcs(), &hb());
+        }
+        if let Some((x, z)) = input
+            && t.is_multiple_of(100_000)
+        {
+            sim.handle(0, &gcs(), &manual(x, z));
+        }
+        sim.step();
+        out.extend(sim.drain_outbox());
+    }
+    out
+}
+
+#[test]
+fn boot_sequence_as_sitl() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    let out = fly(&mut sim, 0.99, None);
+    assert!(
+        !out.iter()
+            .any(|o| matches!(o.msg, MavMessage::HEARTBEAT(_))),
+        "no heartbeat before ~1 s"
+    );
+    let out = fly(&mut sim, 1.1, None);
+    assert!(
+        out.iter()
+            .any(|o| matches!(o.msg, MavMessage::HEARTBEAT(_)))
+    );
+    // Arming at 2.1 s: refused with the battery reason.
+    sim.handle(0, &gcs(), &arm_cmd());
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(
+        acks(&out),
+        vec![(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            MavResult::MAV_RESULT_FAILED
+        )]
+    );
+    assert_eq!(texts(&out), vec!["Arm: Battery 1 unhealthy"]);
+    fly(&mut sim, 1.0, Some((0, 500)));
+    sim.handle(0, &gcs(), &arm_cmd());
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(acks(&out)[0].1, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(sim.autopilot.armed);
+    assert_eq!(texts(&out), vec!["Arming motors"]);
+    // No LOCAL_POSITION_NED until SIM_POS_DELAY.
+    let out = fly(&mut sim, 5.0, Some((0, 500)));
+    assert!(
+        !out.iter()
+            .any(|o| matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_)))
+    );
+}
+
+#[test]
+fn arming_needs_a_gcs_heartbeat() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    sim.run_until(4_000_000);
+    sim.drain_outbox().for_each(drop);
+    sim.handle(0, &gcs(), &arm_cmd());
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(acks(&out)[0].1, MavResult::MAV_RESULT_FAILED);
+    assert_eq!(texts(&out), vec!["Arm: GCS heartbeat not seen"]);
+    // Forced arming (param2 = 21196) skips the checks.
+    let mut force = arm_cmd();
+    if let MavMessage::COMMAND_LONG(c) = &mut force {
+        c.param2 = FORCE_ARM_MAGIC;
+    }
+    sim.handle(0, &gcs(), &force);
+    assert!(sim.autopilot.armed);
+}
+
+#[test]
+fn pilot_input_failsafe_fires_at_three_seconds() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    fly(&mut sim, 4.0, Some((0, 500)));
+    sim.handle(0, &gcs(), &arm_cmd());
+    fly(&mut sim, 2.0, Some((500, 500)));
+    assert!(sim.autopilot.armed);
+    assert_eq!(sim.pwm[0], 1400, "forward x=500 → 1400 on motor 1");
+    let last_input_ms = sim.failsafe.last_pilot_input_ms();
+    // Heartbeats continue, input stops.
+    let mut fired_ms = None;
+    let mut disarm_ms = None;
+    let mut neutral_ms = None;
+    while sim.time_us() < (last_input_ms + 5000) * 1000 {
+        let out = fly(&mut sim, 0.0025, None);
+        let t = texts(&out);
+        if t.iter().any(|s| s == "Lost manual control") {
+            fired_ms = Some(sim.time_boot_ms() as u64);
+        }
+        if t.iter().any(|s| s == "Disarming motors") {
+            disarm_ms = Some(sim.time_boot_ms() as u64);
+        }
+        if neutral_ms.is_none() && sim.pwm == [1500; 6] {
+            neutral_ms = Some(sim.time_boot_ms() as u64);
+        }
+    }
+    let fired = fired_ms.expect("failsafe fired") - last_input_ms;
+    assert!(
+        (3000..=3025).contains(&fired),
+        "fired {fired} ms after input"
+    );
+    assert_eq!(disarm_ms, fired_ms, "disarmed in the same check");
+    assert!(disarm_ms.unwrap() - last_input_ms <= 3025);
+    assert!(!sim.autopilot.armed);
+    assert!(neutral_ms.unwrap() - last_input_ms <= 3025);
+    let MavMessage::HEARTBEAT(h) = streams::heartbeat(&sim.telemetry()) else {
+        panic!()
+    };
+    assert_eq!(h.system_status, MavState::MAV_STATE_CRITICAL);
+    assert_eq!(h.base_mode.bits(), 81);
+    // Neutral input streaming again: re-arming accepted.
+    fly(&mut sim, 0.5, Some((0, 500)));
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed);
+}
+
+#[test]
+fn gcs_failsafe_fires_after_five_seconds_and_clears() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    // FS_PILOT_INPUT off so that only the GCS failsafe can act.
+    sim.params.set_by_name("FS_PILOT_INPUT", 0.0).unwrap();
+    fly(&mut sim, 4.0, None);
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed);
+    // The last heartbeat goes out at 4.0 s.
+    fly(&mut sim, 1.0, None);
+    let last_hb_ms = 4000;
+    let mut lost = None;
+    while sim.time_us() < 12_000_000 {
+        sim.step();
+        let out: Vec<_> = sim.drain_outbox().collect();
+        if texts(&out)
+            .iter()
+            .any(|s| s == "MYGCS: 255, heartbeat lost")
+        {
+            lost = Some(sim.time_boot_ms() as u64);
+            assert!(texts(&out).contains(&"Disarming motors".to_string()));
+        }
+    }
+    let lost = lost.expect("GCS failsafe") - last_hb_ms;
+    assert!((5000..=5340).contains(&lost), "{lost} ms");
+    assert!(!sim.autopilot.armed);
+    let out = fly(&mut sim, 1.0, None);
+    assert!(texts(&out).contains(&"GCS Failsafe Cleared".to_string()));
+}
+
+#[test]
+fn rc_override_expires_after_rc_override_time() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    sim.params.set_by_name("FS_PILOT_INPUT", 0.0).unwrap();
+    sim.run_until(4_000_000);
+    sim.force_arm_for_test();
+    let ov = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
+        chan1_raw: u16::MAX,
+        chan2_raw: u16::MAX,
+        chan3_raw: 1500,
+        chan4_raw: 1500,
+        chan5_raw: 1600,
+        chan6_raw: 1500,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    sim.handle(0, &gcs(), &ov);
+    sim.run_until(5_000_000);
+    assert_eq!(
+        &sim.pwm[..4],
+        &[1400, 1400, 1600, 1600],
+        "override forward 1600 = MANUAL_CONTROL x=500"
+    );
+    sim.run_until(6_990_000);
+    assert_eq!(sim.pwm[0], 1400);
+    sim.run_until(7_010_000);
+    assert_eq!(sim.pwm, [1500; 6], "override expired at 3 s");
+    assert!(sim.autopilot.armed, "no failsafe with FS_PILOT_INPUT 0");
+}
+
+#[test]
+fn pilot_input_only_from_mygcs_for_this_vehicle() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    sim.run_until(4_000_000);
+    sim.force_arm_for_test();
+    let other = MavHeader {
+        system_id: 42,
+        ..gcs()
+    };
+    sim.handle(0, &other, &manual(1000, 500));
+    let mut wrong = manual(1000, 500);
+    if let MavMessage::MANUAL_CONTROL(m) = &mut wrong {
+        m.target = 7;
+    }
+    sim.handle(0, &gcs(), &wrong);
+    sim.step();
+    assert_eq!(sim.pwm[..4], [1500; 4]);
+    assert_eq!(sim.counters.wrong_sender, 1);
+    assert_eq!(sim.counters.wrong_target, 1);
+    let mut wild = manual(5000, 500);
+    if let MavMessage::MANUAL_CONTROL(m) = &mut wild {
+        m.y = -3000;
+    }
+    sim.handle(0, &gcs(), &wild);
+    sim.step();
+    assert_eq!(sim.counters.out_of_range, 1);
+    assert_eq!(sim.channels()[4], 1900, "clamped to 1900");
+}
+
+#[test]
+#[allow(deprecated)]
+fn modes_by_command_and_set_mode() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    let cmd = set_mode_cmd;
+    sim.handle(0, &gcs(), &cmd(2.0));
+    assert_eq!(sim.autopilot.mode.number(), 2);
+    sim.handle(0, &gcs(), &cmd(4.0));
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(acks(&out)[0].1, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(acks(&out)[1].1, MavResult::MAV_RESULT_FAILED);
+    assert_eq!(sim.autopilot.mode.number(), 2);
+    let sm = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 0,
+        target_system: 1,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    sim.handle(0, &gcs(), &sm);
+    assert_eq!(sim.autopilot.mode.number(), 0);
+    // Not for us: ignored and counted.
+    let sm = MavMessage::SET_MODE(SET_MODE_DATA {
+        custom_mode: 19,
+        target_system: 9,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    });
+    sim.handle(0, &gcs(), &sm);
+    assert_eq!(sim.autopilot.mode.number(), 0);
+    assert_eq!(sim.counters.wrong_target, 1);
+}
+
+#[test]
+fn params_over_mavlink() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    sim.handle(
+        0,
+        &gcs(),
+        &MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+            target_system: 1,
+            target_component: 1,
+        }),
+    );
+    // Queued, not a burst: nothing at once, then at most PARAM_SEND_MAX per period.
+    assert_eq!(sim.drain_outbox().count(), 0);
+    let n = sim.params.len();
+    let mut got = Vec::new();
+    let t0 = sim.time_us();
+    while sim.param_list_pending(0) {
+        sim.step();
+        let pv: Vec<u16> = sim
+            .drain_outbox()
+            .filter_map(|o| match o.msg {
+                MavMessage::PARAM_VALUE(v) => Some(v.param_index),
+                _ => None,
+            })
+            .collect();
+        assert!(pv.len() <= PARAM_SEND_MAX, "{} in one step", pv.len());
+        got.extend(pv);
+    }
+    assert_eq!(
+        got,
+        (0..n as u16).collect::<Vec<_>>(),
+        "every parameter once, in order"
+    );
+    let took_us = sim.time_us() - t0;
+    let min_us = (n.div_ceil(PARAM_SEND_MAX) as u64 - 1) * PARAM_SEND_PERIOD_US;
+    assert!(took_us >= min_us, "{took_us} µs for {n}");
+    let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 9.0,
+        target_system: 1,
+        target_component: 1,
+        param_id: "FS_PILOT_TIMEOUT".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
+    sim.handle(0, &gcs(), &set);
+    let out: Vec<_> = sim.drain_outbox().collect();
+    let MavMessage::PARAM_VALUE(v) = &out[0].msg else {
+        panic!("{out:?}")
+    };
+    assert_eq!(v.param_id.to_str().unwrap(), "FS_PILOT_TIMEOUT");
+    assert_eq!(v.param_value, 3.0, "clamped to the range");
+    assert_eq!(sim.counters.out_of_range, 1);
+    // Current set by parameter moves the vehicle.
+    let set = MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: 0.5,
+        target_system: 1,
+        target_component: 1,
+        param_id: "SIM_CURRENT_E".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    });
+    sim.handle(0, &gcs(), &set);
+    sim.run_until(20_000_000);
+    assert!(sim.state.pos_ned_m.y > 1.0, "{:?}", sim.state.pos_ned_m);
+}
+
+/// Issue 11's amplifier: a flood of PARAM_REQUEST_LIST, PARAM_REQUEST_READ and
+/// REQUEST_MESSAGE must not multiply the replies. 1000 of each per simulated second,
+/// for 2 s: PARAM_VALUEs stay at the stream's rate, reads at 20 an instant, a
+/// requested message at one an instant.
+#[test]
+fn request_floods_do_not_amplify() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    let list = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 1,
+        target_component: 1,
+    });
+    let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: 3,
+        target_system: 1,
+        target_component: 1,
+        param_id: "".into(),
+    });
+    let req = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        param1: AUTOPILOT_VERSION_DATA::ID as f32,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let (mut pv, mut av, mut requests) = (0usize, 0usize, 0usize);
+    let end = sim.time_us() + 2_000_000;
+    while sim.time_us() < end {
+        // Three of each per 2.5 ms step: 1200 per simulated second.
+        for _ in 0..3 {
+            for m in [&list, &read, &req] {
+                sim.handle(0, &gcs(), m);
+                requests += 1;
+            }
+        }
+        sim.step();
+        for o in sim.drain_outbox() {
+            match o.msg {
+                MavMessage::PARAM_VALUE(_) => pv += 1,
+                MavMessage::AUTOPILOT_VERSION(_) => av += 1,
+                _ => {}
+            }
+        }
+    }
+    let steps = 800;
+    // Reads: 3 an instant (under the 20 cap) = 2400; the list stream adds at most
+    // 5 per 10 ms = 1000, restarted by each request but never more than that rate.
+    assert!(
+        pv <= 3 * steps + 2 * 500 + 5,
+        "{pv} PARAM_VALUE for {requests} requests"
+    );
+    assert_eq!(
+        av, steps,
+        "one AUTOPILOT_VERSION an instant, not one a request"
+    );
+    // 21 reads at one instant: the 21st is dropped, as ArduPilot's full queue.
+    let n = sim.drain_outbox().count();
+    assert_eq!(n, 0);
+    for _ in 0..21 {
+        sim.handle(0, &gcs(), &read);
+    }
+    let replies = sim
+        .drain_outbox()
+        .filter(|o| matches!(o.msg, MavMessage::PARAM_VALUE(_)))
+        .count();
+    assert_eq!(replies, PARAM_READS_PER_INSTANT as usize);
+}
+
+#[test]
+#[allow(deprecated)]
+fn mission_messages_for_another_vehicle_are_not_ours() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    let count = |target_system| {
+        MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: 3,
+            target_system,
+            target_component: 1,
+        })
+    };
+    sim.handle(0, &gcs(), &count(7));
+    assert_eq!(sim.drain_outbox().count(), 0);
+    assert_eq!(sim.counters.wrong_target, 1);
+    sim.handle(0, &gcs(), &count(1));
+    assert!(
+        sim.drain_outbox()
+            .any(|o| matches!(o.msg, MavMessage::MISSION_REQUEST(_)))
+    );
+}
+
+#[test]
+fn setup_signing_is_refused_while_armed_and_passed_on_when_not() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    let setup = |k: [u8; 32], ts, target_system| {
+        MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA {
+            initial_timestamp: ts,
+            target_system,
+            target_component: 1,
+            secret_key: k,
+        })
+    };
+    sim.handle(0, &gcs(), &setup([5; 32], 99, 8));
+    assert_eq!(sim.take_signing_setup(), None, "for another vehicle");
+    sim.run_until(4_000_000);
+    sim.force_arm_for_test();
+    sim.drain_outbox().for_each(drop);
+    sim.handle(0, &gcs(), &setup([5; 32], 99, 1));
+    assert_eq!(sim.take_signing_setup(), None);
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(texts(&out), vec!["ERROR: Won't setup signing when armed"]);
+    sim.autopilot.disarm(&mut Vec::new());
+    sim.handle(1, &gcs(), &setup([5; 32], 99, 1));
+    let got = sim.take_signing_setup().expect("accepted disarmed");
+    assert_eq!(
+        (got.key.clone(), got.initial_timestamp, got.link),
+        (SigningKey([5; 32]), 99, 1)
+    );
+    assert!(!got.disables());
+    sim.handle(0, &gcs(), &setup([0; 32], 0, 0));
+    assert!(
+        sim.take_signing_setup().unwrap().disables(),
+        "all zero, broadcast"
+    );
+    sim.handle(0, &gcs(), &setup([0; 32], 1, 1));
+    assert!(
+        !sim.take_signing_setup().unwrap().disables(),
+        "ArduPilot: a zero key with a timestamp is a key"
+    );
+}
+
+/// Flies with the real BlueROV2 model: GCS heartbeats at 1 Hz and MANUAL_CONTROL
+/// (x, y, z, r) at 10 Hz for `secs`.
+fn fly_sticks(sim: &mut Sim, secs: f64, x: i16, z: i16, r: i16) {
+    let end = sim.time_us() + (secs * 1e6) as u64;
+    while sim.time_us() < end {
+        let t = sim.time_us();
+        if t.is_multiple_of(1_000_000) {
+            sim.handle(0, &gcs(), &hb());
+        }
+        if t.is_multiple_of(100_000) {
+            let m = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+                x,
+                z,
+                r,
+                target: 1,
+                ..Default::default()
+            });
+            sim.handle(0, &gcs(), &m);
+        }
+        sim.step();
+        sim.drain_outbox().for_each(drop);
+    }
+}
+
+fn deep_sim(depth_m: f64) -> Sim {
+    let cfg = SimConfig {
+        home_depth_m: depth_m,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed);
+    sim
+}
+
+fn set_mode_cmd(mode: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        param1: 1.0,
+        param2: mode,
+        target_system: 1,
+        ..Default::default()
+    })
+}
+
+#[test]
+fn alt_hold_holds_depth_and_heading_while_moving_forward() {
+    let mut sim = deep_sim(3.0);
+    sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    let d0 = sim.state.pos_ned_m.z;
+    let yaw0 = sim.estimate().yaw_rad;
+    let x0 = sim.state.pos_ned_m.x;
+    let (mut dmin, mut dmax) = (d0, d0);
+    for _ in 0..150 {
+        fly_sticks(&mut sim, 0.1, 1000, 500, 0);
+        dmin = dmin.min(sim.state.pos_ned_m.z);
+        dmax = dmax.max(sim.state.pos_ned_m.z);
+    }
+    assert!(
+        dmax - d0 < 0.1 && d0 - dmin < 0.1,
+        "{dmin}..{dmax} about {d0}"
+    );
+    assert!((sim.estimate().yaw_rad - yaw0).abs() < 0.03);
+    let v = sim.vel_ned_mps()[0];
+    assert!((0.5..1.3).contains(&v), "forward {v} m/s");
+    assert!(sim.state.pos_ned_m.x - x0 > 8.0);
+    let (roll, pitch, _) = sim.state.att.euler_angles();
+    assert!(roll.abs() < 0.05 && pitch.abs() < 0.1, "{roll} {pitch}");
+}
+
+#[test]
+fn alt_hold_climbs_and_descends_with_the_throttle_stick() {
+    let mut sim = deep_sim(3.0);
+    sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+    fly_sticks(&mut sim, 2.0, 0, 500, 0);
+    let d0 = sim.state.pos_ned_m.z;
+    fly_sticks(&mut sim, 5.0, 0, 200, 0);
+    let d1 = sim.state.pos_ned_m.z;
+    assert!(d1 - d0 > 1.0, "descended {d0} → {d1}");
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    let d2 = sim.state.pos_ned_m.z;
+    fly_sticks(&mut sim, 5.0, 0, 500, 0);
+    assert!(
+        (sim.state.pos_ned_m.z - d2).abs() < 0.1,
+        "held after release"
+    );
+    fly_sticks(&mut sim, 4.0, 0, 800, 0);
+    assert!(sim.state.pos_ned_m.z < d2 - 0.8, "climbed");
+}
+
+#[test]
+fn stabilize_holds_heading_after_a_turn() {
+    let mut sim = deep_sim(3.0);
+    sim.handle(0, &gcs(), &set_mode_cmd(0.0));
+    fly_sticks(&mut sim, 2.0, 0, 500, 500);
+    let turned = sim.estimate().yaw_rad;
+    assert!(turned > 0.5, "turned clockwise: {turned}");
+    fly_sticks(&mut sim, 1.0, 0, 500, 0);
+    let settled = sim.estimate().yaw_rad;
+    fly_sticks(&mut sim, 5.0, 0, 500, 0);
+    let later = sim.estimate().yaw_rad;
+    assert!((later - settled).abs() < 0.05, "{settled} → {later}");
+    assert!(sim.estimate().rates_radps[2].abs() < 0.02);
+}
+
+#[test]
+fn surface_mode_rises_to_the_surface() {
+    let mut sim = deep_sim(5.0);
+    sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+    fly_sticks(&mut sim, 2.0, 0, 500, 0);
+    assert!(sim.state.pos_ned_m.z > 4.0);
+    sim.handle(0, &gcs(), &set_mode_cmd(9.0));
+    assert_eq!(sim.autopilot.mode.number(), 9);
+    fly_sticks(&mut sim, 20.0, 0, 500, 0);
+    assert!(sim.state.pos_ned_m.z < 0.4, "{}", sim.state.pos_ned_m.z);
+}
+
+/// (time ms, message) of everything sent while stepping `secs` of simulated time with no frame arriving.
+fn silent(sim: &mut Sim, secs: f64) -> Vec<(u64, MavMessage)> {
+    let end = sim.time_us() + (secs * 1e6) as u64;
+    let mut out = Vec::new();
+    while sim.time_us() < end {
+        sim.step();
+        let t = sim.time_boot_ms() as u64;
+        out.extend(sim.drain_outbox().map(|o| (t, o.msg)));
+    }
+    out
+}
+
+/// The mission upload's timers run from the sim's clock: with no frame arriving at all, the
+/// request for the next item goes out again after 1 s of simulated time (and every second
+/// after), and the upload is cancelled 8 s after the last item, with ArduPilot's text.
+#[test]
+#[allow(deprecated)]
+fn a_stalled_upload_is_asked_again_each_second_and_cancelled_at_eight() {
+    let mut sim = Sim::new(SimConfig::default(), Default::default());
+    sim.run_until(2_000_000);
+    sim.drain_outbox().for_each(drop);
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: 3,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    sim.handle(0, &gcs(), &count);
+    let first: Vec<_> = sim.drain_outbox().collect();
+    assert!(matches!(
+        first[..],
+        [Outgoing {
+            link: Some(0),
+            msg: MavMessage::MISSION_REQUEST(MISSION_REQUEST_DATA { seq: 0, .. })
+        }]
+    ));
+    let item = MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+        seq: 0,
+        target_system: 1,
+        target_component: 1,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        ..Default::default()
+    });
+    sim.handle(0, &gcs(), &item);
+    let last_item_ms = sim.time_boot_ms() as u64;
+    sim.drain_outbox().for_each(drop);
+    let out = silent(&mut sim, 9.0);
+    let requests: Vec<u64> = out
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::MISSION_REQUEST(r) => {
+                assert_eq!((r.seq, r.target_system, r.target_component), (1, 255, 190));
+                Some(t - last_item_ms)
+            }
+            _ => None,
+        })
+        .collect();
+    // Resent at the first step after more than REQUEST_RESEND_MS since the last request
+    // (steps of 2.5 ms: 1 to 3 ms late), until the cancel.
+    assert_eq!(requests.len(), 7, "{requests:?}");
+    let mut last = 0;
+    for dt in &requests {
+        assert!(
+            (REQUEST_RESEND_MS + 1..=REQUEST_RESEND_MS + 3).contains(&(dt - last)),
+            "{requests:?}"
+        );
+        last = *dt;
+    }
+    let cancelled: Vec<u64> = out
+        .iter()
+        .filter_map(|(t, m)| match m {
+            MavMessage::MISSION_ACK(a) => {
+                assert_eq!(a.mavtype, MavMissionResult::MAV_MISSION_OPERATION_CANCELLED);
+                assert_eq!((a.target_system, a.target_component), (255, 190));
+                Some(t - last_item_ms)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(cancelled.len(), 1, "{cancelled:?}");
+    assert!(
+        (UPLOAD_TIMEOUT_MS..=UPLOAD_TIMEOUT_MS + 3).contains(&cancelled[0]),
+        "cancelled at +{} ms",
+        cancelled[0]
+    );
+    assert!(out.iter().any(|(t, m)| matches!(m, MavMessage::STATUSTEXT(s)
+        if s.text.to_str().unwrap() == "Mission upload timeout" && *t - last_item_ms == cancelled[0])));
+    assert!(
+        requests.iter().all(|&r| r < cancelled[0]),
+        "no request after the cancel"
+    );
+    assert!(sim.mission.items().is_empty(), "nothing stored");
+}
+
+fn lockstep_set(value: f32) -> MavMessage {
+    MavMessage::PARAM_SET(PARAM_SET_DATA {
+        param_value: value,
+        target_system: 1,
+        target_component: 1,
+        param_id: "SIM_LOCKSTEP".into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_INT8,
+    })
+}
+
+fn lockstep_value(out: &[Outgoing]) -> Vec<(Option<usize>, f32)> {
+    out.iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::PARAM_VALUE(v) if v.param_id.to_str().unwrap() == "SIM_LOCKSTEP" => {
+                Some((o.link, v.param_value))
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+fn ask_interval_20hz() -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        param1: LOCAL_POSITION_NED_DATA::ID as f32,
+        param2: 50_000.0,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+/// Lockstep is the simulator's configuration, never a client's request: started without it,
+/// SIM_LOCKSTEP reads 0, a PARAM_SET to 1 is refused as ArduPilot refuses a read-only
+/// parameter (the unchanged value on the requesting link, a STATUSTEXT saying why), and
+/// simulated time never waits for anyone.
+#[test]
+fn without_lockstep_a_client_cannot_turn_it_on() {
+    let cfg = SimConfig {
+        pos_delay_s: 0.0,
+        n_links: 2,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    sim.run_until(1_000_000);
+    sim.drain_outbox().for_each(drop);
+    let read = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "SIM_LOCKSTEP".into(),
+    });
+    sim.handle(1, &gcs(), &read);
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(lockstep_value(&out), [(Some(1), 0.0)], "reads 0");
+    sim.handle(1, &gcs(), &hb());
+    sim.handle(1, &gcs(), &lockstep_set(1.0));
+    sim.handle(1, &gcs(), &ask_interval_20hz());
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(lockstep_value(&out), [(Some(1), 0.0)], "refused: still 0");
+    assert_eq!(
+        texts(&out),
+        ["Param write denied (SIM_LOCKSTEP): no --lockstep"]
+    );
+    assert_eq!(sim.params.get(P::SimLockstep), 0.0);
+    assert!(!sim.has_lockstep_client() && !sim.is_lockstep_client(1, &gcs()));
+    // Samples go out to the would-be client and are never answered: time runs on.
+    let mut samples = 0;
+    for _ in 0..2000 {
+        assert_eq!(
+            sim.lockstep_hold(),
+            None,
+            "held at {} ms",
+            sim.time_boot_ms()
+        );
+        sim.step();
+        samples += sim
+            .drain_outbox()
+            .filter(|o| o.link == Some(1) && matches!(o.msg, MavMessage::LOCAL_POSITION_NED(_)))
+            .count();
+    }
+    assert_eq!(samples, 100, "20 Hz for 5 s, none held");
+    // Nor from the command line: --set SIM_LOCKSTEP=1 is refused with the reason.
+    let e = sim.set_param("SIM_LOCKSTEP", 1.0).unwrap_err();
+    assert!(e.to_string().contains("no --lockstep"), "{e}");
+}
+
+/// Offered (`--lockstep`): SIM_LOCKSTEP reads 1, time waits at boot for a client, the sender
+/// of PARAM_SET 1 becomes it and each of its samples holds until its setpoint; PARAM_SET 0
+/// ends lockstep, and 1 again re-announces.
+#[test]
+fn offered_the_client_announces_itself_and_can_end_it() {
+    let cfg = SimConfig {
+        pos_delay_s: 0.0,
+        lockstep: true,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    assert_eq!(sim.params.get(P::SimLockstep), 1.0);
+    sim.run_until(1_000_000);
+    assert_eq!(sim.lockstep_hold(), Some(Hold::Client));
+    sim.drain_outbox().for_each(drop);
+    sim.handle(0, &gcs(), &lockstep_set(1.0));
+    sim.handle(0, &gcs(), &ask_interval_20hz());
+    let out: Vec<_> = sim.drain_outbox().collect();
+    assert_eq!(lockstep_value(&out), [(None, 1.0)]);
+    assert!(texts(&out).is_empty());
+    assert!(sim.has_lockstep_client() && sim.is_lockstep_client(0, &gcs()));
+    let answers = sim.lockstep_answers();
+    let mut held = 0;
+    for _ in 0..2000 {
+        sim.step();
+        if sim.lockstep_hold() == Some(Hold::Sample) {
+            held += 1;
+            // Held: the server steps no further until the setpoint releases it.
+            sim.handle(0, &gcs(), &manual(0, 500));
+            assert_eq!(sim.lockstep_hold(), None);
+        }
+    }
+    assert_eq!(held, 100, "every 20 Hz sample held for 5 s");
+    assert_eq!(sim.lockstep_answers(), answers + 100);
+    // PARAM_SET 0: off, nothing held, and the parameter reads 0.
+    sim.handle(0, &gcs(), &lockstep_set(0.0));
+    assert_eq!(
+        lockstep_value(&sim.drain_outbox().collect::<Vec<_>>()),
+        [(None, 0.0)]
+    );
+    assert!(!sim.has_lockstep_client());
+    sim.run_until(sim.time_us() + 1_000_000);
+    assert_eq!(sim.lockstep_hold(), None);
+    sim.handle(0, &gcs(), &lockstep_set(1.0));
+    assert!(
+        sim.has_lockstep_client(),
+        "offered: a client may take it again"
+    );
+}
