@@ -205,7 +205,8 @@ impl Joystick {
         } = sticks;
         let rpy_scale = 0.4 * self.gain as f32;
         let throttle_scale = 0.8 * self.gain as f32 * params.get(P::JsThrGain);
-        let throttle_base = (1500.0 - 500.0 * throttle_scale) as i32;
+        let trim = PWM_TRIM as f32;
+        let throttle_base = (trim - 500.0 * throttle_scale) as i32;
         let mut actions = Vec::new();
 
         let debounced = self
@@ -227,12 +228,12 @@ impl Joystick {
 
         let clamp = |v: f32| (v as i32).clamp(PWM_MIN as i32, PWM_MAX as i32) as u16;
         let mut chans = [PWM_TRIM; N_CHANNELS];
-        chans[ch::PITCH] = (1500 + self.pitch_trim) as u16;
-        chans[ch::ROLL] = (1500 + self.roll_trim) as u16;
+        chans[ch::PITCH] = (PWM_TRIM as i32 + self.pitch_trim) as u16;
+        chans[ch::ROLL] = (PWM_TRIM as i32 + self.roll_trim) as u16;
         chans[ch::THROTTLE] = clamp(z as f32 * throttle_scale + throttle_base as f32);
-        chans[ch::YAW] = clamp(r as f32 * rpy_scale + 1500.0);
-        chans[ch::FORWARD] = clamp(x as f32 * rpy_scale + 1500.0);
-        chans[ch::LATERAL] = clamp(y as f32 * rpy_scale + 1500.0);
+        chans[ch::YAW] = clamp(r as f32 * rpy_scale + trim);
+        chans[ch::FORWARD] = clamp(x as f32 * rpy_scale + trim);
+        chans[ch::LATERAL] = clamp(y as f32 * rpy_scale + trim);
         (chans, actions)
     }
 
