@@ -15,11 +15,64 @@
 //!   without an echo reports `max_distance + 1` with quality 1, which ArduPilot's rangefinder
 //!   reads as out of range.
 
+//!
+//! Both are streamed like the telemetry (`protocol::streams`), on every link, at the sensor's own
+//! rate rather than an `SRn_*` stream: OBSTACLE_DISTANCE at `scanning_sonar.publish_hz` (2 Hz),
+//! DISTANCE_SENSOR at `echosounder.rate_hz` (10 Hz, one per ping), each changed or stopped per
+//! link by MAV_CMD_SET_MESSAGE_INTERVAL and untouched by REQUEST_DATA_STREAM. They go out with
+//! the autopilot's system and component ids (the emulator is one MAVLink component; on a real
+//! vehicle DISTANCE_SENSOR reaches the GCS from ArduSub too, which relays its rangefinder).
+
 // Struct literals end in `..Default::default()` (extensions, fact sheet A7).
 #![allow(clippy::needless_update)]
 
+use crate::model::params::VehicleParams;
 use crate::model::sonar::{BIN_DEG, BINS, EchoReading, EchosounderParams, ScanningSonarParams};
+use crate::model::surroundings::Surroundings;
+use crate::protocol::streams::Streams;
+use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::*;
+
+/// `streams` with the fitted sonars' messages added at their own rates.
+pub fn streams_with_sensors(mut streams: Streams, vehicle: &VehicleParams) -> Streams {
+    if vehicle.scanning_sonar.fitted {
+        streams.add_sensor(
+            OBSTACLE_DISTANCE_DATA::ID,
+            vehicle.scanning_sonar.publish_hz,
+        );
+    }
+    if vehicle.echosounder.fitted {
+        streams.add_sensor(DISTANCE_SENSOR_DATA::ID, vehicle.echosounder.rate_hz);
+    }
+    streams
+}
+
+/// The sonar message `id` due at `time_us` on a link that last had it at `since_us` (None:
+/// never): OBSTACLE_DISTANCE with the bins swept since then, DISTANCE_SENSOR with the latest
+/// ping. None for any other id, for a sensor not fitted, and before the echosounder's first ping.
+pub fn build(
+    id: u32,
+    time_us: u64,
+    since_us: Option<u64>,
+    surroundings: &Surroundings,
+) -> Option<MavMessage> {
+    match id {
+        OBSTACLE_DISTANCE_DATA::ID => {
+            let sonar = surroundings.sonar()?;
+            let since_s = since_us.map_or(f64::NEG_INFINITY, |us| us as f64 * 1e-6);
+            Some(obstacle_distance(
+                time_us,
+                sonar.swept_since(since_s),
+                sonar.params(),
+            ))
+        }
+        DISTANCE_SENSOR_DATA::ID => {
+            let e = surroundings.echosounder()?;
+            distance_sensor((time_us / 1000) as u32, e.last(), e.params())
+        }
+        _ => None,
+    }
+}
 
 /// OBSTACLE_DISTANCE of `bins` (cm) at simulated time `time_us`.
 pub fn obstacle_distance(time_us: u64, bins: [u16; BINS], p: &ScanningSonarParams) -> MavMessage {

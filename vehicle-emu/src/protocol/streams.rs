@@ -1,5 +1,7 @@
 //! Telemetry: HEARTBEAT at 1 Hz outside the stream system, and ArduSub's streams per link
-//! at their `SRn_*` rates, overridden per message by MAV_CMD_SET_MESSAGE_INTERVAL.
+//! at their `SRn_*` rates (set by PARAM_SET or REQUEST_DATA_STREAM), overridden per message by
+//! MAV_CMD_SET_MESSAGE_INTERVAL. [`Streams`] keeps the schedules of every link; the builders below
+//! encode a [`Telemetry`] snapshot.
 //!
 //! Message builders encode a [`Telemetry`] snapshot that the sim takes of itself, and stamp
 //! its simulated time (`time_boot_ms`, `time_usec`); they never read a clock of their own
@@ -10,7 +12,9 @@
 #![allow(clippy::needless_update)]
 
 use crate::autopilot::param_table::{ParamTable, Stream};
-use crate::autopilot::{Estimate, N_CHANNELS, Text};
+use crate::autopilot::{Estimate, N_CHANNELS};
+use crate::protocol::outbox::{Addressee, Sender};
+use mavedge::TrafficCounters;
 use mavlink::dialects::ardupilotmega::*;
 
 /// First HEARTBEAT and first stream message, after boot (observed: ~1 s).
@@ -35,13 +39,27 @@ pub const STREAMED: &[(u32, Stream)] = &[
 
 use mavlink::MessageData;
 
+/// Where a streamed message's default rate comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Rate {
+    /// One of ArduSub's streams (`SRn_*`, REQUEST_DATA_STREAM).
+    Stream(Stream),
+    /// A sensor's own rate, µs (the sonars' messages, which BlueOS sends at the rate the
+    /// device allows whatever the autopilot's streams are; see `protocol::sensors`).
+    Sensor(u64),
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     msg_id: u32,
-    stream: Stream,
-    /// SET_MESSAGE_INTERVAL: Some(interval µs) or Some(-1) = disabled; None = stream rate.
+    rate: Rate,
+    /// SET_MESSAGE_INTERVAL: Some(interval µs) or Some(-1) = disabled; None = default rate.
     override_us: Option<i64>,
     next_due_us: u64,
+    /// When it was last sent on this link and the time before (µs): what a message that
+    /// carries "what changed since the previous one" needs (OBSTACLE_DISTANCE).
+    sent_us: Option<u64>,
+    previous_sent_us: Option<u64>,
 }
 
 /// When each streamed message is next due on one link.
@@ -59,22 +77,51 @@ impl StreamSchedule {
                 .iter()
                 .map(|&(msg_id, stream)| Entry {
                     msg_id,
-                    stream,
+                    rate: Rate::Stream(stream),
                     override_us: None,
                     next_due_us: BOOT_MS * 1000,
+                    sent_us: None,
+                    previous_sent_us: None,
                 })
                 .collect(),
         }
+    }
+
+    /// Streams `msg_id` at a sensor's own rate `hz` (> 0) from boot, until SET_MESSAGE_INTERVAL
+    /// says otherwise; REQUEST_DATA_STREAM and `SRn_*` leave it alone.
+    pub fn add_sensor(&mut self, msg_id: u32, hz: f64) {
+        let interval_us = (1.0e6 / hz).round().max(1.0) as u64;
+        self.entries.retain(|e| e.msg_id != msg_id);
+        self.entries.push(Entry {
+            msg_id,
+            rate: Rate::Sensor(interval_us),
+            override_us: None,
+            next_due_us: BOOT_MS * 1000,
+            sent_us: None,
+            previous_sent_us: None,
+        });
+    }
+
+    /// When `msg_id` was sent on this link before the latest time (µs); None if it has been
+    /// sent at most once.
+    pub fn previous_sent_us(&self, msg_id: u32) -> Option<u64> {
+        self.entries
+            .iter()
+            .find(|e| e.msg_id == msg_id)
+            .and_then(|e| e.previous_sent_us)
     }
 
     fn interval_of(&self, e: &Entry, params: &ParamTable) -> Option<u64> {
         match e.override_us {
             Some(us) if us > 0 => Some(us as u64),
             Some(_) => None,
-            None => {
-                let hz = params.stream_hz(self.link, e.stream);
-                (hz > 0.0).then(|| (1.0e6 / hz as f64).round() as u64)
-            }
+            None => match e.rate {
+                Rate::Stream(stream) => {
+                    let hz = params.stream_hz(self.link, stream);
+                    (hz > 0.0).then(|| (1.0e6 / hz as f64).round() as u64)
+                }
+                Rate::Sensor(us) => Some(us),
+            },
         }
     }
 
@@ -121,7 +168,10 @@ impl StreamSchedule {
     /// REQUEST_DATA_STREAM changed a stream's rate: restart its messages at once.
     pub fn restart_stream(&mut self, stream: Option<Stream>, now_us: u64) {
         for e in &mut self.entries {
-            if stream.is_none_or(|s| s == e.stream) {
+            let Rate::Stream(s) = e.rate else {
+                continue;
+            };
+            if stream.is_none_or(|want| want == s) {
                 e.next_due_us = now_us.max(BOOT_MS * 1000);
             }
         }
@@ -138,6 +188,8 @@ impl StreamSchedule {
                 continue;
             };
             out.push(e.msg_id);
+            self.entries[i].previous_sent_us = e.sent_us;
+            self.entries[i].sent_us = Some(now_us);
             let mut next = e.next_due_us + interval;
             if next <= now_us {
                 // Fell behind (rate raised, or a long step): resume from now.
@@ -154,6 +206,161 @@ impl StreamSchedule {
             .map(|e| e.next_due_us)
             .min()
             .unwrap_or(u64::MAX)
+    }
+}
+
+/// The telemetry schedules of every link and the 1 Hz HEARTBEAT, on simulated time: which messages are
+/// due when ([`Streams::due`]), and the messages that set their rates (REQUEST_DATA_STREAM here;
+/// MAV_CMD_SET/GET_MESSAGE_INTERVAL through the sim's commands). The sim builds what is due from a
+/// [`Telemetry`] snapshot.
+#[derive(Debug, Clone)]
+pub struct Streams {
+    schedules: Vec<StreamSchedule>,
+    /// Earliest time any stream message is due, µs (nothing to look at before).
+    next_due_us: u64,
+    next_heartbeat_us: u64,
+    /// Scratch for one link's due ids (no allocation per step).
+    ids: Vec<u32>,
+}
+
+impl Streams {
+    pub fn new(n_links: usize) -> Self {
+        Streams {
+            schedules: (0..n_links.max(1)).map(StreamSchedule::new).collect(),
+            next_due_us: BOOT_MS * 1000,
+            next_heartbeat_us: BOOT_MS * 1000,
+            ids: Vec::new(),
+        }
+    }
+
+    /// Whether the 1 Hz HEARTBEAT is due at `now_us` (first at boot, then every second).
+    pub fn heartbeat_due(&mut self, now_us: u64) -> bool {
+        if now_us < self.next_heartbeat_us {
+            return false;
+        }
+        self.next_heartbeat_us += HEARTBEAT_PERIOD_US;
+        true
+    }
+
+    /// (link, message id) of every stream message due at `now_us`, link by link, advancing their
+    /// schedules.
+    pub fn due(&mut self, now_us: u64, params: &ParamTable, out: &mut Vec<(usize, u32)>) {
+        if now_us < self.next_due_us {
+            return;
+        }
+        let mut next = u64::MAX;
+        for (link, sched) in self.schedules.iter_mut().enumerate() {
+            self.ids.clear();
+            sched.due(now_us, params, &mut self.ids);
+            out.extend(self.ids.iter().map(|&id| (link, id)));
+            next = next.min(sched.next_due_us());
+        }
+        self.next_due_us = next;
+    }
+
+    /// MAV_CMD_SET_MESSAGE_INTERVAL on `link` ([`StreamSchedule::set_interval`]); false for a message
+    /// it cannot stream or a link it does not have.
+    pub fn set_interval(
+        &mut self,
+        link: usize,
+        msg_id: u32,
+        interval_us: i64,
+        now_us: u64,
+    ) -> bool {
+        let ok = self
+            .schedules
+            .get_mut(link)
+            .is_some_and(|s| s.set_interval(msg_id, interval_us, now_us));
+        if ok {
+            self.next_due_us = self.next_due_us.min(now_us);
+        }
+        ok
+    }
+
+    /// MESSAGE_INTERVAL of `msg_id` on `link`, as MAV_CMD_GET_MESSAGE_INTERVAL answers (HEARTBEAT: 1 s).
+    pub fn message_interval(&self, link: usize, msg_id: u32, params: &ParamTable) -> MavMessage {
+        let interval_us = if msg_id == HEARTBEAT_DATA::ID {
+            HEARTBEAT_PERIOD_US as i32
+        } else {
+            self.schedules
+                .get(link)
+                .map(|s| s.interval_us(msg_id, params))
+                .unwrap_or(0)
+        };
+        MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+            interval_us,
+            message_id: msg_id as u16,
+        })
+    }
+
+    /// Streams `msg_id` on every link at a sensor's own rate `hz` ([`StreamSchedule::add_sensor`]).
+    pub fn add_sensor(&mut self, msg_id: u32, hz: f64) {
+        for s in &mut self.schedules {
+            s.add_sensor(msg_id, hz);
+        }
+    }
+
+    /// When `msg_id` was sent on `link` before the latest time, µs ([`StreamSchedule::previous_sent_us`]).
+    pub fn previous_sent_us(&self, link: usize, msg_id: u32) -> Option<u64> {
+        self.schedules
+            .get(link)
+            .and_then(|s| s.previous_sent_us(msg_id))
+    }
+
+    /// A rate changed: the messages of `stream` (None: all) on `link` (None: every link) restart now.
+    pub fn restart(&mut self, link: Option<usize>, stream: Option<Stream>, now_us: u64) {
+        for (i, s) in self.schedules.iter_mut().enumerate() {
+            if link.is_none_or(|l| l == i) {
+                s.restart_stream(stream, now_us);
+            }
+        }
+        self.next_due_us = self.next_due_us.min(now_us);
+    }
+
+    /// REQUEST_DATA_STREAM addressed to `us` (deprecated in MAVLink; ArduSub and most GCSs still use
+    /// it): sets the `SRn_*` rate of the stream (or all) on the link it came in on, and restarts it.
+    /// Any other message is left alone.
+    #[allow(deprecated)]
+    pub fn handle(
+        &mut self,
+        from: Sender,
+        msg: &MavMessage,
+        now_us: u64,
+        us: Addressee,
+        params: &mut ParamTable,
+        counters: &mut TrafficCounters,
+    ) {
+        let MavMessage::REQUEST_DATA_STREAM(m) = msg else {
+            return;
+        };
+        if !us.check(m.target_system, m.target_component, counters) {
+            return;
+        }
+        let hz = if m.start_stop == 0 {
+            0.0
+        } else {
+            m.req_message_rate as f32
+        };
+        let stream = match m.req_stream_id {
+            MavDataStream::MAV_DATA_STREAM_ALL => None,
+            MavDataStream::MAV_DATA_STREAM_RAW_SENSORS => Some(Stream::RawSens),
+            MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS => Some(Stream::ExtStat),
+            MavDataStream::MAV_DATA_STREAM_RC_CHANNELS => Some(Stream::RcChan),
+            MavDataStream::MAV_DATA_STREAM_RAW_CONTROLLER => Some(Stream::RawCtrl),
+            MavDataStream::MAV_DATA_STREAM_POSITION => Some(Stream::Position),
+            MavDataStream::MAV_DATA_STREAM_EXTRA1 => Some(Stream::Extra1),
+            MavDataStream::MAV_DATA_STREAM_EXTRA2 => Some(Stream::Extra2),
+            MavDataStream::MAV_DATA_STREAM_EXTRA3 => Some(Stream::Extra3),
+        };
+        match stream {
+            Some(s) => params.set_stream_hz(from.link, s, hz),
+            None => {
+                for s in Stream::ALL {
+                    params.set_stream_hz(from.link, s, hz);
+                }
+            }
+        }
+        self.restart(Some(from.link), stream, now_us);
     }
 }
 
@@ -225,22 +432,6 @@ pub fn heartbeat(t: &Telemetry) -> MavMessage {
         base_mode: base,
         system_status: status,
         mavlink_version: 3,
-    })
-}
-
-pub fn statustext(t: &Text) -> MavMessage {
-    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-        severity: t.severity,
-        text: t.text.as_str().into(),
-        ..Default::default()
-    })
-}
-
-pub fn command_ack(command: MavCmd, result: MavResult) -> MavMessage {
-    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command,
-        result,
-        ..Default::default()
     })
 }
 
