@@ -27,9 +27,9 @@ use std::ops::Range;
 
 /// Raster cells per footprint when measuring unswept water (a tenth of a footprint, as
 /// the planned-coverage figure).
-const CELLS_PER_FOOTPRINT: f64 = 10.0;
+pub(crate) const CELLS_PER_FOOTPRINT: f64 = 10.0;
 /// Bound on the raster (4 bytes a cell): 16 MB; the cell coarsens beyond it.
-const MAX_CELLS: usize = 1 << 22;
+pub(crate) const MAX_CELLS: usize = 1 << 22;
 
 /// When an edge pass is worth its turn.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -104,7 +104,12 @@ pub fn edge_passes(
 }
 
 /// Marks the water within `r` of `s` swept.
-fn sweep_out(raster: &mut WaterRaster, s: &Sweep, r: f64, ranges: &mut Vec<Range<usize>>) {
+pub(crate) fn sweep_out(
+    raster: &mut WaterRaster,
+    s: &Sweep,
+    r: f64,
+    ranges: &mut Vec<Range<usize>>,
+) {
     raster.capsule_ranges(s.a, s.b, r, ranges);
     for rg in ranges.drain(..) {
         for c in &mut raster.grid[rg] {
@@ -117,7 +122,12 @@ fn sweep_out(raster: &mut WaterRaster, s: &Sweep, r: f64, ranges: &mut Vec<Range
 
 /// Unswept water within `r` of `s`, square metres, and `s` trimmed to the stretch beside
 /// it (the trimmed capsule holds the same unswept cells).
-fn gain(raster: &WaterRaster, s: &Sweep, r: f64, ranges: &mut Vec<Range<usize>>) -> (f64, Sweep) {
+pub(crate) fn gain(
+    raster: &WaterRaster,
+    s: &Sweep,
+    r: f64,
+    ranges: &mut Vec<Range<usize>>,
+) -> (f64, Sweep) {
     raster.capsule_ranges(s.a, s.b, r, ranges);
     let len = s.length_m();
     let (ux, uy) = ((s.b.x - s.a.x) / len, (s.b.y - s.a.y) / len);

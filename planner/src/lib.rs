@@ -11,6 +11,7 @@ pub mod edge_pass;
 pub mod freespace;
 pub mod gtsp;
 pub mod pipeline;
+pub mod replan;
 pub mod svg;
 pub mod sweep;
 pub mod transition;

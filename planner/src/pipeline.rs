@@ -166,7 +166,7 @@ pub fn plan_with_progress(
     progress: bool,
 ) -> Result<Plan, PlanError> {
     let mut timings_ms = BTreeMap::new();
-    let mut notes = Vec::new();
+    let notes = Vec::new();
     let mut clock = Instant::now();
     let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
         timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
@@ -198,21 +198,71 @@ pub fn plan_with_progress(
     }
     let edge_pass_indices: Vec<usize> = (dec.sweeps.len()..sweeps.len()).collect();
     let sweeps = &sweeps;
+    let set = SweepSet {
+        ws: &ws,
+        fs: &fs,
+        region: &region,
+        cells: &dec.cells,
+        sweeps,
+        edge_pass_indices,
+        start_heading_rad: None,
+        measure_coverage: true,
+    };
+    plan_sweeps(&set, opts, progress, timings_ms, notes)
+}
+
+/// Sweeps made by some stage before (the pipeline's decomposition, or
+/// [`crate::replan`]'s remainder) and the free space they are ordered and joined in:
+/// what [`plan_sweeps`] turns into a [`Plan`].
+pub(crate) struct SweepSet<'a> {
+    /// The workspace the plan is written for (plan.json's geometry, the name in errors).
+    pub ws: &'a Workspace,
+    /// Its free space: transitions are routed in it, and coverage measured against it.
+    pub fs: &'a FreeSpace,
+    pub region: &'a RegionIndex,
+    pub cells: &'a [crate::types::Cell],
+    pub sweeps: &'a [Sweep],
+    /// Indices into `sweeps` of the edge passes.
+    pub edge_pass_indices: Vec<usize>,
+    /// Heading of the vehicle at the start, rad (used by heading-aware transitions).
+    pub start_heading_rad: Option<f64>,
+    /// Measure `planned_coverage` against `fs.water` (a caller that measures it otherwise
+    /// leaves it 0 and saves the raster).
+    pub measure_coverage: bool,
+}
+
+/// Steps 3–6 of the pipeline: GTSP nodes, transition costs, tour, routed path, planned
+/// coverage. `timings_ms` and `notes` carry on those of the stages before.
+pub(crate) fn plan_sweeps(
+    set: &SweepSet<'_>,
+    opts: &PlanOptions,
+    progress: bool,
+    mut timings_ms: BTreeMap<String, f64>,
+    mut notes: Vec<String>,
+) -> Result<Plan, PlanError> {
+    let (ws, fs, region, sweeps) = (set.ws, set.fs, set.region, set.sweeps);
+    let edge_pass_indices = set.edge_pass_indices.clone();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
+        timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
+        clock = Instant::now();
+    };
 
     // 3. GTSP nodes: dock, the two directions of every sweep, the end of an open path.
     let start = match opts.start {
-        Some([x, y]) => clamp_into(&region, Point { x, y }, "start", &mut notes),
+        Some([x, y]) => clamp_into(region, Point { x, y }, "start", &mut notes),
         // The boundary point is outside the region by construction: clamp silently.
         None => {
-            let p = default_start(&fs, &sweeps[0]);
+            let p = default_start(fs, &sweeps[0]);
             region.clamp(p).unwrap_or(p)
         }
     };
     let end = opts
         .end
-        .map(|[x, y]| clamp_into(&region, Point { x, y }, "end", &mut notes));
+        .map(|[x, y]| clamp_into(region, Point { x, y }, "end", &mut notes));
     let nodes = Nodes::new(sweeps, start, if opts.open { end } else { None });
-    let (departures, arrivals) = nodes.poses();
+    let (mut departures, arrivals) = nodes.poses();
+    departures[0].heading_rad = set.start_heading_rad;
     let radius = opts.turn_radius_m.unwrap_or(ws.footprint_m / 2.0);
     let strategy = transition::strategy(
         opts.transitions,
@@ -222,7 +272,7 @@ pub fn plan_with_progress(
     );
     let bar = bar(progress, "transition costs");
     let table = strategy
-        .prepare(&fs, &departures, &arrivals, &bar)
+        .prepare(fs, &departures, &arrivals, &bar)
         .map_err(|source| PlanError::Transition {
             name: ws.name.clone(),
             source,
@@ -356,8 +406,11 @@ pub fn plan_with_progress(
     lap("path", &mut timings_ms);
 
     // 6. Planned coverage against the unshrunk free water.
-    let planned_coverage =
-        crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage;
+    let planned_coverage = if set.measure_coverage {
+        crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage
+    } else {
+        0.0
+    };
     lap("coverage", &mut timings_ms);
     let total: f64 = timings_ms.values().sum();
     timings_ms.insert("total".to_string(), total);
@@ -385,7 +438,7 @@ pub fn plan_with_progress(
         path_length_m: sweep_len + trans_len,
         path: path.iter().map(|p| [p.x, p.y]).collect(),
         legs,
-        cells: dec.cells.clone(),
+        cells: set.cells.to_vec(),
         sweeps: sweeps
             .iter()
             .map(|s| [[s.a.x, s.a.y], [s.b.x, s.b.y]])

@@ -91,6 +91,8 @@ enum Layer {
     Sweeps(Vec<Sweep>, Style),
     Lines(Vec<Vec<Point>>, Style),
     Covered(Vec<Polygon<f64>>, f64),
+    /// Filled polygons: fill colour, opacity, legend label.
+    Areas(Vec<Polygon<f64>>, String, f64, String),
     Marker(Point, String),
 }
 
@@ -186,6 +188,19 @@ impl SvgCanvas {
         self.layers.push(Layer::Covered(polys.to_vec(), opacity));
         self
     }
+    /// Filled areas in their own colour with a legend entry, e.g. discovered obstacles or
+    /// water that became unreachable (drawn over the covered area, under the cells).
+    pub fn areas(mut self, polys: &[Polygon<f64>], fill: &str, opacity: f64, label: &str) -> Self {
+        if !polys.is_empty() {
+            self.layers.push(Layer::Areas(
+                polys.to_vec(),
+                fill.to_string(),
+                opacity,
+                label.to_string(),
+            ));
+        }
+        self
+    }
     /// A marker with a short label, e.g. "O" for entry and "X" for exit.
     pub fn marker(mut self, p: Point, label: &str) -> Self {
         self.layers.push(Layer::Marker(p, label.to_string()));
@@ -217,7 +232,7 @@ impl SvgCanvas {
                     .for_each(&mut see),
                 Layer::Sweeps(sw, _) => sw.iter().flat_map(|s| [s.a, s.b]).for_each(|p| see(&p)),
                 Layer::Lines(ls, _) => ls.iter().flatten().for_each(&mut see),
-                Layer::Covered(ps, _) => ps
+                Layer::Covered(ps, _) | Layer::Areas(ps, ..) => ps
                     .iter()
                     .flat_map(|p| p.exterior().0.iter())
                     .for_each(&mut see),
@@ -295,6 +310,27 @@ impl SvgCanvas {
                 legend.push((
                     format!(r#"fill="{COVERED}" fill-opacity="{opacity:.2}""#),
                     "covered".into(),
+                ));
+            }
+        }
+        for l in &self.layers {
+            if let Layer::Areas(polys, fill, opacity, label) = l {
+                let _ = writeln!(
+                    s,
+                    r#"<g class="areas" fill="{fill}" fill-opacity="{opacity:.2}" stroke="none">"#
+                );
+                for p in polys {
+                    let mut d = ring_path(&m, p.exterior());
+                    for h in p.interiors() {
+                        d.push(' ');
+                        d.push_str(&ring_path(&m, h));
+                    }
+                    let _ = writeln!(s, r#"<path d="{d}" fill-rule="evenodd"/>"#);
+                }
+                let _ = writeln!(s, "</g>");
+                legend.push((
+                    format!(r#"fill="{fill}" fill-opacity="{opacity:.2}""#),
+                    label.clone(),
                 ));
             }
         }

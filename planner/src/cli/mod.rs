@@ -3,6 +3,7 @@
 pub mod decompose;
 pub mod gtsp;
 pub mod plan;
+pub mod replan;
 
 use clap::{Parser, Subcommand};
 
@@ -28,6 +29,11 @@ pub enum Command {
     Plan(plan::PlanArgs),
     /// Compare strategies on one workspace, as the paper's Fig. 9.
     Compare(plan::CompareArgs),
+    /// Plan the rest of a survey from where the vehicle is, round discovered obstacles.
+    Replan(replan::ReplanArgs),
+    /// Fly plans offline through seeded worlds of hidden obstacles, replanning, against
+    /// the plan that knew them (issue 18's acceptance figures).
+    ReplanTrials(replan::TrialArgs),
     /// Solve a GTSPLIB instance with the built-in GTSP solver.
     Gtsp(gtsp::Args),
     /// Run the GTSP solver over a folder of GTSPLIB instances and print the gap table.
@@ -40,6 +46,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Decompose(a) => decompose::run(a),
         Command::Plan(a) => plan::run_plan(a, cli.quiet),
         Command::Compare(a) => plan::run_compare(a, cli.quiet),
+        Command::Replan(a) => replan::run_replan(a),
+        Command::ReplanTrials(a) => replan::run_trials(a, cli.quiet),
         Command::Gtsp(a) => gtsp::run(a, cli.quiet),
         Command::Bench(a) => gtsp::run_bench(a, cli.quiet),
     }

@@ -12,7 +12,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 /// Parses `x,y` (metres) or `lat,lon` (degrees).
-fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+pub(crate) fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 2 {
         return Err(format!(
