@@ -43,7 +43,9 @@ mod remainder;
 use crate::decompose::cell_from_polygon;
 use crate::edge_pass::{EdgePassCriteria, edge_passes};
 use crate::freespace::FreeSpace;
-use crate::pipeline::{PlanError, PlanOptions, SweepSet, plan_sweeps};
+use crate::pipeline::{
+    PLAN_ITERATIONS_BASE, PLAN_ITERATIONS_PER_SWEEP, PlanError, PlanOptions, SweepSet, plan_sweeps,
+};
 use crate::sweep::{ParallelSweeps, SweepGenerator};
 use crate::transition::TransitionKind;
 use crate::transition::region::RegionIndex;
@@ -94,8 +96,15 @@ pub struct ReplanOptions {
     /// by at most that, well inside the 0.5 sliver width.
     pub simplify_footprints: f64,
     /// GTSP budget of a replan, iterations; default (unset): the plan's own budget
-    /// (`gtsp_iterations`, else 500 + 5 per sweep), deterministic like it.
+    /// (`gtsp_iterations`, else 500 + 5 per sweep) capped at `gtsp_iterations_cap`.
+    /// Deterministic, like the plan's.
     pub gtsp_iterations: Option<usize>,
+    /// Cap on the default budget of a replan, iterations (≥ 1). Default 1000: the seed
+    /// workspaces' budgets are below it (650–770), so they replan as they were planned;
+    /// it bounds the GTSP of large areas, measured (release) at +0.02 % length on the bay
+    /// (257 sweeps left) and +0.11 % on the 0.25 km² survey (536 left), for 0.1 and
+    /// 0.5 s less.
+    pub gtsp_iterations_cap: usize,
 }
 
 impl Default for ReplanOptions {
@@ -107,6 +116,7 @@ impl Default for ReplanOptions {
             edge_pass_min_gain_footprints2: 1.0,
             simplify_footprints: 0.05,
             gtsp_iterations: None,
+            gtsp_iterations_cap: 1000,
         }
     }
 }
@@ -169,6 +179,9 @@ impl ReplanOptions {
         }
         if self.gtsp_iterations == Some(0) {
             return bad("gtsp_iterations must be at least 1".into());
+        }
+        if self.gtsp_iterations_cap == 0 {
+            return bad("gtsp_iterations_cap must be at least 1".into());
         }
         Ok(())
     }
@@ -632,9 +645,13 @@ pub fn replan(
     popts.start = Some([start.x, start.y]);
     popts.open = true;
     popts.end = Some([end.x, end.y]);
-    if ropts.gtsp_iterations.is_some() {
-        popts.gtsp_iterations = ropts.gtsp_iterations;
-    }
+    popts.gtsp_iterations = Some(ropts.gtsp_iterations.unwrap_or_else(|| {
+        survey
+            .options
+            .gtsp_iterations
+            .unwrap_or(PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP * sweeps.len())
+            .min(ropts.gtsp_iterations_cap)
+    }));
     let set = SweepSet {
         ws: &ws,
         fs: &fs,
@@ -764,7 +781,7 @@ pub fn oracle(survey: &Survey, obstacles: &[DiscoveredObstacle]) -> Result<Plan,
 /// Coverage of the water `mp` (several polygons) by a disc of `radius_m` along `path`.
 pub(crate) fn coverage_of(mp: &MultiPolygon<f64>, path: &[Point], radius_m: f64) -> f64 {
     let opts = crate::coverage::CoverageOptions {
-        max_cells: 1 << 22,
+        max_cells: 1 << 21,
         ..Default::default()
     };
     let (mut covered, mut total) = (0.0, 0.0);
@@ -798,12 +815,15 @@ pub fn svg(
             cell: 0,
         })
         .collect();
-    let (passes, parallel): (Vec<(usize, &Sweep)>, Vec<(usize, &Sweep)>) = sweeps
-        .iter()
-        .enumerate()
-        .partition(|(k, _)| plan.edge_passes.contains(k));
-    let parallel: Vec<Sweep> = parallel.into_iter().map(|(_, s)| *s).collect();
-    let passes: Vec<Sweep> = passes.into_iter().map(|(_, s)| *s).collect();
+    let is_pass = |k: &usize| plan.edge_passes.contains(k);
+    let parallel: Vec<Sweep> = (0..sweeps.len())
+        .filter(|k| !is_pass(k))
+        .map(|k| sweeps[k])
+        .collect();
+    let passes: Vec<Sweep> = (0..sweeps.len())
+        .filter(is_pass)
+        .map(|k| sweeps[k])
+        .collect();
     let transitions: Vec<Vec<Point>> = plan
         .legs
         .iter()

@@ -172,7 +172,7 @@ pub(crate) fn tidy(p: &Polygon<f64>, tol_m: f64) -> Polygon<f64> {
 
 /// Total area of polygons, square metres.
 pub(crate) fn area_m2(polys: &[Polygon<f64>]) -> f64 {
-    polys.iter().map(|p| p.unsigned_area()).sum()
+    polys.iter().map(|p| p.unsigned_area()).sum::<f64>() + 0.0
 }
 
 #[cfg(test)]
