@@ -2,7 +2,7 @@
 """Drives vehicle-emu with real pymavlink, as a BlueROV2 GCS (sysid 255) would.
 
 Usage: emu_interop.py SCENARIO PORT
-  SCENARIO: flight | params | interval | garbage
+  SCENARIO: flight | params | interval | garbage | sonar
   PORT:     the UDP port pymavlink listens on (udpin:127.0.0.1:PORT); the emulator sends there.
 
 Prints one JSON object on stdout with what was observed (the Rust test asserts on it) and
@@ -324,13 +324,48 @@ def scenario_garbage(port):
             "heartbeats": len(g.heartbeats)}
 
 
+def scenario_sonar(port):
+    """Decodes the sonars' messages (started with a world whose quay wall stands ahead):
+    OBSTACLE_DISTANCE's 72 bins, frame and increment, DISTANCE_SENSOR's orientation and
+    limits, with the pose (LOCAL_POSITION_NED, ATTITUDE) of the moment beside each, for the
+    Rust test to check against the geometry."""
+    g, _ = boot(port)
+    g.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", 60_000, "lpn")
+    obstacle, distance = [], []
+    start = g.t_ms
+    # One revolution of the 20 m scan takes 19 s: 24 s sweeps every bin at least once.
+    while g.t_ms - start < 24_000:
+        for m in g.pump():
+            t = m.get_type()
+            lpn, att = g.last.get("LOCAL_POSITION_NED"), g.last.get("ATTITUDE")
+            if lpn is None or att is None:
+                continue
+            pose = {"x": lpn.x, "y": lpn.y, "z": lpn.z, "yaw": att.yaw}
+            if t == "OBSTACLE_DISTANCE":
+                obstacle.append({"time_usec": m.time_usec, "distances": list(m.distances),
+                                 "n": len(m.distances), "frame": m.frame,
+                                 "increment": m.increment, "increment_f": m.increment_f,
+                                 "angle_offset": m.angle_offset,
+                                 "min_distance": m.min_distance, "max_distance": m.max_distance,
+                                 "sensor_type": m.sensor_type, "pose": pose,
+                                 "src": [m.get_srcSystem(), m.get_srcComponent()]})
+            elif t == "DISTANCE_SENSOR":
+                distance.append({"time_boot_ms": m.time_boot_ms,
+                                 "current_distance": m.current_distance,
+                                 "min_distance": m.min_distance, "max_distance": m.max_distance,
+                                 "orientation": m.orientation, "type": m.type,
+                                 "signal_quality": m.signal_quality, "pose": pose})
+    return {"obstacle_distance": obstacle, "distance_sensor": distance,
+            "sim_s": (g.t_ms - start) / 1000.0}
+
+
 def main():
     if len(sys.argv) != 3:
         print(json.dumps({"error": "usage: emu_interop.py SCENARIO PORT"}))
         return 1
     scenario, port = sys.argv[1], int(sys.argv[2])
     fn = {"flight": scenario_flight, "params": scenario_params, "interval": scenario_interval,
-          "garbage": scenario_garbage}.get(scenario)
+          "garbage": scenario_garbage, "sonar": scenario_sonar}.get(scenario)
     if fn is None:
         print(json.dumps({"error": "unknown scenario %r" % scenario}))
         return 1

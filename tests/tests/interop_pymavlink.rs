@@ -184,3 +184,118 @@ fn garbage_datagrams_neither_stop_nor_delay_the_emulator() {
     // over UDP would hold it ~1 s).
     assert!(f(&v, "max_ack_wall_s") < 0.25, "{v}");
 }
+
+/// Range from `(x, y)` along bearing `theta` (rad, clockwise from north) to the south face
+/// of the quay wall of params/worlds/quay-ahead.toml (x = 10 m, y in −10..10), within `max_m`.
+fn quay_range_m(x: f64, y: f64, theta: f64, max_m: f64) -> Option<f64> {
+    let c = theta.cos();
+    if c <= 1e-9 || x >= 10.0 {
+        return None;
+    }
+    let t = (10.0 - x) / c;
+    let yy = y + t * theta.sin();
+    ((-10.0..=10.0).contains(&yy) && t <= max_m).then_some(t)
+}
+
+#[test]
+fn pymavlink_reads_the_sonars_against_the_worlds_geometry() {
+    let world = params("worlds/quay-ahead.toml");
+    let v = run_scenario(
+        "sonar",
+        20.0,
+        &[
+            "--pos-delay",
+            "5",
+            "--home-depth",
+            "3",
+            "--world",
+            world.to_str().unwrap(),
+        ],
+    );
+    let od = v["obstacle_distance"]
+        .as_array()
+        .expect("obstacle_distance");
+    // 24 s of simulated time at the default 2 Hz.
+    assert!(
+        od.len() >= 40,
+        "OBSTACLE_DISTANCE at about 2 Hz: {} messages",
+        od.len()
+    );
+    let (mut near_ok, mut near_n, mut clear_ok, mut clear_n) = (0, 0, 0, 0);
+    for m in od {
+        assert_eq!(m["n"], 72, "72 distances");
+        assert_eq!(m["frame"], 12, "MAV_FRAME_BODY_FRD");
+        assert_eq!(m["increment"], 5);
+        assert_eq!(m["increment_f"].as_f64(), Some(5.0));
+        assert_eq!(m["angle_offset"].as_f64(), Some(0.0));
+        let (min_cm, max_cm) = (f(m, "min_distance"), f(m, "max_distance"));
+        assert_eq!((min_cm, max_cm), (75.0, 2000.0), "the sonar's 0.75-20 m");
+        let p = &m["pose"];
+        let (x, y, yaw) = (f(p, "x"), f(p, "y"), f(p, "yaw"));
+        for (j, d) in m["distances"].as_array().unwrap().iter().enumerate() {
+            let d = d.as_u64().unwrap();
+            if d == u64::from(u16::MAX) {
+                continue; // not swept since the previous message
+            }
+            // Whatever in the bin (±2.5°) and the beam (±1°) is nearest gives the echo.
+            let centre = yaw + (j as f64 * 5.0).to_radians();
+            let ranges: Vec<Option<f64>> = (-35..=35)
+                .map(|k| quay_range_m(x, y, centre + (k as f64 * 0.1).to_radians(), 20.0))
+                .collect();
+            if ranges.iter().all(Option::is_some) {
+                // A bin holds the nearest echo of the pings in it so far (a pass may be cut
+                // by a message): a range the wall gives somewhere in the bin and its beam,
+                // within 5 cm noise (σ), 1.7 cm samples, 1 cm rounding and the pose's drift.
+                let lo = ranges.iter().flatten().fold(f64::MAX, |a, &b| a.min(b));
+                let hi = ranges.iter().flatten().fold(0.0, |a: f64, &b| a.max(b));
+                near_n += 1;
+                if (lo - 0.3..=hi + 0.3).contains(&(d as f64 / 100.0)) {
+                    near_ok += 1;
+                }
+            } else if ranges.iter().all(Option::is_none) {
+                clear_n += 1;
+                if d as f64 == max_cm + 1.0 {
+                    clear_ok += 1;
+                }
+            }
+        }
+    }
+    // The wall covers ±45° ahead at 10 m: about 16 whole bins, each swept at least once.
+    assert!(near_n >= 14, "bins that see the wall: {near_n}");
+    assert!(
+        near_ok as f64 >= 0.9 * near_n as f64,
+        "{near_ok} of {near_n} wall bins at the geometry's range"
+    );
+    assert!(clear_n >= 40, "bins in open water: {clear_n}");
+    // 0.5 % spurious echoes a ping, about 5 pings a bin, a pass reported in up to two
+    // messages: a few percent of open-water readings (4 of 105 measured) are echoes of nothing.
+    assert!(
+        clear_ok as f64 >= 0.9 * clear_n as f64,
+        "{clear_ok} of {clear_n} open-water bins say max_distance + 1"
+    );
+
+    let ds = v["distance_sensor"].as_array().expect("distance_sensor");
+    assert!(
+        ds.len() >= 200,
+        "DISTANCE_SENSOR at about 10 Hz: {}",
+        ds.len()
+    );
+    let mut floor_ok = 0;
+    for m in ds {
+        assert_eq!(m["orientation"], 25, "MAV_SENSOR_ROTATION_PITCH_270");
+        assert_eq!(
+            (f(m, "min_distance"), f(m, "max_distance")),
+            (50.0, 10000.0)
+        );
+        // The world's floor at 15 m below the vehicle's depth (2 cm noise, 1 cm rounding).
+        let want_m = 15.0 - f(&m["pose"], "z");
+        if (f(m, "current_distance") / 100.0 - want_m).abs() <= 0.1 {
+            floor_ok += 1;
+        }
+    }
+    assert!(
+        floor_ok as f64 >= 0.9 * ds.len() as f64,
+        "{floor_ok} of {} echosounder readings at the floor",
+        ds.len()
+    );
+}
