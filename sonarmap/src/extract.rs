@@ -167,7 +167,7 @@ impl ObstacleMap {
                 break;
             }
         }
-        out.sort_by(|a, b| b.cells.cmp(&a.cells));
+        out.sort_by_key(|o| std::cmp::Reverse(o.cells));
         out
     }
 

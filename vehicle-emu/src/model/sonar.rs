@@ -505,13 +505,13 @@ impl ScanningSonar {
 
     /// The 72 bins (cm) swept after `since_s`; `UINT16_MAX` for the others.
     pub fn swept_since(&self, since_s: f64) -> [u16; BINS] {
-        let mut out = [UNKNOWN_CM; BINS];
-        for j in 0..BINS {
+        std::array::from_fn(|j| {
             if self.swept_at_s[j] > since_s {
-                out[j] = self.bins_cm[j];
+                self.bins_cm[j]
+            } else {
+                UNKNOWN_CM
             }
-        }
-        out
+        })
     }
 
     /// The latest value of every bin, cm (`UINT16_MAX` never swept).

@@ -318,6 +318,9 @@ pub struct ContactTracker {
 
 impl ContactTracker {
     /// Feeds one step's touches; returns the contacts that began in it.
+    // The world, hull, floor and surface are the constraint's inputs as `World::constrain` takes them; bundling
+    // them would only rename `Surroundings`' fields.
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         world: &World,
