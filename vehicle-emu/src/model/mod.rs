@@ -1,9 +1,11 @@
 //! The vehicle as water and hardware see it: the 6-DOF rigid body in water (`physics`), the T200 thrusters
-//! (`thrusters`), the vectored frame's motor factors (`mixer`), currents and the floor (`environment`) and the
-//! vehicle file that parameterises them (`params`). Everything here is a pure function of state, inputs and `dt`.
+//! (`thrusters`), the vectored frame's motor factors (`mixer`), currents and the floor (`environment`), what the
+//! autopilot believes of its position beside the truth (`navigation`: DVL, heading, fixes, an EKF-like estimator)
+//! and the vehicle file that parameterises them (`params`). Everything here is a pure function of state, inputs and `dt`.
 
 pub mod environment;
 pub mod mixer;
+pub mod navigation;
 pub mod params;
 pub mod physics;
 pub mod thrusters;

@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
+use crate::model::navigation::params::NavigationSection;
 use crate::model::thrusters::T200Params;
 
 /// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
@@ -31,6 +32,9 @@ pub struct VehicleParams {
     pub mixer: MixerParams,
     pub environment: EnvironmentParams,
     pub integrator: IntegratorParams,
+    /// What the vehicle reports of its position: the truth (`perfect`, default) or an
+    /// estimate from a DVL, the compass and optional acoustic fixes.
+    pub navigation: NavigationSection,
 }
 
 /// Mass, inertia and hydrostatics.
@@ -168,6 +172,7 @@ impl Default for VehicleParams {
             mixer: MixerParams::default(),
             environment: EnvironmentParams::default(),
             integrator: IntegratorParams::default(),
+            navigation: NavigationSection::default(),
         }
     }
 }
@@ -351,6 +356,7 @@ impl VehicleParams {
             e.odometry_vel_noise_std_mps,
         )?;
         positive("integrator.rate_hz", self.integrator.rate_hz)?;
+        self.navigation.resolve()?;
         Ok(())
     }
 
