@@ -41,8 +41,8 @@ use serde::Serialize;
 use crate::model::physics::VehicleState;
 use filter::Kf;
 pub use params::{
-    DvlParams, EstimatedModel, FilterParams, FixParams, HeadingParams, ImuParams,
-    NavigationModel, NavigationRanges, NavigationSection, Preset, RangeSpec,
+    DvlParams, EstimatedModel, FilterParams, FixParams, HeadingParams, ImuParams, NavigationModel,
+    NavigationRanges, NavigationSection, Preset, RangeSpec,
 };
 
 /// Random stream of the navigation within `environment.seed` (1: current, 2: odometry noise).
@@ -192,7 +192,11 @@ impl Navigation {
                 last_vel_ned: v,
                 drift_rad: 0.0,
                 next_ping_s: 0.0,
-                next_fix_s: if m.fixes.enabled { 1.0 / m.fixes.rate_hz } else { f64::INFINITY },
+                next_fix_s: if m.fixes.enabled {
+                    1.0 / m.fixes.rate_hz
+                } else {
+                    f64::INFINITY
+                },
                 last_aid_s: 0.0,
                 held: None,
                 counters: NavCounters::default(),
@@ -288,7 +292,8 @@ impl Estimator {
             let (n1, n2) = (normal(&mut self.rng), normal(&mut self.rng));
             let z = Vector2::new(t.pos_ned_m.x + s * n1, t.pos_ned_m.y + s * n2);
             // EKF3: the reported accuracy, floored at EK3_POSNE_M_NSE.
-            self.kf.update_position(z, s.max(m.filter.fix_noise_floor_m));
+            self.kf
+                .update_position(z, s.max(m.filter.fix_noise_floor_m));
             self.counters.fixes += 1;
             self.aided();
         }
@@ -371,7 +376,11 @@ impl Estimator {
 /// An angle in −π..π.
 fn wrap_pi(a: f64) -> f64 {
     let w = (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if w <= -std::f64::consts::PI { w + std::f64::consts::TAU } else { w }
+    if w <= -std::f64::consts::PI {
+        w + std::f64::consts::TAU
+    } else {
+        w
+    }
 }
 
 #[cfg(test)]

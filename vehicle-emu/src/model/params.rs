@@ -436,6 +436,40 @@ mod tests {
     }
 
     #[test]
+    fn navigation_section_takes_a_preset_and_names_bad_keys_with_the_file() {
+        use crate::model::navigation::{NavigationModel, Preset};
+        let p = from_toml_str(
+            "[environment]\nfloor_depth_m = 4.0\n[navigation]\npreset = \"dvl-a50+ugps\"\n\
+             [navigation.dvl]\nmisalignment_deg = 2.0\n",
+            "veh.toml",
+        )
+        .unwrap();
+        assert_eq!(p.navigation.preset, Preset::DvlA50Ugps);
+        let NavigationModel::Estimated(m) = p.navigation.resolve().unwrap() else {
+            panic!("estimated")
+        };
+        assert_eq!(m.dvl.misalignment_deg, 2.0);
+        assert!(m.fixes.enabled);
+        let err = from_toml_str("[navigation.dvl]\nscale_factor_eror = 0.1\n", "veh.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("scale_factor_eror"),
+            "{err}"
+        );
+        let err = from_toml_str(
+            "[navigation]\npreset = \"dvl-a50\"\n[navigation.fixes]\nrate_hz = 0.0\n",
+            "veh.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("navigation.fixes.rate_hz"),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn missing_file_is_named() {
         let err = load("/nonexistent/bluerov2.toml").unwrap_err();
         assert!(err.to_string().contains("/nonexistent/bluerov2.toml"));

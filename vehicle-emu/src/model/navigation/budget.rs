@@ -7,13 +7,14 @@
 //! the error at a point a distance D from there is at most (|ψ| + |m| + |e|)·D: **systematic**,
 //! with ψ the compass bias plus the gyro drift's share at the end of the survey
 //! (r·τ·(1 − e^(−T/τ)), or r·T without a compass). The DVL's white noise σ_v at rate f integrates
-//! to a random walk of σ_v·√(T/f): **random**, counted at 2σ.
+//! to a random walk of σ_v·√(T/f): **random**, counted at 3σ (the largest of the many nearly
+//! independent errors one survey sees, not one draw).
 //!
 //! With fixes the filter pulls the estimate back with a time constant τ_fix read off its own
 //! steady-state gain K (−1/(f_fix·ln(1 − K)), from the covariance recursion of the filter with
 //! the model's rates and noises), so the systematic error is at most the drift rate
 //! (|ψ| + |m| + |e|)·U times τ_fix, and the fixes' own noise adds 2σ_fix·√(K/(2 − K)) (a first-order
-//! smoother of white noise); each capped by the dead-reckoning figure.
+//! smoother of white noise, at 3σ); each capped by the dead-reckoning figure.
 //!
 //! The bound covers the worst point of the survey; a unit test flies the model over a lawnmower
 //! and checks that the error stays below it and that the bound is not vacuous.
@@ -44,7 +45,7 @@ pub struct ErrorBudget {
     pub cross_track_m: f64,
     /// Rotation and scale of the track, m.
     pub systematic_m: f64,
-    /// Integrated noise at 2σ, m.
+    /// Integrated noise at 3σ, m.
     pub random_m: f64,
     /// |compass bias| + |gyro drift at the end| + |DVL mounting yaw|, rad.
     pub rotation_rad: f64,
@@ -75,13 +76,20 @@ pub enum BudgetError {
         "the DVL has no bottom lock at {altitude_m} m above the floor (range {min_m}–{max_m} m): \
          the estimate would not be aided"
     )]
-    NoBottomLock { altitude_m: f64, min_m: f64, max_m: f64 },
+    NoBottomLock {
+        altitude_m: f64,
+        min_m: f64,
+        max_m: f64,
+    },
     #[error("survey geometry: {0} must be a finite number ≥ 0")]
     Geometry(&'static str),
 }
 
 /// The cross-track error budget of `model` over survey `g`.
-pub fn error_budget(model: &NavigationModel, g: &SurveyGeometry) -> Result<ErrorBudget, BudgetError> {
+pub fn error_budget(
+    model: &NavigationModel,
+    g: &SurveyGeometry,
+) -> Result<ErrorBudget, BudgetError> {
     for (name, v) in [
         ("extent_m", g.extent_m),
         ("speed_mps", g.speed_mps),
@@ -111,11 +119,12 @@ pub fn error_budget(model: &NavigationModel, g: &SurveyGeometry) -> Result<Error
     } else {
         r * g.duration_s
     };
-    let rotation_rad = h.bias_deg.abs().to_radians() + drift + d.misalignment_deg.abs().to_radians();
+    let rotation_rad =
+        h.bias_deg.abs().to_radians() + drift + d.misalignment_deg.abs().to_radians();
     let scale = d.scale_factor_error.abs();
     let sigma_v = d.velocity_noise_std_mps;
     let mut systematic_m = (rotation_rad + scale) * g.extent_m;
-    let mut random_m = 2.0 * sigma_v * (g.duration_s / f_dvl).sqrt();
+    let mut random_m = 3.0 * sigma_v * (g.duration_s / f_dvl).sqrt();
     let mut fix_time_constant_s = None;
     if m.fixes.enabled {
         let k = steady_fix_gain(m, f_dvl);
@@ -128,8 +137,8 @@ pub fn error_budget(model: &NavigationModel, g: &SurveyGeometry) -> Result<Error
         };
         fix_time_constant_s = Some(tau_fix);
         systematic_m = systematic_m.min((rotation_rad + scale) * g.speed_mps * tau_fix);
-        let fix_noise = 2.0 * m.fixes.noise_std_m * (k / (2.0 - k)).max(0.0).sqrt();
-        random_m = random_m.min(fix_noise + 2.0 * sigma_v * (tau_fix / f_dvl).sqrt());
+        let fix_noise = 3.0 * m.fixes.noise_std_m * (k / (2.0 - k)).max(0.0).sqrt();
+        random_m = random_m.min(fix_noise + 3.0 * sigma_v * (tau_fix / f_dvl).sqrt());
     }
     Ok(ErrorBudget {
         cross_track_m: systematic_m + random_m,

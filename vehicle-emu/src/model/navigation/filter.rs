@@ -80,7 +80,8 @@ impl Kf {
     /// per axis with standard deviation `r_std`. Returns the gain's diagonal entry on the
     /// measured state (the same on both axes when the covariance is isotropic).
     fn update(&mut self, first: usize, z: Vector2<f64>, r_std: f64) -> f64 {
-        let h = |m: &Matrix4<f64>| -> Matrix2<f64> { m.fixed_view::<2, 2>(first, first).into_owned() };
+        let h =
+            |m: &Matrix4<f64>| -> Matrix2<f64> { m.fixed_view::<2, 2>(first, first).into_owned() };
         let s = h(&self.p) + Matrix2::from_diagonal_element(r_std * r_std);
         let Some(s_inv) = s.try_inverse() else {
             return 0.0;

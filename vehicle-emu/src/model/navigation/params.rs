@@ -396,7 +396,8 @@ impl FilterParams {
         const FOM_MAX_MPS: f64 = 0.4;
         let confidence = 1.0 - fom_mps.clamp(0.0, FOM_MAX_MPS) / FOM_MAX_MPS;
         self.dvl_velocity_error_min_mps
-            + (self.dvl_velocity_error_max_mps - self.dvl_velocity_error_min_mps) * (1.0 - confidence)
+            + (self.dvl_velocity_error_max_mps - self.dvl_velocity_error_min_mps)
+                * (1.0 - confidence)
     }
 }
 
@@ -422,24 +423,42 @@ impl EstimatedModel {
 
     /// Checks physical sense; returns the offending key (below `navigation.`) and why.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        fn check(ok: bool, key: &str, what: &str, v: impl std::fmt::Debug) -> Result<(), (String, String)> {
+        fn check(
+            ok: bool,
+            key: &str,
+            what: &str,
+            v: impl std::fmt::Debug,
+        ) -> Result<(), (String, String)> {
             if ok {
                 Ok(())
             } else {
-                Err((format!("navigation.{key}"), format!("must be {what}, got {v:?}")))
+                Err((
+                    format!("navigation.{key}"),
+                    format!("must be {what}, got {v:?}"),
+                ))
             }
         }
         let pos = |v: f64| v.is_finite() && v > 0.0;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let d = &self.dvl;
-        check(nonneg(d.min_altitude_m), "dvl.min_altitude_m", "≥ 0", d.min_altitude_m)?;
+        check(
+            nonneg(d.min_altitude_m),
+            "dvl.min_altitude_m",
+            "≥ 0",
+            d.min_altitude_m,
+        )?;
         check(
             d.max_altitude_m.is_finite() && d.max_altitude_m > d.min_altitude_m,
             "dvl.max_altitude_m",
             "above dvl.min_altitude_m",
             d.max_altitude_m,
         )?;
-        check(pos(d.max_velocity_mps), "dvl.max_velocity_mps", "> 0", d.max_velocity_mps)?;
+        check(
+            pos(d.max_velocity_mps),
+            "dvl.max_velocity_mps",
+            "> 0",
+            d.max_velocity_mps,
+        )?;
         check(
             nonneg(d.velocity_noise_std_mps),
             "dvl.velocity_noise_std_mps",
@@ -459,8 +478,18 @@ impl EstimatedModel {
             d.misalignment_deg,
         )?;
         let h = &self.heading;
-        check(h.bias_deg.is_finite() && h.bias_deg.abs() <= 180.0, "heading.bias_deg", "within ±180°", h.bias_deg)?;
-        check(h.drift_deg_per_min.is_finite(), "heading.drift_deg_per_min", "finite", h.drift_deg_per_min)?;
+        check(
+            h.bias_deg.is_finite() && h.bias_deg.abs() <= 180.0,
+            "heading.bias_deg",
+            "within ±180°",
+            h.bias_deg,
+        )?;
+        check(
+            h.drift_deg_per_min.is_finite(),
+            "heading.drift_deg_per_min",
+            "finite",
+            h.drift_deg_per_min,
+        )?;
         check(
             nonneg(h.compass_time_constant_s),
             "heading.compass_time_constant_s",
@@ -475,14 +504,26 @@ impl EstimatedModel {
             i.accel_noise_mps2_per_rthz,
         )?;
         check(
-            i.accel_bias_mps2.iter().all(|b| b.is_finite() && b.abs() < 1.0),
+            i.accel_bias_mps2
+                .iter()
+                .all(|b| b.is_finite() && b.abs() < 1.0),
             "imu.accel_bias_mps2",
             "finite and within ±1 m/s²",
             i.accel_bias_mps2,
         )?;
         let x = &self.fixes;
-        check(pos(x.rate_hz) && x.rate_hz <= 100.0, "fixes.rate_hz", "in (0, 100] Hz", x.rate_hz)?;
-        check(nonneg(x.noise_std_m), "fixes.noise_std_m", "≥ 0", x.noise_std_m)?;
+        check(
+            pos(x.rate_hz) && x.rate_hz <= 100.0,
+            "fixes.rate_hz",
+            "in (0, 100] Hz",
+            x.rate_hz,
+        )?;
+        check(
+            nonneg(x.noise_std_m),
+            "fixes.noise_std_m",
+            "≥ 0",
+            x.noise_std_m,
+        )?;
         let f = &self.filter;
         check(
             pos(f.accel_process_noise_mps2),
@@ -503,8 +544,18 @@ impl EstimatedModel {
             "≥ filter.dvl_velocity_error_min_mps",
             f.dvl_velocity_error_max_mps,
         )?;
-        check(pos(f.fix_noise_floor_m), "filter.fix_noise_floor_m", "> 0", f.fix_noise_floor_m)?;
-        check(pos(f.aiding_timeout_s), "filter.aiding_timeout_s", "> 0", f.aiding_timeout_s)?;
+        check(
+            pos(f.fix_noise_floor_m),
+            "filter.fix_noise_floor_m",
+            "> 0",
+            f.fix_noise_floor_m,
+        )?;
+        check(
+            pos(f.aiding_timeout_s),
+            "filter.aiding_timeout_s",
+            "> 0",
+            f.aiding_timeout_s,
+        )?;
         check(
             pos(f.initial_position_std_m),
             "filter.initial_position_std_m",
@@ -584,10 +635,18 @@ pub struct Span {
 
 impl Span {
     const fn signed(lo: f64, hi: f64) -> Span {
-        Span { lo, hi, signed: true }
+        Span {
+            lo,
+            hi,
+            signed: true,
+        }
     }
     const fn magnitude(lo: f64, hi: f64) -> Span {
-        Span { lo, hi, signed: false }
+        Span {
+            lo,
+            hi,
+            signed: false,
+        }
     }
 
     /// One draw: magnitude uniform in `lo..=hi`, sign uniform when signed.
@@ -597,7 +656,11 @@ impl Span {
         } else {
             self.lo
         };
-        if self.signed && rng.gen_bool(0.5) { -m } else { m }
+        if self.signed && rng.gen_bool(0.5) {
+            -m
+        } else {
+            m
+        }
     }
 
     pub fn contains(&self, v: f64) -> bool {
@@ -666,12 +729,19 @@ impl NavigationRanges {
 
     /// Whether every ranged error of `m` lies in its range.
     pub fn contains(&self, m: &EstimatedModel) -> bool {
-        self.dvl_velocity_noise_std_mps.contains(m.dvl.velocity_noise_std_mps)
-            && self.dvl_scale_factor_error.contains(m.dvl.scale_factor_error)
+        self.dvl_velocity_noise_std_mps
+            .contains(m.dvl.velocity_noise_std_mps)
+            && self
+                .dvl_scale_factor_error
+                .contains(m.dvl.scale_factor_error)
             && self.dvl_misalignment_deg.contains(m.dvl.misalignment_deg)
             && self.heading_bias_deg.contains(m.heading.bias_deg)
-            && self.heading_drift_deg_per_min.contains(m.heading.drift_deg_per_min)
-            && self.fix_noise_std_m.is_none_or(|s| s.contains(m.fixes.noise_std_m))
+            && self
+                .heading_drift_deg_per_min
+                .contains(m.heading.drift_deg_per_min)
+            && self
+                .fix_noise_std_m
+                .is_none_or(|s| s.contains(m.fixes.noise_std_m))
             && self.fix_rate_hz.is_none_or(|s| s.contains(m.fixes.rate_hz))
     }
 }

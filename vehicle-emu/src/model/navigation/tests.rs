@@ -51,7 +51,11 @@ impl Path {
         let mut points = vec![Vector2::zeros()];
         for i in 0..legs {
             let e = i as f64 * spacing_m;
-            let (from, to) = if i % 2 == 0 { (0.0, length_m) } else { (length_m, 0.0) };
+            let (from, to) = if i % 2 == 0 {
+                (0.0, length_m)
+            } else {
+                (length_m, 0.0)
+            };
             if i > 0 {
                 points.push(Vector2::new(from, e));
             }
@@ -61,7 +65,11 @@ impl Path {
     }
 
     fn duration_s(&self) -> f64 {
-        self.points.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>() / self.speed_mps
+        self.points
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .sum::<f64>()
+            / self.speed_mps
     }
 
     /// Position, NED velocity, heading and segment index at time `t_s` (at rest at the end).
@@ -86,7 +94,12 @@ impl Path {
         let p = self.points.last().unwrap();
         let n = self.points.len() - 1;
         let d = self.points[n] - self.points[n - 1];
-        (Vector3::new(p.x, p.y, 2.0), Vector3::zeros(), d.y.atan2(d.x), n)
+        (
+            Vector3::new(p.x, p.y, 2.0),
+            Vector3::zeros(),
+            d.y.atan2(d.x),
+            n,
+        )
     }
 }
 
@@ -116,7 +129,12 @@ fn fly(path: &Path, model: &NavigationModel, seed: u64, dt_s: f64) -> (f64, Vect
 
 /// Holds the vehicle still at `altitude_m` for `secs` at 400 Hz; returns the counters.
 fn hover(m: &NavigationModel, altitude_m: f64, secs: f64) -> NavCounters {
-    let t = truth(Vector3::new(0.0, 0.0, 2.0), Vector3::zeros(), 0.0, altitude_m);
+    let t = truth(
+        Vector3::new(0.0, 0.0, 2.0),
+        Vector3::zeros(),
+        0.0,
+        altitude_m,
+    );
     let mut nav = Navigation::new(m, 1, &t);
     for _ in 0..(secs * 400.0).round() as usize {
         nav.step(&t, 0.0025);
@@ -168,7 +186,10 @@ fn the_dvl_reports_at_its_range_modes_rate() {
     let mut fixed = model(Preset::DvlA50);
     fixed.dvl.range_mode = "=2".parse().unwrap();
     let c = hover(&NavigationModel::Estimated(fixed), 2.0, 10.0);
-    assert_eq!((c.range_mode, c.dvl_reports.abs_diff(55) <= 1), (Some(2), true));
+    assert_eq!(
+        (c.range_mode, c.dvl_reports.abs_diff(55) <= 1),
+        (Some(2), true)
+    );
     // Locked to mode 1, 5 m is outside its band: no lock.
     fixed.dvl.range_mode = "=1".parse().unwrap();
     let c = hover(&NavigationModel::Estimated(fixed), 5.0, 10.0);
@@ -236,8 +257,15 @@ fn dead_reckoning_error_grows_with_the_scale_error() {
     for (e, want) in [(0.0, 0.0), (0.01, 1.0), (0.02, 2.0), (-0.01, -1.0)] {
         let m = clean(|m| m.dvl.scale_factor_error = e);
         let (cross, last) = fly(&path, &m, 1, 0.01);
-        assert!((last.x - want).abs() < 0.03, "scale {e}: along-track {} m", last.x);
-        assert!(cross < 1e-6, "no cross-track error from scale alone: {cross}");
+        assert!(
+            (last.x - want).abs() < 0.03,
+            "scale {e}: along-track {} m",
+            last.x
+        );
+        assert!(
+            cross < 1e-6,
+            "no cross-track error from scale alone: {cross}"
+        );
     }
 }
 
@@ -280,7 +308,11 @@ fn heading_error_is_the_bias_plus_the_drift_the_compass_allows() {
     };
     // With the compass (τ = 60 s): 1° + 0.2°/min · 1 min after many τ.
     let e = run(60.0, 900.0);
-    assert!((e.heading_error_rad.to_degrees() - 1.2).abs() < 1e-6, "{}", e.heading_error_rad.to_degrees());
+    assert!(
+        (e.heading_error_rad.to_degrees() - 1.2).abs() < 1e-6,
+        "{}",
+        e.heading_error_rad.to_degrees()
+    );
     // Without: the drift integrates, 0.2°/min for 10 min = 2°.
     let e = run(0.0, 600.0);
     assert!((e.heading_error_rad.to_degrees() - 3.0).abs() < 1e-6);
@@ -321,11 +353,7 @@ fn the_estimate_is_deterministic_per_seed() {
 #[test]
 fn the_error_budget_bounds_a_flown_lawnmower_and_is_not_vacuous() {
     let path = Path::lawnmower(16, 30.0, 2.0, 0.5);
-    let extent_m = path
-        .points
-        .iter()
-        .map(|p| p.norm())
-        .fold(0.0, f64::max);
+    let extent_m = path.points.iter().map(|p| p.norm()).fold(0.0, f64::max);
     let g = SurveyGeometry {
         extent_m,
         speed_mps: 0.5,
@@ -336,18 +364,32 @@ fn the_error_budget_bounds_a_flown_lawnmower_and_is_not_vacuous() {
         let m = NavigationModel::Estimated(model(preset));
         let b = error_budget(&m, &g).unwrap();
         assert_eq!(b.dvl_rate_hz, 10.0);
-        assert_eq!(b.fix_time_constant_s.is_some(), preset == Preset::DvlA50Ugps);
+        assert_eq!(
+            b.fix_time_constant_s.is_some(),
+            preset == Preset::DvlA50Ugps
+        );
         for seed in 1..=3 {
             let (cross, _) = fly(&path, &m, seed, 0.01);
-            assert!(cross <= b.cross_track_m, "{preset} seed {seed}: {cross} m > budget {b:?}");
-            assert!(b.cross_track_m <= 4.0 * cross + 0.2, "{preset}: budget {b:?} vs {cross} m flown");
+            assert!(
+                cross <= b.cross_track_m,
+                "{preset} seed {seed}: {cross} m > budget {b:?}"
+            );
+            assert!(
+                b.cross_track_m <= 4.0 * cross + 0.2,
+                "{preset}: budget {b:?} vs {cross} m flown"
+            );
         }
     }
     assert_eq!(
-        error_budget(&NavigationModel::Perfect, &g).unwrap().cross_track_m,
+        error_budget(&NavigationModel::Perfect, &g)
+            .unwrap()
+            .cross_track_m,
         0.0
     );
-    let far = SurveyGeometry { altitude_m: 60.0, ..g };
+    let far = SurveyGeometry {
+        altitude_m: 60.0,
+        ..g
+    };
     assert!(matches!(
         error_budget(&NavigationModel::Estimated(model(Preset::DvlA50)), &far),
         Err(BudgetError::NoBottomLock { .. })
@@ -356,7 +398,10 @@ fn the_error_budget_bounds_a_flown_lawnmower_and_is_not_vacuous() {
 
 #[test]
 fn presets_resolve_and_their_values_lie_in_their_documented_ranges() {
-    assert_eq!(NavigationSection::default().resolve(), Ok(NavigationModel::Perfect));
+    assert_eq!(
+        NavigationSection::default().resolve(),
+        Ok(NavigationModel::Perfect)
+    );
     assert_eq!(NavigationRanges::of(Preset::Perfect), None);
     for preset in [Preset::DvlA50, Preset::DvlA50Ugps] {
         let s = NavigationSection {
@@ -409,19 +454,28 @@ fn bad_navigation_input_names_the_key() {
     assert!(why.contains("perfect"), "{why}");
     let s: NavigationSection =
         toml::from_str("preset = \"dvl-a50\"\n[dvl]\nmax_velocity_mps = -1.0\n").unwrap();
-    assert_eq!(s.resolve().unwrap_err().0, "navigation.dvl.max_velocity_mps");
+    assert_eq!(
+        s.resolve().unwrap_err().0,
+        "navigation.dvl.max_velocity_mps"
+    );
     let s: NavigationSection =
         toml::from_str("preset = \"dvl-a50\"\n[heading]\ncompass_time_constant_s = -5\n").unwrap();
-    assert_eq!(s.resolve().unwrap_err().0, "navigation.heading.compass_time_constant_s");
+    assert_eq!(
+        s.resolve().unwrap_err().0,
+        "navigation.heading.compass_time_constant_s"
+    );
     let e = toml::from_str::<NavigationSection>("preset = \"dvl-a50\"\n[dvl]\nscale = 0.01\n")
         .unwrap_err()
         .to_string();
     assert!(e.contains("scale"), "{e}");
-    let e = toml::from_str::<NavigationSection>("preset = \"usbl\"\n").unwrap_err().to_string();
-    assert!(e.contains("usbl") && e.contains("dvl-a50+ugps"), "{e}");
-    let e = toml::from_str::<NavigationSection>("preset = \"dvl-a50\"\n[dvl]\nrange_mode = \"wt\"\n")
+    let e = toml::from_str::<NavigationSection>("preset = \"usbl\"\n")
         .unwrap_err()
         .to_string();
+    assert!(e.contains("usbl") && e.contains("dvl-a50+ugps"), "{e}");
+    let e =
+        toml::from_str::<NavigationSection>("preset = \"dvl-a50\"\n[dvl]\nrange_mode = \"wt\"\n")
+            .unwrap_err()
+            .to_string();
     assert!(e.contains("water tracking"), "{e}");
 }
 
@@ -433,7 +487,11 @@ fn range_specifiers_parse_as_water_linked_writes_them() {
     for bad in ["", "=5", "3<=1", "2", "wt", "a<=b", "=-1"] {
         assert!(bad.parse::<RangeSpec>().is_err(), "{bad:?}");
     }
-    for s in [RangeSpec::Auto, RangeSpec::Modes { first: 2, last: 2 }, RangeSpec::Modes { first: 0, last: 3 }] {
+    for s in [
+        RangeSpec::Auto,
+        RangeSpec::Modes { first: 2, last: 2 },
+        RangeSpec::Modes { first: 0, last: 3 },
+    ] {
         assert_eq!(s.to_string().parse(), Ok(s));
     }
 }
