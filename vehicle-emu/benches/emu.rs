@@ -14,6 +14,12 @@
 //! rates encoded to MAVLink 2 bytes), wall time; throughput is simulated seconds per second,
 //! i.e. the speed-up the sim alone allows. Target: at least 200x. The same with real UDP to a
 //! decoding client: `vehicle-emu bench`. Run: `cargo bench -p vehicle-emu --bench emu -- speedup`.
+//!
+//! Group `navigation`: one step of the navigation estimator at the physics rate (400 Hz) on
+//! one core (thread CPU time, as `physics`), on a vehicle circling 2 m above the floor: IMU
+//! prediction every step, a DVL report every 40th (range mode 1, 10 Hz), a fix every 400th
+//! (`dvl-a50+ugps`); throughput is steps per second. Run:
+//! `cargo bench -p vehicle-emu --bench emu -- navigation`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -183,9 +189,55 @@ fn speedup_group(c: &mut Criterion) {
     assert!(sim.autopilot.armed, "stayed armed through the benchmark");
 }
 
+fn navigation_group(c: &mut Criterion<ThreadCpuTime>) {
+    use vehicle_emu::model::navigation::{
+        EstimatedModel, Navigation, NavigationModel, Preset, Truth,
+    };
+    let dt = 0.0025;
+    // A circle of 10 m radius at 0.5 m/s, heading along it.
+    let truth_at = |k: u64| {
+        let w = 0.05;
+        let a = w * k as f64 * dt;
+        let att = UnitQuaternion::from_euler_angles(0.0, 0.0, a + std::f64::consts::FRAC_PI_2);
+        let vel = Vector3::new(-0.5 * a.sin(), 0.5 * a.cos(), 0.0);
+        Truth {
+            pos_ned_m: Vector3::new(10.0 * a.cos(), 10.0 * a.sin(), 2.0),
+            vel_ned_mps: vel,
+            // Centripetal, towards the centre: v²/r.
+            accel_ned_mps2: Vector3::new(-a.cos(), -a.sin(), 0.0) * 0.025,
+            vel_body_mps: att.inverse() * vel,
+            rate_body_rps: Vector3::new(0.0, 0.0, w),
+            att,
+            altitude_m: 2.0,
+        }
+    };
+    let mut g = c.benchmark_group("navigation");
+    g.throughput(Throughput::Elements(1));
+    for preset in [Preset::DvlA50, Preset::DvlA50Ugps] {
+        let model = NavigationModel::Estimated(EstimatedModel::preset(preset).unwrap());
+        let truths: Vec<Truth> = (0..4000).map(truth_at).collect();
+        g.bench_function(format!("estimator_step/{preset}"), |b| {
+            let mut nav = Navigation::new(&model, 1, &truths[0]);
+            let mut k = 0usize;
+            b.iter(|| {
+                k = (k + 1) % truths.len();
+                nav.step(black_box(&truths[k]), dt);
+                black_box(nav.estimate(&truths[k]));
+            });
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = navigation;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = navigation_group
+}
+
 criterion_group! {
     name = speedup;
     config = Criterion::default();
     targets = speedup_group
 }
-criterion_main!(physics, speedup);
+criterion_main!(physics, speedup, navigation);

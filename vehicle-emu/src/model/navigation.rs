@@ -57,8 +57,12 @@ const DEAD_RECKON_DECLARE_S: f64 = 1.0;
 pub struct Truth {
     pub pos_ned_m: Vector3<f64>,
     pub vel_ned_mps: Vector3<f64>,
+    /// Acceleration over the last step, m/s² (NED; kinematic, without gravity).
+    pub accel_ned_mps2: Vector3<f64>,
     /// Velocity over ground in the body frame, m/s (what bottom tracking measures).
     pub vel_body_mps: Vector3<f64>,
+    /// Angular rate in the body frame (p, q, r), rad/s.
+    pub rate_body_rps: Vector3<f64>,
     /// Attitude, body (FRD) → NED.
     pub att: UnitQuaternion<f64>,
     /// Height of the vehicle above the floor, m (what the DVL's beams range).
@@ -66,15 +70,25 @@ pub struct Truth {
 }
 
 impl Truth {
-    /// The truth of the physics state over a flat floor at earth z `floor_depth_m`.
-    pub fn of(state: &VehicleState, floor_depth_m: f64) -> Truth {
+    /// The truth of the physics state over a flat floor at earth z `floor_depth_m`, with the
+    /// acceleration of the step that led to it.
+    pub fn of(state: &VehicleState, accel_ned_mps2: Vector3<f64>, floor_depth_m: f64) -> Truth {
         Truth {
             pos_ned_m: state.pos_ned_m,
             vel_ned_mps: state.vel_ned_mps(),
+            accel_ned_mps2,
             vel_body_mps: state.vel_body_mps(),
+            rate_body_rps: state.rate_body_rps(),
             att: state.att,
             altitude_m: floor_depth_m - state.pos_ned_m.z,
         }
+    }
+
+    /// What an accelerometer at the body origin reads, m/s² (body FRD): the specific force
+    /// Rᵀ·(a − g) with g = (0, 0, `gravity_mps2`) down, so −g on z at rest (SITL's
+    /// `accel_body`, SIMSTATE's xacc/yacc/zacc).
+    pub fn specific_force_body_mps2(&self, gravity_mps2: f64) -> Vector3<f64> {
+        self.att.inverse() * (self.accel_ned_mps2 - Vector3::new(0.0, 0.0, gravity_mps2))
     }
 }
 
@@ -149,8 +163,6 @@ struct Estimator {
     rng: ChaCha8Rng,
     time_s: f64,
     kf: Kf,
-    /// True NED velocity at the previous step (the IMU's delta velocity is the change).
-    last_vel_ned: Vector3<f64>,
     /// The gyro-drift part of the heading error, rad.
     drift_rad: f64,
     next_ping_s: f64,
@@ -189,7 +201,6 @@ impl Navigation {
                     m.filter.initial_position_std_m,
                     m.filter.initial_velocity_std_mps,
                 ),
-                last_vel_ned: v,
                 drift_rad: 0.0,
                 next_ping_s: 0.0,
                 next_fix_s: if m.fixes.enabled {
@@ -263,8 +274,7 @@ impl Estimator {
         let rot = Rotation2::new(self.heading_error_rad());
 
         // IMU: the true change of velocity plus the accelerometers' bias and noise.
-        let dv_true = t.vel_ned_mps - self.last_vel_ned;
-        self.last_vel_ned = t.vel_ned_mps;
+        let dv_true = t.accel_ned_mps2 * dt_s;
         let b = m.imu.accel_bias_mps2;
         let bias_ned = t.att * Vector3::new(b[0], b[1], 0.0);
         let sigma_dv = m.imu.accel_noise_mps2_per_rthz * dt_s.sqrt();

@@ -9,16 +9,24 @@ use super::*;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 
-/// A truth moving at `vel_ned` with heading `yaw_rad`, `altitude_m` above the floor.
+/// A truth moving steadily at `vel_ned` with heading `yaw_rad`, `altitude_m` above the floor.
 fn truth(pos: Vector3<f64>, vel_ned: Vector3<f64>, yaw_rad: f64, altitude_m: f64) -> Truth {
     let att = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad);
     Truth {
         pos_ned_m: pos,
         vel_ned_mps: vel_ned,
+        accel_ned_mps2: Vector3::zeros(),
         vel_body_mps: att.inverse() * vel_ned,
+        rate_body_rps: Vector3::zeros(),
         att,
         altitude_m,
     }
+}
+
+/// `t` with the acceleration that took the velocity from `prev_vel` to its own over `dt_s`.
+fn accelerated(mut t: Truth, prev_vel: Vector3<f64>, dt_s: f64) -> Truth {
+    t.accel_ned_mps2 = (t.vel_ned_mps - prev_vel) / dt_s;
+    t
 }
 
 fn model(preset: Preset) -> EstimatedModel {
@@ -113,9 +121,11 @@ fn fly(path: &Path, model: &NavigationModel, seed: u64, dt_s: f64) -> (f64, Vect
     let steps = (path.duration_s() / dt_s).ceil() as usize;
     let mut max_cross = 0.0f64;
     let mut last = Vector2::zeros();
+    let mut prev_vel = v;
     for k in 1..=steps {
         let (p, v, yaw, seg) = path.at(k as f64 * dt_s);
-        let t = truth(p, v, yaw, 2.0);
+        let t = accelerated(truth(p, v, yaw, 2.0), prev_vel, dt_s);
+        prev_vel = v;
         nav.step(&t, dt_s);
         let e = nav.estimate(&t);
         let err = Vector2::new(e.pos_ned_m.x - p.x, e.pos_ned_m.y - p.y);
@@ -140,6 +150,28 @@ fn hover(m: &NavigationModel, altitude_m: f64, secs: f64) -> NavCounters {
         nav.step(&t, 0.0025);
     }
     nav.counters()
+}
+
+#[test]
+fn an_accelerometer_at_rest_reads_minus_g_on_z() {
+    let level = truth(Vector3::zeros(), Vector3::zeros(), 1.0, 2.0);
+    let f = level.specific_force_body_mps2(9.81);
+    assert!((f - Vector3::new(0.0, 0.0, -9.81)).norm() < 1e-12, "{f}");
+    // Pitched 90° nose up the body x axis points up and reads +g.
+    let mut up = level;
+    up.att = UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+    let f = up.specific_force_body_mps2(9.81);
+    assert!((f - Vector3::new(9.81, 0.0, 0.0)).norm() < 1e-9, "{f}");
+    // Heading east the body y axis points south: accelerating north reads −1 m/s² on it.
+    let mut fwd = truth(
+        Vector3::zeros(),
+        Vector3::zeros(),
+        std::f64::consts::FRAC_PI_2,
+        2.0,
+    );
+    fwd.accel_ned_mps2 = Vector3::new(1.0, 0.0, 0.0);
+    let f = fwd.specific_force_body_mps2(9.81);
+    assert!((f - Vector3::new(0.0, -1.0, -9.81)).norm() < 1e-9, "{f}");
 }
 
 #[test]
@@ -207,11 +239,20 @@ fn no_dvl_report_above_its_range_and_the_filter_holds_its_position_after_15_s() 
     for k in 1..=(30.0 / dt) as usize {
         let t_s = k as f64 * dt;
         // Moving north at 0.5 m/s from t = 0.
-        let t = truth(
-            Vector3::new(0.5 * t_s, 0.0, 2.0),
-            Vector3::new(0.5, 0.0, 0.0),
-            0.0,
-            60.0,
+        let prev = if k == 1 {
+            Vector3::zeros()
+        } else {
+            Vector3::new(0.5, 0.0, 0.0)
+        };
+        let t = accelerated(
+            truth(
+                Vector3::new(0.5 * t_s, 0.0, 2.0),
+                Vector3::new(0.5, 0.0, 0.0),
+                0.0,
+                60.0,
+            ),
+            prev,
+            dt,
         );
         nav.step(&t, dt);
         if k % 400 == 0 {
@@ -229,8 +270,8 @@ fn no_dvl_report_above_its_range_and_the_filter_holds_its_position_after_15_s() 
     // Lost: the position is held and the velocity is zero while the vehicle moves on.
     assert_eq!(at(20).pos_ned_m.x, at(29).pos_ned_m.x);
     assert_eq!(at(25).vel_ned_mps.x, 0.0);
-    // The vehicle started moving at t = 0 while the filter believed it still: the IMU's
-    // first delta velocity carried the 0.5 m/s, so it dead-reckoned forward until held.
+    // The IMU saw the start (0 → 0.5 m/s in the first step), so the filter dead-reckoned
+    // forward on it until it gave up.
     assert!(at(15).pos_ned_m.x > 5.0, "{}", at(15).pos_ned_m.x);
 }
 
