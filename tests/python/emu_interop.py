@@ -2,7 +2,7 @@
 """Drives vehicle-emu with real pymavlink, as a BlueROV2 GCS (sysid 255) would.
 
 Usage: emu_interop.py SCENARIO PORT
-  SCENARIO: flight | params | interval | garbage
+  SCENARIO: flight | params | interval | garbage | truth
   PORT:     the UDP port pymavlink listens on (udpin:127.0.0.1:PORT); the emulator sends there.
 
 Prints one JSON object on stdout with what was observed (the Rust test asserts on it) and
@@ -324,13 +324,72 @@ def scenario_garbage(port):
             "heartbeats": len(g.heartbeats)}
 
 
+def scenario_truth(port):
+    """The truth as ArduPilot SITL streams it: SIMSTATE in EXTRA1 beside ATTITUDE, SIM_STATE
+    on REQUEST_MESSAGE and SET_MESSAGE_INTERVAL, sampled beside LOCAL_POSITION_NED (set to the
+    same 10 Hz, so that every sample of each falls on the same vehicle instant). Messages that
+    carry no time stamp (SIMSTATE, SIM_STATE) take the time of the ATTITUDE sent before them at
+    that instant."""
+    mav = mavutil.mavlink
+    g, _ = boot(port)
+    g.input = (0, 0, 500, 0)
+    armed_ms, _ = arm_with_retry(g)
+    mode_result = g.command(mav.MAV_CMD_DO_SET_MODE, 1, 2)  # ALT_HOLD
+    origin_result = g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    origin = g.last.get("GPS_GLOBAL_ORIGIN") or g.wait(
+        lambda m: m.get_type() == "GPS_GLOBAL_ORIGIN", 2000, "origin")
+    # One SIM_STATE on request, before any interval is set.
+    g.last.pop("SIM_STATE", None)
+    request_result = g.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_SIM_STATE)
+    requested = g.last.get("SIM_STATE") or g.wait(
+        lambda m: m.get_type() == "SIM_STATE", 2000, "requested SIM_STATE")
+    interval_result = g.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_SIM_STATE,
+                                100_000)
+    g.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000)
+    # Forward, right, turning and sinking a little: motion on every axis.
+    g.input = (600, 300, 400, 250)
+    g.wait_sim(3000)
+    out = {"lpn": [], "attitude": [], "simstate": [], "sim_state": []}
+    att_ms = None
+    start = g.t_ms
+    while g.t_ms - start < 10_000:
+        for m in g.pump():
+            t = m.get_type()
+            if t == "ATTITUDE":
+                att_ms = m.time_boot_ms
+                out["attitude"].append([m.time_boot_ms, m.roll, m.pitch, m.yaw, m.rollspeed,
+                                        m.pitchspeed, m.yawspeed])
+            elif t == "LOCAL_POSITION_NED":
+                out["lpn"].append([m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz])
+            elif t == "SIMSTATE" and att_ms is not None:
+                out["simstate"].append([att_ms, m.roll, m.pitch, m.yaw, m.xacc, m.yacc, m.zacc,
+                                        m.xgyro, m.ygyro, m.zgyro, m.lat, m.lng])
+            elif t == "SIM_STATE" and att_ms is not None:
+                out["sim_state"].append([att_ms, m.q1, m.q2, m.q3, m.q4, m.roll, m.pitch, m.yaw,
+                                         m.xacc, m.yacc, m.zacc, m.xgyro, m.ygyro, m.zgyro,
+                                         m.lat, m.lon, m.alt, m.std_dev_horz, m.std_dev_vert,
+                                         m.vn, m.ve, m.vd, m.lat_int, m.lon_int])
+    out.update({
+        "armed_ms": armed_ms,
+        "mode_result": mode_result,
+        "origin_result": origin_result,
+        "origin": None if origin is None else [origin.latitude, origin.longitude,
+                                               origin.altitude],
+        "request_result": request_result,
+        "requested": requested is not None,
+        "interval_result": interval_result,
+        "window_ms": g.t_ms - start,
+    })
+    return out
+
+
 def main():
     if len(sys.argv) != 3:
         print(json.dumps({"error": "usage: emu_interop.py SCENARIO PORT"}))
         return 1
     scenario, port = sys.argv[1], int(sys.argv[2])
     fn = {"flight": scenario_flight, "params": scenario_params, "interval": scenario_interval,
-          "garbage": scenario_garbage}.get(scenario)
+          "garbage": scenario_garbage, "truth": scenario_truth}.get(scenario)
     if fn is None:
         print(json.dumps({"error": "unknown scenario %r" % scenario}))
         return 1
