@@ -184,3 +184,135 @@ fn garbage_datagrams_neither_stop_nor_delay_the_emulator() {
     // over UDP would hold it ~1 s).
     assert!(f(&v, "max_ack_wall_s") < 0.25, "{v}");
 }
+
+/// The truth as ArduPilot SITL streams it (`SIM::simstate_send`, `SIM::sim_state_send`):
+/// SIMSTATE in EXTRA1 beside ATTITUDE, SIM_STATE on REQUEST_MESSAGE and SET_MESSAGE_INTERVAL,
+/// decoded by pymavlink and checked against LOCAL_POSITION_NED of a `perfect` vehicle (the
+/// shipped file) at the same instants: on `perfect` the estimate is the truth, so both must
+/// agree to the resolution of their fields.
+#[test]
+fn simstate_and_sim_state_stream_the_truth_as_sitl_does() {
+    let v = run_scenario("truth", 20.0, &["--pos-delay", "2"]);
+    assert_eq!(v["mode_result"], 0, "{v}");
+    assert_eq!(v["request_result"], 0, "REQUEST_MESSAGE SIM_STATE: {v}");
+    assert_eq!(v["requested"], true, "SIM_STATE answered on request: {v}");
+    assert_eq!(
+        v["interval_result"], 0,
+        "SET_MESSAGE_INTERVAL SIM_STATE: {v}"
+    );
+    let rows = |k: &str| -> Vec<Vec<f64>> {
+        v[k].as_array()
+            .unwrap_or_else(|| panic!("{k} missing"))
+            .iter()
+            .map(|r| {
+                r.as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            })
+            .collect()
+    };
+    let (lpn, att, simstate, sim_state) = (
+        rows("lpn"),
+        rows("attitude"),
+        rows("simstate"),
+        rows("sim_state"),
+    );
+    // 10 s of vehicle time: EXTRA1 at ArduSub's 10 Hz, SIM_STATE and LOCAL_POSITION_NED at
+    // the 10 Hz asked for.
+    for (name, n) in [
+        ("ATTITUDE", att.len()),
+        ("SIMSTATE", simstate.len()),
+        ("SIM_STATE", sim_state.len()),
+        ("LOCAL_POSITION_NED", lpn.len()),
+    ] {
+        assert!((90..=110).contains(&n), "{name}: {n} in 10 s");
+    }
+    let origin = v["origin"].as_array().expect("GPS_GLOBAL_ORIGIN");
+    let (lat0, lon0) = (
+        origin[0].as_i64().unwrap() as i32,
+        origin[1].as_i64().unwrap() as i32,
+    );
+    let alt0_m = origin[2].as_f64().unwrap() / 1000.0;
+    let plane = geodesy::TangentPlane::new(geodesy::GeoOrigin::from_e7(lat0, lon0));
+    let at = |table: &[Vec<f64>], t: f64| table.iter().find(|r| r[0] == t).cloned();
+    let mut paired = 0;
+    let mut travelled_m: f64 = 0.0;
+    for p in &lpn {
+        let t = p[0];
+        let (Some(s), Some(q), Some(a)) = (at(&simstate, t), at(&sim_state, t), at(&att, t)) else {
+            continue;
+        };
+        paired += 1;
+        // SIMSTATE: attitude and body rates as ATTITUDE has them on `perfect`.
+        for k in 0..3 {
+            assert!(
+                (s[1 + k] - a[1 + k]).abs() < 1e-6,
+                "angle {k} at {t}: {s:?} {a:?}"
+            );
+            assert!(
+                (s[7 + k] - a[4 + k]).abs() < 1e-6,
+                "rate {k} at {t}: {s:?} {a:?}"
+            );
+        }
+        // lat/lng degE7 on the origin's tangent plane: LOCAL_POSITION_NED's x, y (1e-7° is
+        // 1.1 cm of latitude).
+        let [n, e] = plane.to_local(s[11] * 1e-7, s[10] * 1e-7);
+        assert!(
+            (n - p[1]).abs() < 0.02 && (e - p[2]).abs() < 0.02,
+            "SIMSTATE at {t}: ({n}, {e}) vs LOCAL_POSITION_NED {p:?}"
+        );
+        travelled_m = travelled_m.max(n.hypot(e));
+        // The accelerometer's specific force: about g, pointing up in the body frame.
+        let f = (s[4].powi(2) + s[5].powi(2) + s[6].powi(2)).sqrt();
+        assert!(
+            (8.8..10.8).contains(&f) && s[6] < -8.5,
+            "accel at {t}: {s:?}"
+        );
+        // SIM_STATE: the same truth, plus the quaternion, altitude and NED velocity.
+        let qn = (q[1].powi(2) + q[2].powi(2) + q[3].powi(2) + q[4].powi(2)).sqrt();
+        assert!((qn - 1.0).abs() < 1e-5, "unit quaternion at {t}: {q:?}");
+        let yaw_q =
+            (2.0 * (q[1] * q[4] + q[2] * q[3])).atan2(1.0 - 2.0 * (q[3].powi(2) + q[4].powi(2)));
+        let dyaw = (yaw_q - q[7] + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI;
+        assert!(dyaw.abs() < 1e-4, "yaw of the quaternion at {t}: {q:?}");
+        for k in 0..3 {
+            assert_eq!(
+                q[5 + k],
+                s[1 + k],
+                "SIM_STATE angle {k} = SIMSTATE's at {t}"
+            );
+            assert_eq!(
+                q[8 + k],
+                s[4 + k],
+                "SIM_STATE accel {k} = SIMSTATE's at {t}"
+            );
+            assert_eq!(
+                q[11 + k],
+                s[7 + k],
+                "SIM_STATE gyro {k} = SIMSTATE's at {t}"
+            );
+            assert!(
+                (q[19 + k] - p[4 + k]).abs() < 1e-4,
+                "velocity {k} at {t}: {q:?} vs {p:?}"
+            );
+        }
+        // SITL fills the float lat/lon with degE7 (state.latitude*1.0e7): SIMSTATE's, rounded
+        // to a float (the lat_int/lon_int extensions are not sent: the workspace
+        // builds mavlink without message extensions); alt is above MSL.
+        assert!(
+            q[14] == s[10] as f32 as f64 && q[15] == s[11] as f32 as f64,
+            "SIM_STATE lat/lon at {t}: {q:?} vs SIMSTATE {s:?}"
+        );
+        assert!(
+            (q[16] - (alt0_m - p[3])).abs() < 2e-3,
+            "alt at {t}: {} vs {}",
+            q[16],
+            alt0_m - p[3]
+        );
+    }
+    assert!(paired >= 80, "{paired} instants with all four messages");
+    assert!(travelled_m > 1.0, "the vehicle moved: {travelled_m} m");
+}

@@ -23,6 +23,7 @@ use crate::autopilot::{
 };
 use crate::model::environment::Environment;
 use crate::model::mixer::{self, PWM_DISARMED};
+use crate::model::navigation::{NavEstimate, Navigation, Truth};
 use crate::model::params::VehicleParams;
 use crate::model::physics::{Model, VehicleState};
 use crate::protocol::commands::{self, Command, CommandRequest, Commands};
@@ -32,7 +33,7 @@ use crate::protocol::outbox::{Addressee, Outbox, Outgoing, Sender};
 use crate::protocol::params::ParamProtocol;
 use crate::protocol::rc::{FromGcs, RcOverrides};
 use crate::protocol::signing::{SetupSigning, SigningSetup};
-use crate::protocol::streams::{self, Streams, Telemetry};
+use crate::protocol::streams::{self, Streams, Telemetry, TruthTelemetry};
 use crate::protocol::timesync;
 use mavedge::TrafficCounters;
 use mavedge::ardusub::{PWM_HALF_RANGE_US, PWM_NEUTRAL_US};
@@ -125,6 +126,11 @@ pub struct Sim {
     signing: SetupSigning,
     /// The mission protocol's storage side (upload, download, clear).
     pub mission: MissionStore,
+    /// What the autopilot believes of its position ([`Sim::navigation_estimate`]) beside the
+    /// truth ([`Sim::truth`]): `perfect` or an EKF-like estimate on a DVL, compass and fixes.
+    navigation: Navigation,
+    /// NED acceleration over the last physics step, m/s² (the IMU's input; SIMSTATE's accel).
+    accel_ned_mps2: nalgebra::Vector3<f64>,
 }
 
 impl Sim {
@@ -157,6 +163,21 @@ impl Sim {
         .quantized_e7()
         .to_e7();
         mission.set_home_e7(lat_e7, lon_e7);
+        // `VehicleParams::validate` resolved the section already; a section built in code that
+        // does not resolve is a programming error, reported as such.
+        let nav_model = vehicle
+            .navigation
+            .resolve()
+            .unwrap_or_else(|(key, why)| panic!("vehicle file: {key} {why}"));
+        let navigation = Navigation::new(
+            &nav_model,
+            vehicle.environment.seed,
+            &Truth::of(
+                &state,
+                nalgebra::Vector3::zeros(),
+                vehicle.environment.floor_depth_m,
+            ),
+        );
         Sim {
             cfg,
             params,
@@ -183,6 +204,8 @@ impl Sim {
             lockstep: Lockstep::default(),
             signing: SetupSigning::default(),
             mission,
+            navigation,
+            accel_ned_mps2: nalgebra::Vector3::zeros(),
         }
     }
 
@@ -268,9 +291,13 @@ impl Sim {
         [n.x, n.y, n.z]
     }
 
-    /// The AHRS view of the truth state.
+    /// The AHRS view the autopilot flies on: attitude, rates and depth of the truth state, the
+    /// heading of the navigation (its compass bias and drift; the truth on `perfect`).
     pub fn estimate(&self) -> Estimate {
-        let (roll, pitch, yaw) = self.state.att.euler_angles();
+        let (roll, pitch, mut yaw) = self.state.att.euler_angles();
+        if !self.navigation.is_perfect() {
+            yaw = self.navigation_estimate().yaw_rad;
+        }
         let v = self.state.vel_body;
         Estimate {
             roll_rad: roll,
@@ -282,6 +309,46 @@ impl Sim {
         }
     }
 
+    /// What is true now, as the navigation's sensors and SIMSTATE/SIM_STATE see it (the floor:
+    /// `environment.floor_depth_m`).
+    pub fn truth(&self) -> Truth {
+        Truth::of(
+            &self.state,
+            self.accel_ned_mps2,
+            self.vehicle.environment.floor_depth_m,
+        )
+    }
+
+    /// What the navigation believes now: what LOCAL_POSITION_NED, GLOBAL_POSITION_INT and
+    /// ATTITUDE's yaw report (before the `odometry_*_noise_std` white noise); the truth on
+    /// `perfect`.
+    pub fn navigation_estimate(&self) -> NavEstimate {
+        self.navigation.estimate(&self.truth())
+    }
+
+    /// The navigation model (its counters: DVL reports, lost bottom lock, fixes).
+    pub fn navigation(&self) -> &Navigation {
+        &self.navigation
+    }
+
+    /// The truth as SITL's SIMSTATE and SIM_STATE report it.
+    fn truth_telemetry(&self) -> TruthTelemetry {
+        let t = self.truth();
+        let (roll_rad, pitch_rad, yaw_rad) = t.att.euler_angles();
+        let q = t.att.quaternion();
+        let f = t.specific_force_body_mps2(self.vehicle.rigid_body.gravity_mps2);
+        TruthTelemetry {
+            pos_ned_m: t.pos_ned_m.into(),
+            vel_ned_mps: t.vel_ned_mps.into(),
+            quat_wxyz: [q.w, q.i, q.j, q.k],
+            roll_rad,
+            pitch_rad,
+            yaw_rad,
+            accel_body_mps2: f.into(),
+            rate_body_rps: t.rate_body_rps.into(),
+        }
+    }
+
     /// One draw of odometry noise (position m, velocity m/s; NED), seeded.
     pub fn odom_noise(&mut self) -> (nalgebra::Vector3<f64>, nalgebra::Vector3<f64>) {
         self.env.odometry_noise()
@@ -289,7 +356,8 @@ impl Sim {
 
     /// The snapshot the telemetry is encoded from (no odometry noise drawn).
     pub fn telemetry(&self) -> Telemetry {
-        let p = self.state.pos_ned_m;
+        let nav = self.navigation_estimate();
+        let (p, v) = (nav.pos_ned_m, nav.vel_ned_mps);
         Telemetry {
             time_us: self.time_us,
             armed: self.autopilot.armed,
@@ -298,7 +366,8 @@ impl Sim {
             booting: self.booting(),
             estimate: self.estimate(),
             pos_ned_m: [p.x, p.y, p.z],
-            vel_ned_mps: self.vel_ned_mps(),
+            vel_ned_mps: [v.x, v.y, v.z],
+            truth: self.truth_telemetry(),
             position_available: self.position_available(),
             odom_noise_ned: None,
             pwm: self.pwm,
@@ -400,9 +469,15 @@ impl Sim {
             [PWM_DISARMED; 6]
         };
         let sample = self.env.sample();
+        let vel_before = self.state.vel_ned_mps();
         self.state = self.model.step(&self.state, &self.pwm, &sample, dt_s);
+        self.accel_ned_mps2 = (self.state.vel_ned_mps() - vel_before) / dt_s;
         self.env.advance(dt_s);
         self.time_us += self.dt_us;
+        if !self.navigation.is_perfect() {
+            let truth = self.truth();
+            self.navigation.step(&truth, dt_s);
+        }
         self.run_timers();
     }
 

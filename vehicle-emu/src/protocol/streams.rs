@@ -33,16 +33,23 @@ pub const STREAMED: &[(u32, Stream)] = &[
     (GLOBAL_POSITION_INT_DATA::ID, Stream::Position),
     (LOCAL_POSITION_NED_DATA::ID, Stream::Position),
     (ATTITUDE_DATA::ID, Stream::Extra1),
+    // ArduPilot's `STREAM_EXTRA1_msgs` has SIMSTATE beside ATTITUDE; only a SITL build sends it.
+    (SIMSTATE_DATA::ID, Stream::Extra1),
     (VFR_HUD_DATA::ID, Stream::Extra2),
     (SYSTEM_TIME_DATA::ID, Stream::Extra3),
 ];
+
+/// Messages in no stream, sent only when a client asks for them (MAV_CMD_REQUEST_MESSAGE, or
+/// MAV_CMD_SET_MESSAGE_INTERVAL): SIM_STATE, as SITL's `MSG_SIM_STATE`.
+pub const ON_REQUEST: &[u32] = &[SIM_STATE_DATA::ID];
 
 use mavlink::MessageData;
 
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     msg_id: u32,
-    stream: Stream,
+    /// None: in no stream (sent only at an interval a client set).
+    stream: Option<Stream>,
     /// SET_MESSAGE_INTERVAL: Some(interval µs) or Some(-1) = disabled; None = stream rate.
     override_us: Option<i64>,
     next_due_us: u64,
@@ -61,7 +68,9 @@ impl StreamSchedule {
             link,
             entries: STREAMED
                 .iter()
-                .map(|&(msg_id, stream)| Entry {
+                .map(|&(msg_id, stream)| (msg_id, Some(stream)))
+                .chain(ON_REQUEST.iter().map(|&msg_id| (msg_id, None)))
+                .map(|(msg_id, stream)| Entry {
                     msg_id,
                     stream,
                     override_us: None,
@@ -76,7 +85,7 @@ impl StreamSchedule {
             Some(us) if us > 0 => Some(us as u64),
             Some(_) => None,
             None => {
-                let hz = params.stream_hz(self.link, e.stream);
+                let hz = params.stream_hz(self.link, e.stream?);
                 (hz > 0.0).then(|| (1.0e6 / hz as f64).round() as u64)
             }
         }
@@ -125,7 +134,7 @@ impl StreamSchedule {
     /// REQUEST_DATA_STREAM changed a stream's rate: restart its messages at once.
     pub fn restart_stream(&mut self, stream: Option<Stream>, now_us: u64) {
         for e in &mut self.entries {
-            if stream.is_none_or(|s| s == e.stream) {
+            if stream.is_none_or(|s| Some(s) == e.stream) {
                 e.next_due_us = now_us.max(BOOT_MS * 1000);
             }
         }
@@ -317,9 +326,12 @@ pub struct Telemetry {
     pub booting: bool,
     /// The AHRS view (attitude, rates, depth).
     pub estimate: Estimate,
-    /// Truth position, m, and velocity, m/s, in local NED.
+    /// The navigation's position, m, and velocity, m/s, in local NED: what LOCAL_POSITION_NED
+    /// and GLOBAL_POSITION_INT report (the truth on `perfect`).
     pub pos_ned_m: [f64; 3],
     pub vel_ned_mps: [f64; 3],
+    /// The truth, for SIMSTATE and SIM_STATE.
+    pub truth: TruthTelemetry,
     /// The EKF has a position: LOCAL_POSITION_NED and GPS_GLOBAL_ORIGIN may be sent.
     pub position_available: bool,
     /// Odometry noise drawn by the sim for this LOCAL_POSITION_NED (position m, velocity
@@ -338,6 +350,24 @@ pub struct Telemetry {
     pub origin_alt_m: f64,
     /// Unix time at boot, µs (0: not known).
     pub unix_start_us: u64,
+}
+
+/// The truth as ArduPilot SITL's `sitl_fdm` state has it, for SIMSTATE and SIM_STATE.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TruthTelemetry {
+    /// Position, m, and velocity, m/s, in local NED.
+    pub pos_ned_m: [f64; 3],
+    pub vel_ned_mps: [f64; 3],
+    /// Attitude body (FRD) → NED as a quaternion w, x, y, z.
+    pub quat_wxyz: [f64; 4],
+    pub roll_rad: f64,
+    pub pitch_rad: f64,
+    /// Heading, rad in −π..π (SITL wraps `yawDeg` to −180..180).
+    pub yaw_rad: f64,
+    /// What the accelerometers read: specific force in the body frame, m/s² (−g on z at rest).
+    pub accel_body_mps2: [f64; 3],
+    /// Body rates p, q, r, rad/s.
+    pub rate_body_rps: [f64; 3],
 }
 
 impl Telemetry {
@@ -524,6 +554,57 @@ pub fn build(id: u32, sim: &Telemetry) -> Option<MavMessage> {
             pitchspeed: est.rates_radps[1] as f32,
             yawspeed: est.rates_radps[2] as f32,
         }),
+        // SITL's `SIM::simstate_send`: attitude, accelerometer, body rates, lat/lng in degE7.
+        SIMSTATE_DATA::ID => {
+            let tr = &sim.truth;
+            let (lat, lng) = ned_to_latlon_e7(sim, tr.pos_ned_m[0], tr.pos_ned_m[1]);
+            MavMessage::SIMSTATE(SIMSTATE_DATA {
+                roll: tr.roll_rad as f32,
+                pitch: tr.pitch_rad as f32,
+                yaw: tr.yaw_rad as f32,
+                xacc: tr.accel_body_mps2[0] as f32,
+                yacc: tr.accel_body_mps2[1] as f32,
+                zacc: tr.accel_body_mps2[2] as f32,
+                xgyro: tr.rate_body_rps[0] as f32,
+                ygyro: tr.rate_body_rps[1] as f32,
+                zgyro: tr.rate_body_rps[2] as f32,
+                lat,
+                lng,
+            })
+        }
+        // SITL's `SIM::sim_state_send`. Its float lat/lon carry degE7 as SITL fills them
+        // (`state.latitude*1.0e7`, where common.xml says degrees); alt is above MSL; no
+        // position accuracy (0). The lat_int/lon_int extensions are sent only when mavlink is
+        // built with message extensions (the workspace is not): receivers see 0.
+        SIM_STATE_DATA::ID => {
+            let tr = &sim.truth;
+            let (lat, lon) = ned_to_latlon_e7(sim, tr.pos_ned_m[0], tr.pos_ned_m[1]);
+            let q = tr.quat_wxyz;
+            MavMessage::SIM_STATE(SIM_STATE_DATA {
+                q1: q[0] as f32,
+                q2: q[1] as f32,
+                q3: q[2] as f32,
+                q4: q[3] as f32,
+                roll: tr.roll_rad as f32,
+                pitch: tr.pitch_rad as f32,
+                yaw: tr.yaw_rad as f32,
+                xacc: tr.accel_body_mps2[0] as f32,
+                yacc: tr.accel_body_mps2[1] as f32,
+                zacc: tr.accel_body_mps2[2] as f32,
+                xgyro: tr.rate_body_rps[0] as f32,
+                ygyro: tr.rate_body_rps[1] as f32,
+                zgyro: tr.rate_body_rps[2] as f32,
+                lat: lat as f32,
+                lon: lon as f32,
+                alt: (sim.origin_alt_m - tr.pos_ned_m[2]) as f32,
+                std_dev_horz: 0.0,
+                std_dev_vert: 0.0,
+                vn: tr.vel_ned_mps[0] as f32,
+                ve: tr.vel_ned_mps[1] as f32,
+                vd: tr.vel_ned_mps[2] as f32,
+                ..Default::default()
+            })
+        }
         VFR_HUD_DATA::ID => MavMessage::VFR_HUD(VFR_HUD_DATA {
             airspeed: 0.0,
             groundspeed: vel_ned[0].hypot(vel_ned[1]) as f32,
@@ -593,6 +674,15 @@ mod tests {
             }
         }
         assert_eq!(counts[&ATTITUDE_DATA::ID], 100);
+        assert_eq!(
+            counts[&SIMSTATE_DATA::ID],
+            100,
+            "SIMSTATE in EXTRA1 beside ATTITUDE"
+        );
+        assert!(
+            !counts.contains_key(&SIM_STATE_DATA::ID),
+            "SIM_STATE only on request"
+        );
         assert_eq!(counts[&LOCAL_POSITION_NED_DATA::ID], 30);
         assert_eq!(counts[&SYS_STATUS_DATA::ID], 20);
         assert_eq!(counts[&SERVO_OUTPUT_RAW_DATA::ID], 20);
@@ -625,6 +715,33 @@ mod tests {
         assert_eq!(sched.interval_us(id, &params), 333_333);
         assert!(!sched.set_interval(HEARTBEAT_DATA::ID + 9999, 1000, 0));
         assert_eq!(sched.interval_us(9999, &params), 0);
+    }
+
+    /// SIM_STATE is in no stream: disabled until SET_MESSAGE_INTERVAL asks for it, then at
+    /// that interval, and off again at 0 (its default).
+    #[test]
+    fn sim_state_streams_only_at_an_interval_asked_for() {
+        let params = ParamTable::new(1);
+        let mut sched = StreamSchedule::new(0);
+        let id = SIM_STATE_DATA::ID;
+        assert_eq!(sched.interval_us(id, &params), -1);
+        let count = |sched: &mut StreamSchedule, from_us: u64| {
+            let mut due = Vec::new();
+            let mut n = 0;
+            for k in 1..=100u64 {
+                due.clear();
+                sched.due(from_us + k * 10_000, &params, &mut due);
+                n += due.iter().filter(|&&d| d == id).count();
+            }
+            n
+        };
+        assert_eq!(count(&mut sched, 2_000_000), 0);
+        assert!(sched.set_interval(id, 100_000, 3_000_000));
+        assert_eq!(count(&mut sched, 3_000_000), 10, "10 Hz over one second");
+        sched.set_interval(id, 0, 4_000_000);
+        assert_eq!(count(&mut sched, 4_000_000), 0);
+        // REQUEST_MESSAGE builds it from any snapshot.
+        assert!(build(id, &Telemetry::default()).is_some());
     }
 
     /// Samples fall on boot + k·interval whenever the request arrives, so that two runs

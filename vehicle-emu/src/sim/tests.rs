@@ -845,3 +845,166 @@ fn offered_the_client_announces_itself_and_can_end_it() {
         "offered: a client may take it again"
     );
 }
+
+/// A vehicle on `preset` 2 m above a floor at 4 m (range mode 1), position from boot.
+fn nav_sim(preset: crate::model::navigation::Preset) -> Sim {
+    let mut vehicle = VehicleParams::default();
+    vehicle.environment.floor_depth_m = 4.0;
+    vehicle.navigation.preset = preset;
+    let cfg = SimConfig {
+        home_depth_m: 2.0,
+        pos_delay_s: 0.0,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, vehicle);
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    sim.handle(0, &gcs(), &arm_cmd());
+    sim.handle(0, &gcs(), &set_mode_cmd(2.0));
+    assert!(sim.autopilot.armed);
+    sim
+}
+
+/// Steps with the sticks at (x, z, r), GCS heartbeats at 1 Hz and MANUAL_CONTROL at 10 Hz, and
+/// hands `each` what every step sent together with the sim right after it.
+fn fly_watching(sim: &mut Sim, secs: f64, x: i16, r: i16, mut each: impl FnMut(&Sim, &[Outgoing])) {
+    let end = sim.time_us() + (secs * 1e6) as u64;
+    while sim.time_us() < end {
+        let t = sim.time_us();
+        if t.is_multiple_of(1_000_000) {
+            sim.handle(0, &gcs(), &hb());
+        }
+        if t.is_multiple_of(100_000) {
+            let m = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+                x,
+                z: 500,
+                r,
+                target: 1,
+                ..Default::default()
+            });
+            sim.handle(0, &gcs(), &m);
+        }
+        sim.step();
+        let out: Vec<Outgoing> = sim.drain_outbox().collect();
+        each(sim, &out);
+    }
+}
+
+#[test]
+fn perfect_reports_the_truth_and_streams_it_as_simstate() {
+    let mut sim = nav_sim(crate::model::navigation::Preset::Perfect);
+    let (mut lpn, mut simstate) = (0, 0);
+    fly_watching(&mut sim, 20.0, 800, 200, |sim, out| {
+        let truth = sim.truth();
+        assert_eq!(sim.navigation_estimate(), NavEstimate::of_truth(&truth));
+        for o in out {
+            match &o.msg {
+                MavMessage::LOCAL_POSITION_NED(m) => {
+                    lpn += 1;
+                    let p = truth.pos_ned_m.map(|v| v as f32);
+                    let v = truth.vel_ned_mps.map(|v| v as f32);
+                    assert_eq!(
+                        [m.x, m.y, m.z, m.vx, m.vy, m.vz],
+                        [p.x, p.y, p.z, v.x, v.y, v.z]
+                    );
+                }
+                MavMessage::SIMSTATE(m) => {
+                    simstate += 1;
+                    let (_, _, yaw) = truth.att.euler_angles();
+                    assert_eq!(m.yaw, yaw as f32);
+                    assert_eq!(m.zgyro, truth.rate_body_rps.z as f32);
+                }
+                _ => {}
+            }
+        }
+    });
+    // ArduSub's defaults: POSITION at 3 Hz, EXTRA1 at 10 Hz.
+    assert!((59..=61).contains(&lpn), "{lpn}");
+    assert!((199..=201).contains(&simstate), "{simstate}");
+    assert_eq!(
+        sim.navigation().counters().dvl_reports,
+        0,
+        "perfect has no sensors"
+    );
+}
+
+#[test]
+fn a_dvl_vehicle_reports_its_estimate_and_simstate_the_truth() {
+    use crate::model::navigation::{Aiding, Preset};
+    let mut sim = nav_sim(Preset::DvlA50);
+    let reports0 = sim.navigation().counters().dvl_reports;
+    let (mut lpn, mut att, mut simstate) = (0, 0, 0);
+    let mut max_err_m: f64 = 0.0;
+    let origin = streams::origin(&sim.telemetry());
+    let plane = geodesy::TangentPlane::new(origin);
+    fly_watching(&mut sim, 60.0, 800, 0, |sim, out| {
+        let (truth, est) = (sim.truth(), sim.navigation_estimate());
+        for o in out {
+            match &o.msg {
+                MavMessage::LOCAL_POSITION_NED(m) => {
+                    lpn += 1;
+                    assert_eq!(
+                        [m.x, m.y, m.z, m.vx, m.vy],
+                        [
+                            est.pos_ned_m.x as f32,
+                            est.pos_ned_m.y as f32,
+                            truth.pos_ned_m.z as f32,
+                            est.vel_ned_mps.x as f32,
+                            est.vel_ned_mps.y as f32
+                        ],
+                        "LOCAL_POSITION_NED is the estimate (depth from the pressure sensor)"
+                    );
+                    let e = (est.pos_ned_m - truth.pos_ned_m).xy().norm();
+                    max_err_m = max_err_m.max(e);
+                }
+                MavMessage::ATTITUDE(m) => {
+                    att += 1;
+                    assert_eq!(m.yaw, est.yaw_rad as f32, "ATTITUDE's yaw is the estimate");
+                    assert!(est.heading_error_rad.abs() > 0.5_f64.to_radians());
+                }
+                MavMessage::SIMSTATE(m) => {
+                    simstate += 1;
+                    let (_, _, yaw) = truth.att.euler_angles();
+                    assert_eq!(m.yaw, yaw as f32, "SIMSTATE's yaw is the truth");
+                    let [n, e] = plane.to_local(m.lng as f64 * 1e-7, m.lat as f64 * 1e-7);
+                    assert!(
+                        (n - truth.pos_ned_m.x).abs() < 0.02
+                            && (e - truth.pos_ned_m.y).abs() < 0.02,
+                        "SIMSTATE at the true position: ({n}, {e}) vs {:?}",
+                        truth.pos_ned_m
+                    );
+                }
+                MavMessage::GLOBAL_POSITION_INT(m) => {
+                    let [n, e] = plane.to_local(m.lon as f64 * 1e-7, m.lat as f64 * 1e-7);
+                    assert!(
+                        (n - est.pos_ned_m.x).abs() < 0.02 && (e - est.pos_ned_m.y).abs() < 0.02,
+                        "GLOBAL_POSITION_INT at the estimate"
+                    );
+                }
+                _ => {}
+            }
+        }
+    });
+    assert!(
+        (179..=181).contains(&lpn) && (599..=601).contains(&att),
+        "{lpn} {att}"
+    );
+    assert!((599..=601).contains(&simstate), "{simstate}");
+    let c = sim.navigation().counters();
+    assert_eq!(c.range_mode, Some(1), "2 m above the floor: range mode 1");
+    let reports = c.dvl_reports - reports0;
+    assert!((595..=605).contains(&reports), "10 Hz for 60 s: {reports}");
+    assert_eq!(sim.navigation_estimate().aiding, Aiding::Aided);
+    // Dead reckoning on a straight line: the estimated track is the true one scaled by the
+    // DVL's 1 + e and turned by the heading error ψ less the mounting yaw m, so after D metres
+    // it is off by D·√(e² + (ψ − m)²) (hand-checkable: 1 %, 1° + drift − 0.5°; ~0.55 m at 39 m).
+    let travelled = sim.truth().pos_ned_m.xy().norm();
+    assert!(travelled > 20.0, "{travelled} m");
+    let m = crate::model::navigation::EstimatedModel::preset(Preset::DvlA50).unwrap();
+    let turn_rad =
+        sim.navigation_estimate().heading_error_rad - m.dvl.misalignment_deg.to_radians();
+    let expected_m = travelled * m.dvl.scale_factor_error.hypot(turn_rad);
+    assert!(
+        (0.7 * expected_m..1.3 * expected_m).contains(&max_err_m),
+        "{max_err_m} m off after {travelled} m, expected {expected_m} m"
+    );
+}
