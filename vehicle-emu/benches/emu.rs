@@ -398,4 +398,4 @@ criterion_group! {
     config = Criterion::default();
     targets = lockstep_group
 }
-criterion_main!(physics, speedup, lockstep, navigation);
+criterion_main!(physics, speedup, navigation, lockstep);

@@ -257,6 +257,7 @@ mod tests {
         }
 
         /// (link, name, value) of every PARAM_VALUE queued, and the STATUSTEXTs.
+        #[allow(clippy::type_complexity)]
         fn sent(&mut self) -> (Vec<(Option<usize>, String, f32)>, Vec<String>) {
             let (mut values, mut texts) = (Vec::new(), Vec::new());
             for o in self.out.drain() {

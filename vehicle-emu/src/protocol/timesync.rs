@@ -28,6 +28,7 @@ mod tests {
     use super::*;
 
     #[test]
+    #[allow(clippy::needless_update)] // extension fields, as in `answer`
     fn requests_are_answered_with_the_boot_clock_and_answers_are_not() {
         let req = MavMessage::TIMESYNC(TIMESYNC_DATA {
             tc1: 0,

@@ -631,7 +631,7 @@ fn silent(sim: &mut Sim, secs: f64) -> Vec<(u64, MavMessage)> {
 /// request for the next item goes out again after 1 s of simulated time (and every second
 /// after), and the upload is cancelled 8 s after the last item, with ArduPilot's text.
 #[test]
-#[allow(deprecated)]
+#[allow(deprecated, clippy::needless_update)] // MISSION_COUNT's extension fields
 fn a_stalled_upload_is_asked_again_each_second_and_cancelled_at_eight() {
     let mut sim = Sim::new(SimConfig::default(), Default::default());
     sim.run_until(2_000_000);
