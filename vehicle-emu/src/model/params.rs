@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
+use crate::model::navigation::params::NavigationSection;
 use crate::model::sonar::{EchosounderParams, ScanningSonarParams};
 use crate::model::thrusters::T200Params;
 
@@ -36,6 +37,9 @@ pub struct VehicleParams {
     pub scanning_sonar: ScanningSonarParams,
     /// The Ping-like echosounder (DISTANCE_SENSOR).
     pub echosounder: EchosounderParams,
+    /// What the vehicle reports of its position: the truth (`perfect`, default) or an
+    /// estimate from a DVL, the compass and optional acoustic fixes.
+    pub navigation: NavigationSection,
 }
 
 /// Mass, inertia and hydrostatics.
@@ -182,6 +186,7 @@ impl Default for VehicleParams {
             integrator: IntegratorParams::default(),
             scanning_sonar: ScanningSonarParams::default(),
             echosounder: EchosounderParams::default(),
+            navigation: NavigationSection::default(),
         }
     }
 }
@@ -369,6 +374,7 @@ impl VehicleParams {
         positive("integrator.rate_hz", self.integrator.rate_hz)?;
         self.scanning_sonar.validate()?;
         self.echosounder.validate()?;
+        self.navigation.resolve()?;
         Ok(())
     }
 
@@ -445,6 +451,40 @@ mod tests {
         .unwrap_err();
         // Five thrusters missing: a length error from the parser, naming the file.
         assert!(err.to_string().contains("veh.toml"), "{err}");
+    }
+
+    #[test]
+    fn navigation_section_takes_a_preset_and_names_bad_keys_with_the_file() {
+        use crate::model::navigation::{NavigationModel, Preset};
+        let p = from_toml_str(
+            "[environment]\nfloor_depth_m = 4.0\n[navigation]\npreset = \"dvl-a50+ugps\"\n\
+             [navigation.dvl]\nmisalignment_deg = 2.0\n",
+            "veh.toml",
+        )
+        .unwrap();
+        assert_eq!(p.navigation.preset, Preset::DvlA50Ugps);
+        let NavigationModel::Estimated(m) = p.navigation.resolve().unwrap() else {
+            panic!("estimated")
+        };
+        assert_eq!(m.dvl.misalignment_deg, 2.0);
+        assert!(m.fixes.enabled);
+        let err = from_toml_str("[navigation.dvl]\nscale_factor_eror = 0.1\n", "veh.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("scale_factor_eror"),
+            "{err}"
+        );
+        let err = from_toml_str(
+            "[navigation]\npreset = \"dvl-a50\"\n[navigation.fixes]\nrate_hz = 0.0\n",
+            "veh.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("navigation.fixes.rate_hz"),
+            "{err}"
+        );
     }
 
     #[test]
