@@ -775,7 +775,20 @@ pub fn oracle(survey: &Survey, obstacles: &[DiscoveredObstacle]) -> Result<Plan,
     o.start = Some([dock.x, dock.y]);
     o.open = survey.end.is_some();
     o.end = survey.end.map(|e| [e.x, e.y]);
-    Ok(crate::pipeline::plan(&ws, &o)?)
+    let plan = crate::pipeline::plan(&ws, &o)?;
+    // As a replan does: no transition through what the oracle knows.
+    let leaving = plan.transitions_leaving_free_water + plan.transitions_leaving_water;
+    if leaving > 0 && o.transitions != TransitionKind::Visibility {
+        let was = o.transitions;
+        o.transitions = TransitionKind::Visibility;
+        let mut p = crate::pipeline::plan(&ws, &o)?;
+        p.notes.push(format!(
+            "{leaving} {was} transition(s) left the free water: transitions planned on the \
+             visibility graph instead"
+        ));
+        return Ok(p);
+    }
+    Ok(plan)
 }
 
 /// Coverage of the water `mp` (several polygons) by a disc of `radius_m` along `path`.

@@ -706,22 +706,28 @@ fn three_hidden_obstacles_on_the_left_and_right_paths_are_flown_round() {
     }
 }
 
-/// Issue 18's held-out style test: 20 seeded worlds on each of the paper's seed
-/// workspaces, all flown in free water with the reachable water covered; prints the
-/// distribution of the length against the oracle.
-#[test]
-fn twenty_seeded_worlds_are_flown_in_free_water_and_covered() {
-    for name in ["fig8-left", "fig8-right"] {
-        let mut ratios = Vec::new();
-        for seed in 1..=20 {
-            let t = fly_seed(name, seed);
-            eprintln!("{}", summary(name, seed, &t));
-            ratios.push(t.length_ratio());
-        }
-        ratios.sort_by(f64::total_cmp);
-        eprintln!(
-            "{name}: flown / oracle over 20 worlds: min {:.3}, median {:.3}, max {:.3}",
-            ratios[0], ratios[10], ratios[19]
-        );
+/// Issue 18's held-out style test: 20 seeded worlds, all flown in free water with the
+/// reachable water covered; prints the distribution of the length against the oracle.
+fn twenty_worlds(name: &str) {
+    let mut ratios = Vec::new();
+    for seed in 1..=20 {
+        let t = fly_seed(name, seed);
+        eprintln!("{}", summary(name, seed, &t));
+        ratios.push(t.length_ratio());
     }
+    ratios.sort_by(f64::total_cmp);
+    eprintln!(
+        "{name}: flown / oracle over 20 worlds: min {:.3}, median {:.3}, max {:.3}",
+        ratios[0], ratios[10], ratios[19]
+    );
+}
+
+#[test]
+fn twenty_seeded_worlds_on_fig8_left_are_flown_in_free_water_and_covered() {
+    twenty_worlds("fig8-left");
+}
+
+#[test]
+fn twenty_seeded_worlds_on_fig8_right_are_flown_in_free_water_and_covered() {
+    twenty_worlds("fig8-right");
 }
