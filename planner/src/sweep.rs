@@ -79,10 +79,11 @@ impl SweepGenerator for ParallelSweeps {
         let cell_edges = frame.edges(&cell.polygon);
         let ws_edges = frame.edges(&ws.polygon);
         let r = 0.5 * w;
+        let (cell_bands, ws_bands) = (Bands::new(&cell_edges, r), Bands::new(&ws_edges, r));
         let lines = |offsets: Vec<f64>| -> Vec<(f64, f64, f64)> {
             let mut out = Vec::new();
             for h in offsets {
-                for (s0, s1) in free_intervals(&cell_edges, &ws_edges, h, r) {
+                for (s0, s1) in free_intervals_near(cell_bands.near(h), ws_bands.near(h), h, r) {
                     if s1 - s0 >= MIN_SWEEP_LEN_M {
                         out.push((h, s0, s1));
                     }
@@ -189,11 +190,83 @@ impl Frame {
     }
 }
 
+/// Edges (in a rotated frame) bucketed by their offset h, widened by a margin: the edges
+/// a line at offset h can meet, or come within the margin of, without scanning them all.
+/// A survey's whole-workspace cell has hundreds of island edges and thousands of lines,
+/// each of which meets a few; scanning every edge for every line made sweep generation
+/// quadratic. Within a band the edges keep their order, so results are those of a scan.
+pub(crate) struct Bands<'a> {
+    edges: &'a [[(f64, f64); 2]],
+    h0: f64,
+    step: f64,
+    bands: Vec<Vec<u32>>,
+}
+
+impl<'a> Bands<'a> {
+    /// Buckets `edges` so that [`Self::near`]`(h)` yields every edge whose offsets, widened
+    /// by `margin` each way, contain h.
+    pub(crate) fn new(edges: &'a [[(f64, f64); 2]], margin: f64) -> Self {
+        let (lo, hi) = extent(edges);
+        let (h0, h1) = (lo - margin, hi + margin);
+        if !(h0.is_finite() && h1.is_finite() && h1 > h0) {
+            return Self {
+                edges,
+                h0: 0.0,
+                step: 1.0,
+                bands: vec![(0..edges.len() as u32).collect()],
+            };
+        }
+        // About four bands per edge: fine enough that a band holds few edges, coarse
+        // enough that long edges do not fill memory.
+        let count = (4 * edges.len() + 64).min(1 << 16);
+        let step = (h1 - h0) / count as f64;
+        let mut bands = vec![Vec::new(); count];
+        let band = |h: f64| (((h - h0) / step).floor().max(0.0) as usize).min(count - 1);
+        for (i, e) in edges.iter().enumerate() {
+            let (a, b) = (e[0].1.min(e[1].1) - margin, e[0].1.max(e[1].1) + margin);
+            for bucket in &mut bands[band(a)..=band(b)] {
+                bucket.push(i as u32);
+            }
+        }
+        Self {
+            edges,
+            h0,
+            step,
+            bands,
+        }
+    }
+
+    /// The edges that may matter to the line at offset `h` (a superset, in input order).
+    pub(crate) fn near(&self, h: f64) -> impl Iterator<Item = &'a [(f64, f64); 2]> + '_ {
+        let count = self.bands.len();
+        let k = ((h - self.h0) / self.step).floor();
+        // The same rounding as the bucketing, clamped at the ends as it was.
+        let list: &[u32] = if count == 1 || h.is_nan() {
+            &self.bands[0]
+        } else if h < self.h0 || h > self.h0 + self.step * count as f64 {
+            &[]
+        } else {
+            &self.bands[(k.max(0.0) as usize).min(count - 1)]
+        };
+        list.iter().map(|&i| &self.edges[i as usize])
+    }
+}
+
 /// Intervals (s0, s1) of the line at offset `h` that lie in the cell and at least `r` from
 /// every workspace edge.
 pub(crate) fn free_intervals(
     cell_edges: &[[(f64, f64); 2]],
     ws_edges: &[[(f64, f64); 2]],
+    h: f64,
+    r: f64,
+) -> Vec<(f64, f64)> {
+    free_intervals_near(cell_edges.iter(), ws_edges.iter(), h, r)
+}
+
+/// [`free_intervals`] over the edges that may matter to the line ([`Bands::near`]).
+pub(crate) fn free_intervals_near<'e>(
+    cell_edges: impl Iterator<Item = &'e [(f64, f64); 2]>,
+    ws_edges: impl Iterator<Item = &'e [(f64, f64); 2]>,
     h: f64,
     r: f64,
 ) -> Vec<(f64, f64)> {
@@ -209,7 +282,6 @@ pub(crate) fn free_intervals(
         return inside;
     }
     let mut blocked: Vec<(f64, f64)> = ws_edges
-        .iter()
         .filter(|e| line_to_edge_m(e, h) < r - LINE_TOL_M)
         .filter_map(|e| capsule_interval(e, h, r))
         .collect();

@@ -89,6 +89,79 @@ pub fn optimise_nodes(inst: &GtspInstance, order: &[usize]) -> (Vec<usize>, f64)
     (nodes, best.0)
 }
 
+/// Cheapest nodes for the `len` positions of the closed tour `tour` from `lo` on (indices
+/// mod the tour's length), the nodes before and after them kept: a shortest path through
+/// their clusters' layers between two fixed nodes, `O(Σ |C_i| |C_{i+1}|)` over the window
+/// only. Returns the window's nodes and the change in tour cost when that is an
+/// improvement. Needs `1 ≤ len ≤ tour.len() − 2`.
+pub fn optimise_window(
+    inst: &GtspInstance,
+    owner: &[usize],
+    tour: &[usize],
+    lo: usize,
+    len: usize,
+) -> Option<(Vec<usize>, f64)> {
+    let m = tour.len();
+    assert!(
+        len >= 1 && len + 2 <= m,
+        "optimise_window: window {len} of {m}"
+    );
+    let at = |k: usize| tour[(lo + k) % m];
+    let before = tour[(lo + m - 1) % m];
+    let after = at(len);
+    let layer = |k: usize| &inst.clusters[owner[at(k)]];
+    // Cost of the window as it is.
+    let mut now = inst.d(before, at(0)) + inst.d(at(len - 1), after);
+    for k in 0..len - 1 {
+        now += inst.d(at(k), at(k + 1));
+    }
+    let mut offset = Vec::with_capacity(len + 1);
+    offset.push(0);
+    for k in 0..len {
+        offset.push(offset[k] + layer(k).len());
+    }
+    let mut parent = vec![0u32; offset[len]];
+    let mut prev: Vec<f64> = layer(0).iter().map(|&w| inst.d(before, w)).collect();
+    let mut cur: Vec<f64> = Vec::new();
+    for k in 1..len {
+        let (from, nodes) = (layer(k - 1), layer(k));
+        cur.clear();
+        for (wi, &w) in nodes.iter().enumerate() {
+            let (mut bc, mut bp) = (f64::INFINITY, 0u32);
+            for (ui, &u) in from.iter().enumerate() {
+                let c = prev[ui] + inst.d(u, w);
+                if c < bc {
+                    bc = c;
+                    bp = ui as u32;
+                }
+            }
+            cur.push(bc);
+            parent[offset[k] + wi] = bp;
+        }
+        std::mem::swap(&mut prev, &mut cur);
+    }
+    let last = layer(len - 1);
+    let (mut best, mut idx) = (f64::INFINITY, 0usize);
+    for (ui, &u) in last.iter().enumerate() {
+        let c = prev[ui] + inst.d(u, after);
+        if c < best {
+            best = c;
+            idx = ui;
+        }
+    }
+    if best >= now - super::local::tol(now) {
+        return None;
+    }
+    let mut nodes = vec![0usize; len];
+    for k in (0..len).rev() {
+        nodes[k] = layer(k)[idx];
+        if k > 0 {
+            idx = parent[offset[k] + idx] as usize;
+        }
+    }
+    Some((nodes, best - now))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,5 +192,52 @@ mod tests {
     fn single_cluster_picks_cheapest_self_loop() {
         let inst = GtspInstance::new("one", 2, vec![vec![0, 1]], vec![5.0, 0.0, 0.0, 2.0]).unwrap();
         assert_eq!(optimise_nodes(&inst, &[0]), (vec![1], 2.0));
+    }
+
+    #[test]
+    fn a_window_matches_brute_force_with_its_ends_fixed() {
+        for seed in 0..30 {
+            let inst = random_instance(200 + seed, 7, 3, seed % 2 == 0);
+            let owner = inst.cluster_of();
+            let m = inst.clusters.len();
+            let tour: Vec<usize> = (0..m).map(|c| inst.clusters[c][0]).collect();
+            let (lo, len) = (seed as usize % m, 1 + seed as usize % (m - 2));
+            let got = optimise_window(&inst, &owner, &tour, lo, len);
+            // Brute force over the window's node choices.
+            let mut best = inst.tour_cost(&tour);
+            let mut idx = vec![0usize; len];
+            loop {
+                let mut t = tour.clone();
+                for k in 0..len {
+                    let c = owner[tour[(lo + k) % m]];
+                    t[(lo + k) % m] = inst.clusters[c][idx[k]];
+                }
+                best = best.min(inst.tour_cost(&t));
+                let mut k = 0;
+                while k < len {
+                    idx[k] += 1;
+                    if idx[k] < inst.clusters[owner[tour[(lo + k) % m]]].len() {
+                        break;
+                    }
+                    idx[k] = 0;
+                    k += 1;
+                }
+                if k == len {
+                    break;
+                }
+            }
+            let start = inst.tour_cost(&tour);
+            match got {
+                None => assert!(best >= start - 1e-6, "seed {seed}: missed {best} < {start}"),
+                Some((nodes, delta)) => {
+                    let mut t = tour.clone();
+                    for (k, &v) in nodes.iter().enumerate() {
+                        t[(lo + k) % m] = v;
+                    }
+                    assert!((inst.tour_cost(&t) - (start + delta)).abs() < 1e-6);
+                    assert!((start + delta - best).abs() < 1e-6, "seed {seed}");
+                }
+            }
+        }
     }
 }

@@ -42,6 +42,26 @@ impl BoundArcs {
         let k = a * self.n + b;
         self.bits[k / 64] & (1 << (k % 64)) != 0
     }
+
+    /// For a sparse instance, which knows its bounded arcs itself ([`SparseCosts`]): no
+    /// bits at all.
+    ///
+    /// [`SparseCosts`]: super::SparseCosts
+    pub fn none() -> Self {
+        Self {
+            n: 0,
+            bits: Vec::new(),
+        }
+    }
+}
+
+/// Whether `a → b` of `inst` holds only a lower bound: a sparse instance knows, a dense
+/// one is told by `bounds`.
+fn is_bound(inst: &GtspInstance, bounds: &BoundArcs, a: usize, b: usize) -> bool {
+    match &inst.sparse {
+        Some(s) => s.is_bound(a, b),
+        None => bounds.is_bound(a, b),
+    }
 }
 
 /// How the lazy loop went.
@@ -61,7 +81,7 @@ pub const MAX_ROUNDS: usize = 8;
 /// converged tour with a few arcs raised.
 pub const RESOLVE_FRACTION: usize = 8;
 
-/// Solves `inst`, whose `bounds` arcs hold lower bounds, asking `exact` for the true
+/// Solves `inst`, whose `bounds` arcs (a sparse instance's unlisted arcs) hold lower bounds, asking `exact` for the true
 /// costs of the bounded arcs each tour uses; done when they all equal their bounds. The first solve has `opts`' budget, each
 /// re-solve an eighth of it from the previous tour (and the next seed), so the result is
 /// a function of the seed and budget. The returned tour's cost is exact.
@@ -83,7 +103,7 @@ pub fn solve_lazy(
         let m = tour.nodes.len();
         let arcs: Vec<(usize, usize)> = (0..m)
             .map(|i| (tour.nodes[i], tour.nodes[(i + 1) % m]))
-            .filter(|&(a, b)| bounds.is_bound(a, b))
+            .filter(|&(a, b)| is_bound(inst, bounds, a, b))
             .collect();
         // Whether a bound was below its arc's cost (a straight line that is not free):
         // only then can a re-solve find something better.
@@ -91,10 +111,11 @@ pub fn solve_lazy(
         if !arcs.is_empty() {
             let costs = exact(&arcs);
             for (&(a, b), &c) in arcs.iter().zip(&costs) {
-                let k = a * inst.n + b;
-                raised |= c > inst.dist[k] + super::local::tol(c);
-                inst.dist[k] = c;
-                bounds.set(a, b, false);
+                raised |= c > inst.d(a, b) + super::local::tol(c);
+                inst.set_cost(a, b, c);
+                if inst.sparse.is_none() {
+                    bounds.set(a, b, false);
+                }
             }
             report.resolved += arcs.len();
             tour.cost = inst.tour_cost(&tour.nodes);

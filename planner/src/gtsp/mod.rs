@@ -17,9 +17,11 @@ pub mod cluster_opt;
 pub mod lazy;
 mod local;
 mod search;
+pub mod sparse;
 pub mod tsplib;
 
 pub use search::AlnsSolver;
+pub use sparse::SparseCosts;
 
 use std::time::Duration;
 
@@ -27,8 +29,10 @@ use std::time::Duration;
 /// subtracts costs, and a tour that must use such an arc is still a tour.
 pub const FORBIDDEN: f64 = 1e9;
 
-/// A GTSP instance: `n` nodes, a partition of (some of) them into clusters, and a dense
-/// row-major `n × n` cost matrix (`dist[from * n + to]`, asymmetric allowed).
+/// A GTSP instance: `n` nodes, a partition of (some of) them into clusters, and the arc
+/// costs (asymmetric allowed): a dense row-major `n × n` matrix (`dist[from * n + to]`;
+/// GTSPLIB, small plans), or, at survey scale, [`SparseCosts`] (known arcs between near
+/// nodes, lower bounds for the rest; `dist` is then empty).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GtspInstance {
     /// For reports (GTSPLIB `NAME`).
@@ -37,8 +41,11 @@ pub struct GtspInstance {
     pub n: usize,
     /// Node ids of each cluster; a node belongs to at most one cluster.
     pub clusters: Vec<Vec<usize>>,
-    /// Arc costs, row-major `n × n`: `dist[a * n + b]` is the cost of going from `a` to `b`.
+    /// Arc costs, row-major `n × n`: `dist[a * n + b]` is the cost of going from `a` to `b`
+    /// (empty when `sparse` holds the costs).
     pub dist: Vec<f64>,
+    /// The costs of a sparse instance ([`GtspInstance::new_sparse`]); `None` for a dense one.
+    pub sparse: Option<SparseCosts>,
 }
 
 /// A closed tour: one node per cluster, in visiting order (the last node returns to the
@@ -135,6 +142,8 @@ pub enum GtspError {
     },
     #[error("cost from node {from} to node {to} is NaN")]
     NanCost { from: usize, to: usize },
+    #[error("sparse costs: {0}")]
+    Sparse(#[from] sparse::SparseError),
     #[error("tour has {len} nodes, expected one per cluster ({clusters})")]
     TourLength { len: usize, clusters: usize },
     #[error("tour node {node} is not in any cluster")]
@@ -159,6 +168,25 @@ impl GtspInstance {
             n,
             clusters,
             dist,
+            sparse: None,
+        };
+        inst.validate()?;
+        Ok(inst)
+    }
+
+    /// Builds and validates a sparse instance (`costs` for `n` nodes).
+    pub fn new_sparse(
+        name: impl Into<String>,
+        n: usize,
+        clusters: Vec<Vec<usize>>,
+        costs: SparseCosts,
+    ) -> Result<Self, GtspError> {
+        let inst = Self {
+            name: name.into(),
+            n,
+            clusters,
+            dist: Vec::new(),
+            sparse: Some(costs),
         };
         inst.validate()?;
         Ok(inst)
@@ -167,7 +195,14 @@ impl GtspInstance {
     /// Checks the matrix size, that clusters are non-empty and disjoint with valid node ids,
     /// and that no cost is NaN.
     pub fn validate(&self) -> Result<(), GtspError> {
-        if self.dist.len() != self.n * self.n {
+        if let Some(s) = &self.sparse {
+            if s.len() != self.n || !self.dist.is_empty() {
+                return Err(GtspError::MatrixSize {
+                    len: s.len(),
+                    expected: self.n,
+                });
+            }
+        } else if self.dist.len() != self.n * self.n {
             return Err(GtspError::MatrixSize {
                 len: self.dist.len(),
                 expected: self.n * self.n,
@@ -211,7 +246,18 @@ impl GtspInstance {
     /// Cost of the arc `a → b`.
     #[inline]
     pub fn d(&self, a: usize, b: usize) -> f64 {
-        self.dist[a * self.n + b]
+        match &self.sparse {
+            None => self.dist[a * self.n + b],
+            Some(s) => s.cost(a, b),
+        }
+    }
+
+    /// Sets the cost of the arc `a → b` (the lazy loop's exact costs).
+    pub fn set_cost(&mut self, a: usize, b: usize, c: f64) {
+        match &mut self.sparse {
+            None => self.dist[a * self.n + b] = c,
+            Some(s) => s.set(a, b, c),
+        }
     }
 
     /// Cluster of every node ([`NO_CLUSTER`] for nodes outside all clusters).
@@ -255,6 +301,9 @@ impl GtspInstance {
 
     /// True when `d(a, b) == d(b, a)` for all nodes.
     pub fn is_symmetric(&self) -> bool {
+        if let Some(s) = &self.sparse {
+            return s.is_symmetric();
+        }
         (0..self.n).all(|a| (a + 1..self.n).all(|b| self.d(a, b) == self.d(b, a)))
     }
 }
@@ -364,6 +413,7 @@ mod tests {
             n: 3,
             clusters: vec![vec![0], vec![1, 2]],
             dist: vec![0.0; 9],
+            sparse: None,
         };
         assert!(ok().validate().is_ok());
         let mut i = ok();

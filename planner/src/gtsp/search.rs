@@ -66,6 +66,7 @@ impl TourSolver for AlnsSolver {
         let mut scratch = Scratch::default();
         let mut cur = match &opts.warm_start {
             Some(t) if inst.check_tour(t).is_ok() => t.clone(),
+            _ if ctx.large => construct_nearest(&ctx),
             _ => construct(&ctx, &mut rng),
         };
         let mut cur_cost = local_search(&ctx, &mut cur, &mut scratch, None, f64::INFINITY);
@@ -275,6 +276,49 @@ fn construct(ctx: &Ctx, rng: &mut ChaCha8Rng) -> Vec<usize> {
     t
 }
 
+/// A large instance's first tour: from cluster 0, always on to the cheapest arc into an
+/// unvisited cluster among the near ones (the whole rest only when all near ones are
+/// visited). On a survey this follows the boustrophedon order sweep by sweep and jumps
+/// only where a block of sweeps ends, so the search starts near a good tour instead of
+/// spending thousands of iterations untangling a random one.
+fn construct_nearest(ctx: &Ctx) -> Vec<usize> {
+    let inst = ctx.inst;
+    let m = inst.clusters.len();
+    let mut visited = vec![false; m];
+    let mut t = Vec::with_capacity(m);
+    let mut cur = inst.clusters[0][0];
+    visited[0] = true;
+    t.push(cur);
+    let mut unvisited: Vec<usize> = (1..m).collect();
+    for _ in 1..m {
+        let mut best: Option<(f64, usize)> = None;
+        let consider = |c: usize, best: &mut Option<(f64, usize)>| {
+            for &x in &inst.clusters[c] {
+                let d = inst.d(cur, x);
+                if best.is_none_or(|b| d < b.0) {
+                    *best = Some((d, x));
+                }
+            }
+        };
+        for &nb in &ctx.neigh[ctx.owner[cur]] {
+            if !visited[nb] {
+                consider(nb, &mut best);
+            }
+        }
+        if best.is_none() {
+            unvisited.retain(|&c| !visited[c]);
+            for &c in &unvisited {
+                consider(c, &mut best);
+            }
+        }
+        let (_, x) = best.expect("an unvisited cluster is left");
+        visited[ctx.owner[x]] = true;
+        t.push(x);
+        cur = x;
+    }
+    t
+}
+
 /// Positions of the clusters in a partial tour (`usize::MAX` when absent).
 struct Positions(Vec<usize>);
 
@@ -319,6 +363,36 @@ fn best_insertion(ctx: &Ctx, t: &[usize], pos: &Positions, c: usize) -> (f64, us
             eval(j, &mut best);
         }
     }
+    if !any && ctx.large {
+        // A large instance's removed segment often takes all near clusters with it: look
+        // among the neighbours' neighbours (a few rings out) before scanning every arc.
+        let mut ring: Vec<usize> = ctx.neigh[c].clone();
+        let mut seen: Vec<usize> = ring.clone();
+        seen.push(c);
+        for _ in 0..NEAR_RINGS {
+            let mut next = Vec::new();
+            for &x in &ring {
+                for &nb in &ctx.neigh[x] {
+                    if seen.contains(&nb) {
+                        continue;
+                    }
+                    seen.push(nb);
+                    let j = pos.0[nb];
+                    if j != usize::MAX {
+                        any = true;
+                        eval((j + len - 1) % len, &mut best);
+                        eval(j, &mut best);
+                    } else {
+                        next.push(nb);
+                    }
+                }
+            }
+            if any || next.is_empty() {
+                break;
+            }
+            ring = next;
+        }
+    }
     if !any {
         for k in 0..len {
             eval(k, &mut best);
@@ -326,6 +400,10 @@ fn best_insertion(ctx: &Ctx, t: &[usize], pos: &Positions, c: usize) -> (f64, us
     }
     best
 }
+
+/// How many rings of neighbours a large instance's insertion looks through for a cluster
+/// whose near clusters are all out of the tour.
+const NEAR_RINGS: usize = 4;
 
 /// Removes `k` clusters from `t` by heuristic `how`; returns their cluster ids.
 fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
@@ -349,17 +427,32 @@ fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8
         // Related: the nodes closest to a random seed node (Shaw removal), biased pick.
         2 => {
             let s = t[rng.gen_range(0..m)];
-            let mut by: Vec<(f64, usize)> = (0..m)
-                .map(|i| {
-                    let v = t[i];
-                    (ctx.inst.d(s, v).min(ctx.inst.d(v, s)), i)
-                })
-                .collect();
+            let related = |i: usize| {
+                let v = t[i];
+                (ctx.inst.d(s, v).min(ctx.inst.d(v, s)), i)
+            };
+            let mut by: Vec<(f64, usize)> = if ctx.large {
+                // The seed's near clusters, rings out through the neighbour lists, instead
+                // of a pass over the whole tour.
+                near_positions(ctx, t, ctx.owner[s], (8 * k).max(64))
+                    .into_iter()
+                    .map(related)
+                    .collect()
+            } else {
+                (0..m).map(related).collect()
+            };
             biased_pick(&mut by, k, rng, &mut out);
         }
-        // Worst: the largest savings from removal, biased pick.
+        // Worst: the largest savings from removal, biased pick (a large instance: within
+        // a random stretch of the tour).
         _ => {
-            let mut by: Vec<(f64, usize)> = (0..m)
+            let (from, count) = if ctx.large {
+                (rng.gen_range(0..m), (16 * k).max(256).min(m))
+            } else {
+                (0, m)
+            };
+            let mut by: Vec<(f64, usize)> = (from..from + count)
+                .map(|i| i % m)
                 .map(|i| {
                     let (p, v, nx) = (t[(i + m - 1) % m], t[i], t[(i + 1) % m]);
                     let gain = ctx.inst.d(p, v) + ctx.inst.d(v, nx) - ctx.inst.d(p, nx);
@@ -380,6 +473,30 @@ fn remove(ctx: &Ctx, t: &mut Vec<usize>, how: usize, k: usize, rng: &mut ChaCha8
     }
     *t = kept;
     removed
+}
+
+/// Tour positions of up to `want` clusters near cluster `c` (itself first), breadth first
+/// through the neighbour lists.
+fn near_positions(ctx: &Ctx, t: &[usize], c: usize, want: usize) -> Vec<usize> {
+    let mut seen = vec![c];
+    let mut k = 0;
+    while k < seen.len() && seen.len() < want {
+        for &nb in &ctx.neigh[seen[k]] {
+            if seen.len() >= want {
+                break;
+            }
+            if !seen.contains(&nb) {
+                seen.push(nb);
+            }
+        }
+        k += 1;
+    }
+    // Positions by one pass of the tour (no cost lookups).
+    let pos = Positions::of(ctx, t);
+    seen.into_iter()
+        .map(|x| pos.0[x])
+        .filter(|&i| i != usize::MAX)
+        .collect()
 }
 
 /// Marks `k` entries of `by` in order of their key, preferring the front (index

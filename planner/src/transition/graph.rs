@@ -100,20 +100,25 @@ pub(crate) fn astar_cost<G: Graph>(g: &G, src: u32, dst: u32) -> Option<(Vec<u32
         let p = g.pos(u);
         (((p.x - goal.x).powi(2) + (p.y - goal.y).powi(2)).sqrt() as f32) * 0.9999
     };
-    let mut gs: HashMap<u32, (f32, u32)> = HashMap::new();
+    // Node → (cost so far, parent, settled). A map, not an array over the grid: a search
+    // touches a small part of a survey's millions of nodes, and the lazy GTSP runs many.
+    let mut gs: HashMap<u32, (f32, u32, bool), NodeHash> = HashMap::default();
     let mut heap = BinaryHeap::new();
-    gs.insert(src, (0.0, u32::MAX));
+    gs.insert(src, (0.0, u32::MAX, false));
     heap.push(key(h(src), src));
-    let mut closed: std::collections::HashSet<u32> = Default::default();
     while let Some(k) = heap.pop() {
         let (_, u) = unkey(k);
-        if !closed.insert(u) {
-            continue;
-        }
+        let du = match gs.get_mut(&u) {
+            Some(e) if !e.2 => {
+                e.2 = true;
+                e.0
+            }
+            _ => continue,
+        };
         if u == dst {
             let mut path = vec![dst];
             let mut c = dst;
-            while let Some(&(_, p)) = gs.get(&c) {
+            while let Some(&(_, p, _)) = gs.get(&c) {
                 if p == u32::MAX {
                     break;
                 }
@@ -121,18 +126,53 @@ pub(crate) fn astar_cost<G: Graph>(g: &G, src: u32, dst: u32) -> Option<(Vec<u32
                 c = p;
             }
             path.reverse();
-            return Some((path, gs[&dst].0));
+            return Some((path, du));
         }
-        let du = gs[&u].0;
         g.for_neighbors(u, |v, w| {
             let nd = du + w;
-            if gs.get(&v).is_none_or(|&(d, _)| nd < d) {
-                gs.insert(v, (nd, u));
-                heap.push(key(nd + h(v), v));
+            match gs.get_mut(&v) {
+                Some(e) if e.2 || nd >= e.0 => {}
+                Some(e) => {
+                    *e = (nd, u, false);
+                    heap.push(key(nd + h(v), v));
+                }
+                None => {
+                    gs.insert(v, (nd, u, false));
+                    heap.push(key(nd + h(v), v));
+                }
             }
         });
     }
     None
+}
+
+/// A multiplicative hash of node ids for the searches' maps (Fibonacci hashing, as
+/// rustc's FxHash): node ids are not adversarial, and SipHash cost a third of a search.
+#[derive(Default, Clone, Copy)]
+pub(crate) struct NodeHash;
+
+impl std::hash::BuildHasher for NodeHash {
+    type Hasher = NodeHasher;
+    fn build_hasher(&self) -> NodeHasher {
+        NodeHasher(0)
+    }
+}
+
+/// The hasher of [`NodeHash`].
+pub(crate) struct NodeHasher(u64);
+
+impl std::hash::Hasher for NodeHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(5) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.0 = (self.0.rotate_left(5) ^ i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// Maps transition poses to distinct points (terminals): end of R¹ and start of R² are
@@ -598,6 +638,14 @@ impl<G: Graph + Send> TransitionTable for SparseTable<G> {
     fn lower_bound_m(&self, dep: usize, arr: usize) -> f64 {
         let (i, j) = self.terminal_pair(dep, arr);
         dist_m(self.anchors[i as usize], self.anchors[j as usize]) as f32 as f64
+    }
+
+    fn bound_points(&self) -> Option<(Vec<Point>, Vec<Point>)> {
+        let at = |ts: &[u32]| ts.iter().map(|&t| self.anchors[t as usize]).collect();
+        Some((
+            at(&self.terminals.of_departure),
+            at(&self.terminals.of_arrival),
+        ))
     }
 
     fn exact_costs_m(&self, pairs: &[(usize, usize)]) -> Vec<Option<f64>> {

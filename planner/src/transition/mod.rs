@@ -128,6 +128,13 @@ pub trait TransitionTable: Send + Sync {
     fn lower_bound_m(&self, _dep: usize, _arr: usize) -> f64 {
         0.0
     }
+    /// The points a sparse table's bounds are measured between, one per departure and one
+    /// per arrival: [`Self::lower_bound_m`]`(d, a)` is the distance from `.0[d]` to `.1[a]`
+    /// (rounded through `f32`). Lets the GTSP hold its bounds without the table
+    /// ([`crate::gtsp::SparseCosts`]); `None` for a dense table.
+    fn bound_points(&self) -> Option<(Vec<Point>, Vec<Point>)> {
+        None
+    }
     /// Exact costs of many pairs (in parallel where the table searches).
     fn exact_costs_m(&self, pairs: &[(usize, usize)]) -> Vec<Option<f64>> {
         pairs.iter().map(|&(d, a)| self.cost_m(d, a)).collect()
