@@ -62,6 +62,9 @@ pub struct DecomposeOut {
     pub source: String,
     pub footprint_m: f64,
     pub decomposition: String,
+    /// Which candidate won (min-turn keeps the one with the fewest sweeps: `min-turn`,
+    /// `greedy-convex`, `none` or `best-direction`).
+    pub winner: String,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub origin: Option<GeoOrigin>,
     pub boundary: Vec<[f64; 2]>,
@@ -95,6 +98,7 @@ pub fn summary(
         source: ws.source.clone(),
         footprint_m: ws.footprint_m,
         decomposition: kind.name().to_string(),
+        winner: d.winner.clone(),
         origin: ws.origin,
         boundary: ring_to_vec(ws.polygon.exterior()),
         obstacles: ws.polygon.interiors().iter().map(ring_to_vec).collect(),
@@ -177,8 +181,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
     }
     println!(
-        "decomposition {}: {} cell(s)",
-        a.decomposition, out.num_cells
+        "decomposition {}: {} cell(s) (winner: {})",
+        a.decomposition, out.num_cells, out.winner
     );
     println!(
         "{:>4}  {:>8}  {:>5}  {:>10}  {:>13}  {:>12}  {:>6}",

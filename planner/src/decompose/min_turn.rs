@@ -40,10 +40,13 @@
 //!
 //! # Never worse than the baselines
 //! Σ a* is a proxy for the number of sweeps. The result is compared, in sweeps, with
-//! `none` and `greedy-convex` on the same workspace, and the cells with the fewest sweeps
-//! are returned (ties keep the minimum-turn cells), so `min-turn` never needs more sweeps
-//! than either.
+//! `none`, `greedy-convex` and the whole free water in its single direction with the
+//! fewest sweeps ([`BestDirection`], Fields2Cover's objective) on the same workspace, and
+//! the cells with the fewest sweeps are returned (ties keep the minimum-turn cells, then
+//! that order), so `min-turn` never needs more sweeps than any of them;
+//! [`Decomposer::decompose_explained`] says which won (plan.json `decomposition_winner`).
 
+use super::best_direction::BestDirection;
 use super::greedy_convex::{cells_of, convex_subdivision};
 use super::none::NoDecomposition;
 use super::subdivision::{Subdivision, ray_hit, turn};
@@ -73,6 +76,13 @@ impl Decomposer for MinTurn {
     }
 
     fn decompose(&self, ws: &Workspace) -> Result<Vec<Cell>, DecomposeError> {
+        Ok(self.decompose_explained(ws)?.0)
+    }
+
+    fn decompose_explained(
+        &self,
+        ws: &Workspace,
+    ) -> Result<(Vec<Cell>, &'static str), DecomposeError> {
         let mut sub = convex_subdivision(ws)?;
         let convex = cells_of(&sub);
         let mut passes = reoptimise(&mut sub, self.max_passes);
@@ -94,6 +104,7 @@ impl Decomposer for MinTurn {
         let count = |cells: &[Cell]| ParallelSweeps.sweeps(ws, cells).len();
         let cost = |cells: &[Cell]| cells.iter().map(|c| c.min_width_m).sum::<f64>();
         let (n_opt, n_convex, n_whole) = (count(&optimised), count(&convex), count(&whole));
+        let (single, n_single) = BestDirection::default().best_cell(ws);
         tracing::debug!(
             workspace = %ws.name,
             passes,
@@ -102,15 +113,20 @@ impl Decomposer for MinTurn {
             sweeps_min_turn = n_opt,
             sweeps_convex = n_convex,
             sweeps_none = n_whole,
+            sweeps_best_direction = n_single,
             "min-turn re-optimisation"
         );
-        let mut best = (n_opt, optimised);
-        for (n, cells) in [(n_convex, convex), (n_whole, whole)] {
+        let mut best = (n_opt, optimised, "min-turn");
+        for (n, cells, name) in [
+            (n_convex, convex, "greedy-convex"),
+            (n_whole, whole, "none"),
+            (n_single, vec![single], "best-direction"),
+        ] {
             if n < best.0 {
-                best = (n, cells);
+                best = (n, cells, name);
             }
         }
-        Ok(best.1)
+        Ok((best.1, best.2))
     }
 }
 

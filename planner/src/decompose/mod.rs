@@ -6,6 +6,7 @@
 //! [`decompose`] runs a strategy and then the sweep generator: it is what the command line
 //! and the pipeline call.
 
+pub mod best_direction;
 pub mod greedy_convex;
 pub mod min_turn;
 pub mod none;
@@ -42,6 +43,14 @@ pub enum DecomposeError {
 pub trait Decomposer {
     fn name(&self) -> &'static str;
     fn decompose(&self, ws: &Workspace) -> Result<Vec<Cell>, DecomposeError>;
+    /// The cells and the name of the candidate they came from: a strategy that keeps the
+    /// best of several (min-turn) says which won; the others are their own name.
+    fn decompose_explained(
+        &self,
+        ws: &Workspace,
+    ) -> Result<(Vec<Cell>, &'static str), DecomposeError> {
+        Ok((self.decompose(ws)?, self.name()))
+    }
 }
 
 /// The strategies, as chosen with `--decomposition` and in parameter files.
@@ -89,11 +98,12 @@ impl std::fmt::Display for DecompositionKind {
 /// Decomposes `ws` with the chosen strategy and fills every cell with parallel sweeps.
 pub fn decompose(ws: &Workspace, kind: DecompositionKind) -> Result<Decomposition, DecomposeError> {
     check_footprint(ws)?;
-    let cells = kind.decomposer().decompose(ws)?;
+    let (cells, winner) = kind.decomposer().decompose_explained(ws)?;
     let sweeps = ParallelSweeps.sweeps(ws, &cells);
     tracing::debug!(
         workspace = %ws.name,
         decomposition = kind.name(),
+        winner,
         cells = cells.len(),
         sweeps = sweeps.len(),
         "decomposed"
@@ -104,7 +114,11 @@ pub fn decompose(ws: &Workspace, kind: DecompositionKind) -> Result<Decompositio
             footprint_m: ws.footprint_m,
         });
     }
-    Ok(Decomposition { cells, sweeps })
+    Ok(Decomposition {
+        cells,
+        sweeps,
+        winner: winner.to_string(),
+    })
 }
 
 fn check_footprint(ws: &Workspace) -> Result<(), DecomposeError> {

@@ -1,0 +1,146 @@
+//! The whole workspace swept in the single direction that needs the fewest sweeps: the
+//! objective of Fields2Cover's brute-force angle search ("number of swaths", 1° steps),
+//! as a candidate the minimum-turn decomposition must beat.
+//!
+//! [`none`](super::none) sweeps the whole workspace in its minimum-width direction, which
+//! minimises Σ a* (the proxy) but not always the count: sweep lines are placed half a
+//! footprint inside and clipped around obstacles, so the count is a step function of the
+//! angle that can drop a line or two away from every edge direction. Held-out maps showed
+//! min-turn plans 1–2 sweeps above Fields2Cover's best single angle (issue 19, item 6).
+//!
+//! # Candidate directions
+//! Every edge direction of the exterior (where the width is extreme), the minimum-width
+//! direction, and a grid of [`BestDirection::step_deg`] (0.5° by default, twice as fine
+//! as Fields2Cover's), each counted exactly by [`ParallelSweeps`]. Ties keep the
+//! smaller generalized width (fewer metres of turning), then the smaller angle.
+
+use super::{DecomposeError, Decomposer};
+use crate::sweep::{ParallelSweeps, SweepGenerator};
+use crate::types::{Cell, Workspace};
+use crate::width::{edge_directions, generalized_width, min_width, normalize_dir};
+use geo::Polygon;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// The whole workspace in its best single direction by sweep count.
+#[derive(Debug, Clone, Copy)]
+pub struct BestDirection {
+    /// Spacing of the grid of candidate directions, degrees (in (0, 90]).
+    pub step_deg: f64,
+}
+
+impl Default for BestDirection {
+    /// 0.5°: every angle of Fields2Cover's 1° search and the ones between.
+    fn default() -> Self {
+        Self { step_deg: 0.5 }
+    }
+}
+
+impl Decomposer for BestDirection {
+    fn name(&self) -> &'static str {
+        "best-direction"
+    }
+
+    fn decompose(&self, ws: &Workspace) -> Result<Vec<Cell>, DecomposeError> {
+        Ok(vec![self.best_cell(ws).0])
+    }
+}
+
+impl BestDirection {
+    /// The candidate directions, radians in [0, π), sorted, distinct.
+    pub fn candidates(&self, poly: &Polygon<f64>) -> Vec<f64> {
+        let step = self.step_deg.clamp(1e-3, 90.0).to_radians();
+        let n = (PI / step).round().max(1.0) as usize;
+        let mut dirs: Vec<f64> = (0..n).map(|k| k as f64 * PI / n as f64).collect();
+        let exterior = Polygon::new(poly.exterior().clone(), vec![]);
+        dirs.extend(edge_directions(&exterior));
+        dirs.push(min_width(poly).1);
+        let mut dirs: Vec<f64> = dirs.into_iter().map(normalize_dir).collect();
+        dirs.sort_by(f64::total_cmp);
+        dirs.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
+        dirs
+    }
+
+    /// The whole workspace as one cell in the direction with the fewest sweeps, and that
+    /// count.
+    pub fn best_cell(&self, ws: &Workspace) -> (Cell, usize) {
+        let poly = &ws.polygon;
+        let counted: Vec<(usize, f64, f64)> = self
+            .candidates(poly)
+            .into_par_iter()
+            .map(|phi| {
+                let width = generalized_width(poly, phi);
+                let cell = Cell {
+                    polygon: poly.clone(),
+                    sweep_dir_rad: phi,
+                    min_width_m: width,
+                };
+                (ParallelSweeps.cell_sweeps(ws, &cell, 0).len(), width, phi)
+            })
+            .collect();
+        let (n, width, phi) = counted
+            .into_iter()
+            .min_by(|a, b| {
+                a.0.cmp(&b.0)
+                    .then(a.1.total_cmp(&b.1))
+                    .then(a.2.total_cmp(&b.2))
+            })
+            .expect("at least one candidate direction");
+        (
+            Cell {
+                polygon: poly.clone(),
+                sweep_dir_rad: phi,
+                min_width_m: width,
+            },
+            n,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{DecompositionKind, checks, decompose};
+    use super::*;
+
+    /// Fields2Cover's objective at its own 1° steps, counted by brute force.
+    fn f2c_best(ws: &Workspace) -> usize {
+        (0..180)
+            .map(|deg| {
+                let phi = (deg as f64).to_radians();
+                let cell = Cell {
+                    polygon: ws.polygon.clone(),
+                    sweep_dir_rad: phi,
+                    min_width_m: generalized_width(&ws.polygon, phi),
+                };
+                ParallelSweeps.cell_sweeps(ws, &cell, 0).len()
+            })
+            .min()
+            .unwrap()
+    }
+
+    #[test]
+    fn no_single_angle_needs_fewer_sweeps_and_none_is_never_beaten_by_it() {
+        for ws in checks::test_workspaces(8, 31) {
+            let (cell, n) = BestDirection::default().best_cell(&ws);
+            assert!(n <= f2c_best(&ws), "{}", ws.name);
+            assert_eq!(n, ParallelSweeps.cell_sweeps(&ws, &cell, 0).len());
+            let whole = decompose(&ws, DecompositionKind::None)
+                .unwrap()
+                .sweeps
+                .len();
+            assert!(n <= whole, "{}: {n} > none's {whole}", ws.name);
+        }
+    }
+
+    #[test]
+    fn a_rectangle_is_swept_along_its_long_side() {
+        let ws = checks::workspace(
+            "rect",
+            geo::polygon![(x: 0., y: 0.), (x: 30., y: 0.), (x: 30., y: 20.), (x: 0., y: 20.)],
+            1.0,
+        );
+        let (cell, n) = BestDirection::default().best_cell(&ws);
+        assert_eq!(n, 20);
+        assert!(cell.sweep_dir_rad.abs() < 1e-12, "{}", cell.sweep_dir_rad);
+    }
+}
