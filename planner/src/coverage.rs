@@ -181,6 +181,67 @@ pub fn coverage_with(
     }
 }
 
+/// Coverage of `water` by several paths flown one after the other (sorties, or vehicles
+/// of a fleet): the covered share after each, cumulatively (`out[k]` counts paths
+/// `0..=k`), on one raster, so each share is what that path added. Same method and
+/// resolution as [`coverage`].
+///
+/// # Examples
+/// ```
+/// use geo::{coord, Rect};
+/// use planner::coverage::cumulative_coverage;
+/// let water = Rect::new(coord! { x: 0.0, y: 0.0 }, coord! { x: 10.0, y: 2.0 }).to_polygon();
+/// let a = [coord! { x: 0.0, y: 0.5 }, coord! { x: 10.0, y: 0.5 }];
+/// let b = [coord! { x: 0.0, y: 1.5 }, coord! { x: 10.0, y: 1.5 }];
+/// let c = cumulative_coverage(&water, &[&a[..], &b[..], &a[..]], 0.5);
+/// assert!((c[0] - 0.5).abs() < 0.02 && c[1] > 0.99 && c[2] == c[1]);
+/// ```
+pub fn cumulative_coverage(
+    water: &Polygon<f64>,
+    paths: &[&[Coord<f64>]],
+    radius_m: f64,
+) -> Vec<f64> {
+    let zeros = vec![0.0; paths.len()];
+    if !(radius_m > 0.0 && radius_m.is_finite()) || water.unsigned_area() <= 0.0 {
+        return zeros;
+    }
+    let opts = CoverageOptions::default();
+    let Some(mut raster) = WaterRaster::new(water, radius_m / 10.0, opts.max_cells) else {
+        return zeros;
+    };
+    if raster.water_cells == 0 {
+        return zeros;
+    }
+    let mut covered: u64 = 0;
+    let mut ranges = Vec::new();
+    let mut out = Vec::with_capacity(paths.len());
+    for path in paths {
+        let pts: Vec<Coord<f64>> = path
+            .iter()
+            .copied()
+            .filter(|p| p.x.is_finite() && p.y.is_finite())
+            .collect();
+        let segs: Vec<(Coord<f64>, Coord<f64>)> = match pts.len() {
+            0 => Vec::new(),
+            1 => vec![(pts[0], pts[0])],
+            _ => pts.windows(2).map(|w| (w[0], w[1])).collect(),
+        };
+        for (a, b) in segs {
+            raster.capsule_ranges(a, b, radius_m, &mut ranges);
+            for r in ranges.drain(..) {
+                for c in &mut raster.grid[r] {
+                    if *c & STATE_MASK == WATER {
+                        *c = COVERED;
+                        covered += 1;
+                    }
+                }
+            }
+        }
+        out.push(covered as f64 / raster.water_cells as f64);
+    }
+    out
+}
+
 /// A raster of the water polygon (see the module doc): one `u32` a cell, `NOT_WATER` or
 /// `WATER` when built; callers keep their own states in it. Shared by [`coverage_with`]
 /// and the planner's edge passes.

@@ -59,13 +59,42 @@ pub struct PlanOptions {
     pub edge_pass_min_fill: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
-    /// Budget of the GTSP search, iterations; default `PLAN_ITERATIONS_BASE +
-    /// PLAN_ITERATIONS_PER_SWEEP · sweeps` (500 + 5 per sweep). A budget, not a time, so the same seed gives
-    /// the same plan at any machine load.
+    /// Budget of the GTSP search, iterations; default [`default_gtsp_iterations`] (500 +
+    /// 5 per sweep up to 1,000 sweeps, 1 per sweep beyond). A budget, not a time, so the
+    /// same seed gives the same plan at any machine load.
     pub gtsp_iterations: Option<usize>,
     /// Outer wall-clock safety cap on the GTSP search, seconds; off by default. When it
     /// cuts the search short the plan depends on the machine's speed and load.
     pub time_limit_s: Option<f64>,
+    /// How long the vehicle can stay out, seconds, > 0: the tour is cut into sorties that
+    /// leave the dock and come back within `endurance_s · (1 − reserve)`, at least total
+    /// time ([`crate::sortie`], plan.json `sorties`). Default none: one tour.
+    pub endurance_s: Option<f64>,
+    /// Share of the endurance kept in reserve, in [0, 1). Default 0.1: a sortie plans for
+    /// 90 % of the battery (the margin for currents and the ascent).
+    pub reserve: f64,
+    /// Cruise speed of the time model, m/s, > 0. Default 0.3: the companion's
+    /// `cruise_speed_mps` (params/controller/ppc.toml `[guidance]`).
+    pub speed_mps: f64,
+    /// Acceleration and braking of the time model, m/s², > 0. Default 0.1: the
+    /// companion's `cruise_accel_mps2`.
+    pub accel_mps2: f64,
+    /// Vertices turning by more than this stop the vehicle in the time model, degrees in
+    /// [0, 180]. Default 45: the companion's `corner_angle_deg`.
+    pub corner_angle_deg: f64,
+    /// Re-solve each sortie's order from the dock and back, keeping it when faster.
+    /// Default true.
+    pub reorder_sorties: bool,
+    /// Vehicles sharing the area, ≥ 1 ([`crate::fleet`], `planner plan --vehicles`);
+    /// default 1. [`plan`] plans one vehicle and refuses more.
+    pub vehicles: usize,
+    /// The vehicles' docks `[[x, y], …]` metres: one per vehicle, or one shared by all.
+    /// Default: `start` (or the default start) for every vehicle.
+    pub docks: Option<Vec<[f64; 2]>>,
+    /// Least distance between two vehicles at the same time, metres, ≥ 0. Default 5 m:
+    /// twice a BlueROV2's length and the USBL fixes' scatter. Regions are kept apart by
+    /// at least this much water, so the paths never come closer.
+    pub separation_m: f64,
 }
 
 /// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
@@ -75,6 +104,23 @@ pub struct PlanOptions {
 pub const PLAN_ITERATIONS_BASE: usize = 500;
 /// See [`PLAN_ITERATIONS_BASE`].
 pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
+/// Iterations per sweep beyond [`PLAN_ITERATIONS_FULL_SWEEPS`]: a survey-scale search
+/// starts from a nearest-neighbour tour that already follows the sweeps in order
+/// (`gtsp::search`), so its iterations go into the block ends and island detours, not into
+/// untangling; 1 per sweep there keeps a 4 km² plan's GTSP near 10 s, with tours shorter
+/// than 5 per sweep gave from a random start.
+pub const PLAN_ITERATIONS_PER_SWEEP_LARGE: usize = 1;
+/// Sweeps budgeted at [`PLAN_ITERATIONS_PER_SWEEP`]; the rest at
+/// [`PLAN_ITERATIONS_PER_SWEEP_LARGE`].
+pub const PLAN_ITERATIONS_FULL_SWEEPS: usize = 1000;
+
+/// The default GTSP budget of a plan of `sweeps` sweeps (edge passes included).
+pub fn default_gtsp_iterations(sweeps: usize) -> usize {
+    let full = sweeps.min(PLAN_ITERATIONS_FULL_SWEEPS);
+    PLAN_ITERATIONS_BASE
+        + PLAN_ITERATIONS_PER_SWEEP * full
+        + PLAN_ITERATIONS_PER_SWEEP_LARGE * (sweeps - full)
+}
 
 impl Default for PlanOptions {
     fn default() -> Self {
@@ -94,6 +140,15 @@ impl Default for PlanOptions {
             seed: 1,
             gtsp_iterations: None,
             time_limit_s: None,
+            endurance_s: None,
+            reserve: 0.1,
+            speed_mps: 0.3,
+            accel_mps2: 0.1,
+            corner_angle_deg: 45.0,
+            reorder_sorties: true,
+            vehicles: 1,
+            docks: None,
+            separation_m: 5.0,
         }
     }
 }
@@ -106,6 +161,26 @@ pub struct PlannerSection {
 }
 
 impl PlanOptions {
+    /// The time model of sorties and fleets.
+    pub fn time_model(&self) -> crate::timing::TimeModel {
+        crate::timing::TimeModel {
+            speed_mps: self.speed_mps,
+            accel_mps2: self.accel_mps2,
+            corner_angle_deg: self.corner_angle_deg,
+        }
+    }
+
+    /// The sortie split's options for an endurance of `endurance_s`.
+    pub fn sortie_options(&self, endurance_s: f64) -> crate::sortie::SortieOptions {
+        crate::sortie::SortieOptions {
+            endurance_s,
+            reserve: self.reserve,
+            time: self.time_model(),
+            reorder: self.reorder_sorties,
+            seed: self.seed,
+        }
+    }
+
     /// Reads the `[planner]` section of a TOML file (other sections are ignored, so a
     /// mission file can hold it too).
     pub fn from_toml_file(path: &std::path::Path) -> Result<Self, PlanError> {
@@ -148,6 +223,12 @@ pub enum PlanError {
     },
     #[error("planner options: {detail}")]
     Options { detail: String },
+    #[error("workspace {name}: sorties: {source}")]
+    Sortie {
+        name: String,
+        #[source]
+        source: crate::sortie::SortieError,
+    },
 }
 
 /// Cost of an arc between points that free space does not connect (the free region has
@@ -241,7 +322,7 @@ pub fn plan_with_progress(
     // on demand (sparse tables only).
     let iterations = opts
         .gtsp_iterations
-        .unwrap_or(PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP * sweeps.len());
+        .unwrap_or_else(|| default_gtsp_iterations(sweeps.len()));
     let solve_opts = SolveOptions {
         seed: opts.seed,
         iterations,
@@ -359,6 +440,30 @@ pub fn plan_with_progress(
     let planned_coverage =
         crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage;
     lap("coverage", &mut timings_ms);
+
+    // 7. Sorties from the dock when the endurance is limited ([`crate::sortie`]).
+    let sorties = match opts.endurance_s {
+        None => None,
+        Some(endurance_s) => {
+            let tour = crate::sortie::Tour {
+                name: &ws.name,
+                path: &path,
+                legs: &legs,
+                sweeps,
+                table: table.as_ref(),
+                water: &fs.water,
+                footprint_m: ws.footprint_m,
+            };
+            let s = crate::sortie::plan_sorties(&tour, &opts.sortie_options(endurance_s)).map_err(
+                |source| PlanError::Sortie {
+                    name: ws.name.clone(),
+                    source,
+                },
+            )?;
+            lap("sorties", &mut timings_ms);
+            Some(s)
+        }
+    };
     let total: f64 = timings_ms.values().sum();
     timings_ms.insert("total".to_string(), total);
 
@@ -375,6 +480,7 @@ pub fn plan_with_progress(
                 .collect(),
         },
         decomposition: opts.decomposition.name().to_string(),
+        decomposition_winner: dec.winner.clone(),
         transitions: strategy.name().to_string(),
         num_sweeps: sweeps.len(),
         num_turns: sweeps.len().saturating_sub(1),
@@ -402,6 +508,7 @@ pub fn plan_with_progress(
         tour_cost_m: tour.cost,
         seed: opts.seed,
         notes,
+        sorties,
     })
 }
 
@@ -448,6 +555,39 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
     }
     if opts.gtsp_iterations == Some(0) {
         return bad("gtsp_iterations must be at least 1".into());
+    }
+    if opts.vehicles != 1 {
+        return bad(format!(
+            "vehicles = {}: plan() plans one vehicle; plan a fleet with planner::fleet \
+             (`planner plan --vehicles N`)",
+            opts.vehicles
+        ));
+    }
+    if let Some(e) = opts.endurance_s {
+        if !(e.is_finite() && e > 0.0) {
+            return bad(format!(
+                "endurance_s must be a positive number of seconds, got {e}"
+            ));
+        }
+        if opts.open {
+            return bad(
+                "sorties (endurance_s) start and end at the dock: they need a closed tour, \
+                 not --open"
+                    .into(),
+            );
+        }
+    }
+    if !(0.0..1.0).contains(&opts.reserve) {
+        return bad(format!("reserve must lie in [0, 1), got {}", opts.reserve));
+    }
+    if let Err(detail) = opts.time_model().validate() {
+        return bad(detail);
+    }
+    if !(opts.separation_m.is_finite() && opts.separation_m >= 0.0) {
+        return bad(format!(
+            "separation_m must be a non-negative number of metres, got {}",
+            opts.separation_m
+        ));
     }
     if opts.open && opts.end.is_none() {
         return bad("an open path (--open) needs an end point (--end x,y)".into());
@@ -596,9 +736,37 @@ impl<'a> Nodes<'a> {
             (false, true) if u == 0 && n > 2 => Some(gtsp::FORBIDDEN),
             _ => None,
         };
+        let sparse = table.is_sparse();
+        if sparse && let Some((from, to)) = table.bound_points() {
+            // Survey scale: the near arcs only, bounds from the points (no n × n matrix).
+            let pt = |p: &Point| [p.x, p.y];
+            let mut arcs: Vec<(usize, usize, f64)> = table
+                .near_costs()
+                .into_iter()
+                .filter(|&(u, v, _)| cluster_of[u] != cluster_of[v] && fixed(u, v).is_none())
+                .map(|(u, v, c)| (u, v, c.unwrap_or(UNREACHABLE_M)))
+                .collect();
+            let mut closed = Vec::new();
+            if let Some(e) = end {
+                closed.push(e);
+                arcs.extend([(e, 0, 0.0)]);
+                if let Some(c) = fixed(0, e) {
+                    arcs.push((0, e, c));
+                }
+            }
+            let costs = gtsp::SparseCosts::new(
+                from.iter().map(pt).collect(),
+                to.iter().map(pt).collect(),
+                closed,
+                arcs,
+            )?;
+            return Ok((
+                GtspInstance::new_sparse(name, n, self.clusters(), costs)?,
+                BoundArcs::none(),
+            ));
+        }
         let mut dist = vec![gtsp::FORBIDDEN; n * n];
         let mut bounds = BoundArcs::new(n);
-        let sparse = table.is_sparse();
         for u in 0..n {
             for v in 0..n {
                 if cluster_of[u] == cluster_of[v] {

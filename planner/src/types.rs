@@ -75,6 +75,11 @@ pub enum SweepDir {
 pub struct Decomposition {
     pub cells: Vec<Cell>,
     pub sweeps: Vec<Sweep>,
+    /// Which candidate the cells came from: `min-turn`, `greedy-convex`, `none` or
+    /// `best-direction` for the min-turn strategy (it keeps the one with the fewest
+    /// sweeps), else the strategy's own name.
+    #[serde(default)]
+    pub winner: String,
 }
 
 /// What one stretch of the coverage path is.
@@ -86,7 +91,7 @@ pub enum LegKind {
 }
 
 /// One stretch of `Plan::path`: waypoints `start..=end` (indices into `path`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Leg {
     pub kind: LegKind,
     pub start: usize,
@@ -116,6 +121,11 @@ pub struct WorkspaceGeometry {
 pub struct Plan {
     pub workspace: WorkspaceGeometry,
     pub decomposition: String,
+    /// Which candidate of the decomposition won ([`Decomposition::winner`]): for
+    /// min-turn, `min-turn`, `greedy-convex`, `none` or `best-direction` (the whole free
+    /// water in its single direction with the fewest sweeps).
+    #[serde(default)]
+    pub decomposition_winner: String,
     pub transitions: String,
     pub num_sweeps: usize,
     pub num_turns: usize,
@@ -163,6 +173,10 @@ pub struct Plan {
     /// transitions).
     #[serde(default)]
     pub notes: Vec<String>,
+    /// With an endurance (`[planner] endurance_s`): the tour cut into sorties from the
+    /// dock, each with its own path ([`crate::sortie`]); absent otherwise.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub sorties: Option<crate::sortie::SortiePlan>,
 }
 
 fn default_length_basis() -> crate::transition::LengthBasis {

@@ -1,0 +1,185 @@
+//! How long a vehicle takes to fly a path: the planner's time model for sorties and
+//! fleets (issue 19).
+//!
+//! The companion's cruise guidance (companion `guidance`, `params/controller/ppc.toml`
+//! `[guidance]`) moves its target along the path at `cruise_speed_mps`, accelerating and
+//! braking at `cruise_accel_mps2`, and stops at every vertex that turns by more than
+//! `corner_angle_deg` (a sweep's end, a bend of a transition around an island). Between
+//! two stops `d` metres apart the target follows a trapezoidal speed profile:
+//!
+//! ```text
+//! t(d) = d / v + v / a        when d ≥ v² / a   (cruise reached)
+//! t(d) = 2 √(d / a)           otherwise         (triangle)
+//! ```
+//!
+//! so each stop costs `v / a` (3 s at 0.3 m/s and 0.1 m/s²) over `d / v`, the per-turn
+//! allowance, and a boustrophedon U-turn of one footprint (two corners, a 1 m hop) about
+//! 6 s. This is the companion's own estimate (`estimate_mission_time`'s cruise profile);
+//! flown missions took 4–6 % longer than `path / speed` for that reason (README, the
+//! left/right/fig5 table). Waits for the vehicle (funnel margins) are not modelled.
+//!
+//! For cutting a tour into sorties the time must add up over pieces, so [`TimeModel::
+//! leg_s`] times each leg (sweep or transition) as if the vehicle stopped at both its
+//! ends: exact where a leg meets its neighbour at a corner (sweep ends almost always),
+//! and an upper bound otherwise (a stop never makes a stretch faster).
+
+use crate::types::Point;
+use serde::{Deserialize, Serialize};
+
+/// The time model's parameters, the companion's cruise guidance defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimeModel {
+    /// Cruise speed along the path, m/s, > 0.
+    pub speed_mps: f64,
+    /// Acceleration and braking, m/s², > 0.
+    pub accel_mps2: f64,
+    /// Vertices turning by more than this are stops, degrees in [0, 180].
+    pub corner_angle_deg: f64,
+}
+
+impl Default for TimeModel {
+    /// `params/controller/ppc.toml` `[guidance]`: cruise 0.3 m/s, 0.1 m/s², corners 45°.
+    fn default() -> Self {
+        Self {
+            speed_mps: 0.3,
+            accel_mps2: 0.1,
+            corner_angle_deg: 45.0,
+        }
+    }
+}
+
+fn dist(a: Point, b: Point) -> f64 {
+    (a.x - b.x).hypot(a.y - b.y)
+}
+
+impl TimeModel {
+    /// Rest-to-rest time of a straight stretch of `d` metres.
+    pub fn stretch_s(&self, d: f64) -> f64 {
+        let (v, a) = (self.speed_mps, self.accel_mps2);
+        let d = d.max(0.0);
+        if d >= v * v / a {
+            d / v + v / a
+        } else {
+            2.0 * (d / a).sqrt()
+        }
+    }
+
+    /// Time of a polyline flown from rest to rest, stopping at its corners.
+    pub fn path_s(&self, path: &[Point]) -> f64 {
+        let pts: Vec<Point> = {
+            let mut v: Vec<Point> = Vec::with_capacity(path.len());
+            for &p in path {
+                if v.last().is_none_or(|&q| dist(q, p) > 1e-9) {
+                    v.push(p);
+                }
+            }
+            v
+        };
+        if pts.len() < 2 {
+            return 0.0;
+        }
+        let cos_lim = self.corner_angle_deg.to_radians().cos();
+        let mut t = 0.0;
+        let mut run = 0.0;
+        for k in 1..pts.len() {
+            run += dist(pts[k - 1], pts[k]);
+            let corner = k + 1 < pts.len() && {
+                let (a, b, c) = (pts[k - 1], pts[k], pts[k + 1]);
+                let (u, w) = (b - a, c - b);
+                (u.x * w.x + u.y * w.y) / (u.x.hypot(u.y) * w.x.hypot(w.y)) < cos_lim
+            };
+            if corner || k + 1 == pts.len() {
+                t += self.stretch_s(run);
+                run = 0.0;
+            }
+        }
+        t
+    }
+
+    /// Time of one leg of a plan, stopping at both its ends (see the module doc).
+    pub fn leg_s(&self, path: &[[f64; 2]]) -> f64 {
+        let pts: Vec<Point> = path.iter().map(|p| Point { x: p[0], y: p[1] }).collect();
+        self.path_s(&pts)
+    }
+
+    /// Checks the parameters; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.speed_mps) {
+            return Err(format!(
+                "speed_mps must be a positive speed in m/s, got {}",
+                self.speed_mps
+            ));
+        }
+        if !pos(self.accel_mps2) {
+            return Err(format!(
+                "accel_mps2 must be a positive acceleration in m/s², got {}",
+                self.accel_mps2
+            ));
+        }
+        if !(0.0..=180.0).contains(&self.corner_angle_deg) {
+            return Err(format!(
+                "corner_angle_deg must lie in [0, 180] degrees, got {}",
+                self.corner_angle_deg
+            ));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn p(x: f64, y: f64) -> Point {
+        Point { x, y }
+    }
+
+    #[test]
+    fn stretches_follow_the_trapezoid_and_the_triangle() {
+        let m = TimeModel::default();
+        // 0.9 m ramp distance: 10 m takes 10/0.3 + 3 s.
+        assert!((m.stretch_s(10.0) - (10.0 / 0.3 + 3.0)).abs() < 1e-12);
+        // 0.4 m never reaches cruise: 2·√(0.4/0.1) = 4 s.
+        assert!((m.stretch_s(0.4) - 4.0).abs() < 1e-12);
+        // Continuous at the ramp distance.
+        let d = 0.3 * 0.3 / 0.1;
+        assert!((m.stretch_s(d) - 2.0 * (d / 0.1f64).sqrt()).abs() < 1e-12);
+        assert_eq!(m.stretch_s(0.0), 0.0);
+    }
+
+    #[test]
+    fn corners_stop_and_gentle_bends_do_not() {
+        let m = TimeModel::default();
+        // A U of two 10 m sweeps 1 m apart: stops at both corners.
+        let u = [p(0., 0.), p(10., 0.), p(10., 1.), p(0., 1.)];
+        let want = 2.0 * m.stretch_s(10.0) + m.stretch_s(1.0);
+        assert!((m.path_s(&u) - want).abs() < 1e-12);
+        // A 10° bend is no corner: one stretch of 20 m.
+        let (s, c) = 10f64.to_radians().sin_cos();
+        let bend = [p(0., 0.), p(10., 0.), p(10. + 10. * c, 10. * s)];
+        assert!((m.path_s(&bend) - m.stretch_s(20.0)).abs() < 1e-9);
+        // Repeated points are ignored; a single point takes no time.
+        assert_eq!(m.path_s(&[p(1., 1.), p(1., 1.)]), 0.0);
+        // Splitting a path at a corner changes nothing; at a straight point it adds time.
+        let a = m.leg_s(&[[0., 0.], [10., 0.]]) + m.leg_s(&[[10., 0.], [10., 1.], [0., 1.]]);
+        assert!((a - want).abs() < 1e-12);
+        let split = m.leg_s(&[[0., 0.], [5., 0.]]) + m.leg_s(&[[5., 0.], [10., 0.]]);
+        assert!(split > m.stretch_s(10.0));
+    }
+
+    #[test]
+    fn bad_parameters_are_named() {
+        let bad = TimeModel {
+            speed_mps: 0.0,
+            ..TimeModel::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("speed_mps"));
+        let bad = TimeModel {
+            corner_angle_deg: 200.0,
+            ..TimeModel::default()
+        };
+        assert!(bad.validate().unwrap_err().contains("corner_angle_deg"));
+        assert!(TimeModel::default().validate().is_ok());
+    }
+}
