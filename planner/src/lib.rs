@@ -8,6 +8,7 @@ pub mod cli;
 pub mod coverage;
 pub mod decompose;
 pub mod edge_pass;
+pub mod fleet;
 pub mod freespace;
 pub mod gtsp;
 pub mod pipeline;

@@ -246,6 +246,19 @@ pub fn plan_with_progress(
     opts: &PlanOptions,
     progress: bool,
 ) -> Result<Plan, PlanError> {
+    plan_region(ws_in, None, opts, progress)
+}
+
+/// The pipeline for the sweeps of `ws_in`, with the dock and the transitions anywhere in
+/// the free water of `transit` (default `ws_in` itself): one vehicle's region of a fleet
+/// ([`crate::fleet`]), reached from a dock outside it and routed around its neighbours'
+/// islands. The plan's workspace, cells and planned coverage are the region's.
+pub fn plan_region(
+    ws_in: &Workspace,
+    transit: Option<&Workspace>,
+    opts: &PlanOptions,
+    progress: bool,
+) -> Result<Plan, PlanError> {
     let mut timings_ms = BTreeMap::new();
     let mut notes = Vec::new();
     let mut clock = Instant::now();
@@ -261,7 +274,15 @@ pub fn plan_with_progress(
         ws.footprint_m = f;
     }
     let fs = FreeSpace::new(&ws);
-    let region = RegionIndex::new(&fs.region);
+    let transit_fs;
+    let tfs: &FreeSpace = match transit {
+        Some(t) => {
+            transit_fs = FreeSpace::with_clearance(&t.polygon, ws.footprint_m / 2.0);
+            &transit_fs
+        }
+        None => &fs,
+    };
+    let region = RegionIndex::new(&tfs.region);
     lap("free_space", &mut timings_ms);
 
     // 2. Decomposition and sweeps, then edge passes where the sweeps leave water unswept.
@@ -285,7 +306,7 @@ pub fn plan_with_progress(
         Some([x, y]) => clamp_into(&region, Point { x, y }, "start", &mut notes),
         // The boundary point is outside the region by construction: clamp silently.
         None => {
-            let p = default_start(&fs, &sweeps[0]);
+            let p = default_start(tfs, &sweeps[0]);
             region.clamp(p).unwrap_or(p)
         }
     };
@@ -303,7 +324,7 @@ pub fn plan_with_progress(
     );
     let bar = bar(progress, "transition costs");
     let table = strategy
-        .prepare(&fs, &departures, &arrivals, &bar)
+        .prepare(tfs, &departures, &arrivals, &bar)
         .map_err(|source| PlanError::Transition {
             name: ws.name.clone(),
             source,
@@ -386,7 +407,7 @@ pub fn plan_with_progress(
     let mut legs = Vec::new();
     let (mut sweep_len, mut trans_len) = (0.0, 0.0);
     let (mut leaving_region, mut leaving_water, mut unroutable) = (0, 0, 0);
-    let water = FreeSpace::with_clearance(&fs.water, 0.0);
+    let water = FreeSpace::with_clearance(&tfs.water, 0.0);
     let water_idx = RegionIndex::new(&water.region);
     for (&(_, v), (t, routed)) in pairs.iter().zip(&routes) {
         let s = path.len() - 1;
@@ -404,7 +425,7 @@ pub fn plan_with_progress(
         });
         trans_len += t.length_m;
         unroutable += usize::from(!routed);
-        if !(region.contains_path(&t.path) || fs.contains_path(&t.path)) {
+        if !(region.contains_path(&t.path) || tfs.contains_path(&t.path)) {
             leaving_region += 1;
         }
         if !(water_idx.contains_path(&t.path) || water.contains_path(&t.path)) {

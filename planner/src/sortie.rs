@@ -83,7 +83,7 @@ pub struct DockLeg {
 /// One sortie: from the dock, over its sweeps, back to the dock.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Sortie {
-    /// 0, 1, … in flying order.
+    /// 1, 2, … in flying order (the `K` of `--sortie K`; file names `….s<K>.…`).
     pub index: usize,
     /// The sweep legs of the plan's tour it covers: indices into the plan's `legs` of its
     /// first and last sweep leg (before any re-ordering within the sortie).
@@ -369,7 +369,7 @@ pub fn plan_sorties(tour: &Tour, opts: &SortieOptions) -> Result<SortiePlan, Sor
                 length_m: outward.length_m,
             });
             finish(
-                index,
+                index + 1,
                 [sweep_legs[i], sweep_legs[j]],
                 path,
                 legs,

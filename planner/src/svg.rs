@@ -91,6 +91,8 @@ enum Layer {
     Sweeps(Vec<Sweep>, Style),
     Lines(Vec<Vec<Point>>, Style),
     Covered(Vec<Polygon<f64>>, f64),
+    /// Polygons filled in a colour (a fleet's regions), with a legend label.
+    Fill(Vec<Polygon<f64>>, String, f64, Option<String>),
     Marker(Point, String),
 }
 
@@ -186,6 +188,18 @@ impl SvgCanvas {
         self.layers.push(Layer::Covered(polys.to_vec(), opacity));
         self
     }
+    /// Polygons filled with `colour` at `opacity` (a fleet's regions), drawn under the
+    /// cells and lines, with `label` in the legend.
+    pub fn fill(mut self, polys: &[Polygon<f64>], colour: &str, opacity: f64, label: &str) -> Self {
+        self.layers.push(Layer::Fill(
+            polys.to_vec(),
+            colour.to_string(),
+            opacity,
+            (!label.is_empty()).then(|| label.to_string()),
+        ));
+        self
+    }
+
     /// A marker with a short label, e.g. "O" for entry and "X" for exit.
     pub fn marker(mut self, p: Point, label: &str) -> Self {
         self.layers.push(Layer::Marker(p, label.to_string()));
@@ -217,7 +231,7 @@ impl SvgCanvas {
                     .for_each(&mut see),
                 Layer::Sweeps(sw, _) => sw.iter().flat_map(|s| [s.a, s.b]).for_each(|p| see(&p)),
                 Layer::Lines(ls, _) => ls.iter().flatten().for_each(&mut see),
-                Layer::Covered(ps, _) => ps
+                Layer::Covered(ps, _) | Layer::Fill(ps, ..) => ps
                     .iter()
                     .flat_map(|p| p.exterior().0.iter())
                     .for_each(&mut see),
@@ -277,6 +291,29 @@ impl SvgCanvas {
         }
 
         let sweep_counts = self.sweep_counts();
+        for l in &self.layers {
+            if let Layer::Fill(polys, colour, opacity, label) = l {
+                let _ = writeln!(
+                    s,
+                    r##"<g class="region" fill="{colour}" fill-opacity="{opacity:.2}" stroke="#404040" stroke-width="0.8">"##
+                );
+                for p in polys {
+                    let mut d = ring_path(&m, p.exterior());
+                    for h in p.interiors() {
+                        d.push(' ');
+                        d.push_str(&ring_path(&m, h));
+                    }
+                    let _ = writeln!(s, r#"<path d="{d}" fill-rule="evenodd"/>"#);
+                }
+                let _ = writeln!(s, "</g>");
+                if let Some(label) = label {
+                    legend.push((
+                        format!(r#"fill="{colour}" fill-opacity="{opacity:.2}""#),
+                        label.clone(),
+                    ));
+                }
+            }
+        }
         for l in &self.layers {
             if let Layer::Covered(polys, opacity) = l {
                 let _ = writeln!(
@@ -561,6 +598,16 @@ fn ring_path(m: &Mapping, r: &LineString<f64>) -> String {
     }
     d.push('Z');
     d
+}
+
+/// Distinct strong colours for paths of several vehicles or sorties (matplotlib's
+/// tab10), cycling.
+pub fn strong_colour(i: usize) -> &'static str {
+    const TAB10: [&str; 10] = [
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f",
+        "#bcbd22", "#17becf",
+    ];
+    TAB10[i % TAB10.len()]
 }
 
 /// Distinct pale colours: hues a golden angle apart (HSL 65 %, 82 %), as `#rrggbb`

@@ -102,6 +102,81 @@ impl TimeModel {
         self.path_s(&pts)
     }
 
+    /// Positions along `path` at times `0, dt, 2 dt, …` up to the end ([`Self::path_s`]'s
+    /// profile: rest to rest between corners), the last sample at the end point. For
+    /// timing vehicles against each other (a fleet's separation).
+    pub fn sample(&self, path: &[Point], dt: f64) -> Vec<Point> {
+        let mut pts: Vec<Point> = Vec::with_capacity(path.len());
+        for &p in path {
+            if pts.last().is_none_or(|&q| dist(q, p) > 1e-9) {
+                pts.push(p);
+            }
+        }
+        match pts.len() {
+            0 => return Vec::new(),
+            1 => return vec![pts[0]],
+            _ => {}
+        }
+        let cos_lim = self.corner_angle_deg.to_radians().cos();
+        // Stretches between stops: (first vertex, last vertex).
+        let mut stops = vec![0usize];
+        for k in 1..pts.len() - 1 {
+            let (u, w) = (pts[k] - pts[k - 1], pts[k + 1] - pts[k]);
+            if (u.x * w.x + u.y * w.y) / (u.x.hypot(u.y) * w.x.hypot(w.y)) < cos_lim {
+                stops.push(k);
+            }
+        }
+        stops.push(pts.len() - 1);
+        let (v, a) = (self.speed_mps, self.accel_mps2);
+        let mut out = Vec::new();
+        let mut t0 = 0.0; // start time of the current stretch
+        let mut next = 0.0; // next sample time
+        for w in stops.windows(2) {
+            let (i, j) = (w[0], w[1]);
+            let seg: Vec<f64> = (i..j).map(|k| dist(pts[k], pts[k + 1])).collect();
+            let d: f64 = seg.iter().sum();
+            let dur = self.stretch_s(d);
+            // Distance covered after τ seconds of this stretch.
+            let (ramp_t, peak) = if d >= v * v / a {
+                (v / a, v)
+            } else {
+                ((d / a).sqrt(), (a * d).sqrt())
+            };
+            let s_at = |tau: f64| -> f64 {
+                if tau <= ramp_t {
+                    0.5 * a * tau * tau
+                } else if tau <= dur - ramp_t {
+                    0.5 * a * ramp_t * ramp_t + peak * (tau - ramp_t)
+                } else {
+                    let r = (dur - tau).max(0.0);
+                    d - 0.5 * a * r * r
+                }
+            };
+            while next <= t0 + dur {
+                let s = s_at(next - t0).clamp(0.0, d);
+                // Walk the stretch's segments to arc length s.
+                let mut acc = 0.0;
+                let mut p = pts[j];
+                for (k, &l) in seg.iter().enumerate() {
+                    if acc + l >= s {
+                        let f = if l > 0.0 { (s - acc) / l } else { 0.0 };
+                        let (q0, q1) = (pts[i + k], pts[i + k + 1]);
+                        p = q0 + (q1 - q0) * f;
+                        break;
+                    }
+                    acc += l;
+                }
+                out.push(p);
+                next += dt;
+            }
+            t0 += dur;
+        }
+        if out.last() != Some(&pts[pts.len() - 1]) {
+            out.push(pts[pts.len() - 1]);
+        }
+        out
+    }
+
     /// Checks the parameters; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
@@ -166,6 +241,28 @@ mod tests {
         assert!((a - want).abs() < 1e-12);
         let split = m.leg_s(&[[0., 0.], [5., 0.]]) + m.leg_s(&[[5., 0.], [10., 0.]]);
         assert!(split > m.stretch_s(10.0));
+    }
+
+    #[test]
+    fn samples_follow_the_profile_and_end_at_the_end() {
+        let m = TimeModel::default();
+        let path = [p(0., 0.), p(10., 0.), p(10., 1.)];
+        let dt = 0.5;
+        let s = m.sample(&path, dt);
+        let total = m.path_s(&path);
+        // One sample per dt, plus the end point.
+        assert_eq!(s.len(), (total / dt).floor() as usize + 2);
+        assert_eq!(s[0], p(0., 0.));
+        assert_eq!(*s.last().unwrap(), p(10., 1.));
+        // Never faster than cruise, and at rest at the corner.
+        for w in s.windows(2) {
+            assert!(dist(w[0], w[1]) <= 0.3 * dt + 1e-9);
+        }
+        let k = (m.stretch_s(10.0) / dt).round() as usize;
+        assert!(dist(s[k], p(10., 0.)) < 0.01, "{:?}", s[k]);
+        // Half way along the first stretch at half its time (symmetric profile).
+        let mid = s[(m.stretch_s(10.0) / 2.0 / dt).round() as usize];
+        assert!((mid.x - 5.0).abs() < 0.3 * dt, "{mid:?}");
     }
 
     #[test]

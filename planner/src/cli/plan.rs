@@ -77,6 +77,29 @@ pub struct InputArgs {
     /// depends on the machine's load).
     #[arg(long, value_name = "S")]
     pub time_limit: Option<f64>,
+    /// The vehicle's endurance, seconds: cut the tour into sorties from the dock that each
+    /// fit in endurance · (1 − reserve) ([planner] endurance_s).
+    #[arg(long, value_name = "S")]
+    pub endurance: Option<f64>,
+    /// Share of the endurance kept in reserve, in [0, 1) ([planner] reserve, default 0.1).
+    #[arg(long, value_name = "F")]
+    pub reserve: Option<f64>,
+    /// Cruise speed of the time model, m/s ([planner] speed_mps, default the companion's
+    /// 0.3).
+    #[arg(long, value_name = "MPS")]
+    pub cruise_speed: Option<f64>,
+    /// Vehicles sharing the area ([planner] vehicles): the free water is split into one
+    /// region each, balancing the longest mission.
+    #[arg(long, value_name = "N")]
+    pub vehicles: Option<usize>,
+    /// A vehicle's dock `x,y`, metres: once per vehicle, or once for a dock they share
+    /// ([planner] docks; default --start).
+    #[arg(long = "dock", value_name = "X,Y", value_parser = parse_pair, allow_hyphen_values = true)]
+    pub docks: Vec<[f64; 2]>,
+    /// Least distance between vehicles at the same time, metres ([planner] separation_m,
+    /// default 5).
+    #[arg(long, value_name = "M")]
+    pub separation: Option<f64>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -178,6 +201,24 @@ impl InputArgs {
         if let Some(t) = self.time_limit {
             o.time_limit_s = Some(t);
         }
+        if self.endurance.is_some() {
+            o.endurance_s = self.endurance;
+        }
+        if let Some(r) = self.reserve {
+            o.reserve = r;
+        }
+        if let Some(v) = self.cruise_speed {
+            o.speed_mps = v;
+        }
+        if let Some(n) = self.vehicles {
+            o.vehicles = n;
+        }
+        if !self.docks.is_empty() {
+            o.docks = Some(self.docks.clone());
+        }
+        if let Some(m) = self.separation {
+            o.separation_m = m;
+        }
         Ok(o)
     }
 }
@@ -206,6 +247,9 @@ pub fn run_plan(a: PlanArgs, quiet: bool) -> anyhow::Result<()> {
     if let Some(t) = a.transitions {
         opts.transitions = t;
     }
+    if opts.vehicles > 1 {
+        return run_fleet(&a, &ws, &opts, load_ms);
+    }
     let mut plan = plan_with_progress(&ws, &opts, show_progress(quiet))?;
     plan.timings_ms.insert("workspace".into(), load_ms);
     *plan.timings_ms.entry("total".into()).or_default() += load_ms;
@@ -214,38 +258,265 @@ pub fn run_plan(a: PlanArgs, quiet: bool) -> anyhow::Result<()> {
     if let Some(svg) = &a.svg {
         write(svg, &plan_svg(&plan))?;
     }
-    if a.geojson.is_some() || a.qgc.is_some() {
-        let origin = plan
-            .origin
-            .or(a.input.origin.map(|[lat_deg, lon_deg]| crate::types::GeoOrigin { lat_deg, lon_deg }))
-            .context("--geojson and --qgc write lon/lat: give a GeoJSON or .plan workspace, or --origin LAT,LON for a TOML one")?;
-        if let Some(f) = &a.geojson {
-            let v = workspace::to_geojson(&plan.workspace, &plan.path, None, origin);
-            write(f, &serde_json::to_string_pretty(&v)?)?;
-        }
-        if let Some(f) = &a.qgc {
-            let o = workspace::qgc::QgcPlanOptions {
-                origin,
-                depth_m: a.depth,
-                speed_mps: a.speed,
-                acceptance_radius_m: 0.5 * plan.workspace.footprint_m,
-            };
-            let v = workspace::qgc::plan_to_qgc(
-                &plan.path,
-                plan.start,
-                &plan.workspace.boundary,
-                &plan.workspace.obstacles,
-                &o,
-            );
-            write(f, &serde_json::to_string_pretty(&v)?)?;
-        }
-    }
+    let geo_out = GeoOutputs::new(&a, plan.origin)?;
+    geo_out.write_plan(&a, &plan, &plan.workspace, None)?;
     if a.json {
         println!("{json}");
     } else {
         print_summary(&plan, &a.out, a.svg.as_deref());
     }
     Ok(())
+}
+
+/// `--geojson` and `--qgc`, per vehicle and per sortie (file names: [`tagged`]).
+struct GeoOutputs {
+    origin: Option<crate::types::GeoOrigin>,
+}
+
+impl GeoOutputs {
+    fn new(a: &PlanArgs, plan_origin: Option<crate::types::GeoOrigin>) -> anyhow::Result<Self> {
+        if a.geojson.is_none() && a.qgc.is_none() {
+            return Ok(Self { origin: None });
+        }
+        let origin = plan_origin
+            .or(a.input.origin.map(|[lat_deg, lon_deg]| crate::types::GeoOrigin { lat_deg, lon_deg }))
+            .context("--geojson and --qgc write lon/lat: give a GeoJSON or .plan workspace, or --origin LAT,LON for a TOML one")?;
+        Ok(Self {
+            origin: Some(origin),
+        })
+    }
+
+    /// One path as GeoJSON and QGC .plan, at the files tagged `tag` (None: as given).
+    fn write_path(
+        &self,
+        a: &PlanArgs,
+        path: &[[f64; 2]],
+        dock: [f64; 2],
+        ws: &crate::types::WorkspaceGeometry,
+        tag: Option<&str>,
+    ) -> anyhow::Result<()> {
+        let Some(origin) = self.origin else {
+            return Ok(());
+        };
+        let name = |f: &Path| match tag {
+            Some(t) => tagged(f, t),
+            None => f.to_path_buf(),
+        };
+        if let Some(f) = &a.geojson {
+            let v = workspace::to_geojson(ws, path, None, origin);
+            write(&name(f), &serde_json::to_string_pretty(&v)?)?;
+        }
+        if let Some(f) = &a.qgc {
+            let o = workspace::qgc::QgcPlanOptions {
+                origin,
+                depth_m: a.depth,
+                speed_mps: a.speed,
+                acceptance_radius_m: 0.5 * ws.footprint_m,
+            };
+            let v = workspace::qgc::plan_to_qgc(path, dock, &ws.boundary, &ws.obstacles, &o);
+            write(&name(f), &serde_json::to_string_pretty(&v)?)?;
+        }
+        Ok(())
+    }
+
+    /// A plan's path (tagged `vehicle` if given) and each of its sorties'
+    /// (`…s<k>` or `…v<id>.s<k>`).
+    fn write_plan(
+        &self,
+        a: &PlanArgs,
+        plan: &Plan,
+        ws: &crate::types::WorkspaceGeometry,
+        vehicle: Option<usize>,
+    ) -> anyhow::Result<()> {
+        if self.origin.is_none() {
+            return Ok(());
+        }
+        let v = vehicle.map(|id| format!("v{id}"));
+        self.write_path(a, &plan.path, plan.start, ws, v.as_deref())?;
+        if let Some(s) = &plan.sorties {
+            for x in &s.sorties {
+                let tag = match &v {
+                    Some(v) => format!("{v}.s{}", x.index),
+                    None => format!("s{}", x.index),
+                };
+                self.write_path(a, &x.path, plan.start, ws, Some(&tag))?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `dir/plan.plan` tagged `v2` is `dir/plan.v2.plan` (the tag before the extension).
+pub fn tagged(path: &Path, tag: &str) -> PathBuf {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match path.extension() {
+        Some(e) => format!("{stem}.{tag}.{}", e.to_string_lossy()),
+        None => format!("{stem}.{tag}"),
+    };
+    path.with_file_name(name)
+}
+
+/// `planner plan --vehicles N` (N > 1): the fleet plan, one plan per vehicle.
+fn run_fleet(
+    a: &PlanArgs,
+    ws: &crate::types::Workspace,
+    opts: &PlanOptions,
+    load_ms: f64,
+) -> anyhow::Result<()> {
+    let mut fleet = crate::fleet::plan_fleet(ws, opts)?;
+    fleet.timings_ms.insert("workspace".into(), load_ms);
+    let json = serde_json::to_string_pretty(&fleet)?;
+    write(&a.out, &json)?;
+    // Each vehicle's plan on its own, flyable as a single plan (`companion run --plan`).
+    for v in &fleet.vehicles {
+        write(
+            &tagged(&a.out, &format!("v{}", v.id)),
+            &serde_json::to_string_pretty(&v.plan)?,
+        )?;
+    }
+    if let Some(svg) = &a.svg {
+        write(svg, &fleet_svg(&fleet))?;
+    }
+    let geo_out = GeoOutputs::new(a, fleet.origin)?;
+    for v in &fleet.vehicles {
+        geo_out.write_plan(a, &v.plan, &fleet.workspace, Some(v.id))?;
+    }
+    if a.json {
+        println!("{json}");
+    } else {
+        print_fleet_summary(&fleet, &a.out);
+    }
+    Ok(())
+}
+
+fn print_fleet_summary(f: &crate::fleet::FleetPlan, out: &Path) {
+    println!(
+        "workspace {}: {} vehicles, cuts at {:.1}°",
+        f.workspace.name, f.num_vehicles, f.cut_direction_deg
+    );
+    for v in &f.vehicles {
+        let sorties = v
+            .plan
+            .sorties
+            .as_ref()
+            .map_or(String::new(), |s| format!(", {} sorties", s.num_sorties));
+        println!(
+            "  vehicle {}: dock ({:.1}, {:.1}), region {:.0} m², {} sweeps, path {:.1} m, time {:.0} s{sorties}, launch +{:.0} s{}",
+            v.id,
+            v.dock[0],
+            v.dock[1],
+            v.region_area_m2,
+            v.plan.num_sweeps,
+            v.length_m,
+            v.time_s,
+            v.launch_s,
+            if v.reversed { ", flown reversed" } else { "" }
+        );
+    }
+    println!(
+        "  makespan {:.0} s (one vehicle {:.0} s; goal 1.15 · {:.0} / {} + {:.0} = {:.0} s), union coverage {:.4}",
+        f.makespan_s,
+        f.single_vehicle_time_s,
+        f.single_vehicle_time_s,
+        f.num_vehicles,
+        f.longest_dock_transit_s,
+        f.makespan_goal_s,
+        f.coverage
+    );
+    println!(
+        "  closest approach {:.2} m (separation {} m): {}",
+        f.closest_approach_m,
+        f.separation_m,
+        if f.separation_held {
+            "held"
+        } else {
+            "NOT HELD"
+        }
+    );
+    for n in &f.notes {
+        println!("  note: {n}");
+    }
+    println!("  wrote {}", out.display());
+}
+
+/// A fleet plan drawn: each vehicle's region and path in its own colour, its dock.
+pub fn fleet_svg(f: &crate::fleet::FleetPlan) -> String {
+    use crate::svg::{pale_colour, strong_colour};
+    use crate::types::polygon_serde::vec_to_ring;
+    use geo::{Coord, Polygon};
+    let ring = |b: &[[f64; 2]], o: &[Vec<[f64; 2]>]| {
+        Polygon::new(vec_to_ring(b), o.iter().map(|h| vec_to_ring(h)).collect())
+    };
+    let ws = ring(&f.workspace.boundary, &f.workspace.obstacles);
+    let pt = |q: &[f64; 2]| Coord { x: q[0], y: q[1] };
+    let mut c = SvgCanvas::new(&ws).title(&format!(
+        "{}: {} vehicles, makespan {:.0} s (one vehicle {:.0} s), closest approach {:.1} m",
+        f.workspace.name,
+        f.num_vehicles,
+        f.makespan_s,
+        f.single_vehicle_time_s,
+        f.closest_approach_m
+    ));
+    for v in &f.vehicles {
+        let k = v.id - 1;
+        c = c.fill(
+            &[ring(&v.region.boundary, &v.region.obstacles)],
+            &pale_colour(k),
+            0.55,
+            &format!("region {}", v.id),
+        );
+    }
+    for v in &f.vehicles {
+        let k = v.id - 1;
+        c = add_path_layers(
+            c,
+            &v.plan,
+            Some(strong_colour(k)),
+            &format!("vehicle {}", v.id),
+        );
+        c = c.marker(pt(&v.dock), &format!("{}", v.id));
+    }
+    c.render()
+}
+
+/// A plan's path in `colour` (a vehicle's), or with sorties and no colour each sortie in
+/// its own; with a colour, sorties alternate solid and dashed. Sorties are numbered at
+/// their first sweep when there are at most 40.
+fn add_path_layers(mut c: SvgCanvas, p: &Plan, colour: Option<&str>, label: &str) -> SvgCanvas {
+    use crate::svg::{Style, strong_colour};
+    use geo::Coord;
+    let pt = |q: &[f64; 2]| Coord { x: q[0], y: q[1] };
+    match &p.sorties {
+        None => {
+            let path: Vec<Coord<f64>> = p.path.iter().map(pt).collect();
+            c = c.polyline(
+                &path,
+                Style::new(colour.unwrap_or("#1f77b4"), 1.2).label(label),
+            );
+        }
+        Some(s) => {
+            for x in &s.sorties {
+                let path: Vec<Coord<f64>> = x.path.iter().map(pt).collect();
+                let mut st = Style::new(colour.unwrap_or(strong_colour(x.index - 1)), 1.2);
+                if colour.is_some() && x.index % 2 == 0 {
+                    st = st.dashed("4 2");
+                }
+                if x.index <= 2 {
+                    st = st.label(&format!("{label}, sortie {}", x.index));
+                }
+                c = c.polyline(&path, st);
+                if s.sorties.len() <= 40
+                    && let Some(l) = x.legs.iter().find(|l| l.kind == LegKind::Sweep)
+                {
+                    c = c.marker(pt(&x.path[l.start]), &format!("{}", x.index));
+                }
+            }
+        }
+    }
+    c
 }
 
 fn print_summary(p: &Plan, out: &Path, svg: Option<&Path>) {
@@ -279,6 +550,21 @@ fn print_summary(p: &Plan, out: &Path, svg: Option<&Path>) {
         .map(|(k, v)| format!("{k} {v:.1}"))
         .collect();
     println!("  timings ms: {}", t.join(", "));
+    if let Some(s) = &p.sorties {
+        let longest = s.sorties.iter().map(|x| x.time_s).fold(0.0, f64::max);
+        println!(
+            "  sorties {} (endurance {:.0} s, reserve {:.0} %: at most {:.0} s each, longest {:.0} s), total {:.0} s, lower bound {:.0} s (×{:.3}), one tour {:.0} s",
+            s.num_sorties,
+            s.endurance_s,
+            100.0 * s.reserve,
+            s.budget_s,
+            longest,
+            s.total_time_s,
+            s.lower_bound_s,
+            s.total_time_s / s.lower_bound_s,
+            s.single_tour_time_s
+        );
+    }
     for n in &p.notes {
         println!("  note: {n}");
     }
@@ -443,6 +729,11 @@ pub fn plan_svg(p: &Plan) -> String {
         .sweeps(&sweeps)
         .edge_passes(&passes)
         .transitions(&transitions);
+    if p.sorties.is_some() {
+        // Sorties, each in its own colour, numbered; the dock marked D.
+        canvas = add_path_layers(canvas, p, None, "path").marker(pt(&p.start), "D");
+        return canvas.render();
+    }
     let flown: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();
     if let (Some(first), Some(last)) = (flown.first(), flown.last()) {
         canvas = canvas
