@@ -351,6 +351,14 @@ pub fn plan_fleet(ws_in: &Workspace, opts: &PlanOptions) -> Result<FleetPlan, Pl
         ..opts.clone()
     };
     if let Some(d) = &opts.docks {
+        if d.len() != 1 && d.len() != n {
+            return Err(PlanError::Options {
+                detail: format!(
+                    "docks: {} given for {n} vehicles; give one per vehicle or one shared",
+                    d.len()
+                ),
+            });
+        }
         for (i, p) in d.iter().enumerate() {
             if !(p[0].is_finite() && p[1].is_finite()) {
                 return Err(PlanError::Options {

@@ -47,6 +47,12 @@ impl FreeSpace {
         }
     }
 
+    /// The region grown by [`TOLERANCE_M`]: what the containment tests accept (for a
+    /// fast index of the same set, `transition::region::RegionIndex`).
+    pub fn tolerant_region(&self) -> &MultiPolygon<f64> {
+        &self.tolerant
+    }
+
     /// True when nothing is left to cover once shrunk.
     pub fn is_empty(&self) -> bool {
         self.region.0.is_empty()

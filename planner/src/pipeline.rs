@@ -97,30 +97,11 @@ pub struct PlanOptions {
     pub separation_m: f64,
 }
 
-/// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
-/// Far below `planner gtsp`'s (sweep clusters are pairs of opposite directions and the
-/// cost structure is local, so the search converges fast): the seed plans stay under
-/// 100 ms, a 1,500-sweep survey's GTSP takes a few seconds.
-pub const PLAN_ITERATIONS_BASE: usize = 500;
-/// See [`PLAN_ITERATIONS_BASE`].
-pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
-/// Iterations per sweep beyond [`PLAN_ITERATIONS_FULL_SWEEPS`]: a survey-scale search
-/// starts from a nearest-neighbour tour that already follows the sweeps in order
-/// (`gtsp::search`), so its iterations go into the block ends and island detours, not into
-/// untangling; 1 per sweep there keeps a 4 km² plan's GTSP near 10 s, with tours shorter
-/// than 5 per sweep gave from a random start.
-pub const PLAN_ITERATIONS_PER_SWEEP_LARGE: usize = 1;
-/// Sweeps budgeted at [`PLAN_ITERATIONS_PER_SWEEP`]; the rest at
-/// [`PLAN_ITERATIONS_PER_SWEEP_LARGE`].
-pub const PLAN_ITERATIONS_FULL_SWEEPS: usize = 1000;
-
-/// The default GTSP budget of a plan of `sweeps` sweeps (edge passes included).
-pub fn default_gtsp_iterations(sweeps: usize) -> usize {
-    let full = sweeps.min(PLAN_ITERATIONS_FULL_SWEEPS);
-    PLAN_ITERATIONS_BASE
-        + PLAN_ITERATIONS_PER_SWEEP * full
-        + PLAN_ITERATIONS_PER_SWEEP_LARGE * (sweeps - full)
-}
+// The plan's GTSP budget lives with the solver's other budgets.
+pub use crate::gtsp::{
+    PLAN_ITERATIONS_BASE, PLAN_ITERATIONS_FULL_SWEEPS, PLAN_ITERATIONS_PER_SWEEP,
+    PLAN_ITERATIONS_PER_SWEEP_LARGE, default_gtsp_iterations,
+};
 
 impl Default for PlanOptions {
     fn default() -> Self {
@@ -231,9 +212,7 @@ pub enum PlanError {
     },
 }
 
-/// Cost of an arc between points that free space does not connect (the free region has
-/// several components): used only if unavoidable, and then reported.
-pub const UNREACHABLE_M: f64 = 1e6;
+pub use crate::transition::UNREACHABLE_M;
 
 /// Plans with progress bars hidden.
 pub fn plan(ws: &Workspace, opts: &PlanOptions) -> Result<Plan, PlanError> {
@@ -409,6 +388,11 @@ pub fn plan_region(
     let (mut leaving_region, mut leaving_water, mut unroutable) = (0, 0, 0);
     let water = FreeSpace::with_clearance(&tfs.water, 0.0);
     let water_idx = RegionIndex::new(&water.region);
+    // The sets the authoritative tests accept (grown by their tolerance), indexed: paths
+    // along the region's boundary (between sweep ends) pass here instead of in geo's
+    // predicates, which cost milliseconds each at survey scale.
+    let region_tol = RegionIndex::new(tfs.tolerant_region());
+    let water_tol = RegionIndex::new(water.tolerant_region());
     for (&(_, v), (t, routed)) in pairs.iter().zip(&routes) {
         let s = path.len() - 1;
         path.extend(t.path.iter().skip(1).copied());
@@ -425,10 +409,16 @@ pub fn plan_region(
         });
         trans_len += t.length_m;
         unroutable += usize::from(!routed);
-        if !(region.contains_path(&t.path) || tfs.contains_path(&t.path)) {
+        if !(region.contains_path(&t.path)
+            || region_tol.contains_path(&t.path)
+            || tfs.contains_path(&t.path))
+        {
             leaving_region += 1;
         }
-        if !(water_idx.contains_path(&t.path) || water.contains_path(&t.path)) {
+        if !(water_idx.contains_path(&t.path)
+            || water_tol.contains_path(&t.path)
+            || water.contains_path(&t.path))
+        {
             leaving_water += 1;
         }
         if let Some((sweep, dir)) = nodes.sweep_of(v) {
@@ -1049,6 +1039,87 @@ mod tests {
         let p = plan(&ws, &out).unwrap();
         assert!(FreeSpace::new(&ws).contains_point(pt(p.start)));
         assert_eq!(p.notes.len(), 1, "{:?}", p.notes);
+    }
+
+    /// fig5 with an endurance of a fifth of its tour: every sortie starts and ends at the
+    /// dock, fits the budget, stays in free water; together they fly every sweep once and
+    /// cover what the tour covers; the total is no less than the lower bound.
+    #[test]
+    fn sorties_fit_the_endurance_fly_every_sweep_once_and_cover() {
+        let ws = seed("fig5");
+        let one = plan(&ws, &PlanOptions::default()).unwrap();
+        let o = PlanOptions {
+            endurance_s: Some(1800.0),
+            ..PlanOptions::default()
+        };
+        let p = plan(&ws, &o).unwrap();
+        let s = p.sorties.as_ref().expect("sorties");
+        assert_eq!(p.path, one.path, "the tour itself is unchanged");
+        assert!(s.num_sorties >= 4, "{} sorties", s.num_sorties);
+        assert!((s.budget_s - 1800.0 * 0.9).abs() < 1e-9);
+        let fs = FreeSpace::new(&ws);
+        let mut flown = vec![0usize; p.num_sweeps];
+        for x in &s.sorties {
+            assert!(x.time_s <= s.budget_s, "sortie {}: {} s", x.index, x.time_s);
+            assert_eq!(x.path[0], p.start);
+            assert_eq!(*x.path.last().unwrap(), p.start);
+            for leg in &x.legs {
+                let seg: Vec<Point> = x.path[leg.start..=leg.end].iter().map(|&q| pt(q)).collect();
+                assert!(
+                    fs.contains_path(&seg),
+                    "sortie {} leaves free water",
+                    x.index
+                );
+                if let Some(k) = leg.sweep {
+                    flown[k] += 1;
+                }
+            }
+        }
+        assert!(flown.iter().all(|&n| n == 1), "{flown:?}");
+        let last = s.sorties.last().unwrap().cumulative_coverage;
+        assert!(
+            (last - p.planned_coverage).abs() < 0.01,
+            "{last} vs {}",
+            p.planned_coverage
+        );
+        assert!(s.total_time_s >= s.lower_bound_s && s.total_time_s >= s.single_tour_time_s);
+        assert!(s.num_sorties >= s.min_sorties);
+        // Indices run 1, 2, … in order.
+        assert!(s.sorties.iter().enumerate().all(|(i, x)| x.index == i + 1));
+    }
+
+    #[test]
+    fn an_endurance_shorter_than_a_sweep_is_a_clear_error() {
+        let ws = seed("fig5");
+        let o = PlanOptions {
+            endurance_s: Some(200.0),
+            ..PlanOptions::default()
+        };
+        let e = plan(&ws, &o).unwrap_err().to_string();
+        assert!(
+            e.contains("cannot be flown within one sortie") && e.contains("sweep"),
+            "{e}"
+        );
+        let e = plan(
+            &ws,
+            &PlanOptions {
+                endurance_s: Some(-1.0),
+                ..PlanOptions::default()
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("endurance_s"), "{e}");
+        let e = plan(
+            &ws,
+            &PlanOptions {
+                vehicles: 2,
+                ..PlanOptions::default()
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("vehicles"), "{e}");
     }
 
     #[test]

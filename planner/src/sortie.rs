@@ -514,7 +514,7 @@ fn reorder(tour: &Tour, s: &Sortie, opts: &SortieOptions, budget: f64) -> Option
                 continue;
             }
             dist[u * n + v] = match tour.table.known_cost_m(full(u), full(v)) {
-                ArcCost::Exact(c) => c.unwrap_or(crate::pipeline::UNREACHABLE_M),
+                ArcCost::Exact(c) => c.unwrap_or(crate::transition::UNREACHABLE_M),
                 ArcCost::LowerBound(b) => {
                     bounds.set(u, v, true);
                     b
@@ -527,7 +527,7 @@ fn reorder(tour: &Tour, s: &Sortie, opts: &SortieOptions, budget: f64) -> Option
     let mut inst = GtspInstance::new("sortie", n, clusters, dist).ok()?;
     let solve = SolveOptions {
         seed: opts.seed,
-        iterations: crate::pipeline::default_gtsp_iterations(ks.len()),
+        iterations: gtsp::default_gtsp_iterations(ks.len()),
         ..SolveOptions::default()
     };
     let mut exact = |arcs: &[(usize, usize)]| -> Vec<f64> {
@@ -535,7 +535,7 @@ fn reorder(tour: &Tour, s: &Sortie, opts: &SortieOptions, budget: f64) -> Option
         tour.table
             .exact_costs_m(&mapped)
             .into_iter()
-            .map(|c| c.unwrap_or(crate::pipeline::UNREACHABLE_M))
+            .map(|c| c.unwrap_or(crate::transition::UNREACHABLE_M))
             .collect()
     };
     let (t, _) = gtsp::lazy::solve_lazy(

@@ -336,3 +336,139 @@ fn plan_of_a_bad_workspace_fails_naming_the_file() {
     assert!(stderr(&o).contains(&bad), "{}", stderr(&o));
     assert!(!out.exists(), "no plan written");
 }
+
+fn read_json(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+/// Fleets and sorties from the command line (issue 19): `--vehicles 2 --dock …` writes
+/// the fleet plan, each vehicle's own plan and its waypoint files; `--endurance` writes
+/// the sorties and one waypoint file per sortie; bad values fail naming what is wrong.
+#[test]
+fn plan_flags_for_fleets_and_sorties() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ws = params("workspaces/fig5.toml");
+    let ws = ws.to_str().unwrap();
+    let f = |name: &str| d.join(name).display().to_string();
+    let o = planner(&[
+        "plan",
+        ws,
+        "--vehicles",
+        "2",
+        "--dock",
+        "0.5,40",
+        "--out",
+        &f("plan.json"),
+        "--svg",
+        &f("plan.svg"),
+        "--qgc",
+        &f("plan.plan"),
+        "--geojson",
+        &f("plan.geojson"),
+        "--origin",
+        "37.9,23.6",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fleet = read_json(&d.join("plan.json"));
+    assert_eq!(fleet["num_vehicles"], 2);
+    let vehicles = fleet["vehicles"].as_array().unwrap();
+    assert_eq!(vehicles.len(), 2);
+    let makespan = fleet["makespan_s"].as_f64().unwrap();
+    let single = fleet["single_vehicle_time_s"].as_f64().unwrap();
+    assert!(
+        makespan < 0.7 * single,
+        "makespan {makespan} vs one vehicle {single}"
+    );
+    assert!(
+        fleet["coverage"].as_f64().unwrap() >= 0.98,
+        "{}",
+        fleet["coverage"]
+    );
+    assert_eq!(fleet["separation_m"], 5.0);
+    assert!(fleet["closest_approach_m"].as_f64().is_some());
+    for v in vehicles {
+        let id = v["id"].as_u64().unwrap();
+        // Each vehicle's plan on its own, in the single-vehicle format, from the dock.
+        let own = read_json(&d.join(format!("plan.v{id}.json")));
+        assert_eq!(own["path"], v["plan"]["path"]);
+        assert_eq!(own["start"], serde_json::json!([0.5, 40.0]));
+        assert!(own["num_sweeps"].as_u64().unwrap() > 10);
+        let qgc = read_json(&d.join(format!("plan.v{id}.plan")));
+        let items = qgc["mission"]["items"].as_array().unwrap();
+        assert!(items.len() > 10, "vehicle {id}: {} waypoints", items.len());
+        let gj = read_json(&d.join(format!("plan.v{id}.geojson")));
+        assert!(
+            gj["features"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .any(|x| x["properties"]["role"] == "path")
+        );
+    }
+    let pic = std::fs::read_to_string(d.join("plan.svg")).unwrap();
+    assert!(
+        pic.contains("vehicle 1") && pic.contains("region 2"),
+        "legend"
+    );
+
+    // Sorties: fig5 takes about 7,500 s in one go; half an hour each (27 min with the
+    // reserve) is several sorties.
+    let o = planner(&[
+        "plan",
+        ws,
+        "--endurance",
+        "1800",
+        "--out",
+        &f("s.json"),
+        "--qgc",
+        &f("s.plan"),
+        "--origin",
+        "37.9,23.6",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("sorties "), "{out}");
+    let p = read_json(&d.join("s.json"));
+    let s = &p["sorties"];
+    let n = s["num_sorties"].as_u64().unwrap();
+    assert!(n >= 4, "{n} sorties");
+    for x in s["sorties"].as_array().unwrap() {
+        assert!(x["time_s"].as_f64().unwrap() <= s["budget_s"].as_f64().unwrap());
+        let k = x["index"].as_u64().unwrap();
+        let qgc = read_json(&d.join(format!("s.s{k}.plan")));
+        assert!(!qgc["mission"]["items"].as_array().unwrap().is_empty());
+    }
+    assert!(!d.join(format!("s.s{}.plan", n + 1)).exists());
+    assert!(d.join("s.plan").exists(), "the whole tour too");
+
+    // No sortie can hold a sweep of fig5 in 200 s; three docks for two vehicles.
+    let o = planner(&["plan", ws, "--endurance", "200", "--out", &f("bad.json")]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("cannot be flown within one sortie"),
+        "{}",
+        stderr(&o)
+    );
+    let o = planner(&[
+        "plan",
+        ws,
+        "--vehicles",
+        "2",
+        "--dock",
+        "1,1",
+        "--dock",
+        "2,2",
+        "--dock",
+        "3,3",
+        "--out",
+        &f("bad.json"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        stderr(&o).contains("docks: 3 given for 2 vehicles"),
+        "{}",
+        stderr(&o)
+    );
+}

@@ -3,6 +3,7 @@
 pub mod decompose;
 pub mod gtsp;
 pub mod plan;
+pub mod survey;
 
 use clap::{Parser, Subcommand};
 
@@ -32,6 +33,8 @@ pub enum Command {
     Gtsp(gtsp::Args),
     /// Run the GTSP solver over a folder of GTSPLIB instances and print the gap table.
     Bench(gtsp::BenchArgs),
+    /// Plan each survey workspace in its own process: time by stage and peak memory.
+    SurveyBench(survey::Args),
 }
 
 /// Runs the command line; errors are printed by `main` and give a non-zero exit.
@@ -42,6 +45,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Compare(a) => plan::run_compare(a, cli.quiet),
         Command::Gtsp(a) => gtsp::run(a, cli.quiet),
         Command::Bench(a) => gtsp::run_bench(a, cli.quiet),
+        Command::SurveyBench(a) => survey::run(a),
     }
 }
 
@@ -54,4 +58,12 @@ pub fn init_tracing(quiet: bool) {
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .try_init();
+}
+
+/// The process's peak resident memory so far, megabytes (Linux `VmHWM`), if known.
+pub fn peak_memory_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
 }

@@ -550,6 +550,9 @@ fn print_summary(p: &Plan, out: &Path, svg: Option<&Path>) {
         .map(|(k, v)| format!("{k} {v:.1}"))
         .collect();
     println!("  timings ms: {}", t.join(", "));
+    if let Some(mb) = super::peak_memory_mb() {
+        println!("  peak memory {mb:.0} MB");
+    }
     if let Some(s) = &p.sorties {
         let longest = s.sorties.iter().map(|x| x.time_s).fold(0.0, f64::max);
         println!(

@@ -143,4 +143,80 @@ mod tests {
         assert_eq!(n, 20);
         assert!(cell.sweep_dir_rad.abs() < 1e-12, "{}", cell.sweep_dir_rad);
     }
+
+    /// The min-turn decomposition against the best single direction at Fields2Cover's 1°
+    /// steps, on the seed workspaces and on random polygons with holes (property).
+    fn min_turn_never_beaten_by_one_direction(ws: &Workspace) -> (usize, usize, String) {
+        let d = decompose(ws, DecompositionKind::MinTurn).unwrap();
+        let single = f2c_best(ws);
+        assert!(
+            d.sweeps.len() <= single,
+            "{}: min-turn {} sweeps ({}), one direction {single}",
+            ws.name,
+            d.sweeps.len(),
+            d.winner
+        );
+        (d.sweeps.len(), single, d.winner)
+    }
+
+    #[test]
+    fn seed_workspaces_never_need_more_sweeps_than_one_direction() {
+        for name in checks::SEEDS {
+            min_turn_never_beaten_by_one_direction(&checks::seed_workspace(name));
+        }
+    }
+
+    /// Bochkarev & Smith's polygon library (`shared/planner-maps/bochkarev-maps.json`, map
+    /// units), at footprints where its maps take tens of sweeps.
+    #[test]
+    fn bochkarev_maps_never_need_more_sweeps_than_one_direction() {
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .ancestors()
+            .map(|a| a.join("shared/planner-maps/bochkarev-maps.json"))
+            .find(|p| p.is_file())
+            .expect("../shared/planner-maps/bochkarev-maps.json");
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        let ring = |r: &serde_json::Value| -> Vec<[f64; 2]> {
+            r.as_array()
+                .unwrap()
+                .iter()
+                .map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect()
+        };
+        let mut rows = Vec::new();
+        for (name, m) in v["maps"].as_object().unwrap() {
+            let holes: Vec<Vec<[f64; 2]>> =
+                m["holes"].as_array().unwrap().iter().map(ring).collect();
+            for footprint in [0.25, 0.5] {
+                let ws = crate::workspace::from_rings(
+                    &format!("map{name}"),
+                    footprint,
+                    &ring(&m["exterior"]),
+                    &holes,
+                    "bochkarev-maps.json",
+                    &Default::default(),
+                )
+                .unwrap()
+                .workspace;
+                let (mt, single, winner) = min_turn_never_beaten_by_one_direction(&ws);
+                rows.push(format!(
+                    "map {name} w {footprint}: min-turn {mt} ({winner}), one direction {single}"
+                ));
+            }
+        }
+        println!("{}", rows.join("\n"));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig { cases: 16, ..Default::default() })]
+        #[test]
+        fn random_workspaces_never_need_more_sweeps_than_one_direction(seed in 0u64..1_000_000) {
+            let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+            let p = crate::width::tests::random_polygon(&mut rng, 3);
+            let p = geo::Scale::scale(&p, 0.4);
+            let ws = checks::workspace(&format!("random-{seed}"), p, 1.0);
+            min_turn_never_beaten_by_one_direction(&ws);
+        }
+    }
 }

@@ -198,4 +198,44 @@ mod tests {
         }
         assert!(asked_in_all > 0, "no tour used a bounded arc");
     }
+
+    /// A sparse instance whose far arcs hide detours (one in seven costs 1.6 times its
+    /// straight line): the lazy loop ends with a tour whose cost is exact, having asked
+    /// only for arcs tours used, never an n × n matrix.
+    #[test]
+    fn sparse_bounds_are_made_exact_where_the_tour_uses_them() {
+        use crate::gtsp::test_support::sweep_instance;
+        for seed in 0..3 {
+            let (mut inst, exact_cost) = sweep_instance(60 + seed, 120, 8, 1.6);
+            let opts = SolveOptions {
+                seed,
+                iterations: 3000,
+                ..SolveOptions::default()
+            };
+            let mut asked = 0usize;
+            let mut exact = |arcs: &[(usize, usize)]| {
+                asked += arcs.len();
+                arcs.iter().map(|&(a, b)| exact_cost(a, b)).collect()
+            };
+            let (tour, report) = solve_lazy(
+                &AlnsSolver::default(),
+                &mut inst,
+                &mut BoundArcs::none(),
+                &mut exact,
+                &opts,
+            );
+            inst.check_tour(&tour.nodes).unwrap();
+            let m = tour.nodes.len();
+            let true_cost: f64 = (0..m)
+                .map(|i| exact_cost(tour.nodes[i], tour.nodes[(i + 1) % m]))
+                .sum();
+            assert!(
+                (tour.cost - true_cost).abs() < 1e-6,
+                "seed {seed}: {} vs {true_cost}",
+                tour.cost
+            );
+            assert_eq!(report.resolved, asked);
+            assert!(asked < inst.n * 4, "asked for {asked} arcs");
+        }
+    }
 }

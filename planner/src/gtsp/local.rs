@@ -694,4 +694,45 @@ mod tests {
             }
         }
     }
+
+    /// A large instance's in-place moves keep the scratch state (positions, arc costs,
+    /// prefix sums) exactly what a rebuild from scratch gives, and the cost they report is
+    /// the tour's.
+    #[test]
+    fn large_instance_moves_keep_the_state_of_a_rebuild() {
+        use crate::gtsp::test_support::sweep_instance;
+        let (inst, _) = sweep_instance(5, LARGE_CLUSTERS + 100, 16, 1.0);
+        let ctx = Ctx::new(&inst);
+        assert!(ctx.large);
+        let m = inst.clusters.len();
+        // A scrambled tour: clusters in a random order.
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(9);
+        let mut order: Vec<usize> = (1..m).collect();
+        rand::seq::SliceRandom::shuffle(&mut order[..], &mut rng);
+        let mut t = vec![0];
+        t.extend(order.iter().map(|&c| inst.clusters[c][c % 2]));
+        let start = inst.tour_cost(&t);
+        let mut s = Scratch::default();
+        let c = local_search(&ctx, &mut t, &mut s, None, f64::INFINITY);
+        inst.check_tour(&t).unwrap();
+        assert!(
+            (c - inst.tour_cost(&t)).abs() < 1e-6 * c,
+            "{c} vs {}",
+            inst.tour_cost(&t)
+        );
+        assert!(c < 0.5 * start, "{start} → {c}");
+        // Perturb a stretch and search again from it, windowed as the solver does.
+        t[10..40].reverse();
+        let active: Vec<usize> = t[8..42].iter().map(|&v| ctx.owner[v]).collect();
+        let c2 = local_search(&ctx, &mut t, &mut s, Some(&active), f64::INFINITY);
+        inst.check_tour(&t).unwrap();
+        assert!((c2 - inst.tour_cost(&t)).abs() < 1e-6 * c2);
+        let mut fresh = Scratch::default();
+        fresh.rebuild(&ctx, &t);
+        assert_eq!(s.pos, fresh.pos);
+        for l in 0..=m {
+            assert!((s.fwd[l] - fresh.fwd[l]).abs() < 1e-6 * c2, "fwd[{l}]");
+            assert!((s.bwd[l] - fresh.bwd[l]).abs() < 1e-6 * c2, "bwd[{l}]");
+        }
+    }
 }

@@ -94,6 +94,31 @@ pub fn gtsplib_iterations(m: usize) -> usize {
     GTSPLIB_ITERATIONS_PER_CLUSTER * m.max(1)
 }
 
+/// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
+/// Far below `planner gtsp`'s (sweep clusters are pairs of opposite directions and the
+/// cost structure is local, so the search converges fast): the seed plans stay under
+/// 100 ms, a 1,500-sweep survey's GTSP takes a few seconds.
+pub const PLAN_ITERATIONS_BASE: usize = 500;
+/// See [`PLAN_ITERATIONS_BASE`].
+pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
+/// Iterations per sweep beyond [`PLAN_ITERATIONS_FULL_SWEEPS`]: a survey-scale search
+/// starts from a nearest-neighbour tour that already follows the sweeps in order
+/// ([`search`]), so its iterations go into the block ends and island detours, not into
+/// untangling; 1 per sweep there keeps a 4 km² plan's GTSP near 10 s, with tours shorter
+/// than 5 per sweep gave from a random start.
+pub const PLAN_ITERATIONS_PER_SWEEP_LARGE: usize = 1;
+/// Sweeps budgeted at [`PLAN_ITERATIONS_PER_SWEEP`]; the rest at
+/// [`PLAN_ITERATIONS_PER_SWEEP_LARGE`].
+pub const PLAN_ITERATIONS_FULL_SWEEPS: usize = 1000;
+
+/// The default GTSP budget of a plan of `sweeps` sweeps (edge passes included).
+pub fn default_gtsp_iterations(sweeps: usize) -> usize {
+    let full = sweeps.min(PLAN_ITERATIONS_FULL_SWEEPS);
+    PLAN_ITERATIONS_BASE
+        + PLAN_ITERATIONS_PER_SWEEP * full
+        + PLAN_ITERATIONS_PER_SWEEP_LARGE * (sweeps - full)
+}
+
 impl Default for SolveOptions {
     fn default() -> Self {
         Self {
@@ -349,6 +374,66 @@ pub(crate) mod test_support {
         GtspInstance::new(format!("random{seed}"), n, clusters, dist).unwrap()
     }
 
+    /// A sweep-like sparse instance: a dock (cluster 0) and `m` random segments, each a
+    /// cluster of its two directions; an arc costs the straight distance from one
+    /// direction's exit to the other's entry, times `detour` where the pair is "behind an
+    /// island" (one in seven, by index). The `k` nearest entries of each exit are known;
+    /// every other arc holds its straight-line bound. Returns the instance and the exact
+    /// cost of every arc.
+    pub fn sweep_instance(
+        seed: u64,
+        m: usize,
+        k: usize,
+        detour: f64,
+    ) -> (GtspInstance, impl Fn(usize, usize) -> f64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 1 + 2 * m;
+        let mut from = vec![[50.0, 50.0]];
+        let mut to = vec![[50.0, 50.0]];
+        for _ in 0..m {
+            let a = [rng.gen_range(0.0..100.0), rng.gen_range(0.0..100.0)];
+            let b = [
+                a[0] + rng.gen_range(-5.0..5.0),
+                a[1] + rng.gen_range(-5.0..5.0),
+            ];
+            from.extend([b, a]);
+            to.extend([a, b]);
+        }
+        let (f2, t2) = (from.clone(), to.clone());
+        let exact = move |u: usize, v: usize| {
+            let (p, q) = (f2[u], t2[v]);
+            let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+            let d = (dx * dx + dy * dy).sqrt() as f32 as f64;
+            if (u * 31 + v * 17) % 7 == 0 {
+                d * detour
+            } else {
+                d
+            }
+        };
+        let cluster = |u: usize| if u == 0 { 0 } else { 1 + (u - 1) / 2 };
+        let mut arcs = Vec::new();
+        for u in 0..n {
+            let mut near: Vec<(f64, usize)> = (0..n)
+                .filter(|&v| cluster(v) != cluster(u))
+                .map(|v| {
+                    let (p, q) = (from[u], to[v]);
+                    ((p[0] - q[0]).hypot(p[1] - q[1]), v)
+                })
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for &(_, v) in near.iter().take(k) {
+                arcs.push((u, v, exact(u, v)));
+            }
+        }
+        let mut clusters = vec![vec![0]];
+        clusters.extend((0..m).map(|i| vec![1 + 2 * i, 2 + 2 * i]));
+        let costs = SparseCosts::new(from, to, vec![], arcs).unwrap();
+        (
+            GtspInstance::new_sparse(format!("sweeps{seed}"), n, clusters, costs).unwrap(),
+            exact,
+        )
+    }
+
     /// Exact optimum by enumerating every cluster order (cluster 0 first) and choosing
     /// nodes by brute force.
     pub fn brute_force(inst: &GtspInstance) -> f64 {
@@ -441,6 +526,31 @@ mod tests {
         let mut i = ok();
         i.dist[5] = f64::NAN;
         assert_eq!(i.validate(), Err(GtspError::NanCost { from: 1, to: 2 }));
+    }
+
+    /// A sparse instance that lists every arc is the dense one: the solver finds the
+    /// same tours on both (the representation changes nothing but memory).
+    #[test]
+    fn a_sparse_instance_with_every_arc_solves_as_the_dense_one() {
+        for seed in 0..6 {
+            let dense = test_support::random_instance(300 + seed, 25, 3, seed % 2 == 0);
+            let n = dense.n;
+            let arcs: Vec<(usize, usize, f64)> = (0..n)
+                .flat_map(|u| (0..n).map(move |v| (u, v)))
+                .map(|(u, v)| (u, v, dense.d(u, v)))
+                .collect();
+            let zero = vec![[0.0, 0.0]; n];
+            let costs = SparseCosts::new(zero.clone(), zero, vec![], arcs).unwrap();
+            let sparse = GtspInstance::new_sparse("s", n, dense.clusters.clone(), costs).unwrap();
+            assert_eq!(sparse.is_symmetric(), dense.is_symmetric());
+            let opts = SolveOptions {
+                seed,
+                iterations: 1500,
+                ..SolveOptions::default()
+            };
+            let (a, b) = (solve(&dense, &opts), solve(&sparse, &opts));
+            assert_eq!(a, b, "seed {seed}");
+        }
     }
 
     #[test]

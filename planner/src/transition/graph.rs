@@ -407,28 +407,26 @@ fn nearest_terminals(points: &[Point], k: usize) -> Vec<Vec<u32>> {
 }
 
 /// Graph distances from terminal `src` to the terminals `targets` (`f32::INFINITY` for
-/// those not settled before the search passes `radius_m`); resets only what it touched.
+/// those not settled before the search passes `radius_m`). The distances live in a map
+/// of the nodes touched (cleared after), not an array over the grid: a survey's grid has
+/// tens of millions of nodes, and an array per search thread was most of a 4 km² plan's
+/// memory, while a bounded search touches a few thousand.
 fn bounded_to_terminals<G: Graph>(
     g: &G,
     src: u32,
     targets: &[u32],
     radius_m: f32,
-    dist: &mut Vec<f32>,
-    touched: &mut Vec<u32>,
+    dist: &mut HashMap<u32, f32, NodeHash>,
 ) -> Vec<f32> {
-    if dist.len() != g.num_nodes() {
-        dist.clear();
-        dist.resize(g.num_nodes(), f32::INFINITY);
-    }
+    dist.clear();
     let mut out = vec![f32::INFINITY; targets.len()];
     let mut left = targets.len();
     let mut heap = BinaryHeap::new();
-    dist[src as usize] = 0.0;
-    touched.push(src);
+    dist.insert(src, 0.0);
     heap.push(key(0.0, src));
     while let Some(k) = heap.pop() {
         let (d, u) = unkey(k);
-        if d > dist[u as usize] {
+        if dist.get(&u).is_some_and(|&x| d > x) {
             continue;
         }
         if d > radius_m {
@@ -447,19 +445,14 @@ fn bounded_to_terminals<G: Graph>(
         }
         g.for_neighbors(u, |v, w| {
             let nd = d + w;
-            if nd < dist[v as usize] {
-                if dist[v as usize].is_infinite() {
-                    touched.push(v);
-                }
-                dist[v as usize] = nd;
+            let e = dist.entry(v).or_insert(f32::INFINITY);
+            if nd < *e {
+                *e = nd;
                 heap.push(key(nd, v));
             }
         });
     }
-    for &u in touched.iter() {
-        dist[u as usize] = f32::INFINITY;
-    }
-    touched.clear();
+    dist.clear();
     out
 }
 
@@ -497,44 +490,34 @@ impl<G: Graph + Send> SparseTable<G> {
         let t0 = graph.first_terminal();
         let rows: Vec<Vec<(u32, u32, f32)>> = (0..t)
             .into_par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |(dist, touched), i| {
-                    let a = anchors[i];
-                    let mut out = Vec::with_capacity(owned[i].len());
-                    let mut search: Vec<u32> = Vec::new();
-                    let mut far_m = 0.0f64;
-                    for &j in &owned[i] {
-                        let b = anchors[j as usize];
-                        if region.contains_segment(a, b) {
-                            out.push((i as u32, j, dist_m(a, b) as f32));
-                        } else {
-                            far_m = far_m.max(dist_m(a, b));
-                            search.push(t0 + j);
+            .map_init(HashMap::<u32, f32, NodeHash>::default, |dist, i| {
+                let a = anchors[i];
+                let mut out = Vec::with_capacity(owned[i].len());
+                let mut search: Vec<u32> = Vec::new();
+                let mut far_m = 0.0f64;
+                for &j in &owned[i] {
+                    let b = anchors[j as usize];
+                    if region.contains_segment(a, b) {
+                        out.push((i as u32, j, dist_m(a, b) as f32));
+                    } else {
+                        far_m = far_m.max(dist_m(a, b));
+                        search.push(t0 + j);
+                    }
+                }
+                if !search.is_empty() {
+                    // A detour around an island is rarely three times the straight
+                    // line; pairs beyond that stay lazy (exact on demand).
+                    let radius = (3.0 * far_m + 20.0) as f32;
+                    let d = bounded_to_terminals(&graph, t0 + i as u32, &search, radius, dist);
+                    for (k, &v) in search.iter().enumerate() {
+                        if d[k].is_finite() {
+                            out.push((i as u32, v - t0, d[k]));
                         }
                     }
-                    if !search.is_empty() {
-                        // A detour around an island is rarely three times the straight
-                        // line; pairs beyond that stay lazy (exact on demand).
-                        let radius = (3.0 * far_m + 20.0) as f32;
-                        let d = bounded_to_terminals(
-                            &graph,
-                            t0 + i as u32,
-                            &search,
-                            radius,
-                            dist,
-                            touched,
-                        );
-                        for (k, &v) in search.iter().enumerate() {
-                            if d[k].is_finite() {
-                                out.push((i as u32, v - t0, d[k]));
-                            }
-                        }
-                    }
-                    progress.inc(1);
-                    out
-                },
-            )
+                }
+                progress.inc(1);
+                out
+            })
             .collect();
         let near: HashMap<(u32, u32), f32> = rows
             .into_iter()

@@ -31,7 +31,9 @@ pub struct GridAstar {
 }
 
 /// Largest grid accepted (nodes); beyond this the resolution is too fine for the area.
-pub const MAX_GRID_NODES: usize = 40_000_000;
+/// 64 M: a 10 km² survey at 0.5 m (40 M nodes) with room; one byte of edge flags a node
+/// and a transient inside mask of as much, the searches' state in maps of what they touch.
+pub const MAX_GRID_NODES: usize = 64_000_000;
 
 // Edge bits stored at node (i, j): to (i+1, j), (i, j+1), (i+1, j+1), (i+1, j-1).
 const E: u8 = 1;

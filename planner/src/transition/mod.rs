@@ -93,6 +93,10 @@ pub trait TransitionCost: Send + Sync {
     ) -> Result<Box<dyn TransitionTable>, TransitionError>;
 }
 
+/// Cost of an arc between points that free space does not connect (the free region has
+/// several components): used only if unavoidable, and then reported.
+pub const UNREACHABLE_M: f64 = 1e6;
+
 /// What a table knows of a cost before any further search.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ArcCost {
