@@ -35,7 +35,7 @@ use crate::freespace::FreeSpace;
 use crate::pipeline::{PlanError, PlanOptions, plan_region};
 use crate::timing::TimeModel;
 use crate::types::{Plan, Point, Workspace, WorkspaceGeometry, polygon_serde};
-use geo::{Area, BooleanOps, Coord, LineString, MultiPolygon, Polygon};
+use geo::{Area, BooleanOps, Buffer, Coord, LineString, MultiPolygon, Polygon};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -257,8 +257,12 @@ fn cuts_for(water: &Polygon<f64>, fr: Across, shares: &[f64]) -> Vec<f64> {
     cuts
 }
 
-/// The regions between `cuts`: one connected polygon each (module doc), in band order.
-/// A band with no water at all gives no region.
+/// How far a stray piece is grown to meet the region across its cut, metres.
+const JOIN_SNAP_M: f64 = 1e-6;
+
+/// The regions between `cuts`: one connected polygon each (module doc), in band order
+/// (a piece that can join no band's region comes last, on its own). A band with no
+/// water at all gives no region.
 fn regions(water: &Polygon<f64>, fr: Across, cuts: &[f64]) -> Vec<Polygon<f64>> {
     let (lo, hi) = fr.extent(water);
     let mut edges = vec![lo - 1.0];
@@ -292,12 +296,22 @@ fn regions(water: &Polygon<f64>, fr: Across, cuts: &[f64]) -> Vec<Polygon<f64>> 
         let mut left = Vec::new();
         for (k, p) in strays {
             let mut joined = false;
-            for j in [k.wrapping_sub(1), k + 1] {
+            // The neighbouring bands' regions first; then any region (the piece across the
+            // cut may itself have joined another band's region).
+            let order = [k.wrapping_sub(1), k + 1].into_iter().chain(0..n);
+            for j in order {
                 if j >= n {
                     continue;
                 }
                 if let Some(c) = &core[j] {
-                    let u = c.union(&p);
+                    let mut u = c.union(&p);
+                    if u.0.len() != 1 {
+                        // The pieces came from separate intersections: their shared cut
+                        // may differ by rounding. Close it by a micrometre, then trim
+                        // back to the water.
+                        u = c.union(&p.buffer(JOIN_SNAP_M)).intersection(water);
+                        u.0.retain(|q| q.unsigned_area() > 1e-9);
+                    }
                     if u.0.len() == 1 {
                         core[j] = Some(u.0.into_iter().next().expect("one polygon"));
                         joined = true;
@@ -311,7 +325,12 @@ fn regions(water: &Polygon<f64>, fr: Across, cuts: &[f64]) -> Vec<Polygon<f64>> 
         }
         strays = left;
     }
-    core.into_iter().flatten().collect()
+    // A piece that joins no region stays a region of its own: the caller then has more
+    // regions than vehicles and drops this split.
+    core.into_iter()
+        .flatten()
+        .chain(strays.into_iter().map(|(_, p)| p))
+        .collect()
 }
 
 /// The docks of `n` vehicles: per vehicle, or one shared.
@@ -915,7 +934,12 @@ mod tests {
                     check_partition(&water, &regs);
                     // Each region is one polygon (connected) by construction; its area
                     // is near its share unless a stray piece joined it.
-                    assert!(regs.len() <= n && !regs.is_empty());
+                    assert!(
+                        regs.len() <= n && !regs.is_empty(),
+                        "{name} θ {theta_deg} n {n}: {} regions {:?}",
+                        regs.len(),
+                        regs.iter().map(|r| r.unsigned_area()).collect::<Vec<_>>()
+                    );
                 }
             }
         }

@@ -247,14 +247,13 @@ pub fn cut_points(
                 count[j + 1] = count[i] + 1;
             }
         }
-        if !f[j + 1].is_finite() {
-            // Position j ends no sortie: the first sweep that does not fit alone (an
-            // earlier one would have failed before).
-            let bad = (0..=j)
-                .find(|&p| in_s[p] + sweep_s[p] + out_s[p] > budget_s)
-                .unwrap_or(j);
-            return Err(bad);
-        }
+    }
+    if !f[m].is_finite() {
+        // Every sweep alone is a partition; without one, some sweep fits in no sortie.
+        let bad = (0..m)
+            .find(|&p| in_s[p] + sweep_s[p] + out_s[p] > budget_s)
+            .unwrap_or(m - 1);
+        return Err(bad);
     }
     let mut out = Vec::new();
     let mut j = m;
@@ -626,6 +625,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     /// Every cut set of a small sequence, by brute force: the least total time.
+    #[allow(clippy::needless_range_loop)] // positions index four arrays at once
     fn brute(sweep: &[f64], hop: &[f64], tin: &[f64], tout: &[f64], budget: f64) -> Option<f64> {
         let m = sweep.len();
         let mut best: Option<f64> = None;
@@ -658,7 +658,7 @@ mod tests {
     fn the_cut_is_optimal_against_brute_force_and_every_sortie_fits() {
         let mut rng = ChaCha8Rng::seed_from_u64(19);
         for case in 0..300 {
-            let m = rng.gen_range(1..=10);
+            let m: usize = rng.gen_range(1..=10);
             let sweep: Vec<f64> = (0..m).map(|_| rng.gen_range(10.0..100.0)).collect();
             let hop: Vec<f64> = (0..m.saturating_sub(1))
                 .map(|_| rng.gen_range(1.0..30.0))

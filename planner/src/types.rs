@@ -37,7 +37,8 @@ pub struct Cell {
     /// Sweep direction (direction of travel along the sweeps), radians, measured in the
     /// (x, y) plane from the x axis towards the y axis; in [0, π).
     pub sweep_dir_rad: f64,
-    /// Minimum generalized width of the cell (at `sweep_dir_rad`), metres.
+    /// Generalized width of the cell at `sweep_dir_rad`, metres: its minimum, except for
+    /// a cell swept in the direction with the fewest sweeps instead (`best-direction`).
     pub min_width_m: f64,
 }
 

@@ -444,7 +444,7 @@ fn print_fleet_summary(f: &crate::fleet::FleetPlan, out: &Path) {
 
 /// A fleet plan drawn: each vehicle's region and path in its own colour, its dock.
 pub fn fleet_svg(f: &crate::fleet::FleetPlan) -> String {
-    use crate::svg::{pale_colour, strong_colour};
+    use crate::svg::strong_colour;
     use crate::types::polygon_serde::vec_to_ring;
     use geo::{Coord, Polygon};
     let ring = |b: &[[f64; 2]], o: &[Vec<[f64; 2]>]| {
@@ -464,8 +464,8 @@ pub fn fleet_svg(f: &crate::fleet::FleetPlan) -> String {
         let k = v.id - 1;
         c = c.fill(
             &[ring(&v.region.boundary, &v.region.obstacles)],
-            &pale_colour(k),
-            0.55,
+            strong_colour(k),
+            0.22,
             &format!("region {}", v.id),
         );
     }
@@ -732,9 +732,19 @@ pub fn plan_svg(p: &Plan) -> String {
         .sweeps(&sweeps)
         .edge_passes(&passes)
         .transitions(&transitions);
-    if p.sorties.is_some() {
+    if let Some(s) = &p.sorties {
         // Sorties, each in its own colour, numbered; the dock marked D.
-        canvas = add_path_layers(canvas, p, None, "path").marker(pt(&p.start), "D");
+        canvas = add_path_layers(canvas, p, None, "path")
+            .marker(pt(&p.start), "D")
+            .title(&format!(
+                "{}: {} sweeps in {} sorties of at most {:.0} s (endurance {:.0} s), total {:.0} s",
+                p.workspace.name,
+                p.num_sweeps,
+                s.num_sorties,
+                s.budget_s,
+                s.endurance_s,
+                s.total_time_s
+            ));
         return canvas.render();
     }
     let flown: Vec<_> = p.legs.iter().filter(|l| l.kind == LegKind::Sweep).collect();

@@ -13,6 +13,14 @@
 //! direction, and a grid of [`BestDirection::step_deg`] (0.5° by default, twice as fine
 //! as Fields2Cover's), each counted exactly by [`ParallelSweeps`]. Ties keep the
 //! smaller generalized width (fewer metres of turning), then the smaller angle.
+//!
+//! # Not by leaving water unswept
+//! The count alone can be gamed by the geometry: tilt a rectangle's lines a little and
+//! the lines that would run half a footprint from a corner vanish from the free space, so
+//! fewer sweeps leave the corners unswept (edge passes would then add them back). A
+//! direction counts only if its sweeps' strips (`Σ length · w` plus the end caps) cover
+//! at least as much as the minimum-width direction's, less [`SWEPT_SLACK_FOOTPRINTS2`]
+//! footprints².
 
 use super::{DecomposeError, Decomposer};
 use crate::sweep::{ParallelSweeps, SweepGenerator};
@@ -21,6 +29,10 @@ use crate::width::{edge_directions, generalized_width, min_width, normalize_dir}
 use geo::Polygon;
 use rayon::prelude::*;
 use std::f64::consts::PI;
+
+/// Swept area a direction may lose against the minimum-width direction, in
+/// footprints² (rounding of the strips' ends, not a line's worth of water).
+pub const SWEPT_SLACK_FOOTPRINTS2: f64 = 2.0;
 
 /// The whole workspace in its best single direction by sweep count.
 #[derive(Debug, Clone, Copy)]
@@ -65,21 +77,32 @@ impl BestDirection {
     /// count.
     pub fn best_cell(&self, ws: &Workspace) -> (Cell, usize) {
         let poly = &ws.polygon;
+        let w = ws.footprint_m;
+        // (sweeps, swept strips m², width, direction) of a direction.
+        let count = |phi: f64| {
+            let width = generalized_width(poly, phi);
+            let cell = Cell {
+                polygon: poly.clone(),
+                sweep_dir_rad: phi,
+                min_width_m: width,
+            };
+            let sweeps = ParallelSweeps.cell_sweeps(ws, &cell, 0);
+            let swept: f64 = sweeps.iter().map(|s| s.length_m() * w).sum::<f64>()
+                + sweeps.len() as f64 * std::f64::consts::FRAC_PI_4 * w * w;
+            (sweeps.len(), swept, width, phi)
+        };
+        let reference = count(min_width(poly).1);
+        let least_swept = reference.1 - SWEPT_SLACK_FOOTPRINTS2 * w * w;
         let counted: Vec<(usize, f64, f64)> = self
             .candidates(poly)
             .into_par_iter()
-            .map(|phi| {
-                let width = generalized_width(poly, phi);
-                let cell = Cell {
-                    polygon: poly.clone(),
-                    sweep_dir_rad: phi,
-                    min_width_m: width,
-                };
-                (ParallelSweeps.cell_sweeps(ws, &cell, 0).len(), width, phi)
-            })
+            .map(count)
+            .filter(|c| c.1 >= least_swept)
+            .map(|(n, _, width, phi)| (n, width, phi))
             .collect();
         let (n, width, phi) = counted
             .into_iter()
+            .chain([(reference.0, reference.2, reference.3)])
             .min_by(|a, b| {
                 a.0.cmp(&b.0)
                     .then(a.1.total_cmp(&b.1))
@@ -102,20 +125,52 @@ mod tests {
     use super::super::{DecompositionKind, checks, decompose};
     use super::*;
 
-    /// Fields2Cover's objective at its own 1° steps, counted by brute force.
+    /// Sweeps and swept strips (m²) of the whole workspace in direction `phi`.
+    fn sweeps_at(ws: &Workspace, phi: f64) -> (usize, f64) {
+        let w = ws.footprint_m;
+        let cell = Cell {
+            polygon: ws.polygon.clone(),
+            sweep_dir_rad: phi,
+            min_width_m: generalized_width(&ws.polygon, phi),
+        };
+        let s = ParallelSweeps.cell_sweeps(ws, &cell, 0);
+        let swept = s.iter().map(|x| x.length_m() * w).sum::<f64>()
+            + s.len() as f64 * std::f64::consts::FRAC_PI_4 * w * w;
+        (s.len(), swept)
+    }
+
+    /// Fields2Cover's objective at its own 1° steps by brute force, among the directions
+    /// that sweep as much water as the minimum-width one (module doc).
     fn f2c_best(ws: &Workspace) -> usize {
+        let reference = sweeps_at(ws, min_width(&ws.polygon).1);
+        let least = reference.1 - SWEPT_SLACK_FOOTPRINTS2 * ws.footprint_m.powi(2);
         (0..180)
-            .map(|deg| {
-                let phi = (deg as f64).to_radians();
-                let cell = Cell {
-                    polygon: ws.polygon.clone(),
-                    sweep_dir_rad: phi,
-                    min_width_m: generalized_width(&ws.polygon, phi),
-                };
-                ParallelSweeps.cell_sweeps(ws, &cell, 0).len()
-            })
+            .map(|deg| sweeps_at(ws, (deg as f64).to_radians()))
+            .filter(|c| c.1 >= least)
+            .map(|c| c.0)
+            .chain([reference.0])
             .min()
             .unwrap()
+    }
+
+    /// Counting alone, a slightly tilted family drops lines near corners: fewer sweeps,
+    /// corners unswept. Such a direction is not taken.
+    #[test]
+    fn fewer_sweeps_by_leaving_corners_unswept_do_not_count() {
+        let ws = checks::workspace(
+            "rect",
+            geo::Polygon::new(
+                geo::LineString::from(vec![(0., 0.), (30., 0.), (30., 20.), (0., 20.)]),
+                vec![],
+            ),
+            1.0,
+        );
+        let raw = (0..360)
+            .map(|k| sweeps_at(&ws, (k as f64 * 0.5).to_radians()).0)
+            .min()
+            .unwrap();
+        assert!(raw < 20, "the degenerate count exists: {raw}");
+        assert_eq!(BestDirection::default().best_cell(&ws).1, 20);
     }
 
     #[test]
@@ -136,7 +191,10 @@ mod tests {
     fn a_rectangle_is_swept_along_its_long_side() {
         let ws = checks::workspace(
             "rect",
-            geo::polygon![(x: 0., y: 0.), (x: 30., y: 0.), (x: 30., y: 20.), (x: 0., y: 20.)],
+            geo::Polygon::new(
+                geo::LineString::from(vec![(0., 0.), (30., 0.), (30., 20.), (0., 20.)]),
+                vec![],
+            ),
             1.0,
         );
         let (cell, n) = BestDirection::default().best_cell(&ws);

@@ -124,8 +124,12 @@ pub(crate) fn check_partition(ws: &Workspace, cells: &[Cell]) {
             ws.name
         );
         assert!((0.0..std::f64::consts::PI).contains(&c.sweep_dir_rad));
+        // The width at the cell's direction: its minimum, or more for a cell swept in
+        // its direction of fewest sweeps.
         let (mw, _) = crate::width::min_width(&c.polygon);
-        assert!((mw - c.min_width_m).abs() < 1e-6 * mw.max(1.0));
+        let at = crate::width::generalized_width(&c.polygon, c.sweep_dir_rad);
+        assert!((at - c.min_width_m).abs() < 1e-6 * at.max(1.0));
+        assert!(c.min_width_m >= mw - 1e-6 * mw.max(1.0));
     }
     assert!(
         (sum - total).abs() < tol,

@@ -388,8 +388,8 @@ pub(crate) mod test_support {
     ) -> (GtspInstance, impl Fn(usize, usize) -> f64) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let n = 1 + 2 * m;
-        let mut from = vec![[50.0, 50.0]];
-        let mut to = vec![[50.0, 50.0]];
+        let mut from: Vec<[f64; 2]> = vec![[50.0, 50.0]];
+        let mut to: Vec<[f64; 2]> = vec![[50.0, 50.0]];
         for _ in 0..m {
             let a = [rng.gen_range(0.0..100.0), rng.gen_range(0.0..100.0)];
             let b = [
@@ -404,7 +404,7 @@ pub(crate) mod test_support {
             let (p, q) = (f2[u], t2[v]);
             let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
             let d = (dx * dx + dy * dy).sqrt() as f32 as f64;
-            if (u * 31 + v * 17) % 7 == 0 {
+            if (u * 31 + v * 17).is_multiple_of(7) {
                 d * detour
             } else {
                 d
@@ -412,11 +412,11 @@ pub(crate) mod test_support {
         };
         let cluster = |u: usize| if u == 0 { 0 } else { 1 + (u - 1) / 2 };
         let mut arcs = Vec::new();
-        for u in 0..n {
+        for (u, p) in from.iter().enumerate() {
             let mut near: Vec<(f64, usize)> = (0..n)
                 .filter(|&v| cluster(v) != cluster(u))
                 .map(|v| {
-                    let (p, q) = (from[u], to[v]);
+                    let q = to[v];
                     ((p[0] - q[0]).hypot(p[1] - q[1]), v)
                 })
                 .collect();
