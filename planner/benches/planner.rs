@@ -4,9 +4,9 @@
 //! bay (~400 m × 250 m, three islands, hundreds of sweeps). `plan` (the whole pipeline,
 //! seeds only). `survey_transitions`: the default grid-astar transition table (grid,
 //! near-pair costs) on the survey squares of 0.25, 1 and 4 km² (params/workspaces/
-//! survey-*.toml, 1 m footprint), for its growth with area; the whole survey plans, with
-//! their stage split and peak memory, are measured by the command in the README
-//! (`/usr/bin/time -v planner plan params/workspaces/survey-1km2.toml`).
+//! survey-*.toml, 1 m footprint), for its growth with area; the whole survey plans (0.25,
+//! 1, 4, 10 km²), with their stage split and peak memory, are measured each in its own
+//! process by `planner survey-bench` (README, Planning).
 //!
 //! Targets (release build, this 2-core machine): under 20 ms per seed workspace, under 2 s
 //! for the bay, seed plans under 100 ms. Run with `cargo bench -p planner --bench planner`.

@@ -24,29 +24,8 @@
 //! and an upper bound otherwise (a stop never makes a stretch faster).
 
 use crate::types::Point;
-use serde::{Deserialize, Serialize};
 
-/// The time model's parameters, the companion's cruise guidance defaults.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TimeModel {
-    /// Cruise speed along the path, m/s, > 0.
-    pub speed_mps: f64,
-    /// Acceleration and braking, m/s², > 0.
-    pub accel_mps2: f64,
-    /// Vertices turning by more than this are stops, degrees in [0, 180].
-    pub corner_angle_deg: f64,
-}
-
-impl Default for TimeModel {
-    /// `params/controller/ppc.toml` `[guidance]`: cruise 0.3 m/s, 0.1 m/s², corners 45°.
-    fn default() -> Self {
-        Self {
-            speed_mps: 0.3,
-            accel_mps2: 0.1,
-            corner_angle_deg: 45.0,
-        }
-    }
-}
+pub use crate::types::TimeModel;
 
 fn dist(a: Point, b: Point) -> f64 {
     (a.x - b.x).hypot(a.y - b.y)

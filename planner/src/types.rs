@@ -177,11 +177,97 @@ pub struct Plan {
     /// With an endurance (`[planner] endurance_s`): the tour cut into sorties from the
     /// dock, each with its own path ([`crate::sortie`]); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub sorties: Option<crate::sortie::SortiePlan>,
+    pub sorties: Option<SortiePlan>,
 }
 
 fn default_length_basis() -> crate::transition::LengthBasis {
     crate::transition::LengthBasis::Grid
+}
+
+/// The time model's parameters ([`crate::timing`]), the companion's cruise guidance
+/// defaults.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TimeModel {
+    /// Cruise speed along the path, m/s, > 0.
+    pub speed_mps: f64,
+    /// Acceleration and braking, m/s², > 0.
+    pub accel_mps2: f64,
+    /// Vertices turning by more than this are stops, degrees in [0, 180].
+    pub corner_angle_deg: f64,
+}
+
+impl Default for TimeModel {
+    /// `params/controller/ppc.toml` `[guidance]`: cruise 0.3 m/s, 0.1 m/s², corners 45°.
+    fn default() -> Self {
+        Self {
+            speed_mps: 0.3,
+            accel_mps2: 0.1,
+            corner_angle_deg: 45.0,
+        }
+    }
+}
+
+/// A trip between the dock and the survey: its length and time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DockLeg {
+    pub length_m: f64,
+    pub time_s: f64,
+}
+
+/// One sortie: from the dock, over its sweeps, back to the dock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sortie {
+    /// 1, 2, … in flying order (the `K` of `--sortie K`; file names `….s<K>.…`).
+    pub index: usize,
+    /// The sweep legs of the plan's tour it covers: indices into the plan's `legs` of its
+    /// first and last sweep leg (before any re-ordering within the sortie).
+    pub tour_legs: [usize; 2],
+    /// Sweep indices (into the plan's `sweeps`) in the order flown.
+    pub sweeps: Vec<usize>,
+    /// The whole sortie, dock to dock, `[[x, y], …]` metres: fly this.
+    pub path: Vec<[f64; 2]>,
+    /// Its legs (indices into `path`), transition and sweep alternating, as the plan's.
+    pub legs: Vec<Leg>,
+    pub length_m: f64,
+    /// Expected time in the time model, seconds (≤ the budget).
+    pub time_s: f64,
+    /// Dock → first sweep.
+    pub dock_out: DockLeg,
+    /// Last sweep → dock.
+    pub dock_in: DockLeg,
+    /// Length of its sweeps, metres.
+    pub sweep_length_m: f64,
+    /// Free water this sortie covers that earlier sorties did not, over all free water.
+    pub covered_share: f64,
+    /// Free water covered by sorties `0..=index`, over all free water (what a report of a
+    /// survey flown so far should show).
+    pub cumulative_coverage: f64,
+    /// True when its order was re-optimised (differs from the tour's).
+    pub reordered: bool,
+}
+
+/// The sorties of a plan, and how good they are (plan.json `sorties`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SortiePlan {
+    pub endurance_s: f64,
+    pub reserve: f64,
+    /// `endurance · (1 − reserve)`: the longest a sortie may take, seconds.
+    pub budget_s: f64,
+    pub time_model: TimeModel,
+    pub num_sorties: usize,
+    /// Σ sortie times, seconds.
+    pub total_time_s: f64,
+    /// No way of flying these sweeps in sorties from this dock takes less (module doc).
+    pub lower_bound_s: f64,
+    /// Σ sweep times, seconds (part of the bound).
+    pub sweep_time_s: f64,
+    /// The least number of sorties the budget allows by load alone.
+    pub min_sorties: usize,
+    /// The whole tour flown in one go (unlimited endurance), seconds.
+    pub single_tour_time_s: f64,
+    /// Time the re-ordering saved over the tour's own order, seconds (0 without it).
+    pub reorder_saving_s: f64,
+    pub sorties: Vec<Sortie>,
 }
 
 /// serde for `geo::Polygon` as `{ "exterior": [[x,y],..], "holes": [[[x,y],..],..] }`.

@@ -149,7 +149,7 @@ pub fn optimise_window(
             idx = ui;
         }
     }
-    if best >= now - super::local::tol(now) {
+    if best >= now - super::tol(now) {
         return None;
     }
     let mut nodes = vec![0usize; len];

@@ -111,7 +111,7 @@ pub fn solve_lazy(
         if !arcs.is_empty() {
             let costs = exact(&arcs);
             for (&(a, b), &c) in arcs.iter().zip(&costs) {
-                raised |= c > inst.d(a, b) + super::local::tol(c);
+                raised |= c > inst.d(a, b) + super::tol(c);
                 inst.set_cost(a, b, c);
                 if inst.sparse.is_none() {
                     bounds.set(a, b, false);

@@ -8,7 +8,7 @@
 //! not to the tour.
 
 use super::cluster_opt::{optimise_nodes, optimise_window};
-use super::{GtspInstance, NO_CLUSTER};
+use super::{GtspInstance, NO_CLUSTER, tol};
 use std::collections::VecDeque;
 
 /// How many nearest clusters each cluster's moves consider.
@@ -143,12 +143,6 @@ fn sparse_neighbours(
         .collect()
 }
 
-/// Tolerance for "improving": large costs (big-M arcs) carry rounding error, and a false
-/// improvement could make a move sequence cycle.
-#[inline]
-pub(crate) fn tol(cost: f64) -> f64 {
-    1e-9 + 1e-12 * cost.abs()
-}
 
 /// Reusable buffers: positions of clusters in the tour, prefix sums of forward and
 /// backward arc costs (for reversals under asymmetric costs), the work queue.

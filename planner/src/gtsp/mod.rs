@@ -177,6 +177,13 @@ pub enum GtspError {
     TourClusterTwice { cluster: usize },
 }
 
+/// Tolerance for "improving": large costs (big-M arcs) carry rounding error, and a false
+/// improvement could make a move sequence cycle.
+#[inline]
+pub(crate) fn tol(cost: f64) -> f64 {
+    1e-9 + 1e-12 * cost.abs()
+}
+
 /// Marks nodes that belong to no cluster in [`GtspInstance::cluster_of`].
 pub const NO_CLUSTER: usize = usize::MAX;
 

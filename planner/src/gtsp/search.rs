@@ -15,7 +15,8 @@
 //! a run is a function of the seed and the budget.
 
 use super::cluster_opt::optimise_nodes;
-use super::local::{Ctx, Scratch, local_search, tol};
+use super::local::{Ctx, Scratch, local_search};
+use super::tol;
 use super::{GtspInstance, SolveOptions, Tour, TourSolver};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
