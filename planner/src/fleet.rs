@@ -702,16 +702,33 @@ struct Schedule {
 }
 
 /// Least distance between vehicles `a` and `b` flying `sa` from sample `la` and `sb` from
-/// sample `lb` on (samples `dt` apart): distance, sample index.
+/// sample `lb` on (samples `dt` apart): distance, sample index. Between two samples each
+/// vehicle moves along the straight line between them, so the minimum is taken over the
+/// whole interval (the closest point of approach of two linear motions), not only at the
+/// samples: the separation holds at every instant, not just every `dt`.
 fn closest_pair(sa: &[Point], la: usize, sb: &[Point], lb: usize) -> (f64, usize) {
     let start = la.max(lb);
     let end = (la + sa.len()).min(lb + sb.len());
     let mut best = (f64::INFINITY, start);
     for t in start..end {
         let (p, q) = (sa[t - la], sb[t - lb]);
-        let d = (p.x - q.x).hypot(p.y - q.y);
+        let r0 = (p.x - q.x, p.y - q.y);
+        let (mut d, mut at) = (r0.0.hypot(r0.1), t);
+        if t + 1 < end {
+            let (p1, q1) = (sa[t + 1 - la], sb[t + 1 - lb]);
+            let dr = (p1.x - q1.x - r0.0, p1.y - q1.y - r0.1);
+            let dr2 = dr.0 * dr.0 + dr.1 * dr.1;
+            if dr2 > 0.0 {
+                let s = (-(r0.0 * dr.0 + r0.1 * dr.1) / dr2).clamp(0.0, 1.0);
+                let ds = (r0.0 + s * dr.0).hypot(r0.1 + s * dr.1);
+                if ds < d {
+                    // The sample nearest the closest point of approach.
+                    (d, at) = (ds, t + usize::from(s > 0.5));
+                }
+            }
+        }
         if d < best.0 {
-            best = (d, t);
+            best = (d, at);
         }
     }
     best
@@ -897,6 +914,25 @@ mod tests {
             .join("../params/workspaces")
             .join(format!("{name}.toml"));
         load(&path, &LoadOptions::default()).unwrap().workspace
+    }
+
+    /// Two vehicles crossing head-on between samples: at the samples they are 2 m and
+    /// 2 m apart, at the midpoint 0 m; the closest approach sees the midpoint, and a launch
+    /// offset lines the samples up.
+    #[test]
+    fn closest_approach_is_taken_between_samples() {
+        let p = |x: f64, y: f64| Point { x, y };
+        let a = [p(-1.0, 0.0), p(1.0, 0.0)];
+        let b = [p(1.0, 0.0), p(-1.0, 0.0)];
+        let (d, t) = closest_pair(&a, 0, &b, 0);
+        assert!(d < 1e-12, "{d}");
+        assert_eq!(t, 0);
+        // Parallel, 3 m apart, b launched one sample later: only the overlap counts.
+        let a = [p(0.0, 0.0), p(0.0, 1.0), p(0.0, 2.0)];
+        let b = [p(3.0, 5.0), p(3.0, 5.0)];
+        let (d, t) = closest_pair(&a, 0, &b, 1);
+        assert!((d - (9.0f64 + 9.0).sqrt()).abs() < 1e-12, "{d}");
+        assert_eq!(t, 2);
     }
 
     /// Regions partition the water: no overlap, nothing left out, each one polygon.

@@ -92,8 +92,10 @@ pub struct PlanOptions {
     /// Default: `start` (or the default start) for every vehicle.
     pub docks: Option<Vec<[f64; 2]>>,
     /// Least distance between two vehicles at the same time, metres, ≥ 0. Default 5 m:
-    /// twice a BlueROV2's length and the USBL fixes' scatter. Regions are kept apart by
-    /// at least this much water, so the paths never come closer.
+    /// twice a BlueROV2's length and the USBL fixes' scatter. Regions share their borders
+    /// (a buffer would leave water unswept): launches and directions are chosen to keep
+    /// the vehicles this far apart, checked on the timed paths (plan.json
+    /// `closest_approach_m`, `separation_held`).
     pub separation_m: f64,
 }
 

@@ -389,6 +389,24 @@ fn run_fleet(
     } else {
         print_fleet_summary(&fleet, &a.out);
     }
+    if !fleet.separation_held {
+        // The plan is written (to look at), but it is not one to fly: a failing exit.
+        let (pair, t_s) = fleet
+            .closest_approach
+            .as_ref()
+            .map_or(([0, 0], 0.0), |c| (c.vehicles, c.t_s));
+        anyhow::bail!(
+            "{}: vehicles {} and {} come within {:.2} m of each other at t = {:.0} s, less than \
+             the separation of {} m (plan written with separation_held = false; try other \
+             docks or fewer vehicles)",
+            a.out.display(),
+            pair[0],
+            pair[1],
+            fleet.closest_approach_m,
+            t_s,
+            fleet.separation_m
+        );
+    }
     Ok(())
 }
 

@@ -143,7 +143,6 @@ fn sparse_neighbours(
         .collect()
 }
 
-
 /// Reusable buffers: positions of clusters in the tour, prefix sums of forward and
 /// backward arc costs (for reversals under asymmetric costs), the work queue.
 ///
