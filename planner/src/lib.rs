@@ -12,6 +12,7 @@ pub mod fleet;
 pub mod freespace;
 pub mod gtsp;
 pub mod pipeline;
+pub mod replan;
 pub mod sortie;
 pub mod svg;
 pub mod sweep;

@@ -241,7 +241,7 @@ pub fn plan_region(
     progress: bool,
 ) -> Result<Plan, PlanError> {
     let mut timings_ms = BTreeMap::new();
-    let mut notes = Vec::new();
+    let notes = Vec::new();
     let mut clock = Instant::now();
     let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
         timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
@@ -281,10 +281,75 @@ pub fn plan_region(
     }
     let edge_pass_indices: Vec<usize> = (dec.sweeps.len()..sweeps.len()).collect();
     let sweeps = &sweeps;
+    let set = SweepSet {
+        ws: &ws,
+        fs: &fs,
+        region: &region,
+        cells: &dec.cells,
+        sweeps,
+        edge_pass_indices,
+        start_heading_rad: None,
+        measure_coverage: true,
+    };
+    let mut plan = plan_sweeps_in(&set, tfs, opts, progress, timings_ms, notes)?;
+    plan.decomposition_winner = dec.winner.clone();
+    Ok(plan)
+}
+
+/// Sweeps made by some stage before (the pipeline's decomposition, or
+/// [`crate::replan`]'s remainder) and the free space they are ordered and joined in:
+/// what [`plan_sweeps`] turns into a [`Plan`].
+pub(crate) struct SweepSet<'a> {
+    /// The workspace the plan is written for (plan.json's geometry, the name in errors).
+    pub ws: &'a Workspace,
+    /// Its free space: transitions are routed in it, and coverage measured against it.
+    pub fs: &'a FreeSpace,
+    pub region: &'a RegionIndex,
+    pub cells: &'a [crate::types::Cell],
+    pub sweeps: &'a [Sweep],
+    /// Indices into `sweeps` of the edge passes.
+    pub edge_pass_indices: Vec<usize>,
+    /// Heading of the vehicle at the start, rad (used by heading-aware transitions).
+    pub start_heading_rad: Option<f64>,
+    /// Measure `planned_coverage` against `fs.water` (a caller that measures it otherwise
+    /// leaves it 0 and saves the raster).
+    pub measure_coverage: bool,
+}
+
+/// Steps 3–7 of the pipeline: GTSP nodes, transition costs, tour, routed path, planned
+/// coverage, sorties. `timings_ms` and `notes` carry on those of the stages before.
+pub(crate) fn plan_sweeps(
+    set: &SweepSet<'_>,
+    opts: &PlanOptions,
+    progress: bool,
+    timings_ms: BTreeMap<String, f64>,
+    notes: Vec<String>,
+) -> Result<Plan, PlanError> {
+    plan_sweeps_in(set, set.fs, opts, progress, timings_ms, notes)
+}
+
+/// [`plan_sweeps`] with the dock and the transitions in the free space `tfs` (a fleet's
+/// whole area, [`plan_region`]) while coverage is measured against `set.fs` (the region).
+/// `set.region` indexes `tfs.region`.
+fn plan_sweeps_in(
+    set: &SweepSet<'_>,
+    tfs: &FreeSpace,
+    opts: &PlanOptions,
+    progress: bool,
+    mut timings_ms: BTreeMap<String, f64>,
+    mut notes: Vec<String>,
+) -> Result<Plan, PlanError> {
+    let (ws, fs, region, sweeps) = (set.ws, set.fs, set.region, set.sweeps);
+    let edge_pass_indices = set.edge_pass_indices.clone();
+    let mut clock = Instant::now();
+    let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
+        timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
+        clock = Instant::now();
+    };
 
     // 3. GTSP nodes: dock, the two directions of every sweep, the end of an open path.
     let start = match opts.start {
-        Some([x, y]) => clamp_into(&region, Point { x, y }, "start", &mut notes),
+        Some([x, y]) => clamp_into(region, Point { x, y }, "start", &mut notes),
         // The boundary point is outside the region by construction: clamp silently.
         None => {
             let p = default_start(tfs, &sweeps[0]);
@@ -293,9 +358,10 @@ pub fn plan_region(
     };
     let end = opts
         .end
-        .map(|[x, y]| clamp_into(&region, Point { x, y }, "end", &mut notes));
+        .map(|[x, y]| clamp_into(region, Point { x, y }, "end", &mut notes));
     let nodes = Nodes::new(sweeps, start, if opts.open { end } else { None });
-    let (departures, arrivals) = nodes.poses();
+    let (mut departures, arrivals) = nodes.poses();
+    departures[0].heading_rad = set.start_heading_rad;
     let radius = opts.turn_radius_m.unwrap_or(ws.footprint_m / 2.0);
     let strategy = transition::strategy(
         opts.transitions,
@@ -450,8 +516,11 @@ pub fn plan_region(
     lap("path", &mut timings_ms);
 
     // 6. Planned coverage against the unshrunk free water.
-    let planned_coverage =
-        crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage;
+    let planned_coverage = if set.measure_coverage {
+        crate::coverage::coverage(&fs.water, &path, ws.footprint_m / 2.0).coverage
+    } else {
+        0.0
+    };
     lap("coverage", &mut timings_ms);
 
     // 7. Sorties from the dock when the endurance is limited ([`crate::sortie`]).
@@ -493,7 +562,8 @@ pub fn plan_region(
                 .collect(),
         },
         decomposition: opts.decomposition.name().to_string(),
-        decomposition_winner: dec.winner.clone(),
+        // Set by the caller that decomposed (replan's remainder has no single winner).
+        decomposition_winner: String::new(),
         transitions: strategy.name().to_string(),
         num_sweeps: sweeps.len(),
         num_turns: sweeps.len().saturating_sub(1),
@@ -504,7 +574,7 @@ pub fn plan_region(
         path_length_m: sweep_len + trans_len,
         path: path.iter().map(|p| [p.x, p.y]).collect(),
         legs,
-        cells: dec.cells.clone(),
+        cells: set.cells.to_vec(),
         sweeps: sweeps
             .iter()
             .map(|s| [[s.a.x, s.a.y], [s.b.x, s.b.y]])

@@ -91,8 +91,8 @@ enum Layer {
     Sweeps(Vec<Sweep>, Style),
     Lines(Vec<Vec<Point>>, Style),
     Covered(Vec<Polygon<f64>>, f64),
-    /// Polygons filled in a colour (a fleet's regions), with a legend label.
-    Fill(Vec<Polygon<f64>>, String, f64, Option<String>),
+    /// Filled polygons: fill colour, opacity, legend label.
+    Areas(Vec<Polygon<f64>>, String, f64, String),
     Marker(Point, String),
 }
 
@@ -188,18 +188,19 @@ impl SvgCanvas {
         self.layers.push(Layer::Covered(polys.to_vec(), opacity));
         self
     }
-    /// Polygons filled with `colour` at `opacity` (a fleet's regions), drawn under the
-    /// cells and lines, with `label` in the legend.
-    pub fn fill(mut self, polys: &[Polygon<f64>], colour: &str, opacity: f64, label: &str) -> Self {
-        self.layers.push(Layer::Fill(
-            polys.to_vec(),
-            colour.to_string(),
-            opacity,
-            (!label.is_empty()).then(|| label.to_string()),
-        ));
+    /// Filled areas in their own colour with a legend entry, e.g. discovered obstacles or
+    /// water that became unreachable (drawn over the covered area, under the cells).
+    pub fn areas(mut self, polys: &[Polygon<f64>], fill: &str, opacity: f64, label: &str) -> Self {
+        if !polys.is_empty() {
+            self.layers.push(Layer::Areas(
+                polys.to_vec(),
+                fill.to_string(),
+                opacity,
+                label.to_string(),
+            ));
+        }
         self
     }
-
     /// A marker with a short label, e.g. "O" for entry and "X" for exit.
     pub fn marker(mut self, p: Point, label: &str) -> Self {
         self.layers.push(Layer::Marker(p, label.to_string()));
@@ -231,7 +232,7 @@ impl SvgCanvas {
                     .for_each(&mut see),
                 Layer::Sweeps(sw, _) => sw.iter().flat_map(|s| [s.a, s.b]).for_each(|p| see(&p)),
                 Layer::Lines(ls, _) => ls.iter().flatten().for_each(&mut see),
-                Layer::Covered(ps, _) | Layer::Fill(ps, ..) => ps
+                Layer::Covered(ps, _) | Layer::Areas(ps, ..) => ps
                     .iter()
                     .flat_map(|p| p.exterior().0.iter())
                     .for_each(&mut see),
@@ -292,29 +293,6 @@ impl SvgCanvas {
 
         let sweep_counts = self.sweep_counts();
         for l in &self.layers {
-            if let Layer::Fill(polys, colour, opacity, label) = l {
-                let _ = writeln!(
-                    s,
-                    r##"<g class="region" fill="{colour}" fill-opacity="{opacity:.2}" stroke="#404040" stroke-width="0.8">"##
-                );
-                for p in polys {
-                    let mut d = ring_path(&m, p.exterior());
-                    for h in p.interiors() {
-                        d.push(' ');
-                        d.push_str(&ring_path(&m, h));
-                    }
-                    let _ = writeln!(s, r#"<path d="{d}" fill-rule="evenodd"/>"#);
-                }
-                let _ = writeln!(s, "</g>");
-                if let Some(label) = label {
-                    legend.push((
-                        format!(r#"fill="{colour}" fill-opacity="{opacity:.2}""#),
-                        label.clone(),
-                    ));
-                }
-            }
-        }
-        for l in &self.layers {
             if let Layer::Covered(polys, opacity) = l {
                 let _ = writeln!(
                     s,
@@ -332,6 +310,27 @@ impl SvgCanvas {
                 legend.push((
                     format!(r#"fill="{COVERED}" fill-opacity="{opacity:.2}""#),
                     "covered".into(),
+                ));
+            }
+        }
+        for l in &self.layers {
+            if let Layer::Areas(polys, fill, opacity, label) = l {
+                let _ = writeln!(
+                    s,
+                    r#"<g class="areas" fill="{fill}" fill-opacity="{opacity:.2}" stroke="none">"#
+                );
+                for p in polys {
+                    let mut d = ring_path(&m, p.exterior());
+                    for h in p.interiors() {
+                        d.push(' ');
+                        d.push_str(&ring_path(&m, h));
+                    }
+                    let _ = writeln!(s, r#"<path d="{d}" fill-rule="evenodd"/>"#);
+                }
+                let _ = writeln!(s, "</g>");
+                legend.push((
+                    format!(r#"fill="{fill}" fill-opacity="{opacity:.2}""#),
+                    label.clone(),
                 ));
             }
         }

@@ -12,7 +12,7 @@ use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 /// Parses `x,y` (metres) or `lat,lon` (degrees).
-fn parse_pair(s: &str) -> Result<[f64; 2], String> {
+pub(crate) fn parse_pair(s: &str) -> Result<[f64; 2], String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
     if parts.len() != 2 {
         return Err(format!(
@@ -480,7 +480,7 @@ pub fn fleet_svg(f: &crate::fleet::FleetPlan) -> String {
     ));
     for v in &f.vehicles {
         let k = v.id - 1;
-        c = c.fill(
+        c = c.areas(
             &[ring(&v.region.boundary, &v.region.obstacles)],
             strong_colour(k),
             0.22,
