@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
+use crate::model::navigation::params::NavigationSection;
 use crate::model::thrusters::T200Params;
 
 /// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
@@ -31,6 +32,9 @@ pub struct VehicleParams {
     pub mixer: MixerParams,
     pub environment: EnvironmentParams,
     pub integrator: IntegratorParams,
+    /// What the vehicle reports of its position: the truth (`perfect`, default) or an
+    /// estimate from a DVL, the compass and optional acoustic fixes.
+    pub navigation: NavigationSection,
 }
 
 /// Mass, inertia and hydrostatics.
@@ -168,6 +172,7 @@ impl Default for VehicleParams {
             mixer: MixerParams::default(),
             environment: EnvironmentParams::default(),
             integrator: IntegratorParams::default(),
+            navigation: NavigationSection::default(),
         }
     }
 }
@@ -351,6 +356,7 @@ impl VehicleParams {
             e.odometry_vel_noise_std_mps,
         )?;
         positive("integrator.rate_hz", self.integrator.rate_hz)?;
+        self.navigation.resolve()?;
         Ok(())
     }
 
@@ -427,6 +433,40 @@ mod tests {
         .unwrap_err();
         // Five thrusters missing: a length error from the parser, naming the file.
         assert!(err.to_string().contains("veh.toml"), "{err}");
+    }
+
+    #[test]
+    fn navigation_section_takes_a_preset_and_names_bad_keys_with_the_file() {
+        use crate::model::navigation::{NavigationModel, Preset};
+        let p = from_toml_str(
+            "[environment]\nfloor_depth_m = 4.0\n[navigation]\npreset = \"dvl-a50+ugps\"\n\
+             [navigation.dvl]\nmisalignment_deg = 2.0\n",
+            "veh.toml",
+        )
+        .unwrap();
+        assert_eq!(p.navigation.preset, Preset::DvlA50Ugps);
+        let NavigationModel::Estimated(m) = p.navigation.resolve().unwrap() else {
+            panic!("estimated")
+        };
+        assert_eq!(m.dvl.misalignment_deg, 2.0);
+        assert!(m.fixes.enabled);
+        let err = from_toml_str("[navigation.dvl]\nscale_factor_eror = 0.1\n", "veh.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("scale_factor_eror"),
+            "{err}"
+        );
+        let err = from_toml_str(
+            "[navigation]\npreset = \"dvl-a50\"\n[navigation.fixes]\nrate_hz = 0.0\n",
+            "veh.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("navigation.fixes.rate_hz"),
+            "{err}"
+        );
     }
 
     #[test]
