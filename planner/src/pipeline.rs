@@ -59,22 +59,51 @@ pub struct PlanOptions {
     pub edge_pass_min_fill: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
-    /// Budget of the GTSP search, iterations; default `PLAN_ITERATIONS_BASE +
-    /// PLAN_ITERATIONS_PER_SWEEP · sweeps` (500 + 5 per sweep). A budget, not a time, so the same seed gives
-    /// the same plan at any machine load.
+    /// Budget of the GTSP search, iterations; default [`default_gtsp_iterations`] (500 +
+    /// 5 per sweep up to 1,000 sweeps, 1 per sweep beyond). A budget, not a time, so the
+    /// same seed gives the same plan at any machine load.
     pub gtsp_iterations: Option<usize>,
     /// Outer wall-clock safety cap on the GTSP search, seconds; off by default. When it
     /// cuts the search short the plan depends on the machine's speed and load.
     pub time_limit_s: Option<f64>,
+    /// How long the vehicle can stay out, seconds, > 0: the tour is cut into sorties that
+    /// leave the dock and come back within `endurance_s · (1 − reserve)`, at least total
+    /// time ([`crate::sortie`], plan.json `sorties`). Default none: one tour.
+    pub endurance_s: Option<f64>,
+    /// Share of the endurance kept in reserve, in [0, 1). Default 0.1: a sortie plans for
+    /// 90 % of the battery (the margin for currents and the ascent).
+    pub reserve: f64,
+    /// Cruise speed of the time model, m/s, > 0. Default 0.3: the companion's
+    /// `cruise_speed_mps` (params/controller/ppc.toml `[guidance]`).
+    pub speed_mps: f64,
+    /// Acceleration and braking of the time model, m/s², > 0. Default 0.1: the
+    /// companion's `cruise_accel_mps2`.
+    pub accel_mps2: f64,
+    /// Vertices turning by more than this stop the vehicle in the time model, degrees in
+    /// [0, 180]. Default 45: the companion's `corner_angle_deg`.
+    pub corner_angle_deg: f64,
+    /// Re-solve each sortie's order from the dock and back, keeping it when faster.
+    /// Default true.
+    pub reorder_sorties: bool,
+    /// Vehicles sharing the area, ≥ 1 ([`crate::fleet`], `planner plan --vehicles`);
+    /// default 1. [`plan`] plans one vehicle and refuses more.
+    pub vehicles: usize,
+    /// The vehicles' docks `[[x, y], …]` metres: one per vehicle, or one shared by all.
+    /// Default: `start` (or the default start) for every vehicle.
+    pub docks: Option<Vec<[f64; 2]>>,
+    /// Least distance between two vehicles at the same time, metres, ≥ 0. Default 5 m:
+    /// twice a BlueROV2's length and the USBL fixes' scatter. Regions share their borders
+    /// (a buffer would leave water unswept): launches and directions are chosen to keep
+    /// the vehicles this far apart, checked on the timed paths (plan.json
+    /// `closest_approach_m`, `separation_held`).
+    pub separation_m: f64,
 }
 
-/// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
-/// Far below `planner gtsp`'s (sweep clusters are pairs of opposite directions and the
-/// cost structure is local, so the search converges fast): the seed plans stay under
-/// 100 ms, a 1,500-sweep survey's GTSP takes a few seconds.
-pub const PLAN_ITERATIONS_BASE: usize = 500;
-/// See [`PLAN_ITERATIONS_BASE`].
-pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
+// The plan's GTSP budget lives with the solver's other budgets.
+pub use crate::gtsp::{
+    PLAN_ITERATIONS_BASE, PLAN_ITERATIONS_FULL_SWEEPS, PLAN_ITERATIONS_PER_SWEEP,
+    PLAN_ITERATIONS_PER_SWEEP_LARGE, default_gtsp_iterations,
+};
 
 impl Default for PlanOptions {
     fn default() -> Self {
@@ -94,6 +123,15 @@ impl Default for PlanOptions {
             seed: 1,
             gtsp_iterations: None,
             time_limit_s: None,
+            endurance_s: None,
+            reserve: 0.1,
+            speed_mps: 0.3,
+            accel_mps2: 0.1,
+            corner_angle_deg: 45.0,
+            reorder_sorties: true,
+            vehicles: 1,
+            docks: None,
+            separation_m: 5.0,
         }
     }
 }
@@ -106,6 +144,26 @@ pub struct PlannerSection {
 }
 
 impl PlanOptions {
+    /// The time model of sorties and fleets.
+    pub fn time_model(&self) -> crate::timing::TimeModel {
+        crate::timing::TimeModel {
+            speed_mps: self.speed_mps,
+            accel_mps2: self.accel_mps2,
+            corner_angle_deg: self.corner_angle_deg,
+        }
+    }
+
+    /// The sortie split's options for an endurance of `endurance_s`.
+    pub fn sortie_options(&self, endurance_s: f64) -> crate::sortie::SortieOptions {
+        crate::sortie::SortieOptions {
+            endurance_s,
+            reserve: self.reserve,
+            time: self.time_model(),
+            reorder: self.reorder_sorties,
+            seed: self.seed,
+        }
+    }
+
     /// Reads the `[planner]` section of a TOML file (other sections are ignored, so a
     /// mission file can hold it too).
     pub fn from_toml_file(path: &std::path::Path) -> Result<Self, PlanError> {
@@ -148,11 +206,15 @@ pub enum PlanError {
     },
     #[error("planner options: {detail}")]
     Options { detail: String },
+    #[error("workspace {name}: sorties: {source}")]
+    Sortie {
+        name: String,
+        #[source]
+        source: crate::sortie::SortieError,
+    },
 }
 
-/// Cost of an arc between points that free space does not connect (the free region has
-/// several components): used only if unavoidable, and then reported.
-pub const UNREACHABLE_M: f64 = 1e6;
+pub use crate::transition::UNREACHABLE_M;
 
 /// Plans with progress bars hidden.
 pub fn plan(ws: &Workspace, opts: &PlanOptions) -> Result<Plan, PlanError> {
@@ -162,6 +224,19 @@ pub fn plan(ws: &Workspace, opts: &PlanOptions) -> Result<Plan, PlanError> {
 /// The whole pipeline; `progress` shows bars on stderr for the cost matrix and the GTSP.
 pub fn plan_with_progress(
     ws_in: &Workspace,
+    opts: &PlanOptions,
+    progress: bool,
+) -> Result<Plan, PlanError> {
+    plan_region(ws_in, None, opts, progress)
+}
+
+/// The pipeline for the sweeps of `ws_in`, with the dock and the transitions anywhere in
+/// the free water of `transit` (default `ws_in` itself): one vehicle's region of a fleet
+/// ([`crate::fleet`]), reached from a dock outside it and routed around its neighbours'
+/// islands. The plan's workspace, cells and planned coverage are the region's.
+pub fn plan_region(
+    ws_in: &Workspace,
+    transit: Option<&Workspace>,
     opts: &PlanOptions,
     progress: bool,
 ) -> Result<Plan, PlanError> {
@@ -180,7 +255,15 @@ pub fn plan_with_progress(
         ws.footprint_m = f;
     }
     let fs = FreeSpace::new(&ws);
-    let region = RegionIndex::new(&fs.region);
+    let transit_fs;
+    let tfs: &FreeSpace = match transit {
+        Some(t) => {
+            transit_fs = FreeSpace::with_clearance(&t.polygon, ws.footprint_m / 2.0);
+            &transit_fs
+        }
+        None => &fs,
+    };
+    let region = RegionIndex::new(&tfs.region);
     lap("free_space", &mut timings_ms);
 
     // 2. Decomposition and sweeps, then edge passes where the sweeps leave water unswept.
@@ -208,7 +291,9 @@ pub fn plan_with_progress(
         start_heading_rad: None,
         measure_coverage: true,
     };
-    plan_sweeps(&set, opts, progress, timings_ms, notes)
+    let mut plan = plan_sweeps_in(&set, tfs, opts, progress, timings_ms, notes)?;
+    plan.decomposition_winner = dec.winner.clone();
+    Ok(plan)
 }
 
 /// Sweeps made by some stage before (the pipeline's decomposition, or
@@ -231,10 +316,24 @@ pub(crate) struct SweepSet<'a> {
     pub measure_coverage: bool,
 }
 
-/// Steps 3–6 of the pipeline: GTSP nodes, transition costs, tour, routed path, planned
-/// coverage. `timings_ms` and `notes` carry on those of the stages before.
+/// Steps 3–7 of the pipeline: GTSP nodes, transition costs, tour, routed path, planned
+/// coverage, sorties. `timings_ms` and `notes` carry on those of the stages before.
 pub(crate) fn plan_sweeps(
     set: &SweepSet<'_>,
+    opts: &PlanOptions,
+    progress: bool,
+    timings_ms: BTreeMap<String, f64>,
+    notes: Vec<String>,
+) -> Result<Plan, PlanError> {
+    plan_sweeps_in(set, set.fs, opts, progress, timings_ms, notes)
+}
+
+/// [`plan_sweeps`] with the dock and the transitions in the free space `tfs` (a fleet's
+/// whole area, [`plan_region`]) while coverage is measured against `set.fs` (the region).
+/// `set.region` indexes `tfs.region`.
+fn plan_sweeps_in(
+    set: &SweepSet<'_>,
+    tfs: &FreeSpace,
     opts: &PlanOptions,
     progress: bool,
     mut timings_ms: BTreeMap<String, f64>,
@@ -253,7 +352,7 @@ pub(crate) fn plan_sweeps(
         Some([x, y]) => clamp_into(region, Point { x, y }, "start", &mut notes),
         // The boundary point is outside the region by construction: clamp silently.
         None => {
-            let p = default_start(fs, &sweeps[0]);
+            let p = default_start(tfs, &sweeps[0]);
             region.clamp(p).unwrap_or(p)
         }
     };
@@ -272,7 +371,7 @@ pub(crate) fn plan_sweeps(
     );
     let bar = bar(progress, "transition costs");
     let table = strategy
-        .prepare(fs, &departures, &arrivals, &bar)
+        .prepare(tfs, &departures, &arrivals, &bar)
         .map_err(|source| PlanError::Transition {
             name: ws.name.clone(),
             source,
@@ -291,7 +390,7 @@ pub(crate) fn plan_sweeps(
     // on demand (sparse tables only).
     let iterations = opts
         .gtsp_iterations
-        .unwrap_or(PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP * sweeps.len());
+        .unwrap_or_else(|| default_gtsp_iterations(sweeps.len()));
     let solve_opts = SolveOptions {
         seed: opts.seed,
         iterations,
@@ -355,8 +454,13 @@ pub(crate) fn plan_sweeps(
     let mut legs = Vec::new();
     let (mut sweep_len, mut trans_len) = (0.0, 0.0);
     let (mut leaving_region, mut leaving_water, mut unroutable) = (0, 0, 0);
-    let water = FreeSpace::with_clearance(&fs.water, 0.0);
+    let water = FreeSpace::with_clearance(&tfs.water, 0.0);
     let water_idx = RegionIndex::new(&water.region);
+    // The sets the authoritative tests accept (grown by their tolerance), indexed: paths
+    // along the region's boundary (between sweep ends) pass here instead of in geo's
+    // predicates, which cost milliseconds each at survey scale.
+    let region_tol = RegionIndex::new(tfs.tolerant_region());
+    let water_tol = RegionIndex::new(water.tolerant_region());
     for (&(_, v), (t, routed)) in pairs.iter().zip(&routes) {
         let s = path.len() - 1;
         path.extend(t.path.iter().skip(1).copied());
@@ -373,10 +477,16 @@ pub(crate) fn plan_sweeps(
         });
         trans_len += t.length_m;
         unroutable += usize::from(!routed);
-        if !(region.contains_path(&t.path) || fs.contains_path(&t.path)) {
+        if !(region.contains_path(&t.path)
+            || region_tol.contains_path(&t.path)
+            || tfs.contains_path(&t.path))
+        {
             leaving_region += 1;
         }
-        if !(water_idx.contains_path(&t.path) || water.contains_path(&t.path)) {
+        if !(water_idx.contains_path(&t.path)
+            || water_tol.contains_path(&t.path)
+            || water.contains_path(&t.path))
+        {
             leaving_water += 1;
         }
         if let Some((sweep, dir)) = nodes.sweep_of(v) {
@@ -412,6 +522,30 @@ pub(crate) fn plan_sweeps(
         0.0
     };
     lap("coverage", &mut timings_ms);
+
+    // 7. Sorties from the dock when the endurance is limited ([`crate::sortie`]).
+    let sorties = match opts.endurance_s {
+        None => None,
+        Some(endurance_s) => {
+            let tour = crate::sortie::Tour {
+                name: &ws.name,
+                path: &path,
+                legs: &legs,
+                sweeps,
+                table: table.as_ref(),
+                water: &fs.water,
+                footprint_m: ws.footprint_m,
+            };
+            let s = crate::sortie::plan_sorties(&tour, &opts.sortie_options(endurance_s)).map_err(
+                |source| PlanError::Sortie {
+                    name: ws.name.clone(),
+                    source,
+                },
+            )?;
+            lap("sorties", &mut timings_ms);
+            Some(s)
+        }
+    };
     let total: f64 = timings_ms.values().sum();
     timings_ms.insert("total".to_string(), total);
 
@@ -428,6 +562,8 @@ pub(crate) fn plan_sweeps(
                 .collect(),
         },
         decomposition: opts.decomposition.name().to_string(),
+        // Set by the caller that decomposed (replan's remainder has no single winner).
+        decomposition_winner: String::new(),
         transitions: strategy.name().to_string(),
         num_sweeps: sweeps.len(),
         num_turns: sweeps.len().saturating_sub(1),
@@ -455,6 +591,7 @@ pub(crate) fn plan_sweeps(
         tour_cost_m: tour.cost,
         seed: opts.seed,
         notes,
+        sorties,
     })
 }
 
@@ -501,6 +638,39 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
     }
     if opts.gtsp_iterations == Some(0) {
         return bad("gtsp_iterations must be at least 1".into());
+    }
+    if opts.vehicles != 1 {
+        return bad(format!(
+            "vehicles = {}: plan() plans one vehicle; plan a fleet with planner::fleet \
+             (`planner plan --vehicles N`)",
+            opts.vehicles
+        ));
+    }
+    if let Some(e) = opts.endurance_s {
+        if !(e.is_finite() && e > 0.0) {
+            return bad(format!(
+                "endurance_s must be a positive number of seconds, got {e}"
+            ));
+        }
+        if opts.open {
+            return bad(
+                "sorties (endurance_s) start and end at the dock: they need a closed tour, \
+                 not --open"
+                    .into(),
+            );
+        }
+    }
+    if !(0.0..1.0).contains(&opts.reserve) {
+        return bad(format!("reserve must lie in [0, 1), got {}", opts.reserve));
+    }
+    if let Err(detail) = opts.time_model().validate() {
+        return bad(detail);
+    }
+    if !(opts.separation_m.is_finite() && opts.separation_m >= 0.0) {
+        return bad(format!(
+            "separation_m must be a non-negative number of metres, got {}",
+            opts.separation_m
+        ));
     }
     if opts.open && opts.end.is_none() {
         return bad("an open path (--open) needs an end point (--end x,y)".into());
@@ -649,9 +819,37 @@ impl<'a> Nodes<'a> {
             (false, true) if u == 0 && n > 2 => Some(gtsp::FORBIDDEN),
             _ => None,
         };
+        let sparse = table.is_sparse();
+        if sparse && let Some((from, to)) = table.bound_points() {
+            // Survey scale: the near arcs only, bounds from the points (no n × n matrix).
+            let pt = |p: &Point| [p.x, p.y];
+            let mut arcs: Vec<(usize, usize, f64)> = table
+                .near_costs()
+                .into_iter()
+                .filter(|&(u, v, _)| cluster_of[u] != cluster_of[v] && fixed(u, v).is_none())
+                .map(|(u, v, c)| (u, v, c.unwrap_or(UNREACHABLE_M)))
+                .collect();
+            let mut closed = Vec::new();
+            if let Some(e) = end {
+                closed.push(e);
+                arcs.extend([(e, 0, 0.0)]);
+                if let Some(c) = fixed(0, e) {
+                    arcs.push((0, e, c));
+                }
+            }
+            let costs = gtsp::SparseCosts::new(
+                from.iter().map(pt).collect(),
+                to.iter().map(pt).collect(),
+                closed,
+                arcs,
+            )?;
+            return Ok((
+                GtspInstance::new_sparse(name, n, self.clusters(), costs)?,
+                BoundArcs::none(),
+            ));
+        }
         let mut dist = vec![gtsp::FORBIDDEN; n * n];
         let mut bounds = BoundArcs::new(n);
-        let sparse = table.is_sparse();
         for u in 0..n {
             for v in 0..n {
                 if cluster_of[u] == cluster_of[v] {
@@ -913,6 +1111,87 @@ mod tests {
         let p = plan(&ws, &out).unwrap();
         assert!(FreeSpace::new(&ws).contains_point(pt(p.start)));
         assert_eq!(p.notes.len(), 1, "{:?}", p.notes);
+    }
+
+    /// fig5 with an endurance of a fifth of its tour: every sortie starts and ends at the
+    /// dock, fits the budget, stays in free water; together they fly every sweep once and
+    /// cover what the tour covers; the total is no less than the lower bound.
+    #[test]
+    fn sorties_fit_the_endurance_fly_every_sweep_once_and_cover() {
+        let ws = seed("fig5");
+        let one = plan(&ws, &PlanOptions::default()).unwrap();
+        let o = PlanOptions {
+            endurance_s: Some(1800.0),
+            ..PlanOptions::default()
+        };
+        let p = plan(&ws, &o).unwrap();
+        let s = p.sorties.as_ref().expect("sorties");
+        assert_eq!(p.path, one.path, "the tour itself is unchanged");
+        assert!(s.num_sorties >= 4, "{} sorties", s.num_sorties);
+        assert!((s.budget_s - 1800.0 * 0.9).abs() < 1e-9);
+        let fs = FreeSpace::new(&ws);
+        let mut flown = vec![0usize; p.num_sweeps];
+        for x in &s.sorties {
+            assert!(x.time_s <= s.budget_s, "sortie {}: {} s", x.index, x.time_s);
+            assert_eq!(x.path[0], p.start);
+            assert_eq!(*x.path.last().unwrap(), p.start);
+            for leg in &x.legs {
+                let seg: Vec<Point> = x.path[leg.start..=leg.end].iter().map(|&q| pt(q)).collect();
+                assert!(
+                    fs.contains_path(&seg),
+                    "sortie {} leaves free water",
+                    x.index
+                );
+                if let Some(k) = leg.sweep {
+                    flown[k] += 1;
+                }
+            }
+        }
+        assert!(flown.iter().all(|&n| n == 1), "{flown:?}");
+        let last = s.sorties.last().unwrap().cumulative_coverage;
+        assert!(
+            (last - p.planned_coverage).abs() < 0.01,
+            "{last} vs {}",
+            p.planned_coverage
+        );
+        assert!(s.total_time_s >= s.lower_bound_s && s.total_time_s >= s.single_tour_time_s);
+        assert!(s.num_sorties >= s.min_sorties);
+        // Indices run 1, 2, … in order.
+        assert!(s.sorties.iter().enumerate().all(|(i, x)| x.index == i + 1));
+    }
+
+    #[test]
+    fn an_endurance_shorter_than_a_sweep_is_a_clear_error() {
+        let ws = seed("fig5");
+        let o = PlanOptions {
+            endurance_s: Some(200.0),
+            ..PlanOptions::default()
+        };
+        let e = plan(&ws, &o).unwrap_err().to_string();
+        assert!(
+            e.contains("cannot be flown within one sortie") && e.contains("sweep"),
+            "{e}"
+        );
+        let e = plan(
+            &ws,
+            &PlanOptions {
+                endurance_s: Some(-1.0),
+                ..PlanOptions::default()
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("endurance_s"), "{e}");
+        let e = plan(
+            &ws,
+            &PlanOptions {
+                vehicles: 2,
+                ..PlanOptions::default()
+            },
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("vehicles"), "{e}");
     }
 
     #[test]

@@ -17,9 +17,11 @@ pub mod cluster_opt;
 pub mod lazy;
 mod local;
 mod search;
+pub mod sparse;
 pub mod tsplib;
 
 pub use search::AlnsSolver;
+pub use sparse::SparseCosts;
 
 use std::time::Duration;
 
@@ -27,8 +29,10 @@ use std::time::Duration;
 /// subtracts costs, and a tour that must use such an arc is still a tour.
 pub const FORBIDDEN: f64 = 1e9;
 
-/// A GTSP instance: `n` nodes, a partition of (some of) them into clusters, and a dense
-/// row-major `n × n` cost matrix (`dist[from * n + to]`, asymmetric allowed).
+/// A GTSP instance: `n` nodes, a partition of (some of) them into clusters, and the arc
+/// costs (asymmetric allowed): a dense row-major `n × n` matrix (`dist[from * n + to]`;
+/// GTSPLIB, small plans), or, at survey scale, [`SparseCosts`] (known arcs between near
+/// nodes, lower bounds for the rest; `dist` is then empty).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GtspInstance {
     /// For reports (GTSPLIB `NAME`).
@@ -37,8 +41,11 @@ pub struct GtspInstance {
     pub n: usize,
     /// Node ids of each cluster; a node belongs to at most one cluster.
     pub clusters: Vec<Vec<usize>>,
-    /// Arc costs, row-major `n × n`: `dist[a * n + b]` is the cost of going from `a` to `b`.
+    /// Arc costs, row-major `n × n`: `dist[a * n + b]` is the cost of going from `a` to `b`
+    /// (empty when `sparse` holds the costs).
     pub dist: Vec<f64>,
+    /// The costs of a sparse instance ([`GtspInstance::new_sparse`]); `None` for a dense one.
+    pub sparse: Option<SparseCosts>,
 }
 
 /// A closed tour: one node per cluster, in visiting order (the last node returns to the
@@ -85,6 +92,31 @@ pub const GTSPLIB_ITERATIONS_PER_CLUSTER: usize = 500;
 /// The `planner gtsp` budget for an instance of `m` clusters.
 pub fn gtsplib_iterations(m: usize) -> usize {
     GTSPLIB_ITERATIONS_PER_CLUSTER * m.max(1)
+}
+
+/// Default GTSP budget of a plan: `PLAN_ITERATIONS_BASE + PLAN_ITERATIONS_PER_SWEEP · m`.
+/// Far below `planner gtsp`'s (sweep clusters are pairs of opposite directions and the
+/// cost structure is local, so the search converges fast): the seed plans stay under
+/// 100 ms, a 1,500-sweep survey's GTSP takes a few seconds.
+pub const PLAN_ITERATIONS_BASE: usize = 500;
+/// See [`PLAN_ITERATIONS_BASE`].
+pub const PLAN_ITERATIONS_PER_SWEEP: usize = 5;
+/// Iterations per sweep beyond [`PLAN_ITERATIONS_FULL_SWEEPS`]: a survey-scale search
+/// starts from a nearest-neighbour tour that already follows the sweeps in order
+/// ([`search`]), so its iterations go into the block ends and island detours, not into
+/// untangling; 1 per sweep there keeps a 4 km² plan's GTSP near 10 s, with tours shorter
+/// than 5 per sweep gave from a random start.
+pub const PLAN_ITERATIONS_PER_SWEEP_LARGE: usize = 1;
+/// Sweeps budgeted at [`PLAN_ITERATIONS_PER_SWEEP`]; the rest at
+/// [`PLAN_ITERATIONS_PER_SWEEP_LARGE`].
+pub const PLAN_ITERATIONS_FULL_SWEEPS: usize = 1000;
+
+/// The default GTSP budget of a plan of `sweeps` sweeps (edge passes included).
+pub fn default_gtsp_iterations(sweeps: usize) -> usize {
+    let full = sweeps.min(PLAN_ITERATIONS_FULL_SWEEPS);
+    PLAN_ITERATIONS_BASE
+        + PLAN_ITERATIONS_PER_SWEEP * full
+        + PLAN_ITERATIONS_PER_SWEEP_LARGE * (sweeps - full)
 }
 
 impl Default for SolveOptions {
@@ -135,12 +167,21 @@ pub enum GtspError {
     },
     #[error("cost from node {from} to node {to} is NaN")]
     NanCost { from: usize, to: usize },
+    #[error("sparse costs: {0}")]
+    Sparse(#[from] sparse::SparseError),
     #[error("tour has {len} nodes, expected one per cluster ({clusters})")]
     TourLength { len: usize, clusters: usize },
     #[error("tour node {node} is not in any cluster")]
     TourNodeUnclustered { node: usize },
     #[error("tour visits cluster {cluster} twice")]
     TourClusterTwice { cluster: usize },
+}
+
+/// Tolerance for "improving": large costs (big-M arcs) carry rounding error, and a false
+/// improvement could make a move sequence cycle.
+#[inline]
+pub(crate) fn tol(cost: f64) -> f64 {
+    1e-9 + 1e-12 * cost.abs()
 }
 
 /// Marks nodes that belong to no cluster in [`GtspInstance::cluster_of`].
@@ -159,6 +200,25 @@ impl GtspInstance {
             n,
             clusters,
             dist,
+            sparse: None,
+        };
+        inst.validate()?;
+        Ok(inst)
+    }
+
+    /// Builds and validates a sparse instance (`costs` for `n` nodes).
+    pub fn new_sparse(
+        name: impl Into<String>,
+        n: usize,
+        clusters: Vec<Vec<usize>>,
+        costs: SparseCosts,
+    ) -> Result<Self, GtspError> {
+        let inst = Self {
+            name: name.into(),
+            n,
+            clusters,
+            dist: Vec::new(),
+            sparse: Some(costs),
         };
         inst.validate()?;
         Ok(inst)
@@ -167,7 +227,14 @@ impl GtspInstance {
     /// Checks the matrix size, that clusters are non-empty and disjoint with valid node ids,
     /// and that no cost is NaN.
     pub fn validate(&self) -> Result<(), GtspError> {
-        if self.dist.len() != self.n * self.n {
+        if let Some(s) = &self.sparse {
+            if s.len() != self.n || !self.dist.is_empty() {
+                return Err(GtspError::MatrixSize {
+                    len: s.len(),
+                    expected: self.n,
+                });
+            }
+        } else if self.dist.len() != self.n * self.n {
             return Err(GtspError::MatrixSize {
                 len: self.dist.len(),
                 expected: self.n * self.n,
@@ -211,7 +278,18 @@ impl GtspInstance {
     /// Cost of the arc `a → b`.
     #[inline]
     pub fn d(&self, a: usize, b: usize) -> f64 {
-        self.dist[a * self.n + b]
+        match &self.sparse {
+            None => self.dist[a * self.n + b],
+            Some(s) => s.cost(a, b),
+        }
+    }
+
+    /// Sets the cost of the arc `a → b` (the lazy loop's exact costs).
+    pub fn set_cost(&mut self, a: usize, b: usize, c: f64) {
+        match &mut self.sparse {
+            None => self.dist[a * self.n + b] = c,
+            Some(s) => s.set(a, b, c),
+        }
     }
 
     /// Cluster of every node ([`NO_CLUSTER`] for nodes outside all clusters).
@@ -255,6 +333,9 @@ impl GtspInstance {
 
     /// True when `d(a, b) == d(b, a)` for all nodes.
     pub fn is_symmetric(&self) -> bool {
+        if let Some(s) = &self.sparse {
+            return s.is_symmetric();
+        }
         (0..self.n).all(|a| (a + 1..self.n).all(|b| self.d(a, b) == self.d(b, a)))
     }
 }
@@ -298,6 +379,66 @@ pub(crate) mod test_support {
             }
         }
         GtspInstance::new(format!("random{seed}"), n, clusters, dist).unwrap()
+    }
+
+    /// A sweep-like sparse instance: a dock (cluster 0) and `m` random segments, each a
+    /// cluster of its two directions; an arc costs the straight distance from one
+    /// direction's exit to the other's entry, times `detour` where the pair is "behind an
+    /// island" (one in seven, by index). The `k` nearest entries of each exit are known;
+    /// every other arc holds its straight-line bound. Returns the instance and the exact
+    /// cost of every arc.
+    pub fn sweep_instance(
+        seed: u64,
+        m: usize,
+        k: usize,
+        detour: f64,
+    ) -> (GtspInstance, impl Fn(usize, usize) -> f64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = 1 + 2 * m;
+        let mut from: Vec<[f64; 2]> = vec![[50.0, 50.0]];
+        let mut to: Vec<[f64; 2]> = vec![[50.0, 50.0]];
+        for _ in 0..m {
+            let a = [rng.gen_range(0.0..100.0), rng.gen_range(0.0..100.0)];
+            let b = [
+                a[0] + rng.gen_range(-5.0..5.0),
+                a[1] + rng.gen_range(-5.0..5.0),
+            ];
+            from.extend([b, a]);
+            to.extend([a, b]);
+        }
+        let (f2, t2) = (from.clone(), to.clone());
+        let exact = move |u: usize, v: usize| {
+            let (p, q) = (f2[u], t2[v]);
+            let (dx, dy) = (p[0] - q[0], p[1] - q[1]);
+            let d = (dx * dx + dy * dy).sqrt() as f32 as f64;
+            if (u * 31 + v * 17).is_multiple_of(7) {
+                d * detour
+            } else {
+                d
+            }
+        };
+        let cluster = |u: usize| if u == 0 { 0 } else { 1 + (u - 1) / 2 };
+        let mut arcs = Vec::new();
+        for (u, p) in from.iter().enumerate() {
+            let mut near: Vec<(f64, usize)> = (0..n)
+                .filter(|&v| cluster(v) != cluster(u))
+                .map(|v| {
+                    let q = to[v];
+                    ((p[0] - q[0]).hypot(p[1] - q[1]), v)
+                })
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for &(_, v) in near.iter().take(k) {
+                arcs.push((u, v, exact(u, v)));
+            }
+        }
+        let mut clusters = vec![vec![0]];
+        clusters.extend((0..m).map(|i| vec![1 + 2 * i, 2 + 2 * i]));
+        let costs = SparseCosts::new(from, to, vec![], arcs).unwrap();
+        (
+            GtspInstance::new_sparse(format!("sweeps{seed}"), n, clusters, costs).unwrap(),
+            exact,
+        )
     }
 
     /// Exact optimum by enumerating every cluster order (cluster 0 first) and choosing
@@ -364,6 +505,7 @@ mod tests {
             n: 3,
             clusters: vec![vec![0], vec![1, 2]],
             dist: vec![0.0; 9],
+            sparse: None,
         };
         assert!(ok().validate().is_ok());
         let mut i = ok();
@@ -391,6 +533,31 @@ mod tests {
         let mut i = ok();
         i.dist[5] = f64::NAN;
         assert_eq!(i.validate(), Err(GtspError::NanCost { from: 1, to: 2 }));
+    }
+
+    /// A sparse instance that lists every arc is the dense one: the solver finds the
+    /// same tours on both (the representation changes nothing but memory).
+    #[test]
+    fn a_sparse_instance_with_every_arc_solves_as_the_dense_one() {
+        for seed in 0..6 {
+            let dense = test_support::random_instance(300 + seed, 25, 3, seed % 2 == 0);
+            let n = dense.n;
+            let arcs: Vec<(usize, usize, f64)> = (0..n)
+                .flat_map(|u| (0..n).map(move |v| (u, v)))
+                .map(|(u, v)| (u, v, dense.d(u, v)))
+                .collect();
+            let zero = vec![[0.0, 0.0]; n];
+            let costs = SparseCosts::new(zero.clone(), zero, vec![], arcs).unwrap();
+            let sparse = GtspInstance::new_sparse("s", n, dense.clusters.clone(), costs).unwrap();
+            assert_eq!(sparse.is_symmetric(), dense.is_symmetric());
+            let opts = SolveOptions {
+                seed,
+                iterations: 1500,
+                ..SolveOptions::default()
+            };
+            let (a, b) = (solve(&dense, &opts), solve(&sparse, &opts));
+            assert_eq!(a, b, "seed {seed}");
+        }
     }
 
     #[test]

@@ -81,6 +81,10 @@ pub trait TransitionCost: Send + Sync {
     ) -> Result<Box<dyn TransitionTable>, TransitionError>;
 }
 
+/// Cost of an arc between points that free space does not connect (the free region has
+/// several components): used only if unavoidable, and then reported.
+pub const UNREACHABLE_M: f64 = 1e6;
+
 /// What a table knows of a cost before any further search.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ArcCost {
@@ -115,6 +119,13 @@ pub trait TransitionTable: Send + Sync {
     /// A lower bound of the cost (the straight-line distance), metres.
     fn lower_bound_m(&self, _dep: usize, _arr: usize) -> f64 {
         0.0
+    }
+    /// The points a sparse table's bounds are measured between, one per departure and one
+    /// per arrival: [`Self::lower_bound_m`]`(d, a)` is the distance from `.0[d]` to `.1[a]`
+    /// (rounded through `f32`). Lets the GTSP hold its bounds without the table
+    /// ([`crate::gtsp::SparseCosts`]); `None` for a dense table.
+    fn bound_points(&self) -> Option<(Vec<Point>, Vec<Point>)> {
+        None
     }
     /// Exact costs of many pairs (in parallel where the table searches).
     fn exact_costs_m(&self, pairs: &[(usize, usize)]) -> Vec<Option<f64>> {
