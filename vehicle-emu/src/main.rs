@@ -7,6 +7,8 @@
 //!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
 //!             [--signing-key FILE | --signing-passphrase TEXT]
 //! vehicle-emu bench [--sim-seconds 120]
+//! vehicle-emu json [--port 9002] [--bind 127.0.0.1] [--params FILE] [--backend-params FILE]
+//!                  [--current N,E[,D]] [--seed S]
 //! ```
 
 use anyhow::Context;
@@ -38,6 +40,79 @@ enum Cmd {
         #[arg(long, default_value_t = 120.0)]
         sim_seconds: f64,
     },
+    /// ArduPilot SITL's JSON physics backend: ArduSub SITL started with
+    /// `--model JSON:127.0.0.1` flies this vehicle model (one physics step per servo
+    /// packet, in lockstep). Stops on Ctrl-C / SIGTERM and prints a JSON summary.
+    Json(JsonArgs),
+}
+
+#[derive(Args, Debug)]
+struct JsonArgs {
+    /// UDP port SITL sends its servo packets to (SIM_JSON's default 9002).
+    #[arg(long, default_value_t = server::sitl_json::DEFAULT_PORT)]
+    port: u16,
+    /// Address to listen on: 127.0.0.1 for SITL on this machine, 0.0.0.0 for a SITL on
+    /// another one (started with --model JSON:<this machine's address>).
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: std::net::IpAddr,
+    /// Vehicle parameter file (TOML); default: built-in BlueROV2 values (same as
+    /// params/vehicle/bluerov2.toml).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Backend parameter file (TOML, section [json]: servo map, start depth and heading,
+    /// rangefinder); default: built-in values (same as params/sitl/json.toml).
+    #[arg(long)]
+    backend_params: Option<PathBuf>,
+    /// Water current north,east[,down] in m/s (overrides the vehicle file).
+    #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
+    current: Option<[f64; 3]>,
+    /// Seed of the current variation.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+fn json_config(a: &JsonArgs) -> anyhow::Result<server::sitl_json::JsonServerConfig> {
+    let mut cfg = server::sitl_json::JsonServerConfig {
+        bind: std::net::SocketAddr::new(a.bind, a.port),
+        ..Default::default()
+    };
+    if let Some(p) = &a.params {
+        cfg.vehicle = vehicle_emu::model::params::load(p)
+            .with_context(|| format!("loading vehicle parameters {}", p.display()))?;
+    }
+    if let Some(c) = a.current {
+        cfg.vehicle.environment.current_ned_mps = c;
+        cfg.vehicle
+            .validate()
+            .map_err(|(key, reason)| anyhow::anyhow!("--current: `{key}` {reason}"))?;
+    }
+    if let Some(s) = a.seed {
+        cfg.vehicle.environment.seed = s;
+    }
+    if let Some(p) = &a.backend_params {
+        cfg.params = vehicle_emu::sitl_json::params::load(p)?;
+    }
+    Ok(cfg)
+}
+
+/// Runs the JSON backend until Ctrl-C or SIGTERM; prints its summary.
+async fn json(a: &JsonArgs) -> anyhow::Result<()> {
+    let cfg = json_config(a)?;
+    let handle = server::sitl_json::spawn(cfg)?;
+    tracing::info!(
+        listening = %handle.local_addr,
+        "JSON physics backend ready: start SITL with --model JSON:{}",
+        if a.bind.is_unspecified() { "<this machine's address>".to_string() } else { a.bind.to_string() }
+    );
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("installing the SIGTERM handler")?;
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => tracing::info!("Ctrl-C: stopping"),
+        _ = term.recv() => tracing::info!("SIGTERM: stopping"),
+    }
+    let summary = handle.stop()?;
+    let _ = writeln!(std::io::stdout(), "{}", serde_json::to_string(&summary)?);
+    Ok(())
 }
 
 #[derive(Args, Debug)]
@@ -269,10 +344,11 @@ fn main() -> std::process::ExitCode {
         }
     };
     let result = rt.block_on(async {
-        let cfg = config(&cli.run)?;
         match cli.cmd {
-            Some(Cmd::Bench { sim_seconds }) => bench(cfg, sim_seconds).await,
+            Some(Cmd::Json(a)) => json(&a).await,
+            Some(Cmd::Bench { sim_seconds }) => bench(config(&cli.run)?, sim_seconds).await,
             None => {
+                let cfg = config(&cli.run)?;
                 let duration = cfg.max_sim_time_s;
                 let summary = server::run(cfg, async {
                     let _ = tokio::signal::ctrl_c().await;

@@ -844,6 +844,9 @@ pub fn spawn(cfg: EmuConfig) -> anyhow::Result<EmuHandle> {
     })
 }
 
+/// ArduPilot SITL's JSON physics backend: its socket and clock (`vehicle-emu json`).
+pub mod sitl_json;
+
 #[cfg(test)]
 #[path = "fuzz.rs"]
 mod fuzz;
