@@ -14,6 +14,13 @@
 //! rates encoded to MAVLink 2 bytes), wall time; throughput is simulated seconds per second,
 //! i.e. the speed-up the sim alone allows. Target: at least 200x. The same with real UDP to a
 //! decoding client: `vehicle-emu bench`. Run: `cargo bench -p vehicle-emu --bench emu -- speedup`.
+//!
+//! Group `sitl_json` (thread CPU time): one SITL servo packet through the JSON backend
+//! (decode, one physics step of 1/1200 s, the JSON answer written); throughput is frames
+//! answered per second on one core. Target: at least 8000/s (20 × ArduSub's 400 Hz loop).
+//! Group `sitl_json_udp` (wall time): the same frame as a real UDP round trip on loopback to
+//! the backend's own thread, as SITL's lockstep does it (send, block for the answer).
+//! Run: `cargo bench -p vehicle-emu --bench emu -- sitl_json`.
 
 use std::hint::black_box;
 use std::time::Duration;
@@ -25,6 +32,7 @@ use vehicle_emu::model::environment::EnvSample;
 use vehicle_emu::model::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
 use vehicle_emu::model::params::VehicleParams;
 use vehicle_emu::model::physics::{self, Model, VehicleState};
+use vehicle_emu::sitl_json;
 
 /// CPU time consumed by the calling thread.
 fn thread_cpu_time() -> Duration {
@@ -188,4 +196,75 @@ criterion_group! {
     config = Criterion::default();
     targets = speedup_group
 }
-criterion_main!(physics, speedup);
+/// A 16-channel servo packet as SITL sends it, forward 0.25 on the vectored frame.
+fn servo_frame(count: u32) -> Vec<u8> {
+    let mut pwm_us = [0u16; 32];
+    pwm_us[..6].copy_from_slice(&[1400, 1400, 1600, 1600, 1500, 1500]);
+    sitl_json::frame::encode(&sitl_json::frame::ServoFrame {
+        frame_rate_hz: 1200,
+        frame_count: count,
+        channels: 16,
+        pwm_us,
+    })
+}
+
+fn sitl_json_group(c: &mut Criterion<ThreadCpuTime>) {
+    let mut backend =
+        sitl_json::backend::Backend::new(VehicleParams::default(), Default::default());
+    let mut frame = servo_frame(0);
+    let mut count = 0u32;
+    let mut g = c.benchmark_group("sitl_json");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("frame_decode_step_answer", |b| {
+        b.iter(|| {
+            count += 1;
+            frame[4..8].copy_from_slice(&count.to_le_bytes());
+            let handled = backend.handle(black_box(&frame));
+            black_box((handled, backend.answer().len()))
+        });
+    });
+    g.finish();
+    assert_eq!(backend.counters().rejected(), 0);
+    assert_eq!(backend.counters().duplicates, 0);
+}
+
+criterion_group! {
+    name = sitl_json_cpu;
+    config = Criterion::default().with_measurement(ThreadCpuTime);
+    targets = sitl_json_group
+}
+
+fn sitl_json_udp_group(c: &mut Criterion) {
+    use vehicle_emu::server::sitl_json::{JsonServerConfig, spawn};
+    let server = spawn(JsonServerConfig {
+        bind: "127.0.0.1:0".parse().unwrap(),
+        ..Default::default()
+    })
+    .expect("backend");
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let mut frame = servo_frame(0);
+    let mut count = 0u32;
+    let mut buf = [0u8; 2048];
+    let mut g = c.benchmark_group("sitl_json_udp");
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("lockstep_round_trip", |b| {
+        b.iter(|| {
+            count += 1;
+            frame[4..8].copy_from_slice(&count.to_le_bytes());
+            sock.send_to(&frame, server.local_addr).unwrap();
+            black_box(sock.recv(&mut buf).expect("an answer"))
+        });
+    });
+    g.finish();
+    let s = server.stop().unwrap();
+    assert_eq!(s.counters.rejected(), 0);
+}
+
+criterion_group! {
+    name = sitl_json_udp;
+    config = Criterion::default();
+    targets = sitl_json_udp_group
+}
+
+criterion_main!(physics, speedup, sitl_json_cpu, sitl_json_udp);

@@ -2,6 +2,8 @@
 //! pymavlink venv are, and the repository paths of params/ and shared/.
 #![allow(dead_code)]
 
+pub mod sitl_client;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 

@@ -115,13 +115,7 @@ impl JsonServer {
                 {
                     if !silent && last_rx.elapsed() >= self.silence {
                         silent = true;
-                        self.summary.silences += 1;
-                        tracing::warn!(
-                            silent_s = last_rx.elapsed().as_secs_f64(),
-                            last_frame = ?self.backend.last_frame(),
-                            physics_time_s = self.backend.time_s(),
-                            "no servo packet from SITL: waiting (a running SITL re-sends every second)"
-                        );
+                        self.said_silent(first_rx.is_some(), last_rx.elapsed());
                     }
                     continue;
                 }
@@ -134,6 +128,11 @@ impl JsonServer {
                 }
             };
             let now = Instant::now();
+            if !silent && now - last_rx >= self.silence {
+                // The loop did not run while SITL was away (a loaded machine): say it now.
+                silent = true;
+                self.said_silent(first_rx.is_some(), now - last_rx);
+            }
             if silent {
                 silent = false;
                 tracing::info!(
@@ -191,6 +190,23 @@ impl JsonServer {
         };
         s.sitl = self.sitl.map(|a| a.to_string());
         self.summary
+    }
+
+    fn said_silent(&mut self, connected: bool, silent: Duration) {
+        if connected {
+            self.summary.silences += 1;
+            tracing::warn!(
+                silent_s = silent.as_secs_f64(),
+                last_frame = ?self.backend.last_frame(),
+                physics_time_s = self.backend.time_s(),
+                "no servo packet from SITL: waiting (a running SITL re-sends every second)"
+            );
+        } else {
+            tracing::warn!(
+                waited_s = silent.as_secs_f64(),
+                "no SITL yet: waiting for its first servo packet (SITL --model JSON:<this address>)"
+            );
+        }
     }
 
     fn log_rejected(&self, e: &FrameError, from: SocketAddr) {
