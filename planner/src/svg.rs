@@ -599,6 +599,16 @@ fn ring_path(m: &Mapping, r: &LineString<f64>) -> String {
     d
 }
 
+/// Distinct strong colours for paths of several vehicles or sorties (matplotlib's
+/// tab10), cycling.
+pub fn strong_colour(i: usize) -> &'static str {
+    const TAB10: [&str; 10] = [
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f",
+        "#bcbd22", "#17becf",
+    ];
+    TAB10[i % TAB10.len()]
+}
+
 /// Distinct pale colours: hues a golden angle apart (HSL 65 %, 82 %), as `#rrggbb`
 /// because SVG 1.1 renderers need not understand `hsl()`.
 pub fn pale_colour(i: usize) -> String {

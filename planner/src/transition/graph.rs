@@ -100,20 +100,25 @@ pub(crate) fn astar_cost<G: Graph>(g: &G, src: u32, dst: u32) -> Option<(Vec<u32
         let p = g.pos(u);
         (((p.x - goal.x).powi(2) + (p.y - goal.y).powi(2)).sqrt() as f32) * 0.9999
     };
-    let mut gs: HashMap<u32, (f32, u32)> = HashMap::new();
+    // Node → (cost so far, parent, settled). A map, not an array over the grid: a search
+    // touches a small part of a survey's millions of nodes, and the lazy GTSP runs many.
+    let mut gs: HashMap<u32, (f32, u32, bool), NodeHash> = HashMap::default();
     let mut heap = BinaryHeap::new();
-    gs.insert(src, (0.0, u32::MAX));
+    gs.insert(src, (0.0, u32::MAX, false));
     heap.push(key(h(src), src));
-    let mut closed: std::collections::HashSet<u32> = Default::default();
     while let Some(k) = heap.pop() {
         let (_, u) = unkey(k);
-        if !closed.insert(u) {
-            continue;
-        }
+        let du = match gs.get_mut(&u) {
+            Some(e) if !e.2 => {
+                e.2 = true;
+                e.0
+            }
+            _ => continue,
+        };
         if u == dst {
             let mut path = vec![dst];
             let mut c = dst;
-            while let Some(&(_, p)) = gs.get(&c) {
+            while let Some(&(_, p, _)) = gs.get(&c) {
                 if p == u32::MAX {
                     break;
                 }
@@ -121,18 +126,53 @@ pub(crate) fn astar_cost<G: Graph>(g: &G, src: u32, dst: u32) -> Option<(Vec<u32
                 c = p;
             }
             path.reverse();
-            return Some((path, gs[&dst].0));
+            return Some((path, du));
         }
-        let du = gs[&u].0;
         g.for_neighbors(u, |v, w| {
             let nd = du + w;
-            if gs.get(&v).is_none_or(|&(d, _)| nd < d) {
-                gs.insert(v, (nd, u));
-                heap.push(key(nd + h(v), v));
+            match gs.get_mut(&v) {
+                Some(e) if e.2 || nd >= e.0 => {}
+                Some(e) => {
+                    *e = (nd, u, false);
+                    heap.push(key(nd + h(v), v));
+                }
+                None => {
+                    gs.insert(v, (nd, u, false));
+                    heap.push(key(nd + h(v), v));
+                }
             }
         });
     }
     None
+}
+
+/// A multiplicative hash of node ids for the searches' maps (Fibonacci hashing, as
+/// rustc's FxHash): node ids are not adversarial, and SipHash cost a third of a search.
+#[derive(Default, Clone, Copy)]
+pub(crate) struct NodeHash;
+
+impl std::hash::BuildHasher for NodeHash {
+    type Hasher = NodeHasher;
+    fn build_hasher(&self) -> NodeHasher {
+        NodeHasher(0)
+    }
+}
+
+/// The hasher of [`NodeHash`].
+pub(crate) struct NodeHasher(u64);
+
+impl std::hash::Hasher for NodeHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(5) ^ b as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u32(&mut self, i: u32) {
+        self.0 = (self.0.rotate_left(5) ^ i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+    fn finish(&self) -> u64 {
+        self.0
+    }
 }
 
 /// Maps transition poses to distinct points (terminals): end of R¹ and start of R² are
@@ -367,28 +407,26 @@ fn nearest_terminals(points: &[Point], k: usize) -> Vec<Vec<u32>> {
 }
 
 /// Graph distances from terminal `src` to the terminals `targets` (`f32::INFINITY` for
-/// those not settled before the search passes `radius_m`); resets only what it touched.
+/// those not settled before the search passes `radius_m`). The distances live in a map
+/// of the nodes touched (cleared after), not an array over the grid: a survey's grid has
+/// tens of millions of nodes, and an array per search thread was most of a 4 km² plan's
+/// memory, while a bounded search touches a few thousand.
 fn bounded_to_terminals<G: Graph>(
     g: &G,
     src: u32,
     targets: &[u32],
     radius_m: f32,
-    dist: &mut Vec<f32>,
-    touched: &mut Vec<u32>,
+    dist: &mut HashMap<u32, f32, NodeHash>,
 ) -> Vec<f32> {
-    if dist.len() != g.num_nodes() {
-        dist.clear();
-        dist.resize(g.num_nodes(), f32::INFINITY);
-    }
+    dist.clear();
     let mut out = vec![f32::INFINITY; targets.len()];
     let mut left = targets.len();
     let mut heap = BinaryHeap::new();
-    dist[src as usize] = 0.0;
-    touched.push(src);
+    dist.insert(src, 0.0);
     heap.push(key(0.0, src));
     while let Some(k) = heap.pop() {
         let (d, u) = unkey(k);
-        if d > dist[u as usize] {
+        if dist.get(&u).is_some_and(|&x| d > x) {
             continue;
         }
         if d > radius_m {
@@ -407,19 +445,14 @@ fn bounded_to_terminals<G: Graph>(
         }
         g.for_neighbors(u, |v, w| {
             let nd = d + w;
-            if nd < dist[v as usize] {
-                if dist[v as usize].is_infinite() {
-                    touched.push(v);
-                }
-                dist[v as usize] = nd;
+            let e = dist.entry(v).or_insert(f32::INFINITY);
+            if nd < *e {
+                *e = nd;
                 heap.push(key(nd, v));
             }
         });
     }
-    for &u in touched.iter() {
-        dist[u as usize] = f32::INFINITY;
-    }
-    touched.clear();
+    dist.clear();
     out
 }
 
@@ -457,44 +490,34 @@ impl<G: Graph + Send> SparseTable<G> {
         let t0 = graph.first_terminal();
         let rows: Vec<Vec<(u32, u32, f32)>> = (0..t)
             .into_par_iter()
-            .map_init(
-                || (Vec::new(), Vec::new()),
-                |(dist, touched), i| {
-                    let a = anchors[i];
-                    let mut out = Vec::with_capacity(owned[i].len());
-                    let mut search: Vec<u32> = Vec::new();
-                    let mut far_m = 0.0f64;
-                    for &j in &owned[i] {
-                        let b = anchors[j as usize];
-                        if region.contains_segment(a, b) {
-                            out.push((i as u32, j, dist_m(a, b) as f32));
-                        } else {
-                            far_m = far_m.max(dist_m(a, b));
-                            search.push(t0 + j);
+            .map_init(HashMap::<u32, f32, NodeHash>::default, |dist, i| {
+                let a = anchors[i];
+                let mut out = Vec::with_capacity(owned[i].len());
+                let mut search: Vec<u32> = Vec::new();
+                let mut far_m = 0.0f64;
+                for &j in &owned[i] {
+                    let b = anchors[j as usize];
+                    if region.contains_segment(a, b) {
+                        out.push((i as u32, j, dist_m(a, b) as f32));
+                    } else {
+                        far_m = far_m.max(dist_m(a, b));
+                        search.push(t0 + j);
+                    }
+                }
+                if !search.is_empty() {
+                    // A detour around an island is rarely three times the straight
+                    // line; pairs beyond that stay lazy (exact on demand).
+                    let radius = (3.0 * far_m + 20.0) as f32;
+                    let d = bounded_to_terminals(&graph, t0 + i as u32, &search, radius, dist);
+                    for (k, &v) in search.iter().enumerate() {
+                        if d[k].is_finite() {
+                            out.push((i as u32, v - t0, d[k]));
                         }
                     }
-                    if !search.is_empty() {
-                        // A detour around an island is rarely three times the straight
-                        // line; pairs beyond that stay lazy (exact on demand).
-                        let radius = (3.0 * far_m + 20.0) as f32;
-                        let d = bounded_to_terminals(
-                            &graph,
-                            t0 + i as u32,
-                            &search,
-                            radius,
-                            dist,
-                            touched,
-                        );
-                        for (k, &v) in search.iter().enumerate() {
-                            if d[k].is_finite() {
-                                out.push((i as u32, v - t0, d[k]));
-                            }
-                        }
-                    }
-                    progress.inc(1);
-                    out
-                },
-            )
+                }
+                progress.inc(1);
+                out
+            })
             .collect();
         let near: HashMap<(u32, u32), f32> = rows
             .into_iter()
@@ -598,6 +621,14 @@ impl<G: Graph + Send> TransitionTable for SparseTable<G> {
     fn lower_bound_m(&self, dep: usize, arr: usize) -> f64 {
         let (i, j) = self.terminal_pair(dep, arr);
         dist_m(self.anchors[i as usize], self.anchors[j as usize]) as f32 as f64
+    }
+
+    fn bound_points(&self) -> Option<(Vec<Point>, Vec<Point>)> {
+        let at = |ts: &[u32]| ts.iter().map(|&t| self.anchors[t as usize]).collect();
+        Some((
+            at(&self.terminals.of_departure),
+            at(&self.terminals.of_arrival),
+        ))
     }
 
     fn exact_costs_m(&self, pairs: &[(usize, usize)]) -> Vec<Option<f64>> {
