@@ -26,12 +26,15 @@ use crate::model::mixer::{self, PWM_DISARMED};
 use crate::model::navigation::{NavEstimate, Navigation, Truth};
 use crate::model::params::VehicleParams;
 use crate::model::physics::{Model, VehicleState};
+use crate::model::surroundings::Surroundings;
+use crate::model::world::World;
 use crate::protocol::commands::{self, Command, CommandRequest, Commands};
 use crate::protocol::lockstep::{Hold, Lockstep};
 use crate::protocol::mission_store::MissionStore;
 use crate::protocol::outbox::{Addressee, Outbox, Outgoing, Sender};
 use crate::protocol::params::ParamProtocol;
 use crate::protocol::rc::{FromGcs, RcOverrides};
+use crate::protocol::sensors;
 use crate::protocol::signing::{SetupSigning, SigningSetup};
 use crate::protocol::streams::{self, Streams, Telemetry, TruthTelemetry};
 use crate::protocol::timesync;
@@ -75,6 +78,9 @@ pub struct SimConfig {
     /// itself, and writable by PARAM_SET. Off (default), SIM_LOCKSTEP reads 0 and a PARAM_SET of it is
     /// refused: no client can switch a free-running emulator into lockstep.
     pub lockstep: bool,
+    /// The world beside the workspace (`--world`): obstacles the hull stops at, the floor,
+    /// what the sonars see. None: open water, no contact watched.
+    pub world: Option<World>,
 }
 
 impl Default for SimConfig {
@@ -91,6 +97,7 @@ impl Default for SimConfig {
             speedup: 1.0,
             unix_start_us: 0,
             lockstep: false,
+            world: None,
         }
     }
 }
@@ -104,6 +111,8 @@ pub struct Sim {
     model: Model,
     pub env: Environment,
     pub state: VehicleState,
+    /// The world, contact with it and the sonars (`model::surroundings`).
+    pub surroundings: Surroundings,
     pub autopilot: Autopilot,
     pub joystick: Joystick,
     pub failsafe: Failsafe,
@@ -150,11 +159,14 @@ impl Sim {
             params.lock(P::SimLockstep, LOCKSTEP_NOT_OFFERED);
         }
         let env = Environment::new(&vehicle.environment);
+        let surroundings =
+            Surroundings::new(cfg.world.clone(), &vehicle, streams::BOOT_MS as f64 * 1e-3);
         let model = Model::new(&vehicle);
         let state = VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, cfg.home_depth_m), 0.0);
         let dt_us = (model.dt_s() * 1.0e6).round().max(1.0) as u64;
         let joystick = Joystick::new(&params);
         let n_links = cfg.n_links.max(1);
+        let streams = sensors::streams_with_sensors(Streams::new(n_links), &vehicle);
         let mut mission = MissionStore::default();
         let (lat_e7, lon_e7) = geodesy::GeoOrigin {
             lat_deg: cfg.origin_lat_deg,
@@ -185,6 +197,7 @@ impl Sim {
             model,
             env,
             state,
+            surroundings,
             autopilot: Autopilot::new(),
             joystick,
             failsafe: Failsafe::new(),
@@ -199,7 +212,7 @@ impl Sim {
             rc: RcOverrides::default(),
             param_protocol: ParamProtocol::new(n_links),
             commands: Commands::default(),
-            streams: Streams::new(n_links),
+            streams,
             due_scratch: Vec::new(),
             lockstep: Lockstep::default(),
             signing: SetupSigning::default(),
@@ -468,12 +481,21 @@ impl Sim {
         } else {
             [PWM_DISARMED; 6]
         };
-        let sample = self.env.sample();
+        let mut sample = self.env.sample();
+        sample.floor_depth_m = self.surroundings.floor_depth_under(&self.state);
+        let before = self.state;
         let vel_before = self.state.vel_ned_mps();
-        self.state = self.model.step(&self.state, &self.pwm, &sample, dt_s);
-        self.accel_ned_mps2 = (self.state.vel_ned_mps() - vel_before) / dt_s;
+        self.state = self.model.step(&before, &self.pwm, &sample, dt_s);
         self.env.advance(dt_s);
         self.time_us += self.dt_us;
+        let t_s = self.time_us as f64 * 1e-6;
+        for e in self.surroundings.step(&before, &mut self.state, t_s) {
+            let text = e.statustext();
+            tracing::warn!(time_s = e.time_s, speed_mps = e.speed_mps, "{text}");
+            self.outbox.say(MavSeverity::MAV_SEVERITY_WARNING, text);
+        }
+        // After the contact constraint: a stop at a wall is a deceleration the IMU feels.
+        self.accel_ned_mps2 = (self.state.vel_ned_mps() - vel_before) / dt_s;
         if !self.navigation.is_perfect() {
             let truth = self.truth();
             self.navigation.step(&truth, dt_s);
@@ -534,7 +556,9 @@ impl Sim {
         due.clear();
         self.streams.due(self.time_us, &self.params, &mut due);
         for &(link, id) in &due {
-            if let Some(msg) = self.build(id) {
+            let since_us = self.streams.previous_sent_us(link, id);
+            let sensor = sensors::build(id, self.time_us, since_us, &self.surroundings);
+            if let Some(msg) = sensor.or_else(|| self.build(id)) {
                 self.lockstep.sent(link, &msg);
                 self.outbox.reply(link, msg);
             }

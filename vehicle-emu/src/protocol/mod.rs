@@ -7,6 +7,7 @@
 //! - `params`: PARAM_REQUEST_LIST (a paced stream), PARAM_REQUEST_READ (a limit per instant), PARAM_SET;
 //! - `mission_store`: the MISSION_* upload, download and clear, with the upload's resend and timeout;
 //! - `streams`: the telemetry schedules per link, REQUEST_DATA_STREAM, and the message builders;
+//! - `sensors`: the sonars' OBSTACLE_DISTANCE and DISTANCE_SENSOR, as BlueOS sends them (builders only);
 //! - `lockstep`: SIM_LOCKSTEP's client, its open sample and whether time must hold;
 //! - `signing`: SETUP_SIGNING, handed to the server to install;
 //! - `timesync`: TIMESYNC requests;
@@ -20,6 +21,7 @@ pub mod mission_store;
 pub mod outbox;
 pub mod params;
 pub mod rc;
+pub mod sensors;
 pub mod signing;
 pub mod streams;
 pub mod timesync;

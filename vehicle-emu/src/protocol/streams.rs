@@ -45,14 +45,28 @@ pub const ON_REQUEST: &[u32] = &[SIM_STATE_DATA::ID];
 
 use mavlink::MessageData;
 
+/// Where a streamed message's default rate comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Rate {
+    /// One of ArduSub's streams (`SRn_*`, REQUEST_DATA_STREAM); None: in no stream (sent only
+    /// at an interval a client set).
+    Stream(Option<Stream>),
+    /// A sensor's own rate, µs (the sonars' messages, which BlueOS sends at the rate the
+    /// device allows whatever the autopilot's streams are; see `protocol::sensors`).
+    Sensor(u64),
+}
+
 #[derive(Debug, Clone, Copy)]
 struct Entry {
     msg_id: u32,
-    /// None: in no stream (sent only at an interval a client set).
-    stream: Option<Stream>,
-    /// SET_MESSAGE_INTERVAL: Some(interval µs) or Some(-1) = disabled; None = stream rate.
+    rate: Rate,
+    /// SET_MESSAGE_INTERVAL: Some(interval µs) or Some(-1) = disabled; None = default rate.
     override_us: Option<i64>,
     next_due_us: u64,
+    /// When it was last sent on this link and the time before (µs): what a message that
+    /// carries "what changed since the previous one" needs (OBSTACLE_DISTANCE).
+    sent_us: Option<u64>,
+    previous_sent_us: Option<u64>,
 }
 
 /// When each streamed message is next due on one link.
@@ -72,22 +86,51 @@ impl StreamSchedule {
                 .chain(ON_REQUEST.iter().map(|&msg_id| (msg_id, None)))
                 .map(|(msg_id, stream)| Entry {
                     msg_id,
-                    stream,
+                    rate: Rate::Stream(stream),
                     override_us: None,
                     next_due_us: BOOT_MS * 1000,
+                    sent_us: None,
+                    previous_sent_us: None,
                 })
                 .collect(),
         }
+    }
+
+    /// Streams `msg_id` at a sensor's own rate `hz` (> 0) from boot, until SET_MESSAGE_INTERVAL
+    /// says otherwise; REQUEST_DATA_STREAM and `SRn_*` leave it alone.
+    pub fn add_sensor(&mut self, msg_id: u32, hz: f64) {
+        let interval_us = (1.0e6 / hz).round().max(1.0) as u64;
+        self.entries.retain(|e| e.msg_id != msg_id);
+        self.entries.push(Entry {
+            msg_id,
+            rate: Rate::Sensor(interval_us),
+            override_us: None,
+            next_due_us: BOOT_MS * 1000,
+            sent_us: None,
+            previous_sent_us: None,
+        });
+    }
+
+    /// When `msg_id` was sent on this link before the latest time (µs); None if it has been
+    /// sent at most once.
+    pub fn previous_sent_us(&self, msg_id: u32) -> Option<u64> {
+        self.entries
+            .iter()
+            .find(|e| e.msg_id == msg_id)
+            .and_then(|e| e.previous_sent_us)
     }
 
     fn interval_of(&self, e: &Entry, params: &ParamTable) -> Option<u64> {
         match e.override_us {
             Some(us) if us > 0 => Some(us as u64),
             Some(_) => None,
-            None => {
-                let hz = params.stream_hz(self.link, e.stream?);
-                (hz > 0.0).then(|| (1.0e6 / hz as f64).round() as u64)
-            }
+            None => match e.rate {
+                Rate::Stream(stream) => {
+                    let hz = params.stream_hz(self.link, stream?);
+                    (hz > 0.0).then(|| (1.0e6 / hz as f64).round() as u64)
+                }
+                Rate::Sensor(us) => Some(us),
+            },
         }
     }
 
@@ -134,7 +177,10 @@ impl StreamSchedule {
     /// REQUEST_DATA_STREAM changed a stream's rate: restart its messages at once.
     pub fn restart_stream(&mut self, stream: Option<Stream>, now_us: u64) {
         for e in &mut self.entries {
-            if stream.is_none_or(|s| Some(s) == e.stream) {
+            let Rate::Stream(s) = e.rate else {
+                continue;
+            };
+            if stream.is_none_or(|want| Some(want) == s) {
                 e.next_due_us = now_us.max(BOOT_MS * 1000);
             }
         }
@@ -151,6 +197,8 @@ impl StreamSchedule {
                 continue;
             };
             out.push(e.msg_id);
+            self.entries[i].previous_sent_us = e.sent_us;
+            self.entries[i].sent_us = Some(now_us);
             let mut next = e.next_due_us + interval;
             if next <= now_us {
                 // Fell behind (rate raised, or a long step): resume from now.
@@ -252,6 +300,20 @@ impl Streams {
             interval_us,
             message_id: msg_id as u16,
         })
+    }
+
+    /// Streams `msg_id` on every link at a sensor's own rate `hz` ([`StreamSchedule::add_sensor`]).
+    pub fn add_sensor(&mut self, msg_id: u32, hz: f64) {
+        for s in &mut self.schedules {
+            s.add_sensor(msg_id, hz);
+        }
+    }
+
+    /// When `msg_id` was sent on `link` before the latest time, µs ([`StreamSchedule::previous_sent_us`]).
+    pub fn previous_sent_us(&self, link: usize, msg_id: u32) -> Option<u64> {
+        self.schedules
+            .get(link)
+            .and_then(|s| s.previous_sent_us(msg_id))
     }
 
     /// A rate changed: the messages of `stream` (None: all) on `link` (None: every link) restart now.

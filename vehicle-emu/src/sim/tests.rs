@@ -444,6 +444,7 @@ fn mission_messages_for_another_vehicle_are_not_ours() {
             count: 3,
             target_system,
             target_component: 1,
+            ..Default::default()
         })
     };
     sim.handle(0, &gcs(), &count(7));
@@ -844,6 +845,188 @@ fn offered_the_client_announces_itself_and_can_end_it() {
         sim.has_lockstep_client(),
         "offered: a client may take it again"
     );
+}
+
+// ---------------------------------------------------------------------------------------
+// The world and the sonars (issue 18): what the streams carry and what contact says.
+
+/// The shipped world (a quay wall 10 m north, through the surface; floor at 15 m), the
+/// vehicle 3 m down at the origin.
+fn quay_sim() -> Sim {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../params/worlds/quay-ahead.toml"
+    ))
+    .unwrap();
+    let world = crate::model::world::from_toml_str(&text, "quay-ahead.toml", "quay").unwrap();
+    let cfg = SimConfig {
+        home_depth_m: 3.0,
+        world: Some(world),
+        ..SimConfig::default()
+    };
+    Sim::new(cfg, Default::default())
+}
+
+#[test]
+fn the_sonars_stream_at_their_own_rates_and_see_the_world() {
+    let mut sim = quay_sim();
+    // Boot, then 20 s: just over one revolution of the 20 m scan (19.1 s).
+    let out = fly(&mut sim, 21.0, None);
+    let scans: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::OBSTACLE_DISTANCE(d) => Some(d.clone()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(scans.len(), 41, "2 Hz from boot at 1 s to 21 s");
+    let mut swept = [0usize; 72];
+    for d in &scans {
+        assert_eq!(d.frame, MavFrame::MAV_FRAME_BODY_FRD);
+        assert_eq!((d.increment, d.increment_f), (5, 5.0));
+        let fresh: Vec<usize> = (0..72).filter(|&j| d.distances[j] != u16::MAX).collect();
+        assert!(
+            fresh.len() <= 3,
+            "only the bins swept since the last: {fresh:?}"
+        );
+        for j in fresh {
+            swept[j] += 1;
+        }
+    }
+    assert!(
+        swept.iter().all(|&n| n >= 1),
+        "one revolution sweeps every bin: {swept:?}"
+    );
+    // Bin 0 (straight ahead) is the quay 10 m north; bin 36 (astern) open water.
+    let ahead: Vec<u16> = scans
+        .iter()
+        .map(|d| d.distances[0])
+        .filter(|&c| c != u16::MAX)
+        .collect();
+    let x = sim.state.pos_ned_m.x;
+    assert!(
+        ahead
+            .iter()
+            .any(|&c| (f64::from(c) / 100.0 - (10.0 - x)).abs() < 0.2),
+        "the quay ahead at {:.2} m: {ahead:?}",
+        10.0 - x
+    );
+    let astern: Vec<u16> = scans
+        .iter()
+        .map(|d| d.distances[36])
+        .filter(|&c| c != u16::MAX)
+        .collect();
+    assert!(
+        !astern.is_empty() && astern.iter().all(|&c| c == 2001),
+        "{astern:?}"
+    );
+    // The echosounder: 10 Hz, the floor 15 m down from the vehicle's depth.
+    let echoes: Vec<_> = out
+        .iter()
+        .filter_map(|o| match &o.msg {
+            MavMessage::DISTANCE_SENSOR(d) => Some(d.clone()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        (199..=201).contains(&echoes.len()),
+        "{} at 10 Hz",
+        echoes.len()
+    );
+    let last = echoes.last().unwrap();
+    assert_eq!(
+        last.orientation,
+        MavSensorOrientation::MAV_SENSOR_ROTATION_PITCH_270
+    );
+    let want_cm = (15.0 - sim.state.pos_ned_m.z) * 100.0;
+    let near = echoes
+        .iter()
+        .rev()
+        .take(20)
+        .filter(|d| (f64::from(d.current_distance) - want_cm).abs() < 10.0)
+        .count();
+    assert!(
+        near >= 15,
+        "the floor at {want_cm:.0} cm: {:?}",
+        last.current_distance
+    );
+}
+
+#[test]
+fn set_message_interval_stops_and_restores_a_sonar_and_data_streams_leave_it_alone() {
+    let mut sim = quay_sim();
+    fly(&mut sim, 2.0, None);
+    let count = |out: &[Outgoing]| {
+        out.iter()
+            .filter(|o| matches!(o.msg, MavMessage::OBSTACLE_DISTANCE(_)))
+            .count()
+    };
+    let interval = |us: f32| {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            param1: OBSTACLE_DISTANCE_DATA::ID as f32,
+            param2: us,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    sim.handle(0, &gcs(), &interval(-1.0));
+    assert_eq!(
+        acks(&sim.drain_outbox().collect::<Vec<_>>())[0].1,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(count(&fly(&mut sim, 3.0, None)), 0, "disabled");
+    sim.handle(0, &gcs(), &interval(100_000.0));
+    sim.drain_outbox().for_each(drop);
+    let n = count(&fly(&mut sim, 3.0, None));
+    assert!((29..=31).contains(&n), "10 Hz: {n}");
+    sim.handle(0, &gcs(), &interval(0.0));
+    #[allow(deprecated)]
+    sim.handle(
+        0,
+        &gcs(),
+        &MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+            target_system: 1,
+            target_component: 1,
+            req_stream_id: MavDataStream::MAV_DATA_STREAM_ALL,
+            req_message_rate: 0,
+            start_stop: 0,
+        }),
+    );
+    let out = fly(&mut sim, 3.0, None);
+    assert!(
+        !out.iter().any(|o| matches!(o.msg, MavMessage::ATTITUDE(_))),
+        "the autopilot's streams stopped"
+    );
+    let n = count(&out);
+    assert!((5..=7).contains(&n), "the sonar at its own 2 Hz again: {n}");
+}
+
+#[test]
+fn driven_into_the_quay_it_stops_there_and_says_so_once() {
+    let mut sim = quay_sim();
+    fly(&mut sim, 4.0, Some((0, 500)));
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed);
+    // Full forward (MANUAL) for 40 s: about 1.5 m/s, the quay is 10 m away.
+    let out = fly(&mut sim, 40.0, Some((1000, 500)));
+    let radius = sim.surroundings.hull().radius_m;
+    assert!(
+        sim.state.pos_ned_m.x <= 10.0 - radius + 1e-6,
+        "stopped at the wall: x = {:.3}",
+        sim.state.pos_ned_m.x
+    );
+    assert!(
+        sim.state.pos_ned_m.x > 10.0 - radius - 0.3,
+        "and pressed against it"
+    );
+    let contact: Vec<String> = texts(&out)
+        .into_iter()
+        .filter(|t| t.starts_with("SIM: contact with obstacle 0"))
+        .collect();
+    assert_eq!(contact.len(), 1, "one contact per approach: {contact:?}");
+    assert_eq!(sim.surroundings.contacts().count(), 1);
 }
 
 /// A vehicle on `preset` 2 m above a floor at 4 m (range mode 1), position from boot.
