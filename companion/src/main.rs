@@ -12,7 +12,10 @@ use companion::config::mission::{self, Mission};
 use companion::control::WatchdogParams;
 use companion::control::actuator::Compensation;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
-use companion::mission::run::{self, ActuatorSetup, Ending, RunOptions, Timeouts};
+use companion::config::failsafe::AfterFailsafeDisarm;
+use companion::mission::outcome::Ending;
+use companion::mission::run::{self, RunOptions};
+use companion::mission::supervisor::{ActuatorSetup, SupervisorParams};
 use companion::output::report;
 use planner::Plan;
 use std::io::Write;
@@ -114,8 +117,8 @@ struct FlyArgs {
     quiet: bool,
     /// After the vehicle's failsafe disarmed it across a link gap: end the mission (exit
     /// 2), or re-arm in ALT_HOLD and continue.
-    #[arg(long, value_enum, default_value_t = run::AfterFailsafeDisarm::Abort)]
-    after_failsafe_disarm: run::AfterFailsafeDisarm,
+    #[arg(long, value_enum, default_value_t = AfterFailsafeDisarm::Abort)]
+    after_failsafe_disarm: AfterFailsafeDisarm,
 }
 
 impl FlyArgs {
@@ -320,10 +323,35 @@ fn main() {
     std::process::exit(code);
 }
 
+/// Where the flight's vehicle is.
+enum Vehicle {
+    /// Over a MAVLink link: a real vehicle, SITL, a separate emulator, or the embedded one
+    /// on loopback (stopped after the flight).
+    Link {
+        endpoint: Endpoint,
+        emu: Option<vehicle_emu::server::EmuHandle>,
+    },
+    /// The embedded emulator in-process, without sockets: in lockstep, as fast as the
+    /// machine allows (`companion mission` without --connect, pacing or --emu-out).
+    InProcess {
+        sim: vehicle_emu::sim::SimConfig,
+        vehicle: vehicle_emu::model::params::VehicleParams,
+    },
+}
+
+impl Vehicle {
+    fn name(&self) -> String {
+        match self {
+            Vehicle::Link { endpoint, .. } => endpoint.to_string(),
+            Vehicle::InProcess { .. } => "in-process emulator".into(),
+        }
+    }
+}
+
 struct Flight {
     plan: Plan,
     controller: ControllerConfig,
-    endpoint: Endpoint,
+    vehicle: Vehicle,
     setpoint: SetpointKind,
     depth_m: Option<f64>,
     gcs_sysid: u8,
@@ -468,7 +496,10 @@ async fn real_main(cli: Cli) -> Result<i32> {
             let flight = Flight {
                 plan: plan_v,
                 controller,
-                endpoint,
+                vehicle: Vehicle::Link {
+                    endpoint,
+                    emu: None,
+                },
                 setpoint: fly.setpoint.unwrap_or_default(),
                 depth_m: defaults.vehicle.depth_m,
                 gcs_sysid: fly.gcs_sysid.unwrap_or(255),
@@ -483,7 +514,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 watchdog: defaults.watchdog.clone(),
                 lockstep: !no_lockstep,
             };
-            execute(flight, &fly, None).await
+            execute(flight, &fly).await
         }
         Cmd::Mission {
             file,
@@ -527,33 +558,62 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 (None, false) => m.emulator.speedup,
             };
             let current_v = current.unwrap_or(m.emulator.current_ned_mps);
-            let (endpoint, emu, speedup_r, current_r) = match connect {
+            let extra = emu_out.or(m.emulator.extra_out.clone());
+            let signing = fly.signing_key()?;
+            let (vehicle, speedup_r, current_r) = match connect {
                 Some(c) => (
-                    c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
-                    None,
+                    Vehicle::Link {
+                        endpoint: c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
+                        emu: None,
+                    },
                     None,
                     None,
                 ),
+                // Lockstep as fast as possible, nobody watching the wire: in-process.
+                None if lockstep && speedup.is_none() && extra.is_none() && signing.is_none() => {
+                    let mut sim = vehicle_emu::sim::SimConfig {
+                        speedup: 0.0,
+                        ..Default::default()
+                    };
+                    if let Some(o) = plan.origin {
+                        sim.origin_lat_deg = o.lat_deg;
+                        sim.origin_lon_deg = o.lon_deg;
+                    }
+                    let mut vehicle = vehicle_emu::model::params::VehicleParams::default();
+                    vehicle.environment.current_ned_mps = [current_v[0], current_v[1], 0.0];
+                    info!(current = ?current_v, "embedded emulator in-process, in lockstep");
+                    (
+                        Vehicle::InProcess { sim, vehicle },
+                        Some(speedup_v),
+                        Some(current_v),
+                    )
+                }
                 None => {
-                    let extra = emu_out.or(m.emulator.extra_out.clone());
                     let emu = EmbeddedEmulator {
                         speedup: speedup_v,
                         lockstep,
                         current_ned_mps: current_v,
                         extra_out: extra,
                         origin: plan.origin,
-                        signing: fly.signing_key()?,
+                        signing,
                     };
-                    let (ep, handle) = start_emulator(&emu)
+                    let (endpoint, handle) = start_emulator(&emu)
                         .await
                         .context("cannot start the embedded emulator")?;
-                    (ep, Some(handle), Some(speedup_v), Some(current_v))
+                    (
+                        Vehicle::Link {
+                            endpoint,
+                            emu: Some(handle),
+                        },
+                        Some(speedup_v),
+                        Some(current_v),
+                    )
                 }
             };
             let flight = Flight {
                 plan,
                 controller,
-                endpoint,
+                vehicle,
                 setpoint: fly.setpoint.unwrap_or(m.vehicle.setpoint),
                 depth_m: m.vehicle.depth_m,
                 gcs_sysid: fly.gcs_sysid.unwrap_or(m.vehicle.gcs_sysid),
@@ -568,7 +628,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
                 watchdog: m.watchdog.clone(),
                 lockstep,
             };
-            execute(flight, &fly, emu).await
+            execute(flight, &fly).await
         }
         Cmd::Upload {
             plan,
@@ -613,41 +673,28 @@ fn apply_guidance(c: &mut ControllerConfig, g: Option<GuidanceArg>) {
 
 /// Flies, then (the embedded emulator stopped at once: it would only hold or idle) writes
 /// the report.
-async fn execute(
-    f: Flight,
-    fly: &FlyArgs,
-    emu: Option<vehicle_emu::server::EmuHandle>,
-) -> Result<i32> {
+async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
-    info!(out = %out_dir.display(), endpoint = %f.endpoint, "flying");
-    let mut opts = RunOptions::new(f.endpoint, f.controller.clone(), out_dir.clone());
-    opts.link = LinkConfig {
-        gcs_sysid: f.gcs_sysid,
-        ..LinkConfig::default()
-    };
-    opts.setpoint = f.setpoint;
-    opts.control_rate_hz = f.rate_hz;
-    opts.depth_m = f.depth_m;
-    opts.timeouts = Timeouts {
-        vehicle_s: fly.vehicle_timeout,
-        position_s: f.position_timeout_s,
-        mission_s: fly.max_time,
-        after_failsafe_disarm: fly.after_failsafe_disarm,
-        ..Timeouts::default()
-    };
-    opts.progress = !fly.quiet;
-    opts.actuator = f.actuator.clone();
-    opts.watchdog = f.watchdog.clone();
-    opts.lockstep = f.lockstep;
-    opts.auto_tune = fly.auto_tune;
-    opts.signing_key = fly.signing_key()?;
-    opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
-    opts.coverage_water = Some((
+    info!(out = %out_dir.display(), vehicle = %f.vehicle.name(), "flying");
+    let mut sp = SupervisorParams::new(f.controller.clone());
+    sp.setpoint = f.setpoint;
+    sp.control_rate_hz = f.rate_hz;
+    sp.depth_m = f.depth_m;
+    sp.timeouts.vehicle_s = fly.vehicle_timeout;
+    sp.timeouts.position_s = f.position_timeout_s;
+    sp.timeouts.mission_s = fly.max_time;
+    sp.failsafe.after_failsafe_disarm = fly.after_failsafe_disarm;
+    sp.actuator = f.actuator.clone();
+    sp.watchdog = f.watchdog.clone();
+    sp.lockstep = f.lockstep;
+    sp.auto_tune = fly.auto_tune;
+    sp.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
+    let water = (
         report::water_polygon(&f.plan),
         f.plan.workspace.footprint_m / 2.0,
-    ));
+    );
 
     let interrupted = Arc::new(AtomicBool::new(false));
     // SIGTERM (a supervisor stopping us) and SIGHUP (the terminal or SSH session gone)
@@ -677,8 +724,13 @@ async fn execute(
     }
     // Plan copy first, so that even a failed start leaves a record.
     write_plan(&out_dir, &f.plan)?;
-    let mut run_ctx =
-        report::RunContext::new(&f.controller, f.setpoint, &f.endpoint, f.speedup, f.current);
+    let mut run_ctx = report::RunContext::new(
+        &f.controller,
+        f.setpoint,
+        &f.vehicle.name(),
+        f.speedup,
+        f.current,
+    );
     run_ctx.thruster_compensation = Some(
         match f.actuator.params.compensation {
             Compensation::Off => "off",
@@ -687,11 +739,45 @@ async fn execute(
         .into(),
     );
     report::write_context(&out_dir, &run_ctx)?;
-    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
-    if let Some(h) = emu {
-        stop_emulator(h).await;
+    let outcome = match f.vehicle {
+        Vehicle::Link { endpoint, emu } => {
+            let mut opts = RunOptions::new(endpoint, sp, out_dir.clone());
+            opts.link.gcs_sysid = f.gcs_sysid;
+            opts.progress = !fly.quiet;
+            opts.signing_key = fly.signing_key()?;
+            opts.coverage_water = Some(water);
+            let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
+            if let Some(h) = emu {
+                stop_emulator(h).await;
+            }
+            outcome?
+        }
+        Vehicle::InProcess { sim, vehicle } => {
+            let mut sf = companion::mission::simloop::SimFlight::new(f.controller.clone(), vehicle);
+            sf.supervisor = sp;
+            sf.sim = sim;
+            let rec = companion::mission::simloop::Recording {
+                out_dir: out_dir.clone(),
+                progress: companion::output::recorder::ProgressSetup {
+                    wanted: !fly.quiet,
+                    water: Some(water),
+                },
+                interrupted,
+            };
+            let path = f.plan.path.clone();
+            let legs = f.plan.legs.clone();
+            let outcome = tokio::task::spawn_blocking(move || {
+                companion::mission::simloop::fly_recorded(&path, &legs, &sf, rec)
+            })
+            .await
+            .map_err(|e| anyhow!("the in-process flight failed: {e}"))??;
+            outcome
+        }
+    };
+    // A mission that never started says why, as any other start-up failure (exit 1).
+    if let Ending::NotStarted(why) = &outcome.ending {
+        return Err(anyhow!("{why}"));
     }
-    let outcome = outcome?;
     // What was flown (the proposal, with --auto-tune) is what the report describes.
     run_ctx.controller = outcome.controller.clone();
     report::write_context(&out_dir, &run_ctx)?;
@@ -721,6 +807,7 @@ async fn execute(
         ),
         Ending::Interrupted => "interrupted".to_string(),
         Ending::Aborted(r) => format!("ABORTED: {r}"),
+        Ending::NotStarted(f) => format!("NOT STARTED: {f}"),
     };
     // The last line says how it ended; a closed stdout must not turn the exit status into
     // a panic's.
@@ -735,18 +822,7 @@ async fn execute(
         rep.max_error_ratio,
         out_dir.join("report.svg").display()
     );
-    Ok(exit_code(&outcome.ending, funnel_held))
-}
-
-/// 0 completed with the funnel held; 3 completed with the funnel broken; 2 aborted in
-/// flight; 130 interrupted (1, could not start, comes from errors before the flight).
-fn exit_code(ending: &Ending, funnel_held: bool) -> i32 {
-    match ending {
-        Ending::Completed if funnel_held => 0,
-        Ending::Completed => 3,
-        Ending::Interrupted => 130,
-        Ending::Aborted(_) => 2,
-    }
+    Ok(outcome.ending.exit_code(funnel_held))
 }
 
 /// `companion tune`: the verdict of condition (10), a proposal if it fails, and with
@@ -830,14 +906,15 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     let verification = if verify.is_some() {
         let mut sf =
             companion::mission::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
-        sf.actuator = inputs.actuator.clone();
-        sf.kind = m.vehicle.setpoint;
-        sf.watchdog = m.watchdog.clone();
-        sf.depth_m = m
-            .vehicle
-            .depth_m
-            .unwrap_or(companion::config::mission::DEFAULT_SURVEY_DEPTH_M);
-        sf.control_rate_hz = m.vehicle.control_rate_hz;
+        sf.supervisor.actuator.params = m.vehicle.actuator.clone();
+        sf.supervisor.setpoint = m.vehicle.setpoint;
+        sf.supervisor.watchdog = m.watchdog.clone();
+        sf.supervisor.depth_m = Some(
+            m.vehicle
+                .depth_m
+                .unwrap_or(companion::config::mission::DEFAULT_SURVEY_DEPTH_M),
+        );
+        sf.supervisor.control_rate_hz = m.vehicle.control_rate_hz;
         sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
         sf.sim.speedup = 0.0;
         sf.loop_delay_s = loop_delay_s;
@@ -846,7 +923,8 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
             .map_err(|e| anyhow!(e))?;
         let cov = companion::output::report::flown_coverage(&plan, &v.metrics.trajectory);
         Some(serde_json::json!({
-            "ending": format!("{:?}", v.ending),
+            "ending": v.ending,
+            "lockstep": v.lockstep,
             "link": {
                 "delay_ms": link.down.delay_s * 1e3,
                 "jitter_ms": link.down.jitter_s * 1e3,
@@ -854,7 +932,10 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
                 "seed": link.seed,
                 "lost_down_up": v.link_lost,
             },
-            "latency": v.metrics.latency,
+            "latency": companion::mission::outcome::LatencyReport {
+                law: v.metrics.latency.clone(),
+                timesync: Some(v.timesync.clone()),
+            },
             "funnel_violations": v.metrics.funnel_violations,
             "max_error_ratio": v.metrics.max_error_ratio,
             "max_abs_tau": v.metrics.max_abs_tau,

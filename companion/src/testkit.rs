@@ -53,6 +53,8 @@ pub struct FakeVehicleLog {
     pub gcs_heartbeats: u64,
     pub disarmed_by_failsafe: Option<String>,
     pub arm_refusals: u64,
+    /// Disarm commands from the GCS.
+    pub disarms_by_gcs: u64,
 }
 
 pub struct FakeVehicle {
@@ -165,6 +167,7 @@ async fn run(
                                     }
                                 } else {
                                     armed = false;
+                                    log.disarms_by_gcs += 1;
                                     MavResult::MAV_RESULT_ACCEPTED
                                 }
                             }

@@ -18,7 +18,7 @@ pub mod upload;
 pub mod vehicle;
 
 pub use crate::link::setpoint::{
-    Setpoint, SetpointKind, encode_setpoint, gcs_heartbeat, pwm_from_tau, stick_from_tau,
+    AxisDemand, SetpointKind, encode_setpoint, gcs_heartbeat, pwm_from_tau, stick_from_tau,
     throttle_from_heave,
 };
 pub use crate::link::vehicle::{
@@ -32,9 +32,10 @@ use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::net::SocketAddr;
-use std::time::Duration;
+use std::os::fd::{AsRawFd, RawFd};
+use std::time::{Duration, SystemTime};
 use tokio::time::Instant;
-use tracing::{debug, error, info, warn};
+use tracing::{debug, error, info};
 
 /// Message ids we request streams for.
 pub const MSG_ID_LOCAL_POSITION_NED: u32 = 32;
@@ -127,18 +128,23 @@ pub struct Link<T: Transport = UdpTransport> {
     tlog: Option<Tlog>,
     hb_last_wall: Option<Instant>,
     hb_last_vehicle_ms: Option<u32>,
-    /// While set, a setpoint of this kind is streamed (neutral) on the keep-alive period.
-    keepalive: Option<(SetpointKind, Setpoint)>,
+    /// While set, this demand is streamed as a setpoint of this kind on the keep-alive
+    /// period (or, in lockstep, answers each sample nobody else answered).
+    keepalive: Option<(SetpointKind, AxisDemand)>,
     ka_last_wall: Option<Instant>,
     ka_last_vehicle_ms: Option<u32>,
     pending: VecDeque<(MavHeader, MavMessage)>,
     buf: Vec<u8>,
-    warned_gain: bool,
     /// Lockstep with our emulator (crate::link::lockstep): every odometry sample is answered by
     /// exactly one setpoint, of this kind when nobody else sends one.
     lockstep: Option<SetpointKind>,
     /// `vehicle.odometry_count` when the last setpoint was sent.
     answered_odometry: u64,
+    /// When the datagram of the latest odometry sample arrived: the kernel's receive time
+    /// of a UDP socket, else when it was read.
+    odometry_rx: Option<SystemTime>,
+    /// The UDP socket, for the kernel's receive timestamps (Linux).
+    rx_fd: Option<RawFd>,
     /// The link's round trips, from TIMESYNC requests every `TIMESYNC_PERIOD` of wall time.
     pub timesync: crate::link::timesync::TimeSync,
     /// Our monotonic clock for TIMESYNC (ns since the link opened).
@@ -160,7 +166,10 @@ impl Link<UdpTransport> {
         let transport = UdpTransport::bind(&endpoint)
             .await
             .map_err(|source| LinkError::Io { endpoint, source })?;
-        Ok(Link::with_transport(transport, endpoint, cfg, tlog))
+        let fd = transport.socket().as_raw_fd();
+        let mut link = Link::with_transport(transport, endpoint, cfg, tlog);
+        link.rx_fd = Some(fd);
+        Ok(link)
     }
 }
 
@@ -190,9 +199,10 @@ impl<T: Transport> Link<T> {
             ka_last_vehicle_ms: None,
             pending: VecDeque::new(),
             buf: vec![0u8; mavedge::MAX_DATAGRAM_LEN + 1],
-            warned_gain: false,
             lockstep: None,
             answered_odometry: 0,
+            odometry_rx: None,
+            rx_fd: None,
             timesync: Default::default(),
             ts_epoch: Instant::now(),
             ts_last: None,
@@ -231,21 +241,25 @@ impl<T: Transport> Link<T> {
         self.tlog.as_mut()
     }
 
-    /// The pilot gain the vehicle applies to MANUAL_CONTROL (reported or assumed).
-    pub fn pilot_gain(&mut self) -> f64 {
-        match self.vehicle.pilot_gain {
-            Some(g) => g,
-            None => {
-                if !self.warned_gain {
-                    warn!(
-                        assumed = self.cfg.assumed_pilot_gain,
-                        "vehicle has not reported NAMED_VALUE_FLOAT PilotGain; assuming JS_GAIN_DEFAULT"
-                    );
-                    self.warned_gain = true;
-                }
-                self.cfg.assumed_pilot_gain
-            }
-        }
+    /// The vehicle as a command target: (system id, component id).
+    pub fn target(&self) -> (u8, u8) {
+        (
+            self.vehicle.sysid.unwrap_or(1),
+            self.vehicle.compid.unwrap_or(1),
+        )
+    }
+
+    /// When the latest odometry sample arrived (see `odometry_rx`).
+    pub fn odometry_received_at(&self) -> Option<SystemTime> {
+        self.odometry_rx
+    }
+
+    /// The pilot gain the vehicle applies to MANUAL_CONTROL (reported, else
+    /// `LinkConfig::assumed_pilot_gain`).
+    pub fn pilot_gain(&self) -> f64 {
+        self.vehicle
+            .pilot_gain
+            .unwrap_or(self.cfg.assumed_pilot_gain)
     }
 
     /// Sends one message with our GCS header. Before a `udpin` peer is known nothing can be
@@ -297,26 +311,22 @@ impl<T: Transport> Link<T> {
     /// Returns whether a demand had to be clipped to what the message can carry.
     pub async fn send_setpoint(
         &mut self,
-        sp: Setpoint,
+        demand: AxisDemand,
         kind: SetpointKind,
     ) -> Result<bool, LinkError> {
         let gain = self.pilot_gain();
-        let (msg, clipped) = encode_setpoint(
-            sp,
-            kind,
-            gain,
-            self.vehicle.sysid.unwrap_or(1),
-            self.vehicle.compid.unwrap_or(1),
-        );
+        let (sys, comp) = self.target();
+        let (msg, clipped) = encode_setpoint(demand, kind, gain, sys, comp);
         self.send(&msg).await?;
         self.answered_odometry = self.vehicle.odometry_count;
         Ok(clipped)
     }
 
-    /// Lockstep on (`Some(kind)`, after crate::link::lockstep::announce) or off. While on, the
-    /// keep-alive setpoint (else neutral of `kind`) answers each odometry sample that no
-    /// other setpoint answered, instead of following a timer, and `pump_for` counts
-    /// vehicle time: the vehicle's clock advances only as we answer.
+    /// Lockstep on (`Some(kind)`, once the vehicle accepted us as its lockstep client:
+    /// `crate::link::lockstep`) or off. While on, the keep-alive setpoint (else neutral of
+    /// `kind`) answers each odometry sample that no other setpoint answered, instead of
+    /// following a timer, and `pump_for` counts vehicle time: the vehicle's clock advances
+    /// only as we answer.
     pub fn set_lockstep(&mut self, kind: Option<SetpointKind>) {
         self.lockstep = kind;
     }
@@ -325,15 +335,10 @@ impl<T: Transport> Link<T> {
         self.lockstep.is_some()
     }
 
-    /// Stream neutral input of `kind` on the keep-alive period (armed but not yet flying),
-    /// or stop it with `None`.
-    pub fn set_keepalive(&mut self, kind: Option<SetpointKind>) {
-        self.keepalive = kind.map(|k| (k, Setpoint::NEUTRAL));
-    }
-
-    /// Stream `sp` on the keep-alive period (used for the dive).
-    pub fn set_keepalive_setpoint(&mut self, kind: SetpointKind, sp: Setpoint) {
-        self.keepalive = Some((kind, sp));
+    /// Stream this demand as a setpoint of this kind on the keep-alive period (neutral
+    /// while armed but not flying, the dive's during the dive), or stop with `None`.
+    pub fn set_keepalive(&mut self, keepalive: Option<(SetpointKind, AxisDemand)>) {
+        self.keepalive = keepalive;
     }
 
     async fn send_heartbeat(&mut self) -> Result<(), LinkError> {
@@ -391,10 +396,10 @@ impl<T: Transport> Link<T> {
         }
         if let Some(kind) = self.lockstep {
             if self.vehicle.odometry_count > self.answered_odometry {
-                let (kind, sp) = self.keepalive.unwrap_or((kind, Setpoint::NEUTRAL));
-                self.send_setpoint(sp, kind).await?;
+                let (kind, d) = self.keepalive.unwrap_or((kind, AxisDemand::NEUTRAL));
+                self.send_setpoint(d, kind).await?;
             }
-        } else if let Some((kind, sp)) = self.keepalive
+        } else if let Some((kind, d)) = self.keepalive
             && Self::due(
                 self.cfg.keepalive_period_s,
                 self.ka_last_wall,
@@ -402,7 +407,7 @@ impl<T: Transport> Link<T> {
                 now_ms,
             )
         {
-            self.send_setpoint(sp, kind).await?;
+            self.send_setpoint(d, kind).await?;
             self.ka_last_wall = Some(Instant::now());
             self.ka_last_vehicle_ms = now_ms;
         }
@@ -443,7 +448,13 @@ impl<T: Transport> Link<T> {
             let r = tokio::time::timeout_at(wake, self.transport.recv_from(&mut buf)).await;
             match r {
                 Err(_) => {}
-                Ok(Ok((n, from))) => self.ingest(&buf[..n], from),
+                Ok(Ok((n, from))) => {
+                    let rx = self
+                        .rx_fd
+                        .and_then(kernel_rx_time)
+                        .unwrap_or_else(SystemTime::now);
+                    self.ingest_at(&buf[..n], from, rx)
+                }
                 Ok(Err(e))
                     if matches!(
                         e.kind(),
@@ -467,7 +478,13 @@ impl<T: Transport> Link<T> {
 
     /// Decodes one datagram on its own (`mavedge::decode_datagram`), if it comes from the
     /// peer (or, before the lock, from anyone), and takes its frames into the state.
+    #[cfg(test)]
     fn ingest(&mut self, datagram: &[u8], from: SocketAddr) {
+        self.ingest_at(datagram, from, SystemTime::now())
+    }
+
+    /// [`Link::ingest`] of a datagram that arrived at `rx`.
+    fn ingest_at(&mut self, datagram: &[u8], from: SocketAddr, rx: SystemTime) {
         let traffic = &mut self.stats.traffic;
         if datagram.len() > mavedge::MAX_DATAGRAM_LEN {
             traffic.datagrams_in += 1;
@@ -487,12 +504,9 @@ impl<T: Transport> Link<T> {
                 error!("writing the tlog failed: {e}");
             }
             let samples = self.vehicle.odometry_count;
-            let heard = self.vehicle.observe(
-                &frame.header,
-                &frame.msg,
-                self.cfg.vehicle_sysid,
-                Instant::now(),
-            );
+            let heard = self
+                .vehicle
+                .observe(&frame.header, &frame.msg, self.cfg.vehicle_sysid);
             let now_ns = self.ts_epoch.elapsed().as_nanos() as i64;
             match (&frame.msg, heard) {
                 (_, Heard::Other) => {}
@@ -501,6 +515,7 @@ impl<T: Transport> Link<T> {
                 }
                 (MavMessage::LOCAL_POSITION_NED(p), _) if self.vehicle.odometry_count > samples => {
                     self.timesync.observe_sample_age(p.time_boot_ms, now_ns);
+                    self.odometry_rx = Some(rx);
                 }
                 _ => {}
             }
@@ -519,6 +534,34 @@ impl<T: Transport> Link<T> {
         }
     }
 
+    /// What the link saw when no vehicle was found, for the message: datagrams received,
+    /// frames refused by signing, heartbeats sent (` (…)`, or empty).
+    pub fn no_vehicle_hint(&self) -> String {
+        let tr = &self.stats.traffic;
+        let refused = tr.signing_rejected();
+        if refused > 0 {
+            format!(
+                " ({refused} frames refused by signing: {} unsigned, {} with a bad \
+                 signature, {} replayed; is the key the vehicle's?)",
+                tr.unsigned_rejected, tr.bad_signature, tr.replayed
+            )
+        } else {
+            match self.endpoint.kind {
+                EndpointKind::UdpIn if tr.datagrams_in == 0 => {
+                    " (nothing was received: is the vehicle sending to this port?)".to_string()
+                }
+                EndpointKind::UdpIn => format!(
+                    " ({} datagrams seen, none a vehicle HEARTBEAT)",
+                    tr.datagrams_in
+                ),
+                EndpointKind::UdpOut => format!(
+                    " (sent {} heartbeats to {}; {} datagrams came back)",
+                    self.stats.heartbeats_out, self.endpoint.addr, tr.datagrams_in
+                ),
+            }
+        }
+    }
+
     /// Waits (wall clock) for the vehicle's first HEARTBEAT; for `udpout` we send ours
     /// first so the vehicle learns where to send.
     pub async fn wait_vehicle(&mut self, timeout: Duration) -> Result<(), LinkError> {
@@ -526,36 +569,10 @@ impl<T: Transport> Link<T> {
         while self.vehicle.heartbeats == 0 {
             let left = timeout.saturating_sub(start.elapsed());
             if left.is_zero() {
-                let tr = &self.stats.traffic;
-                let refused = tr.signing_rejected();
-                let hint = if refused > 0 {
-                    format!(
-                        " ({refused} frames refused by signing: {} unsigned, {} with a bad \
-                         signature, {} replayed; is the key the vehicle's?)",
-                        tr.unsigned_rejected, tr.bad_signature, tr.replayed
-                    )
-                } else {
-                    match self.endpoint.kind {
-                        EndpointKind::UdpIn if self.stats.traffic.datagrams_in == 0 => {
-                            " (nothing was received: is the vehicle sending to this port?)"
-                                .to_string()
-                        }
-                        EndpointKind::UdpIn => format!(
-                            " ({} datagrams seen, none a vehicle HEARTBEAT)",
-                            self.stats.traffic.datagrams_in
-                        ),
-                        EndpointKind::UdpOut => format!(
-                            " (sent {} heartbeats to {}; {} datagrams came back)",
-                            self.stats.heartbeats_out,
-                            self.endpoint.addr,
-                            self.stats.traffic.datagrams_in
-                        ),
-                    }
-                };
                 return Err(LinkError::NoVehicle {
                     endpoint: self.endpoint,
                     waited_s: timeout.as_secs_f64(),
-                    hint,
+                    hint: self.no_vehicle_hint(),
                 });
             }
             self.recv(left).await?;
@@ -603,6 +620,31 @@ impl<T: Transport> Link<T> {
             let _ = t.flush();
         }
     }
+}
+
+/// The kernel's receive time of the last datagram read from the UDP socket `fd`
+/// (SIOCGSTAMPNS: what the socket layer stamped on arrival), so that a sample that waited in
+/// the socket buffer while the loop was busy counts its wait. `None` where unsupported.
+#[cfg(target_os = "linux")]
+fn kernel_rx_time(fd: RawFd) -> Option<SystemTime> {
+    // asm-generic/sockios.h: SIOCGSTAMPNS(_OLD), 64-bit timespec on 64-bit targets.
+    const SIOCGSTAMPNS: libc::c_ulong = 0x8907;
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `fd` is the link's own open UDP socket (the transport outlives every call),
+    // and the ioctl writes one timespec into `ts`.
+    let r = unsafe { libc::ioctl(fd, SIOCGSTAMPNS as _, &mut ts as *mut libc::timespec) };
+    if r != 0 || ts.tv_sec <= 0 {
+        return None;
+    }
+    SystemTime::UNIX_EPOCH.checked_add(Duration::new(ts.tv_sec as u64, ts.tv_nsec as u32))
+}
+
+#[cfg(not(target_os = "linux"))]
+fn kernel_rx_time(_fd: RawFd) -> Option<SystemTime> {
+    None
 }
 
 #[cfg(test)]

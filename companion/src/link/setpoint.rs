@@ -1,32 +1,14 @@
-//! Setpoints: the controller's normalised body demand and its MAVLink encodings
-//! (MANUAL_CONTROL scaled by the vehicle's pilot gain, or RC_CHANNELS_OVERRIDE), as
-//! ArduSub reads them (joystick.cpp: channel = 1500 + x·0.4·gain).
+//! Setpoints on the wire: the controller's [`AxisDemand`] encoded as MANUAL_CONTROL (scaled
+//! by the vehicle's pilot gain) or RC_CHANNELS_OVERRIDE, as ArduSub reads them
+//! (joystick.cpp: channel = 1500 + x·0.4·gain).
 
+pub use crate::control::AxisDemand;
 use mavedge::ardusub::{PWM_HALF_RANGE_US, PWM_NEUTRAL_US};
 use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
     RC_CHANNELS_OVERRIDE_DATA,
 };
 use serde::{Deserialize, Serialize};
-
-/// A normalised pilot demand: 1.0 = full authority of the axis (1900 µs on the RC channel).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Setpoint {
-    /// Forward (surge), body frame.
-    pub surge: f64,
-    /// Right (sway), body frame.
-    pub sway: f64,
-    /// Up (+) / down (−) throttle; 0 holds depth in ALT_HOLD.
-    pub heave: f64,
-}
-
-impl Setpoint {
-    pub const NEUTRAL: Setpoint = Setpoint {
-        surge: 0.0,
-        sway: 0.0,
-        heave: 0.0,
-    };
-}
 
 /// Which MAVLink message carries the setpoints.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
@@ -59,11 +41,21 @@ pub fn pwm_from_tau(tau: f64) -> u16 {
     (PWM_NEUTRAL_US as f64 + PWM_HALF_RANGE_US * tau.clamp(-1.0, 1.0)).round() as u16
 }
 
-/// Encodes a setpoint for vehicle `target`; the flag says a demand was clipped.
+/// The largest axis demand `kind` carries at the vehicle's `pilot_gain`: ArduSub scales
+/// MANUAL_CONTROL by the gain, RC override reaches full authority.
+pub fn reach(kind: SetpointKind, pilot_gain: f64) -> f64 {
+    match kind {
+        SetpointKind::ManualControl => pilot_gain.clamp(0.0, 1.0),
+        SetpointKind::RcOverride => 1.0,
+    }
+}
+
+/// Encodes a demand for vehicle `target`; the flag says a demand was clipped to what the
+/// message carries.
 // `..Default::default()` keeps this compiling with mavlink's `mav2-message-extensions`.
 #[allow(clippy::needless_update)]
 pub fn encode_setpoint(
-    sp: Setpoint,
+    d: AxisDemand,
     kind: SetpointKind,
     pilot_gain: f64,
     target_system: u8,
@@ -71,28 +63,31 @@ pub fn encode_setpoint(
 ) -> (MavMessage, bool) {
     match kind {
         SetpointKind::ManualControl => {
-            let (x, cx) = stick_from_tau(sp.surge, pilot_gain);
-            let (y, cy) = stick_from_tau(sp.sway, pilot_gain);
+            let (x, cx) = stick_from_tau(d.forward, pilot_gain);
+            let (y, cy) = stick_from_tau(d.lateral, pilot_gain);
+            let (r, cr) = stick_from_tau(d.yaw, pilot_gain);
             let msg = MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
                 x,
                 y,
-                z: throttle_from_heave(sp.heave, pilot_gain),
-                r: 0,
+                z: throttle_from_heave(d.heave, pilot_gain),
+                r,
                 buttons: 0,
                 target: target_system,
                 ..Default::default()
             });
-            (msg, cx || cy)
+            (msg, cx || cy || cr)
         }
         SetpointKind::RcOverride => {
-            let clipped = sp.surge.abs() > 1.0 || sp.sway.abs() > 1.0;
+            let clipped = [d.forward, d.lateral, d.yaw, d.heave]
+                .iter()
+                .any(|v| v.abs() > 1.0);
             let msg = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
-                chan1_raw: 1500,                   // pitch
-                chan2_raw: 1500,                   // roll
-                chan3_raw: pwm_from_tau(sp.heave), // throttle
-                chan4_raw: 1500,                   // yaw
-                chan5_raw: pwm_from_tau(sp.surge), // forward
-                chan6_raw: pwm_from_tau(sp.sway),  // lateral
+                chan1_raw: PWM_NEUTRAL_US,         // pitch
+                chan2_raw: PWM_NEUTRAL_US,         // roll
+                chan3_raw: pwm_from_tau(d.heave),  // throttle
+                chan4_raw: pwm_from_tau(d.yaw),    // yaw
+                chan5_raw: pwm_from_tau(d.forward), // forward
+                chan6_raw: pwm_from_tau(d.lateral), // lateral
                 chan7_raw: u16::MAX,               // camera pan: no change
                 chan8_raw: u16::MAX,               // camera tilt: no change
                 target_system,
@@ -101,6 +96,21 @@ pub fn encode_setpoint(
             });
             (msg, clipped)
         }
+    }
+}
+
+/// What `encode_setpoint` puts on the wire for the forward and lateral axes (MANUAL_CONTROL
+/// x/y, or RC channel 5/6 in µs), for control.csv.
+pub fn wire_values(d: AxisDemand, kind: SetpointKind, pilot_gain: f64) -> [i32; 2] {
+    match kind {
+        SetpointKind::ManualControl => [
+            stick_from_tau(d.forward, pilot_gain).0 as i32,
+            stick_from_tau(d.lateral, pilot_gain).0 as i32,
+        ],
+        SetpointKind::RcOverride => [
+            pwm_from_tau(d.forward) as i32,
+            pwm_from_tau(d.lateral) as i32,
+        ],
     }
 }
 
@@ -150,12 +160,13 @@ mod tests {
 
     #[test]
     fn rc_override_uses_ardusubs_channel_map() {
-        let sp = Setpoint {
-            surge: 0.3,
-            sway: -0.5,
-            heave: 0.0,
+        let d = AxisDemand {
+            forward: 0.3,
+            lateral: -0.5,
+            ..AxisDemand::NEUTRAL
         };
-        let (msg, clipped) = encode_setpoint(sp, SetpointKind::RcOverride, 0.5, 1, 1);
+        let (msg, clipped) = encode_setpoint(d, SetpointKind::RcOverride, 0.5, 1, 1);
+        assert_eq!(wire_values(d, SetpointKind::RcOverride, 0.5), [1620, 1300]);
         assert!(!clipped);
         let MavMessage::RC_CHANNELS_OVERRIDE(rc) = msg else {
             panic!()
@@ -170,15 +181,31 @@ mod tests {
 
     #[test]
     fn manual_control_targets_the_vehicle_with_neutral_throttle_and_yaw() {
-        let sp = Setpoint {
-            surge: 0.25,
-            sway: 0.1,
-            heave: 0.0,
+        let d = AxisDemand {
+            forward: 0.25,
+            lateral: 0.1,
+            ..AxisDemand::NEUTRAL
         };
-        let (msg, _) = encode_setpoint(sp, SetpointKind::ManualControl, 0.5, 7, 1);
+        let (msg, clipped) = encode_setpoint(d, SetpointKind::ManualControl, 0.5, 7, 1);
         let MavMessage::MANUAL_CONTROL(mc) = msg else {
             panic!()
         };
         assert_eq!((mc.x, mc.y, mc.z, mc.r, mc.target), (500, 200, 500, 0, 7));
+        assert!(!clipped);
+        assert_eq!(wire_values(d, SetpointKind::ManualControl, 0.5), [500, 200]);
+        // Beyond the gain: clipped, and the reach says where the message stops.
+        assert_eq!(reach(SetpointKind::ManualControl, 0.5), 0.5);
+        assert_eq!(reach(SetpointKind::RcOverride, 0.5), 1.0);
+        let (_, clipped) = encode_setpoint(
+            AxisDemand {
+                forward: 0.6,
+                ..AxisDemand::NEUTRAL
+            },
+            SetpointKind::ManualControl,
+            0.5,
+            7,
+            1,
+        );
+        assert!(clipped);
     }
 }

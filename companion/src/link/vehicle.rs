@@ -1,5 +1,6 @@
 //! What we know of the vehicle: a state machine fed by the messages it sends, one at a
-//! time, with the time they arrived passed in (it never reads a clock or touches a socket).
+//! time (it never reads a clock or touches a socket; when things were heard is the mission
+//! supervisor's business, on its own clock).
 //!
 //! The first HEARTBEAT of a vehicle type (not a GCS, a real autopilot) whose system id we
 //! accept decides which vehicle this is; everything else from other systems is ignored
@@ -12,7 +13,6 @@ use mavlink::dialects::ardupilotmega::{
 };
 use serde::Serialize;
 use std::collections::VecDeque;
-use tokio::time::Instant;
 use tracing::{debug, info, warn};
 
 /// ArduSub flight-mode numbers (HEARTBEAT `custom_mode`), matched only here.
@@ -50,17 +50,12 @@ pub struct VehicleState {
     pub armed: bool,
     pub system_status: Option<MavState>,
     pub heartbeats: u64,
-    /// Wall time of the last vehicle HEARTBEAT (the link failsafe is timed on the wall clock).
-    pub last_heartbeat: Option<Instant>,
-    /// Wall time of the last frame of any kind from the vehicle: what says the link is
-    /// alive (as MAVProxy's "link down"), since a 1 Hz HEARTBEAT alone over a link that
-    /// loses 20 % misses 5 s in a row every hour or so of flight.
-    pub last_heard: Option<Instant>,
+    /// Frames of any kind from the vehicle.
+    pub frames: u64,
     /// Latest vehicle clock (`time_boot_ms` of any timed message).
     pub time_boot_ms: Option<u32>,
     pub odometry: Option<Odometry>,
     pub odometry_count: u64,
-    pub last_odometry: Option<Instant>,
     /// Latest ATTITUDE yaw, radians (NED: 0 = north, positive clockwise seen from above).
     pub yaw_rad: Option<f64>,
     pub attitude_count: u64,
@@ -124,14 +119,8 @@ impl VehicleState {
     }
 
     /// Takes one message into the state; `wanted` restricts which system id may become the
-    /// vehicle (`None` = the first vehicle heard), `now` is when it arrived.
-    pub fn observe(
-        &mut self,
-        header: &MavHeader,
-        msg: &MavMessage,
-        wanted: Option<u8>,
-        now: Instant,
-    ) -> Heard {
+    /// vehicle (`None` = the first vehicle heard).
+    pub fn observe(&mut self, header: &MavHeader, msg: &MavMessage, wanted: Option<u8>) -> Heard {
         let mut heard = Heard::Vehicle;
         if let MavMessage::HEARTBEAT(hb) = msg {
             let is_vehicle_type = hb.mavtype != MavType::MAV_TYPE_GCS
@@ -154,7 +143,7 @@ impl VehicleState {
         if !self.is_vehicle(header) {
             return Heard::Other;
         }
-        self.last_heard = Some(now);
+        self.frames += 1;
         // The vehicle's clock only moves forward, but for a reboot: a message overtaken on
         // the link does not set it back.
         if let Some(t) = time_boot_ms_of(msg)
@@ -183,7 +172,6 @@ impl VehicleState {
                 self.custom_mode = Some(hb.custom_mode);
                 self.system_status = Some(hb.system_status);
                 self.heartbeats += 1;
-                self.last_heartbeat = Some(now);
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
                 // A repeated sample (our emulator sends a held one again) is not a new one,
@@ -206,7 +194,6 @@ impl VehicleState {
                     vel_ned_mps: [p.vx as f64, p.vy as f64, p.vz as f64],
                 });
                 self.odometry_count += 1;
-                self.last_odometry = Some(now);
             }
             MavMessage::ATTITUDE(a) => {
                 self.yaw_rad = Some(a.yaw as f64);
@@ -250,6 +237,18 @@ impl VehicleState {
             _ => {}
         }
         heard
+    }
+
+    /// STATUSTEXTs received so far (kept or dropped).
+    pub fn statustexts_total(&self) -> u64 {
+        self.statustexts.len() as u64 + self.statustexts_dropped
+    }
+
+    /// The STATUSTEXTs received since the total was `total_before`
+    /// ([`VehicleState::statustexts_total`]), as far as they are kept (the latest are).
+    pub fn statustexts_since(&self, total_before: u64) -> &[StatusText] {
+        let n = self.statustexts_total().saturating_sub(total_before) as usize;
+        &self.statustexts[self.statustexts.len() - n.min(self.statustexts.len())..]
     }
 
     /// Claims the oldest unclaimed COMMAND_ACK for `command`.
@@ -308,39 +307,29 @@ mod tests {
 
     #[test]
     fn a_gcs_or_an_unwanted_system_never_becomes_the_vehicle() {
-        let now = Instant::now();
         let mut v = VehicleState::default();
         assert_eq!(
             v.observe(
                 &hdr(200),
-                &heartbeat(MavType::MAV_TYPE_GCS, false),
-                None,
-                now
-            ),
+                &heartbeat(MavType::MAV_TYPE_GCS, false), None),
             Heard::Other
         );
         assert_eq!(
             v.observe(
                 &hdr(2),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
-                Some(1),
-                now
-            ),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), Some(1)),
             Heard::Other
         );
         assert_eq!(v.sysid, None);
         // Odometry before the vehicle is known is not the vehicle's.
         assert_eq!(
-            v.observe(&hdr(1), &odometry(10, 1.0), None, now),
+            v.observe(&hdr(1), &odometry(10, 1.0), None),
             Heard::Other
         );
         assert_eq!(
             v.observe(
                 &hdr(1),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true),
-                Some(1),
-                now
-            ),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true), Some(1)),
             Heard::Found
         );
         assert!(v.armed);
@@ -349,14 +338,11 @@ mod tests {
         assert_eq!(
             v.observe(
                 &hdr(3),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
-                None,
-                now
-            ),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None),
             Heard::Other
         );
         assert_eq!(
-            v.observe(&hdr(3), &odometry(20, 9.0), None, now),
+            v.observe(&hdr(3), &odometry(20, 9.0), None),
             Heard::Other
         );
         assert!(v.armed);
@@ -365,17 +351,13 @@ mod tests {
 
     #[test]
     fn repeated_odometry_samples_count_once_and_set_the_clock() {
-        let now = Instant::now();
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
-            None,
-            now,
-        );
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
         for (t, x) in [(100, 1.0), (100, 1.0), (200, 2.0)] {
             assert_eq!(
-                v.observe(&hdr(1), &odometry(t, x), None, now),
+                v.observe(&hdr(1), &odometry(t, x), None),
                 Heard::Vehicle
             );
         }
@@ -389,57 +371,52 @@ mod tests {
     /// reboot and starts the clock again. Any frame of the vehicle says the link is alive.
     #[test]
     fn reordered_samples_never_step_back_and_every_frame_keeps_the_link_alive() {
-        let now = Instant::now();
         let mut v = VehicleState::default();
         let sub = heartbeat(MavType::MAV_TYPE_SUBMARINE, false);
-        v.observe(&hdr(1), &sub, None, now);
-        v.observe(&hdr(1), &odometry(200, 2.0), None, now);
-        v.observe(&hdr(1), &odometry(150, 9.0), None, now);
+        v.observe(&hdr(1), &sub, None);
+        v.observe(&hdr(1), &odometry(200, 2.0), None);
+        v.observe(&hdr(1), &odometry(150, 9.0), None);
         assert_eq!(v.odometry_count, 1);
         assert_eq!(v.stale_odometry, 1);
         assert_eq!(v.odometry.unwrap().pos_ned_m[0], 2.0);
         assert_eq!(v.time_boot_ms, Some(200));
         let reboot = 200 + REBOOT_JUMP_MS as u32 + 1;
-        v.observe(&hdr(1), &odometry(reboot, 3.0), None, now);
-        v.observe(&hdr(1), &odometry(50, 4.0), None, now);
+        v.observe(&hdr(1), &odometry(reboot, 3.0), None);
+        v.observe(&hdr(1), &odometry(50, 4.0), None);
         assert_eq!(v.odometry_count, 3);
         assert_eq!(v.odometry.unwrap().pos_ned_m[0], 4.0);
         assert_eq!(v.time_boot_ms, Some(50));
-        let later = now + std::time::Duration::from_secs(3);
-        v.observe(&hdr(1), &odometry(60, 1.0), None, later);
-        assert_eq!(v.last_heard, Some(later));
-        assert_eq!(v.last_heartbeat, Some(now));
-        let much_later = later + std::time::Duration::from_secs(1);
-        v.observe(&hdr(7), &odometry(70, 1.0), None, much_later);
-        assert_eq!(
-            v.last_heard,
-            Some(later),
-            "another system is not the vehicle"
-        );
+        assert_eq!(v.frames, 5);
+        v.observe(&hdr(7), &odometry(70, 1.0), None);
+        assert_eq!(v.frames, 5, "another system is not the vehicle");
     }
 
     #[test]
     #[allow(clippy::needless_update)] // fields differ with mav2-message-extensions
     fn statustexts_and_acks_stay_bounded_and_acks_are_claimed_by_command() {
-        let now = Instant::now();
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
-            None,
-            now,
-        );
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
         for i in 0..(MAX_STATUSTEXTS + 100) {
             let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                 severity: mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_INFO,
                 text: format!("text {i}").as_str().into(),
                 ..Default::default()
             });
-            v.observe(&hdr(1), &st, None, now);
+            v.observe(&hdr(1), &st, None);
         }
         assert_eq!(v.statustexts.len(), MAX_STATUSTEXTS);
         assert_eq!(v.statustexts_dropped, 100);
         assert_eq!(v.statustexts[0].text, "text 0");
+        let total = v.statustexts_total();
+        assert_eq!(total, MAX_STATUSTEXTS as u64 + 100);
+        assert_eq!(v.statustexts_since(total - 2).len(), 2);
+        assert_eq!(
+            v.statustexts_since(total - 1)[0].text,
+            format!("text {}", MAX_STATUSTEXTS + 99)
+        );
+        assert!(v.statustexts_since(total).is_empty());
         assert_eq!(
             v.statustexts.last().unwrap().text,
             format!("text {}", MAX_STATUSTEXTS + 99)
@@ -450,7 +427,7 @@ mod tests {
                 result: MavResult::MAV_RESULT_ACCEPTED,
                 ..Default::default()
             });
-            v.observe(&hdr(1), &ack, None, now);
+            v.observe(&hdr(1), &ack, None);
         }
         assert_eq!(v.acks.len(), MAX_PENDING_ACKS);
         let arm = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
@@ -458,7 +435,7 @@ mod tests {
             result: MavResult::MAV_RESULT_DENIED,
             ..Default::default()
         });
-        v.observe(&hdr(1), &arm, None, now);
+        v.observe(&hdr(1), &arm, None);
         let got = v.take_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).unwrap();
         assert_eq!(got.result, MavResult::MAV_RESULT_DENIED);
         assert!(v.take_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).is_none());

@@ -1,35 +1,45 @@
-//! The companion's control step flown against the emulator in-process, in lockstep and
-//! without sockets: the emulator's [`Sim`] is stepped at its physics rate, every
-//! LOCAL_POSITION_NED it emits is handed to the same [`Controller`] `run` uses, and the
-//! setpoint goes back as the same MANUAL_CONTROL / RC_CHANNELS_OVERRIDE message, before
-//! simulated time moves on.
+//! The mission flown against the emulator in-process and without sockets: the one
+//! mission supervisor (`crate::mission::supervisor`) driven over the emulator's [`Sim`],
+//! stepped at its physics rate. Every message the vehicle emits goes through the same
+//! vehicle-state machine the link uses and then to the supervisor; what the supervisor
+//! commands goes back as the same MAVLink messages (MANUAL_CONTROL / RC_CHANNELS_OVERRIDE,
+//! COMMAND_LONG, PARAM_REQUEST_READ), before simulated time moves on.
 //!
-//! It sends what the companion sends over a link (GCS HEARTBEAT every second of vehicle
-//! time, SET_MESSAGE_INTERVAL, DO_SET_MODE ALT_HOLD, arming, the dive) and reads what it
-//! reads (ATTITUDE for the heading, the PilotGain NAMED_VALUE_FLOAT), so the vehicle's
-//! failsafes and pilot-gain scaling act as on a real link. Deterministic for a seed, and as
-//! fast as the CPU allows: `companion tune --verify` flies proposals with it, and tests fly
-//! whole seed missions with the paper's parameters on the T200 model.
+//! The driver does what the link does over UDP: a GCS HEARTBEAT every second of vehicle
+//! time, a TIMESYNC request every second, the keep-alive setpoint (answering each sample
+//! the supervisor does not answer, as the link does in lockstep). The vehicle's failsafes
+//! and pilot-gain scaling act as on a real link. Deterministic for a seed, and as fast as
+//! the CPU allows: `companion tune --verify` flies proposals with it, and tests fly whole
+//! seed missions with the paper's parameters on the T200 model. The supervisor's wall
+//! clock is simulated time here.
 //!
 //! # Link model
 //! [`LinkModel`] puts a seeded link between the two: each message is delayed by its
 //! direction's delay plus a uniform jitter (so messages overtake each other, as over a
-//! real network), or lost. Down: everything the vehicle sends (odometry, attitude,
-//! TIMESYNC answers). Up: setpoints, heartbeats and TIMESYNC requests; a lost or late
-//! setpoint leaves the vehicle on the previous one, as ArduSub holds the last pilot input
-//! until its 3 s timeout. The set-up commands (stream rates, mode, arming) skip the model:
-//! over a real link they are retried until acknowledged. Here the vehicle is not held for
-//! the companion: simulated time runs on while messages travel, as with a real vehicle.
-//! The companion measures the delay with TIMESYNC once a (simulated) second and the
-//! controller predicts over it (`[latency]`), as `run` does over UDP.
+//! real network), or lost. Down: everything the vehicle sends. Up: everything the
+//! companion sends (setpoints, heartbeats, TIMESYNC, and the requests, which the
+//! supervisor retries as it does over UDP); a lost or late setpoint leaves the vehicle on
+//! the previous one, as ArduSub holds the last pilot input until its 3 s timeout. Here the
+//! vehicle is not held for the companion: simulated time runs on while messages travel,
+//! as with a real vehicle. The companion measures the delay with TIMESYNC and the
+//! controller predicts over it (`[latency]`), as over UDP.
 
 use crate::config::controller::ControllerConfig;
-use crate::control::actuator::ActuatorModel;
-use crate::control::ppc::Measurement;
-use crate::control::{Controller, FlightMetrics, Verdict, WatchdogParams};
-use crate::link::timesync::TimeSync;
-use crate::link::{self, MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED, Setpoint, SetpointKind};
+use crate::control::{AxisDemand, FlightMetrics};
+use crate::link::setpoint::{SetpointKind, encode_setpoint, gcs_heartbeat};
+use crate::link::timesync::{TimeSync, TimeSyncStats};
+use crate::link::vehicle::{Heard, VehicleState};
+use crate::mission::outcome::{Ending, FlightOutcome, LockstepUse, LogStats, RunError};
+use crate::mission::supervisor::{
+    ActuatorSetup, Command, Event, OperatorRequest, Supervisor, SupervisorParams, View, log,
+};
+use crate::mission::tune::FunnelCheck;
 use crate::output::csvlog::ControlRecord;
+use crate::output::recorder::{DEFAULT_CAPACITY, ProgressSetup, Recorder, StepLog};
+use crate::tlog::Tlog;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::*;
 use planner::types::Leg;
@@ -39,17 +49,12 @@ use vehicle_emu::sim::{Sim, SimConfig};
 /// How an in-process flight is set up.
 #[derive(Debug, Clone)]
 pub struct SimFlight {
-    pub controller: ControllerConfig,
-    pub actuator: ActuatorModel,
-    pub kind: SetpointKind,
-    pub watchdog: WatchdogParams,
+    /// The supervisor's configuration, as for a flight over UDP (its actuator model is
+    /// the companion's belief about the vehicle).
+    pub supervisor: SupervisorParams,
     /// The emulated vehicle (its current, noise and seed in `environment`).
     pub vehicle: VehicleParams,
     pub sim: SimConfig,
-    /// Control rate requested (LOCAL_POSITION_NED and ATTITUDE), Hz.
-    pub control_rate_hz: f64,
-    /// Survey depth, m.
-    pub depth_m: f64,
     /// Keep every control.csv row in the outcome.
     pub keep_records: bool,
     /// Give up after this much simulated time, s (a harness guard; the watchdogs end
@@ -196,21 +201,24 @@ impl Channel {
 }
 
 impl SimFlight {
+    /// `controller` flown on `vehicle`, which the companion's actuator model also takes
+    /// as the truth; the survey depth is the default one, the emulator's position
+    /// estimate comes 5 s after boot (ArduSub SITL: 41 s), and it runs as fast as the CPU.
     pub fn new(controller: ControllerConfig, vehicle: VehicleParams) -> Self {
-        let actuator = ActuatorModel::new(&vehicle, true, 0.0);
+        let mut supervisor = SupervisorParams::new(controller);
+        supervisor.actuator = ActuatorSetup {
+            params: Default::default(),
+            vehicle: vehicle.clone(),
+        };
+        supervisor.depth_m = Some(crate::config::mission::DEFAULT_SURVEY_DEPTH_M);
         SimFlight {
-            controller,
-            actuator,
-            kind: SetpointKind::ManualControl,
-            watchdog: WatchdogParams::default(),
+            supervisor,
             vehicle,
             sim: SimConfig {
                 pos_delay_s: 5.0,
                 speedup: 0.0,
                 ..SimConfig::default()
             },
-            control_rate_hz: 20.0,
-            depth_m: crate::config::mission::DEFAULT_SURVEY_DEPTH_M,
             keep_records: false,
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
@@ -219,240 +227,389 @@ impl SimFlight {
     }
 }
 
-/// How it ended.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SimEnding {
-    Completed,
-    Stalled {
-        waypoint: usize,
-        total: usize,
-    },
-    TimeLimit,
-    /// The vehicle disarmed (a failsafe), or would not arm / dive.
-    Vehicle(String),
-}
-
-/// What an in-process flight measured.
+/// What an in-process flight did.
 #[derive(Debug, Clone)]
 pub struct SimOutcome {
-    pub ending: SimEnding,
+    pub ending: Ending,
     pub metrics: FlightMetrics,
+    /// Condition (10) as the supervisor checked it before flying.
+    pub funnel: Option<FunnelCheck>,
+    pub lockstep: LockstepUse,
+    pub timesync: TimeSyncStats,
+    /// Every control.csv row, with `keep_records`.
     pub records: Vec<ControlRecord>,
     /// Simulated seconds from boot to the end.
     pub sim_time_s: f64,
-    /// Seconds spent diving.
-    pub dive_s: f64,
     /// Messages lost on the link model, [down, up].
     pub link_lost: [u64; 2],
 }
 
+/// Our header on the emulator's link 0 (the companion's GCS identity).
 const GCS: MavHeader = MavHeader {
     system_id: 255,
     component_id: 190,
     sequence: 0,
 };
 
-fn command(sim: &Sim, command: MavCmd, p1: f32, p2: f32) -> MavMessage {
-    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-        command,
-        param1: p1,
-        param2: p2,
-        target_system: sim.header().system_id as u8,
-        target_component: sim.cfg.compid,
-        ..Default::default()
+/// What watches an in-process flight besides the supervisor: the frames both ways (for a
+/// tlog), the flown steps (control.csv), and whether to stop.
+pub trait Taps {
+    /// A message sent by `header`'s system at simulated time `t_us`: the companion's when
+    /// it sends it, the vehicle's when it arrives.
+    fn frame(&mut self, _header: &MavHeader, _msg: &MavMessage, _t_us: u64) {}
+    /// A flown control step.
+    fn step(&mut self, _s: Box<StepLog>) {}
+    fn flush(&mut self) {}
+    /// Ctrl-C: asked once a simulated millisecond or so.
+    fn interrupted(&self) -> bool {
+        false
+    }
+}
+
+/// Keeps the control.csv rows in memory (or nothing).
+struct KeepRows {
+    keep: bool,
+    rows: Vec<ControlRecord>,
+}
+
+impl Taps for KeepRows {
+    fn step(&mut self, s: Box<StepLog>) {
+        if self.keep {
+            self.rows.push(s.row);
+        }
+    }
+}
+
+/// The companion side of the in-process link: what it sends goes up through the model.
+struct Companion<'t, T: Taps> {
+    up: Channel,
+    kind: SetpointKind,
+    target: (u8, u8),
+    keepalive: Option<AxisDemand>,
+    /// The vehicle's odometry count when we last sent a setpoint.
+    answered: u64,
+    seq: u8,
+    /// Messages sent, for the link counters.
+    sent: u64,
+    taps: &'t mut T,
+}
+
+impl<T: Taps> Companion<'_, T> {
+    fn send(&mut self, sim: &mut Sim, msg: MavMessage) {
+        let header = MavHeader {
+            sequence: self.seq,
+            ..GCS
+        };
+        self.seq = self.seq.wrapping_add(1);
+        self.sent += 1;
+        self.taps.frame(&header, &msg, sim.time_us());
+        if let Some(m) = self.up.send(sim.time_us(), msg) {
+            sim.handle(0, &GCS, &m);
+        }
+    }
+
+    fn setpoint(&mut self, sim: &mut Sim, d: AxisDemand, vehicle: &VehicleState, gain: f64) {
+        let (msg, _) = encode_setpoint(d, self.kind, gain, self.target.0, self.target.1);
+        self.send(sim, msg);
+        self.answered = vehicle.odometry_count;
+    }
+
+    /// Does what the supervisor asked, in order.
+    fn execute(&mut self, cmds: &mut Vec<Command>, sim: &mut Sim, vehicle: &VehicleState, gain: f64) {
+        for cmd in cmds.drain(..) {
+            match cmd {
+                Command::Setpoint(d) => self.setpoint(sim, d, vehicle, gain),
+                Command::KeepAlive(k) => self.keepalive = k,
+                Command::Request { request, attempt } => {
+                    let m = request.message(attempt, self.target);
+                    self.send(sim, m);
+                }
+                // Each sample is answered before simulated time moves on: the lockstep
+                // the emulator offered holds by construction. The loop sees the end.
+                Command::Lockstep | Command::End(_) => {}
+                Command::Flush => self.taps.flush(),
+                Command::Record(s) => self.taps.step(s),
+                Command::Say { level, text } => log(level, &text),
+            }
+        }
+    }
+}
+
+/// What the loop hands back besides the taps' records.
+struct Loop {
+    flown: crate::mission::supervisor::Flown,
+    timesync: TimeSyncStats,
+    sim_time_s: f64,
+    link_lost: [u64; 2],
+    messages: [u64; 2],
+    heartbeats_out: u64,
+    statustexts: Vec<crate::link::StatusText>,
+}
+
+/// Flies `path` in-process; see the module doc. An error is a harness failure (bad
+/// parameters, no ending within `max_sim_s`); every flight's ending is in the outcome.
+pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome, String> {
+    let mut taps = KeepRows {
+        keep: f.keep_records,
+        rows: Vec::new(),
+    };
+    let l = run_loop(path, legs, f, &mut taps)?;
+    Ok(SimOutcome {
+        ending: l.flown.ending,
+        metrics: l.flown.metrics,
+        funnel: l.flown.funnel,
+        lockstep: l.flown.lockstep,
+        timesync: l.timesync,
+        records: taps.rows,
+        sim_time_s: l.sim_time_s,
+        link_lost: l.link_lost,
     })
 }
 
-enum Phase {
-    Boot,
-    Arming,
-    Dive { since_s: f64 },
-    Fly,
-}
-
-/// Flies `path` in-process; see the module doc.
-pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome, String> {
-    let mut ctrl = Controller::new(
-        path,
-        legs,
-        &f.controller,
-        f.actuator.clone(),
-        f.kind,
-        f.watchdog.clone(),
-    )
-    .map_err(|e| e.to_string())?;
-    let mut sim = Sim::new(f.sim.clone(), f.vehicle.clone());
-    let interval_us = (1e6 / f.control_rate_hz).round() as f32;
-    for id in [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE] {
-        let m = command(
-            &sim,
-            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-            id as f32,
-            interval_us,
-        );
-        sim.handle(0, &GCS, &m);
-    }
-    let heartbeat = link::gcs_heartbeat();
-    let target = (sim.header().system_id as u8, sim.cfg.compid);
+fn run_loop<T: Taps>(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight, taps: &mut T) -> Result<Loop, String> {
     f.link.validate()?;
     if !(f.loop_delay_s.is_finite() && f.loop_delay_s >= 0.0) {
         return Err(format!("loop delay must be >= 0 s, got {}", f.loop_delay_s));
     }
+    let mut sup = Supervisor::new(path, legs, f.supervisor.clone()).map_err(|e| e.to_string())?;
+    let mut sim_cfg = f.sim.clone();
+    // An instant, lossless link answers every sample before time moves on: that is
+    // lockstep, and the emulator says it offers it. Over a modelled link it runs free.
+    sim_cfg.lockstep = f.link == LinkModel::default() && f.loop_delay_s == 0.0;
+    let mut sim = Sim::new(sim_cfg, f.vehicle.clone());
     let mut up_dir = f.link.up;
     up_dir.delay_s += f.loop_delay_s;
-    let mut up = Channel::new(up_dir, f.link.seed ^ 0x5550);
+    let mut c = Companion {
+        up: Channel::new(up_dir, f.link.seed ^ 0x5550),
+        kind: f.supervisor.setpoint,
+        target: (sim.header().system_id as u8, sim.cfg.compid),
+        keepalive: None,
+        answered: 0,
+        seq: 0,
+        sent: 0,
+        taps,
+    };
     let mut down = Channel::new(f.link.down, f.link.seed ^ 0x444f_574e);
-    let kind = f.kind;
-    // Everything the companion sends over the link goes up through the model.
-    let uplink = |up: &mut Channel, sim: &mut Sim, msg: MavMessage| {
-        if let Some(m) = up.send(sim.time_us(), msg) {
-            sim.handle(0, &GCS, &m);
-        }
-    };
-    let send = |up: &mut Channel, sim: &mut Sim, sp: Setpoint, gain: f64| {
-        let (msg, _) = link::encode_setpoint(sp, kind, gain, target.0, target.1);
-        uplink(up, sim, msg);
-    };
+    let assumed_gain = f.supervisor.assumed_pilot_gain;
+    let mut vehicle_header = sim.header();
+    let heartbeat = gcs_heartbeat();
+    let mut vehicle = VehicleState::default();
     // The companion's clock is simulated time here: TIMESYNC measures the model's delay.
     let mut timesync = TimeSync::default();
     let mut next_timesync_ms = 0u32;
-    let mut last_sample_ms: Option<u32> = None;
-    let mut attitude_ms: Option<u32> = None;
-    let mut yaw_rad = 0.0;
-    let mut gain = 0.5;
     let mut next_heartbeat_ms = 0u32;
-    let mut phase = Phase::Boot;
-    let mut records = Vec::new();
-    let mut dive_s = 0.0;
-    let ending = 'outer: loop {
+    let mut heartbeats_out = 0u64;
+    let mut received = 0u64;
+    let mut interrupt_sent = false;
+    let mut cmds = Vec::new();
+    let mut inbox: Vec<MavMessage> = Vec::new();
+    sup.start(0.0);
+    while !sup.is_done() {
         sim.step();
-        while let Some(m) = up.arrived(sim.time_us()) {
+        while let Some(m) = c.up.arrived(sim.time_us()) {
             sim.handle(0, &GCS, &m);
         }
         let now_ms = sim.time_boot_ms();
-        let now_ns = sim.time_us() as i64 * 1000;
+        let now_us = sim.time_us();
+        let now_ns = now_us as i64 * 1000;
+        let wall_s = now_us as f64 * 1e-6;
         if now_ms >= next_heartbeat_ms {
-            uplink(&mut up, &mut sim, heartbeat.clone());
-            if matches!(phase, Phase::Boot) {
-                // Neutral input before the position estimate, as `run`'s keep-alive.
-                send(&mut up, &mut sim, Setpoint::NEUTRAL, gain);
-            }
+            c.send(&mut sim, heartbeat.clone());
+            heartbeats_out += 1;
             next_heartbeat_ms = now_ms + 1000;
         }
         if now_ms >= next_timesync_ms {
             let req = timesync.request(now_ns);
-            uplink(&mut up, &mut sim, req);
+            c.send(&mut sim, req);
             next_timesync_ms = now_ms + 1000;
         }
-        if now_ms as f64 / 1000.0 > f.max_sim_s {
-            break SimEnding::Vehicle(format!("no ending after {} s", f.max_sim_s));
+        if wall_s > f.max_sim_s {
+            return Err(format!(
+                "no ending after {} s of simulated time (in phase {})",
+                f.max_sim_s,
+                sup.phase_name()
+            ));
         }
-        let sent: Vec<_> = sim.drain_outbox().map(|o| o.msg).collect();
-        let mut outbox: Vec<MavMessage> = Vec::new();
-        for msg in sent {
-            outbox.extend(down.send(sim.time_us(), msg));
+        inbox.clear();
+        for o in sim.drain_outbox() {
+            inbox.extend(down.send(now_us, o.msg));
         }
-        while let Some(m) = down.arrived(sim.time_us()) {
-            outbox.push(m);
+        while let Some(m) = down.arrived(now_us) {
+            inbox.push(m);
         }
-        for msg in outbox {
+        let mut heard_any = false;
+        for msg in &inbox {
+            received += 1;
+            c.taps.frame(&vehicle_header, msg, now_us);
+            vehicle_header.sequence = vehicle_header.sequence.wrapping_add(1);
+            let samples = vehicle.odometry_count;
+            if vehicle.observe(&vehicle_header, msg, None) == Heard::Other {
+                continue;
+            }
             match msg {
-                // The latest attitude: an overtaken older one is no news.
-                MavMessage::ATTITUDE(a) if attitude_ms.is_none_or(|t| a.time_boot_ms >= t) => {
-                    attitude_ms = Some(a.time_boot_ms);
-                    yaw_rad = a.yaw as f64;
-                }
                 MavMessage::TIMESYNC(t) => {
-                    timesync.on_timesync(&t, now_ns);
+                    timesync.on_timesync(t, now_ns);
                 }
-                MavMessage::NAMED_VALUE_FLOAT(n)
-                    if n.name.to_str().is_ok_and(|s| s == "PilotGain") =>
-                {
-                    gain = n.value as f64;
-                }
-                MavMessage::LOCAL_POSITION_NED(p) => {
-                    // A sample overtaken by a newer one is stale, as in `run`: not answered.
-                    if last_sample_ms.is_some_and(|l| p.time_boot_ms <= l) {
-                        continue;
-                    }
-                    last_sample_ms = Some(p.time_boot_ms);
+                MavMessage::LOCAL_POSITION_NED(p) if vehicle.odometry_count > samples => {
                     timesync.observe_sample_age(p.time_boot_ms, now_ns);
-                    let t_s = p.time_boot_ms as f64 / 1000.0;
-                    match phase {
-                        Phase::Boot => {
-                            send(&mut up, &mut sim, Setpoint::NEUTRAL, gain);
-                            if t_s > 3.0 {
-                                let m = command(&sim, MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 2.0);
-                                sim.handle(0, &GCS, &m);
-                                phase = Phase::Arming;
-                            }
-                        }
-                        Phase::Arming => {
-                            send(&mut up, &mut sim, Setpoint::NEUTRAL, gain);
-                            let m = command(&sim, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0);
-                            sim.handle(0, &GCS, &m);
-                            if sim.autopilot.armed {
-                                phase = Phase::Dive { since_s: t_s };
-                            } else if t_s > 60.0 {
-                                break 'outer SimEnding::Vehicle("would not arm".into());
-                            }
-                        }
-                        Phase::Dive { since_s } => {
-                            if p.z as f64 >= f.depth_m - 0.05 {
-                                send(&mut up, &mut sim, Setpoint::NEUTRAL, gain);
-                                dive_s = t_s - since_s;
-                                phase = Phase::Fly;
-                            } else if t_s - since_s > 120.0 {
-                                break 'outer SimEnding::Vehicle("did not reach the depth".into());
-                            } else {
-                                let down = Setpoint {
-                                    heave: -0.2,
-                                    ..Setpoint::NEUTRAL
-                                };
-                                send(&mut up, &mut sim, down, gain);
-                            }
-                        }
-                        Phase::Fly => {
-                            if !sim.autopilot.armed {
-                                break 'outer SimEnding::Vehicle("the vehicle disarmed".into());
-                            }
-                            let meas = Measurement {
-                                t_s,
-                                pos_ned_m: [p.x as f64, p.y as f64],
-                                vel_ned_mps: [p.vx as f64, p.vy as f64],
-                                yaw_rad,
-                            };
-                            ctrl.set_measured_rtt(timesync.rtt_s());
-                            let (out, _) = ctrl.step(p.time_boot_ms, &meas, p.z as f64, gain);
-                            match out.verdict {
-                                Verdict::Fly => {}
-                                Verdict::Completed => break 'outer SimEnding::Completed,
-                                Verdict::Stalled {
-                                    waypoint, total, ..
-                                } => break 'outer SimEnding::Stalled { waypoint, total },
-                                Verdict::TimeLimit { .. } => break 'outer SimEnding::TimeLimit,
-                            }
-                            send(&mut up, &mut sim, out.setpoint, gain);
-                            if f.keep_records
-                                && let Some(r) = out.record
-                            {
-                                records.push(r);
-                            }
-                        }
-                    }
                 }
                 _ => {}
             }
+            heard_any = true;
+            let view = View {
+                wall_s,
+                vehicle: &vehicle,
+                rtt_s: timesync.rtt_s(),
+            };
+            sup.handle(&view, Event::Heard(msg), &mut cmds);
+            let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
+            c.execute(&mut cmds, &mut sim, &vehicle, gain);
+            // The keep-alive answers each sample nobody answered.
+            if vehicle.odometry_count > c.answered
+                && let Some(d) = c.keepalive
+            {
+                c.setpoint(&mut sim, d, &vehicle, gain);
+            }
+            if sup.is_done() {
+                break;
+            }
         }
-    };
-    ctrl.metrics.latency.timesync = Some(timesync.stats());
-    Ok(SimOutcome {
-        ending,
-        metrics: ctrl.metrics,
-        records,
+        if sup.is_done() {
+            break;
+        }
+        let interrupt = !interrupt_sent && now_us % 1000 == 0 && c.taps.interrupted();
+        if !heard_any || interrupt {
+            let view = View {
+                wall_s,
+                vehicle: &vehicle,
+                rtt_s: timesync.rtt_s(),
+            };
+            let event = if interrupt {
+                interrupt_sent = true;
+                Event::Operator(OperatorRequest::Interrupt)
+            } else {
+                Event::Tick
+            };
+            sup.handle(&view, event, &mut cmds);
+            let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
+            c.execute(&mut cmds, &mut sim, &vehicle, gain);
+        }
+    }
+    let sent = c.sent;
+    let up_lost = c.up.lost;
+    Ok(Loop {
+        flown: sup.finish(),
+        timesync: timesync.stats(),
         sim_time_s: sim.time_us() as f64 * 1e-6,
-        dive_s,
-        link_lost: [down.lost, up.lost],
+        link_lost: [down.lost, up_lost],
+        messages: [received, sent],
+        heartbeats_out,
+        statustexts: vehicle.statustexts,
+    })
+}
+
+/// Where an in-process flight leaves its records, as a flight over a link does.
+pub struct Recording {
+    pub out_dir: PathBuf,
+    pub progress: ProgressSetup,
+    /// Set by Ctrl-C, SIGTERM, SIGHUP.
+    pub interrupted: Arc<AtomicBool>,
+}
+
+/// The tlog and control.csv of an in-process flight. Frames are stamped with the wall
+/// clock at the start plus simulated time, so the tlog reads as the flight's own time.
+struct Files {
+    tlog: Tlog,
+    recorder: Recorder,
+    start_unix_us: u64,
+    buf: Vec<u8>,
+    interrupted: Arc<AtomicBool>,
+}
+
+impl Taps for Files {
+    fn frame(&mut self, header: &MavHeader, msg: &MavMessage, t_us: u64) {
+        self.buf.clear();
+        mavedge::encode(*header, msg, None, &mut self.buf);
+        if let Err(e) = self.tlog.write_frame_at(self.start_unix_us + t_us, &self.buf) {
+            tracing::error!("writing the tlog failed: {e}");
+        }
+    }
+
+    fn step(&mut self, s: Box<StepLog>) {
+        // The vehicle's clock waits for us here: never drop a row.
+        self.recorder.record(s, true);
+    }
+
+    fn flush(&mut self) {
+        let _ = self.tlog.flush();
+        self.recorder.flush();
+    }
+
+    fn interrupted(&self) -> bool {
+        self.interrupted.load(Ordering::Relaxed)
+    }
+}
+
+/// Flies `path` in-process as `companion mission` does with its embedded emulator: the
+/// same supervisor, control.csv and telemetry.tlog in `rec.out_dir`, and the outcome a
+/// flight over a link gives.
+pub fn fly_recorded(
+    path: &[[f64; 2]],
+    legs: &[Leg],
+    f: &SimFlight,
+    rec: Recording,
+) -> Result<FlightOutcome, RunError> {
+    let io = |path: &std::path::Path| {
+        let path = path.to_path_buf();
+        move |source| RunError::Output { path, source }
+    };
+    std::fs::create_dir_all(&rec.out_dir).map_err(io(&rec.out_dir))?;
+    let tlog_path = rec.out_dir.join("telemetry.tlog");
+    let csv_path = rec.out_dir.join("control.csv");
+    let tlog = Tlog::create(&tlog_path).map_err(io(&tlog_path))?;
+    let recorder = Recorder::start(&csv_path, rec.progress, DEFAULT_CAPACITY).map_err(io(&csv_path))?;
+    let start_unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    let mut files = Files {
+        tlog,
+        recorder,
+        start_unix_us,
+        buf: Vec::with_capacity(300),
+        interrupted: rec.interrupted,
+    };
+    let wall = std::time::Instant::now();
+    let l = run_loop(path, legs, f, &mut files)
+        .map_err(|e| RunError::Plan(crate::mission::outcome::StartFailure::Plan { error: e }))?;
+    let wall_s = wall.elapsed().as_secs_f64();
+    tracing::info!(
+        vehicle_time_s = format!("{:.1}", l.sim_time_s),
+        wall_time_s = format!("{wall_s:.2}"),
+        speedup = format!("{:.0}", l.sim_time_s / wall_s.max(1e-9)),
+        "in-process flight: vehicle time / wall time"
+    );
+    let _ = files.tlog.flush();
+    let (rows, dropped) = files.recorder.finish();
+    let mut link = crate::link::LinkStats {
+        heartbeats_out: l.heartbeats_out,
+        ..Default::default()
+    };
+    link.traffic.messages_in = l.messages[0];
+    link.traffic.messages_out = l.messages[1];
+    Ok(FlightOutcome {
+        ending: l.flown.ending,
+        funnel: l.flown.funnel,
+        controller: l.flown.controller,
+        metrics: l.flown.metrics,
+        lockstep: l.flown.lockstep,
+        link,
+        timesync: Some(l.timesync),
+        control_latency: None,
+        log: LogStats { rows, dropped },
+        statustexts: l.statustexts,
+        tlog_path,
+        csv_path,
     })
 }
 
@@ -460,7 +617,9 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
 mod tests {
     use super::*;
     use crate::config::mission::Mission;
+    use crate::control::actuator::Compensation;
     use crate::control::invariants::assert_within_saturation;
+    use crate::mission::outcome::AbortReason;
 
     /// Plans a mission file (or bare workspace) of the repository and flies it in-process.
     fn fly_mission(rel: &str, tweak: impl FnOnce(&mut SimFlight)) -> (SimOutcome, planner::Plan) {
@@ -472,7 +631,7 @@ mod tests {
             toml::Value::Table(m.planner.clone()).try_into().unwrap();
         let plan = planner::pipeline::plan(&ws, &opts).unwrap();
         let mut f = SimFlight::new(m.controller.clone(), m.actuator_vehicle.clone());
-        f.depth_m = m.vehicle.depth_m.unwrap();
+        f.supervisor.depth_m = m.vehicle.depth_m;
         tweak(&mut f);
         (fly(&plan.path, &plan.legs, &f).unwrap(), plan)
     }
@@ -481,7 +640,7 @@ mod tests {
     /// lag): the whole mission inside the funnel, within τ_max, with its coverage, in
     /// about the time the path takes at cruise speed.
     fn assert_funnel_held(o: &SimOutcome, plan: &planner::Plan, f_tau_max: [f64; 2]) {
-        assert_eq!(o.ending, SimEnding::Completed);
+        assert_eq!(o.ending, Ending::Completed);
         let m = &o.metrics;
         assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
         assert!(m.max_error_ratio < 1.0);
@@ -537,7 +696,7 @@ mod tests {
         let (with, plan) = fly_mission("params/missions/left.toml", delayed);
         let (without, _) = fly_mission("params/missions/left.toml", |f| {
             delayed(f);
-            f.actuator = ActuatorModel::new(&f.vehicle, false, 0.0);
+            f.supervisor.actuator.params.compensation = Compensation::Off;
         });
         assert_funnel_held(&with, &plan, [0.3, 0.5]);
         assert!(
@@ -574,7 +733,7 @@ mod tests {
                 .unwrap();
         let plan = box_plan();
         let mut f = SimFlight::new(m.controller.clone(), m.actuator_vehicle.clone());
-        f.depth_m = m.vehicle.depth_m.unwrap();
+        f.supervisor.depth_m = m.vehicle.depth_m;
         tweak(&mut f);
         (fly(&plan.path, &plan.legs, &f).unwrap(), plan)
     }
@@ -589,13 +748,13 @@ mod tests {
     }
 
     fn uncompensated(f: &mut SimFlight) {
-        f.controller.latency.compensate = false;
+        f.supervisor.controller.latency.compensate = false;
     }
 
     #[test]
     fn the_box_completes_over_a_delayed_lossy_link_with_latency_compensation() {
         let (o, plan) = fly_box(bad_link);
-        assert_eq!(o.ending, SimEnding::Completed);
+        assert_eq!(o.ending, Ending::Completed);
         let cov = coverage(&o, &plan);
         assert!(cov >= 0.93, "coverage {cov}");
         assert!(
@@ -605,7 +764,7 @@ mod tests {
         );
         // TIMESYNC measured the model's round trip (100 ms mean) and the law used it.
         let lat = &o.metrics.latency;
-        let ts = lat.timesync.as_ref().unwrap();
+        let ts = &o.timesync;
         let rtt = ts.rtt_median_ms.unwrap();
         assert!((90.0..=115.0).contains(&rtt), "{ts:?}");
         assert!(ts.samples > 100 && ts.unanswered > 0, "{ts:?}");
@@ -631,7 +790,7 @@ mod tests {
     #[test]
     fn the_left_mission_completes_over_a_delayed_lossy_link_with_latency_compensation() {
         let (o, plan) = fly_mission("params/missions/left.toml", bad_link);
-        assert_eq!(o.ending, SimEnding::Completed);
+        assert_eq!(o.ending, Ending::Completed);
         let cov = coverage(&o, &plan);
         assert!(cov >= 0.93, "coverage {cov}");
         for (t, lim) in o.metrics.max_abs_tau.iter().zip([0.3, 0.5]) {
@@ -651,7 +810,7 @@ mod tests {
             };
             let (with, plan) = fly_it(|_| {});
             let (without, _) = fly_it(uncompensated);
-            assert_eq!(with.ending, SimEnding::Completed, "{rel}");
+            assert_eq!(with.ending, Ending::Completed, "{rel}");
             assert_eq!(with.metrics.funnel_violations, 0, "{rel}");
             assert!(with.metrics.max_error_ratio < 1.0, "{rel}");
             // Only the vehicle's input hold is predicted over on an ideal link.
@@ -728,10 +887,12 @@ mod tests {
         // A 1 m/s current against a vehicle whose τ_max gives about 0.5 m/s: no progress.
         let (o, _) = fly_mission("params/missions/left.toml", |f| {
             f.vehicle.environment.current_ned_mps = [-1.0, -1.0, 0.0];
-            f.watchdog.stall_s = 60.0;
+            f.supervisor.watchdog.stall_s = 60.0;
         });
         match o.ending {
-            SimEnding::Stalled { waypoint, total } => assert!(waypoint <= total),
+            Ending::Aborted(AbortReason::Stalled { waypoint, total, .. }) => {
+                assert!(waypoint <= total)
+            }
             other => panic!("expected a stall, got {other:?}"),
         }
         // Ended within the stall limit of the last progress, long before the time limit.

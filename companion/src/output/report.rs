@@ -8,8 +8,12 @@
 //! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
 
 use crate::config::controller::ControllerConfig;
-use crate::link::{Endpoint, LinkStats, SetpointKind, StatusText};
-use crate::mission::run::{AbortReason, Ending, FlightMetrics, FlightOutcome};
+use crate::link::{LinkStats, SetpointKind, StatusText};
+use crate::control::FlightMetrics;
+use crate::mission::latency::LatencySummary;
+use crate::mission::outcome::{
+    AbortReason, Ending, FlightOutcome, LatencyReport, LockstepUse, LogStats,
+};
 use crate::output::csvlog::{self, ControlRecord};
 use geo::{Coord, LineString, Polygon};
 use planner::Plan;
@@ -33,6 +37,14 @@ pub struct Report {
     pub tau_max_effective: [f64; 2],
     /// Thruster compensation: "model" (dead band and curve inverted), "off".
     pub thruster_compensation: String,
+    /// Whether the flight ran in lockstep with the vehicle, and why.
+    pub lockstep: LockstepUse,
+    /// From each odometry sample's arrival (the kernel's receive time) to the setpoint
+    /// that answered it: p50, p99, max, ms (absent when rebuilt, or in-process).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control_latency_ms: Option<LatencySummary>,
+    /// control.csv rows written, and dropped because the writer fell behind.
+    pub log: LogStats,
     /// Mission time limit in force, vehicle seconds.
     pub time_limit_s: f64,
     /// Where the local frame is on the Earth (a lon/lat workspace): the origin and the
@@ -94,7 +106,7 @@ pub struct Report {
     pub current_ned_mps: Option<[f64; 2]>,
     pub link: LinkStats,
     /// The link's delay as TIMESYNC measured it and the dead time the law predicted over.
-    pub latency: crate::control::LatencyMetrics,
+    pub latency: LatencyReport,
     pub vehicle_messages: Vec<StatusText>,
     pub files: ReportFiles,
     /// Present when `companion report` rebuilt this from control.csv.
@@ -186,7 +198,7 @@ impl RunContext {
     pub fn new(
         controller: &ControllerConfig,
         setpoint: SetpointKind,
-        endpoint: &Endpoint,
+        endpoint: &impl std::fmt::Display,
         speedup: Option<f64>,
         current_ned_mps: Option<[f64; 2]>,
     ) -> Self {
@@ -304,6 +316,9 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         funnel: ctx.funnel.clone(),
         tau_max_effective: m.tau_max_effective,
         thruster_compensation: ctx.thruster_compensation.clone(),
+        lockstep: outcome.lockstep.clone(),
+        control_latency_ms: outcome.control_latency,
+        log: outcome.log,
         time_limit_s: m.time_limit_s,
         lonlat: lonlat_summary(plan, &m.trajectory),
         mission_time_s: m.mission_time_s,
@@ -345,7 +360,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         speedup: ctx.speedup,
         current_ned_mps: ctx.current_ned_mps,
         link: outcome.link,
-        latency: m.latency.clone(),
+        latency: outcome.latency_report(),
         vehicle_messages: outcome.statustexts.clone(),
         files: ReportFiles {
             control_csv: outcome.csv_path.clone(),
@@ -479,24 +494,39 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
     if rows.is_empty() {
         return Err(RebuildError::NoRows(csv_path));
     }
-    let previous_ending = read("report.json")
+    let previous = read("report.json")
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| ending_from_json(&v["ending"]));
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    let previous_ending = previous
+        .as_ref()
+        .and_then(|v| serde_json::from_value::<Ending>(v["ending"].clone()).ok());
+    let previous_lockstep = previous
+        .as_ref()
+        .and_then(|v| serde_json::from_value::<LockstepUse>(v["lockstep"].clone()).ok());
     let metrics = metrics_from_log(&rows, &plan, &run_ctx);
     let ending = previous_ending.unwrap_or_else(|| {
-        Ending::Aborted(AbortReason::Recorded(format!(
-            "stopped without a report (rebuilt from control.csv): last step at t = {:.1} s, \
-             waypoint {} of {}",
-            metrics.mission_time_s, metrics.waypoints_done, metrics.waypoints_total
-        )))
+        Ending::Aborted(AbortReason::Unreported {
+            last_step_s: metrics.mission_time_s,
+            waypoint: metrics.waypoints_done,
+            total: metrics.waypoints_total,
+        })
     });
     let outcome = FlightOutcome {
         ending,
         funnel: None,
         controller: run_ctx.controller.clone(),
         metrics,
+        lockstep: previous_lockstep.unwrap_or(LockstepUse {
+            on: false,
+            why: "unknown: rebuilt from control.csv without a report".into(),
+        }),
         link: LinkStats::default(),
+        timesync: None,
+        control_latency: None,
+        log: LogStats {
+            rows: rows.len() as u64,
+            dropped: 0,
+        },
         statustexts: Vec::new(),
         tlog_path: run_dir.join("telemetry.tlog"),
         csv_path,
@@ -521,18 +551,6 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
         },
     )?;
     Ok(report)
-}
-
-/// The ending as report.json wrote it (`{"kind": …, "reason": …}`).
-fn ending_from_json(v: &serde_json::Value) -> Option<Ending> {
-    match v["kind"].as_str()? {
-        "completed" => Some(Ending::Completed),
-        "interrupted" => Some(Ending::Interrupted),
-        "aborted" => Some(Ending::Aborted(AbortReason::Recorded(
-            v["reason"].as_str()?.to_string(),
-        ))),
-        _ => None,
-    }
 }
 
 /// The loop's metrics again, from the rows it logged (see [`rebuild`] for what the log
@@ -678,6 +696,7 @@ mod tests {
     async fn a_run_without_its_report_is_rebuilt_from_its_log() {
         use crate::link::Endpoint;
         use crate::mission::run::{self, RunOptions};
+        use crate::mission::supervisor::SupervisorParams;
         use crate::testkit::{self, FakeVehicleConfig};
         use std::sync::Arc;
         use std::sync::atomic::{AtomicBool, Ordering};
@@ -697,11 +716,19 @@ mod tests {
             .unwrap()
             .port();
         let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
-        let controller = ControllerConfig::default();
-        let mut opts = RunOptions::new(Endpoint::udpin(addr), controller, dir.path().into());
+        let mut sp = SupervisorParams::new(ControllerConfig::default());
+        // The fake vehicle has no parameters: do not wait for MOT_DZ_PWM.
+        sp.actuator.params.compensation = crate::control::actuator::Compensation::On;
+        sp.timeouts.mission_s = Some(60.0);
+        let mut opts = RunOptions::new(Endpoint::udpin(addr), sp, dir.path().into());
         opts.progress = false;
-        opts.timeouts.mission_s = Some(60.0);
-        let ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        let ctx = RunContext::new(
+            &opts.supervisor.controller,
+            opts.supervisor.setpoint,
+            &opts.endpoint,
+            None,
+            None,
+        );
         write_context(dir.path(), &ctx).unwrap();
         let v = testkit::spawn(
             FakeVehicleConfig {
@@ -779,7 +806,9 @@ mod tests {
         let r = again.rebuilt.as_ref().unwrap();
         assert!(r.not_in_log.contains(&"link") && r.context.ends_with("context.json"));
         match &again.ending {
-            Ending::Aborted(why) => assert!(why.to_string().contains("without a report"), "{why}"),
+            Ending::Aborted(why @ AbortReason::Unreported { .. }) => {
+                assert!(why.to_string().contains("without a report"), "{why}")
+            }
             e => panic!("{e:?}"),
         }
         // With the flight's own report.json present, its ending is kept.

@@ -1,0 +1,2512 @@
+//! The mission supervisor: one state machine, sans I/O, that sequences every flight.
+//!
+//! Events and clock readings go in ([`Supervisor::handle`] with a [`View`]: the wall
+//! clock, the vehicle's state as the link knows it, the link's round trip), commands come
+//! out ([`Command`]: send this axis demand, stream this keep-alive, send this request, log
+//! this control step, say this, end). It never reads a clock, touches a socket or blocks,
+//! so the same code flies over UDP (`crate::mission::run`), against the in-process
+//! emulator (`crate::mission::simloop`, `companion tune --verify`) and in its own tests,
+//! which feed it event sequences and read the commands.
+//!
+//! # Phases
+//! ```text
+//! Boot ─► Lockstep ─► DeadBand ─► Streams ─► Position ─► Rate ─► PilotGain ─► (tune)
+//!   ─► Mode ─► Arm ─► Dive ─► Settle ─► Fly ─► WindDown ─► Done
+//!                ▲                       │
+//!                └─ failsafe disarm, `[failsafe] after_failsafe_disarm = "resume"`
+//! ```
+//! - **Boot**: the vehicle's first HEARTBEAT (`[timeouts] vehicle_s`).
+//! - **Lockstep**: read SIM_LOCKSTEP; join only if it already reads 1 (`crate::link::lockstep`).
+//! - **DeadBand**: read MOT_DZ_PWM when the compensation is `auto`, so the firmware's own
+//!   dead-band offset is never compensated twice; the actuator model is built here.
+//! - **Streams**: SET_MESSAGE_INTERVAL for LOCAL_POSITION_NED and ATTITUDE at the control rate.
+//! - **Position** / **Rate** / **PilotGain**: the first position estimate and heading, the
+//!   odometry rate over `rate_window_s` of vehicle time, the vehicle's pilot gain. Then
+//!   condition (10) on this plan, vehicle and gain (`crate::mission::tune`; with
+//!   `auto_tune`, its proposal is flown) and the [`Controller`] is built.
+//! - **Mode** / **Arm**: ALT_HOLD, then arming, each retried until its timeout (ArduSub
+//!   refuses to arm in its first seconds), with neutral input streaming from here on.
+//! - **Dive** / **Settle**: down at `[dive] heave` to the survey depth, neutral for
+//!   `settle_s` while ALT_HOLD captures it.
+//! - **Fly**: one [`Controller::step`] per new LOCAL_POSITION_NED; the failsafe policy
+//!   (below) and the controller's own verdicts (completed, stalled, time limit).
+//! - **WindDown**: neutral, disarm unless the link is dead, flush, then [`Command::End`].
+//!
+//! # Failsafe policy (in flight)
+//! - No odometry for `odometry_loss_s` of wall time (not in lockstep) or `odometry_gap_s`
+//!   of vehicle time: neutral keep-alive until it returns, then fresh funnels.
+//! - Nothing heard for `link_loss_s` (wall): abort; the wind-down does not try to disarm.
+//! - Disarmed: by the vehicle's failsafe if its failsafe text arrived or odometry was lost
+//!   since the last armed HEARTBEAT, then abort or resume (`[failsafe]`); else by the pilot,
+//!   abort. ALT_HOLD left (the pilot, or another GCS): abort.
+//! - Ctrl-C (an [`OperatorRequest`]): wind down from any phase.
+//! - A panic in the control step (or anywhere in the supervisor): wind down.
+//!
+//! # Clocks
+//! Link-health limits run on the wall clock ([`View::wall_s`]): a dead link stops the
+//! vehicle's clock too. Waits for the vehicle to do something (position, mode, arming,
+//! dive, request retries) run on the supervisor's clock: the vehicle's own
+//! (`time_boot_ms`) in lockstep, where its time waits for us and a slow answer of ours
+//! costs it nothing, and the wall clock otherwise. In lockstep a flight is then a function
+//! of vehicle time alone.
+//!
+//! # Extending it
+//! New phases (hold station and replan, issue 18; pause / resume / takeover by the pilot,
+//! issue 21) are variants of [`Phase`] with their own step method; what a phase may do is
+//! only to emit commands and move to another phase, so a new one cannot bypass the
+//! wind-down. Operator requests are [`OperatorRequest`] variants, decided in
+//! [`Supervisor::operator`].
+
+use crate::config::controller::ControllerConfig;
+use crate::config::dive::Dive;
+use crate::config::failsafe::{AfterFailsafeDisarm, Failsafe, is_failsafe_text};
+use crate::config::timeouts::Timeouts;
+use crate::control::actuator::{ActuatorModel, ActuatorParams, Compensation, FIRMWARE_DEAD_BAND_PARAM};
+use crate::control::ppc::Measurement;
+use crate::control::{AxisDemand, Controller, FlightMetrics, StepOutput, Verdict, WatchdogParams};
+use crate::link::command::{Answer, Exchange, Poll, Request};
+use crate::link::setpoint::{SetpointKind, reach, wire_values};
+use crate::link::vehicle::{VehicleState, mode};
+use crate::link::{MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED, lockstep};
+use crate::mission::outcome::{AbortReason, Ending, LockstepUse, StartFailure};
+use crate::mission::tune::{self, FunnelCheck, TuneInputs};
+use crate::output::recorder::StepLog;
+use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
+use planner::types::Leg;
+use std::panic::AssertUnwindSafe;
+use tracing::Level;
+use vehicle_emu::model::params::VehicleParams;
+
+/// The vehicle model the actuator compensation uses, and how to apply it.
+#[derive(Debug, Clone, Default)]
+pub struct ActuatorSetup {
+    pub params: ActuatorParams,
+    pub vehicle: VehicleParams,
+}
+
+/// Everything the supervisor is configured with besides the plan.
+#[derive(Debug, Clone)]
+pub struct SupervisorParams {
+    /// The controller parameters (section 4.3's values).
+    pub controller: ControllerConfig,
+    pub actuator: ActuatorSetup,
+    pub watchdog: WatchdogParams,
+    pub timeouts: Timeouts,
+    pub dive: Dive,
+    pub failsafe: Failsafe,
+    /// Which message carries the setpoints.
+    pub setpoint: SetpointKind,
+    /// Rate requested for LOCAL_POSITION_NED and ATTITUDE (the control rate), Hz.
+    pub control_rate_hz: f64,
+    /// Dive to this depth (m, positive down) before flying; `None` = fly where it is.
+    pub depth_m: Option<f64>,
+    /// Join lockstep where the vehicle offers it (`--no-lockstep`: never).
+    pub lockstep: bool,
+    /// Fly the funnels `tune::propose` gives instead of the configured ones.
+    pub auto_tune: bool,
+    /// Water current speed the funnel check assumes, m/s.
+    pub current_mps: f64,
+    /// The pilot gain assumed when the vehicle reports none (ArduSub's JS_GAIN_DEFAULT);
+    /// the link encodes with the same (`LinkConfig::assumed_pilot_gain`).
+    pub assumed_pilot_gain: f64,
+}
+
+impl SupervisorParams {
+    pub fn new(controller: ControllerConfig) -> Self {
+        SupervisorParams {
+            controller,
+            actuator: ActuatorSetup::default(),
+            watchdog: WatchdogParams::default(),
+            timeouts: Timeouts::default(),
+            dive: Dive::default(),
+            failsafe: Failsafe::default(),
+            setpoint: SetpointKind::ManualControl,
+            control_rate_hz: 20.0,
+            depth_m: None,
+            lockstep: true,
+            auto_tune: false,
+            current_mps: 0.0,
+            assumed_pilot_gain: 0.5,
+        }
+    }
+
+    /// Every section in range; the error names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.timeouts.validate()?;
+        self.dive.validate()?;
+        self.failsafe.validate()?;
+        self.watchdog.validate()?;
+        if !(self.control_rate_hz.is_finite() && self.control_rate_hz > 0.0) {
+            return Err(format!(
+                "control rate {} Hz: must be > 0",
+                self.control_rate_hz
+            ));
+        }
+        if !(self.assumed_pilot_gain > 0.0 && self.assumed_pilot_gain <= 1.0) {
+            return Err(format!(
+                "assumed pilot gain {}: must be in (0, 1]",
+                self.assumed_pilot_gain
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What the supervisor reads with every event: the clock and what the link knows now.
+#[derive(Debug, Clone, Copy)]
+pub struct View<'a> {
+    /// Monotonic wall clock of the driver, s (simulated time in `simloop`).
+    pub wall_s: f64,
+    /// The vehicle as the link knows it, after the event's message if there was one.
+    pub vehicle: &'a VehicleState,
+    /// The link's filtered round trip (TIMESYNC), s.
+    pub rtt_s: Option<f64>,
+}
+
+impl View<'_> {
+    fn vehicle_s(&self) -> Option<f64> {
+        self.vehicle.time_boot_ms.map(|t| t as f64 / 1000.0)
+    }
+}
+
+/// What happened.
+#[derive(Debug, Clone, Copy)]
+pub enum Event<'a> {
+    /// A message from the vehicle (the link already took it into [`View::vehicle`]).
+    Heard(&'a MavMessage),
+    /// Nothing heard: a clock reading.
+    Tick,
+    /// The operator asks.
+    Operator(OperatorRequest),
+    /// Sending or receiving failed for good.
+    LinkFailed(&'a str),
+}
+
+/// What the operator can ask of a running mission.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OperatorRequest {
+    /// Ctrl-C, SIGTERM, SIGHUP: neutral, disarm, every output written (exit 130).
+    Interrupt,
+}
+
+/// What the supervisor wants done, in order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Send this demand now: the answer to the latest odometry sample.
+    Setpoint(AxisDemand),
+    /// Stream this demand as the keep-alive (neutral while armed but not flying, the
+    /// dive's during the dive; in lockstep it answers each sample we do not answer);
+    /// `None` stops it: from then on our setpoints feed the vehicle.
+    KeepAlive(Option<AxisDemand>),
+    /// Send attempt `attempt` (0 first) of this request to the vehicle.
+    Request { request: Request, attempt: u32 },
+    /// The vehicle accepted us as its lockstep client: answer every sample from now on.
+    Lockstep,
+    /// A flown control step, for control.csv and the progress display: never on the
+    /// control path (the drivers hand it to another task).
+    Record(Box<StepLog>),
+    /// Say this (the log; STATUSTEXT-worthy news for whoever watches).
+    Say { level: Level, text: String },
+    /// Flush the logs.
+    Flush,
+    /// The mission is over; nothing follows.
+    End(Ending),
+}
+
+/// What a finished supervisor hands back.
+#[derive(Debug, Clone)]
+pub struct Flown {
+    pub ending: Ending,
+    pub metrics: FlightMetrics,
+    /// Condition (10) as checked before flying (none if it never got there).
+    pub funnel: Option<FunnelCheck>,
+    /// The controller parameters flown (the proposal, with auto-tune).
+    pub controller: ControllerConfig,
+    pub lockstep: LockstepUse,
+}
+
+/// Transitions followed within one event at most (each phase moves on at most once per
+/// event; the bound only guards against a cycle).
+const MAX_TRANSITIONS: usize = 32;
+/// Attempts of a COMMAND_LONG and the wait for each ACK (QGroundControl's figures).
+const COMMAND_ATTEMPTS: u32 = 3;
+const COMMAND_WAIT_S: f64 = 1.0;
+/// Disarming in the wind-down: quicker retries, the mission is over.
+const DISARM_WAIT_S: f64 = 0.7;
+/// After an accepted mode change or arming, a HEARTBEAT must show it within this.
+const CONFIRM_S: f64 = 3.0;
+/// After a refused mode change, ask again this much later.
+const MODE_RETRY_S: f64 = 0.5;
+/// Reads of a parameter and the wait for each (MOT_DZ_PWM).
+const PARAM_ATTEMPTS: u32 = 2;
+const PARAM_WAIT_S: f64 = 0.75;
+/// Neutral setpoints sent at the wind-down (one may be lost).
+const WIND_DOWN_NEUTRALS: usize = 3;
+/// Wait after the disarm for its HEARTBEAT and last messages to arrive and be logged.
+const DRAIN_S: f64 = 0.3;
+/// The position wait is announced after this long.
+const ANNOUNCE_WAIT_S: f64 = 2.0;
+/// The odometry rate is measured over at most this multiple of `rate_window_s`.
+const RATE_WINDOW_SLACK: f64 = 2.5;
+/// Slower than this fraction of the requested rate is worth a warning.
+const SLOW_RATE_FRACTION: f64 = 0.7;
+/// Armed HEARTBEATs after a failsafe text that show the failsafe did not disarm (ArduSub
+/// disarms in the step that sends its text).
+const FAILSAFE_TEXT_HEARTBEATS: u32 = 2;
+
+/// A mode change or arming, retried until its deadline.
+#[derive(Debug, Clone)]
+struct Attempts {
+    since: f64,
+    ex: Option<Exchange>,
+    /// Accepted: the HEARTBEAT must show it by then.
+    confirm_until: Option<f64>,
+    /// Refused: ask again then.
+    retry_at: Option<f64>,
+    last: String,
+    /// STATUSTEXTs received when the attempt started (ArduSub says why it refuses).
+    texts_at: u64,
+}
+
+impl Attempts {
+    fn new(since: f64) -> Self {
+        Attempts {
+            since,
+            ex: None,
+            confirm_until: None,
+            retry_at: None,
+            last: "none".into(),
+            texts_at: 0,
+        }
+    }
+}
+
+/// In flight.
+#[derive(Debug, Clone)]
+struct Fly {
+    since_wall: f64,
+    /// The odometry sample last stepped on: count, vehicle time, wall time.
+    seen_count: u64,
+    last_sample_ms: Option<u32>,
+    last_sample_wall: f64,
+    odometry_lost: bool,
+    /// Start fresh funnels at the next sample (after a resume).
+    fresh: bool,
+    /// Odometry was lost since the last HEARTBEAT that showed the vehicle armed.
+    gap_since_armed: bool,
+    /// The vehicle's failsafe text, and the armed HEARTBEATs seen since it.
+    failsafe_text: Option<(String, u32)>,
+}
+
+#[derive(Debug, Clone)]
+enum WindStage {
+    Disarming(Exchange),
+    Draining { until: f64 },
+}
+
+#[derive(Debug, Clone)]
+enum Phase {
+    Boot { since_wall: f64 },
+    /// Reading SIM_LOCKSTEP, then (`joining`) announcing ourselves.
+    Lockstep { ex: Exchange, joining: bool },
+    DeadBand { ex: Option<Exchange> },
+    Streams { next: usize, ex: Option<Exchange> },
+    Position { since: f64, announced: bool },
+    Rate { n0: u64, t0_ms: u32, since: f64 },
+    PilotGain { since: f64 },
+    Mode(Attempts),
+    Arm(Attempts),
+    Dive { since: f64 },
+    Settle { until: f64 },
+    Fly(Box<Fly>),
+    WindDown { ending: Ending, stage: WindStage },
+    Done,
+    /// The phase is being stepped (a placeholder while its step method owns it).
+    Stepping,
+}
+
+/// A resume after a failsafe disarm in progress: its failures end the mission as
+/// [`AbortReason::FailsafeDisarm`].
+#[derive(Debug, Clone)]
+struct Resume {
+    failsafe_text: Option<String>,
+}
+
+/// The mission supervisor; see the module doc.
+#[derive(Debug)]
+pub struct Supervisor {
+    params: SupervisorParams,
+    path: Vec<[f64; 2]>,
+    legs: Vec<Leg>,
+    phase: Phase,
+    lockstep: LockstepUse,
+    actuator: Option<ActuatorModel>,
+    controller: Option<Controller>,
+    /// The parameters flown (the proposal, with auto-tune).
+    flown: ControllerConfig,
+    funnel: Option<FunnelCheck>,
+    odometry_rate_hz: Option<f64>,
+    last_heard_wall: Option<f64>,
+    /// An arming was asked for: from here on the wind-down disarms.
+    arm_requested: bool,
+    resume: Option<Resume>,
+    resumes: u32,
+    /// STATUSTEXTs of the vehicle looked at so far.
+    texts_seen: u64,
+    warned_gain: bool,
+    winding_down: bool,
+    ending: Option<Ending>,
+    #[cfg(test)]
+    fail_next_step: bool,
+}
+
+impl Supervisor {
+    /// A supervisor for `path` (local NED, m) with its sweep `legs`. Fails when the
+    /// parameters are out of range or guidance cannot fly the path.
+    pub fn new(
+        path: &[[f64; 2]],
+        legs: &[Leg],
+        params: SupervisorParams,
+    ) -> Result<Supervisor, StartFailure> {
+        let plan_error = |error: String| StartFailure::Plan { error };
+        params.validate().map_err(plan_error)?;
+        if path.len() < 2 {
+            return Err(plan_error(format!(
+                "the path has {} waypoint(s); at least 2 are needed",
+                path.len()
+            )));
+        }
+        // Guidance's checks now rather than after the start-up.
+        crate::control::guidance::Guidance::new(
+            path,
+            legs,
+            &params.controller.ppc,
+            &params.controller.guidance,
+        )
+        .map_err(|e| plan_error(format!("guidance: {e}")))?;
+        Ok(Supervisor {
+            flown: params.controller.clone(),
+            params,
+            path: path.to_vec(),
+            legs: legs.to_vec(),
+            phase: Phase::Boot { since_wall: 0.0 },
+            lockstep: LockstepUse::default(),
+            actuator: None,
+            controller: None,
+            funnel: None,
+            odometry_rate_hz: None,
+            last_heard_wall: None,
+            arm_requested: false,
+            resume: None,
+            resumes: 0,
+            texts_seen: 0,
+            warned_gain: false,
+            winding_down: false,
+            ending: None,
+            #[cfg(test)]
+            fail_next_step: false,
+        })
+    }
+
+    /// Starts the clock of the first wait at `wall_s`.
+    pub fn start(&mut self, wall_s: f64) {
+        self.phase = Phase::Boot { since_wall: wall_s };
+    }
+
+    /// The ending, once [`Command::End`] was emitted.
+    pub fn ending(&self) -> Option<&Ending> {
+        self.ending.as_ref()
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.ending.is_some()
+    }
+
+    /// Whether we fly in lockstep with the vehicle.
+    pub fn in_lockstep(&self) -> bool {
+        self.lockstep.on
+    }
+
+    /// The name of the phase, for logs and tests.
+    pub fn phase_name(&self) -> &'static str {
+        match self.phase {
+            Phase::Boot { .. } => "boot",
+            Phase::Lockstep { .. } => "lockstep",
+            Phase::DeadBand { .. } => "dead-band",
+            Phase::Streams { .. } => "streams",
+            Phase::Position { .. } => "position",
+            Phase::Rate { .. } => "rate",
+            Phase::PilotGain { .. } => "pilot-gain",
+            Phase::Mode(_) => "mode",
+            Phase::Arm(_) => "arm",
+            Phase::Dive { .. } => "dive",
+            Phase::Settle { .. } => "settle",
+            Phase::Fly(_) => "fly",
+            Phase::WindDown { .. } => "wind-down",
+            Phase::Done | Phase::Stepping => "done",
+        }
+    }
+
+    /// The metrics so far (empty before the controller exists).
+    pub fn metrics(&self) -> Option<&FlightMetrics> {
+        self.controller.as_ref().map(|c| &c.metrics)
+    }
+
+    /// What the flight did; the ending is `Interrupted` if it never ended.
+    pub fn finish(self) -> Flown {
+        Flown {
+            ending: self.ending.unwrap_or(Ending::Interrupted),
+            metrics: self
+                .controller
+                .map(|c| c.metrics)
+                .unwrap_or_default(),
+            funnel: self.funnel,
+            controller: self.flown,
+            lockstep: self.lockstep,
+        }
+    }
+
+    /// Makes the next control step panic (the wind-down test).
+    #[cfg(test)]
+    pub(crate) fn fail_next_step(&mut self) {
+        self.fail_next_step = true;
+    }
+
+    /// Takes one event; appends what to do to `out`, in order.
+    pub fn handle(&mut self, v: &View<'_>, event: Event<'_>, out: &mut Vec<Command>) {
+        if self.is_done() {
+            return;
+        }
+        let n = out.len();
+        let r = std::panic::catch_unwind(AssertUnwindSafe(|| self.handle_inner(v, event, out)));
+        if let Err(p) = r {
+            let message = panic_message(&p);
+            // Whatever it had queued may be half done: the wind-down decides afresh.
+            out.truncate(n);
+            self.say(
+                out,
+                Level::ERROR,
+                format!("the control loop panicked: {message}; neutral setpoints, disarming"),
+            );
+            if self.winding_down {
+                // A panic inside the wind-down itself: end now, neutral held.
+                out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+                self.finish_now(Ending::Aborted(AbortReason::Panic { message }), out);
+            } else {
+                self.wind_down(v, Ending::Aborted(AbortReason::Panic { message }), out);
+            }
+        }
+    }
+
+    fn handle_inner(&mut self, v: &View<'_>, event: Event<'_>, out: &mut Vec<Command>) {
+        let mut heard = None;
+        match event {
+            Event::Heard(msg) => {
+                self.last_heard_wall = Some(v.wall_s);
+                heard = Some(msg);
+            }
+            Event::Tick => {}
+            Event::Operator(r) => return self.operator(v, r, out),
+            Event::LinkFailed(e) => {
+                let error = e.to_string();
+                return if self.flying() {
+                    self.wind_down(v, Ending::Aborted(AbortReason::LinkError { error }), out)
+                } else {
+                    self.finish_now(Ending::NotStarted(StartFailure::LinkError { error }), out)
+                };
+            }
+        }
+        if self.link_lost(v, out) {
+            return;
+        }
+        for _ in 0..MAX_TRANSITIONS {
+            if !self.step(v, heard, out) || self.is_done() {
+                break;
+            }
+            // The message belonged to the phase that moved on.
+            heard = None;
+        }
+    }
+
+    /// Past the point where the vehicle may be armed: endings are aborts, and the
+    /// wind-down disarms.
+    fn flying(&self) -> bool {
+        self.arm_requested
+    }
+
+    fn operator(&mut self, v: &View<'_>, r: OperatorRequest, out: &mut Vec<Command>) {
+        match r {
+            OperatorRequest::Interrupt => {
+                // A vehicle we never asked to arm is not ours to disarm.
+                if self.flying() {
+                    self.wind_down(v, Ending::Interrupted, out)
+                } else {
+                    self.say(out, Level::WARN, "interrupted before arming".into());
+                    self.finish_now(Ending::Interrupted, out)
+                }
+            }
+        }
+    }
+
+    /// Nothing heard for `link_loss_s` of wall time: ends the mission.
+    fn link_lost(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> bool {
+        let after_s = self.params.timeouts.link_loss_s;
+        let lost = self.last_heard_wall.is_some_and(|t| v.wall_s - t > after_s);
+        if !lost || self.winding_down {
+            return false;
+        }
+        if self.flying() {
+            self.wind_down(v, Ending::Aborted(AbortReason::LinkLost { after_s }), out);
+        } else {
+            self.finish_now(Ending::NotStarted(StartFailure::LinkLost { after_s }), out);
+        }
+        true
+    }
+
+    /// The supervisor's clock for waits on the vehicle: its own in lockstep, else the wall.
+    fn clock(&self, v: &View<'_>) -> f64 {
+        match (self.lockstep.on, v.vehicle_s()) {
+            (true, Some(t)) => t,
+            _ => v.wall_s,
+        }
+    }
+
+    fn say(&self, out: &mut Vec<Command>, level: Level, text: String) {
+        out.push(Command::Say { level, text });
+    }
+
+    /// Drives `ex` at `now` against `heard`: its answer, or `None` while waiting (a
+    /// (re)send is queued when due), or `Some(None)` when every attempt went unanswered.
+    fn drive(
+        ex: &mut Exchange,
+        now: f64,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> Option<Option<Answer>> {
+        if ex.attempts_sent() > 0
+            && let Some(a) = heard.and_then(|m| ex.answer(m))
+        {
+            return Some(Some(a));
+        }
+        match ex.poll(now) {
+            Poll::Send(attempt) => {
+                out.push(Command::Request {
+                    request: ex.request.clone(),
+                    attempt,
+                });
+                None
+            }
+            Poll::Wait => None,
+            Poll::GaveUp => Some(None),
+        }
+    }
+
+    /// One step of the current phase; true when it moved to another.
+    fn step(&mut self, v: &View<'_>, heard: Option<&MavMessage>, out: &mut Vec<Command>) -> bool {
+        let now = self.clock(v);
+        let phase = std::mem::replace(&mut self.phase, Phase::Stepping);
+        let (next, moved) = match phase {
+            Phase::Boot { since_wall } => self.boot(v, since_wall, out),
+            Phase::Lockstep { ex, joining } => self.lockstep_step(v, ex, joining, heard, out),
+            Phase::DeadBand { ex } => self.dead_band(now, ex, heard, out),
+            Phase::Streams { next, ex } => self.streams(v, next, ex, heard, out),
+            Phase::Position { since, announced } => self.position(v, now, since, announced, out),
+            Phase::Rate { n0, t0_ms, since } => self.rate(v, now, n0, t0_ms, since, out),
+            Phase::PilotGain { since } => self.pilot_gain(v, now, since, out),
+            Phase::Mode(a) => self.mode(v, now, a, heard, out),
+            Phase::Arm(a) => self.arm(v, now, a, heard, out),
+            Phase::Dive { since } => self.dive(v, now, since, out),
+            Phase::Settle { until } => self.settle(v, now, until, out),
+            Phase::Fly(f) => self.fly(v, *f, heard, out),
+            Phase::WindDown { ending, stage } => self.wind_down_step(v, now, ending, stage, heard, out),
+            Phase::Done | Phase::Stepping => (Phase::Done, false),
+        };
+        // A step that wound down or ended set the phase itself.
+        if matches!(self.phase, Phase::Stepping) {
+            self.phase = next;
+            moved
+        } else {
+            false
+        }
+    }
+
+    fn boot(&mut self, v: &View<'_>, since_wall: f64, out: &mut Vec<Command>) -> (Phase, bool) {
+        if v.vehicle.heartbeats > 0 {
+            self.texts_seen = v.vehicle.statustexts_total();
+            if !self.params.lockstep {
+                self.decide_lockstep(false, "not asked for (--no-lockstep)".into(), out);
+                return (self.after_lockstep(v, out), true);
+            }
+            let mut ex = Exchange::new(
+                Request::read_param(lockstep::PARAM),
+                lockstep::ATTEMPTS,
+                lockstep::WAIT_EACH_S,
+            );
+            Self::drive(&mut ex, v.wall_s, None, out);
+            return (Phase::Lockstep { ex, joining: false }, true);
+        }
+        let waited_s = self.params.timeouts.vehicle_s;
+        if v.wall_s - since_wall > waited_s {
+            self.finish_now(
+                Ending::NotStarted(StartFailure::NoVehicle {
+                    waited_s,
+                    endpoint: String::new(),
+                    hint: String::new(),
+                }),
+                out,
+            );
+        }
+        (Phase::Boot { since_wall }, false)
+    }
+
+    fn decide_lockstep(&mut self, on: bool, why: String, out: &mut Vec<Command>) {
+        self.say(
+            out,
+            Level::INFO,
+            format!("lockstep: {}: {why}", if on { "on" } else { "off" }),
+        );
+        if on {
+            out.push(Command::Lockstep);
+        }
+        self.lockstep = LockstepUse { on, why };
+    }
+
+    /// The lockstep probe (wall clock: the decision is what sets the clock).
+    fn lockstep_step(
+        &mut self,
+        v: &View<'_>,
+        mut ex: Exchange,
+        joining: bool,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        let Some(answer) = Self::drive(&mut ex, v.wall_s, heard, out) else {
+            return (Phase::Lockstep { ex, joining }, false);
+        };
+        let value = match answer {
+            Some(Answer::Param(x)) => Some(x),
+            _ => None,
+        };
+        if !joining {
+            let offer = lockstep::Offer::of(value);
+            if let Some(why) = offer.refusal() {
+                self.decide_lockstep(false, why.into(), out);
+                return (self.after_lockstep(v, out), true);
+            }
+            let mut ex = Exchange::new(
+                Request::set_param_int8(lockstep::PARAM, 1.0),
+                lockstep::ATTEMPTS,
+                lockstep::WAIT_EACH_S,
+            );
+            Self::drive(&mut ex, v.wall_s, None, out);
+            return (Phase::Lockstep { ex, joining: true }, true);
+        }
+        if value == Some(1.0) {
+            self.decide_lockstep(
+                true,
+                "the emulator was started for lockstep (SIM_LOCKSTEP = 1) and took us as its \
+                 client: its time advances with our setpoints"
+                    .into(),
+                out,
+            );
+        } else {
+            self.decide_lockstep(
+                false,
+                format!(
+                    "the emulator offers SIM_LOCKSTEP but did not take us as its client \
+                     (answer: {value:?})"
+                ),
+                out,
+            );
+        }
+        (self.after_lockstep(v, out), true)
+    }
+
+    fn after_lockstep(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> Phase {
+        let now = self.clock(v);
+        if self.params.actuator.params.compensation == Compensation::Auto {
+            let mut ex = Exchange::new(
+                Request::read_param(FIRMWARE_DEAD_BAND_PARAM),
+                PARAM_ATTEMPTS,
+                PARAM_WAIT_S,
+            );
+            Self::drive(&mut ex, now, None, out);
+            Phase::DeadBand { ex: Some(ex) }
+        } else {
+            Phase::DeadBand { ex: None }
+        }
+    }
+
+    /// The actuator model: in `auto`, what the firmware already compensates is left out.
+    fn dead_band(
+        &mut self,
+        now: f64,
+        ex: Option<Exchange>,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        let (compensate, offset_us) = match (self.params.actuator.params.compensation, ex) {
+            (Compensation::Off, _) => (false, 0.0),
+            (Compensation::On, _) | (Compensation::Auto, None) => (true, 0.0),
+            (Compensation::Auto, Some(mut ex)) => match Self::drive(&mut ex, now, heard, out) {
+                None => return (Phase::DeadBand { ex: Some(ex) }, false),
+                Some(Some(Answer::Param(us))) if us > 0.0 => {
+                    self.say(
+                        out,
+                        Level::INFO,
+                        format!(
+                            "the vehicle offsets the thruster dead band itself \
+                             ({FIRMWARE_DEAD_BAND_PARAM} = {us} us): compensating only the rest"
+                        ),
+                    );
+                    (true, us as f64)
+                }
+                Some(_) => (true, 0.0),
+            },
+        };
+        let model = ActuatorModel::new(&self.params.actuator.vehicle, compensate, offset_us);
+        let text = if compensate {
+            format!(
+                "thruster compensation on: the vehicle's force follows tau (dead band {:.1} us, \
+                 full force {:.1?} N)",
+                model.compensated_dead_band_us, model.full_force_n
+            )
+        } else {
+            "thruster compensation off: tau is sent as the axis demand".into()
+        };
+        self.say(out, Level::INFO, text);
+        self.actuator = Some(model);
+        (Phase::Streams { next: 0, ex: None }, true)
+    }
+
+    fn streams(
+        &mut self,
+        v: &View<'_>,
+        next: usize,
+        ex: Option<Exchange>,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        const IDS: [u32; 2] = [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE];
+        let now = self.clock(v);
+        let hz = self.params.control_rate_hz;
+        let Some(&id) = IDS.get(next) else {
+            return (
+                Phase::Position {
+                    since: now,
+                    announced: false,
+                },
+                true,
+            );
+        };
+        let mut ex = ex.unwrap_or_else(|| {
+            Exchange::new(
+                Request::message_interval(id, hz),
+                COMMAND_ATTEMPTS,
+                COMMAND_WAIT_S,
+            )
+        });
+        match Self::drive(&mut ex, now, heard, out) {
+            None => return (Phase::Streams { next, ex: Some(ex) }, false),
+            Some(Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED))) => {
+                self.say(out, Level::INFO, format!("message {id} interval accepted at {hz} Hz"))
+            }
+            Some(Some(a)) => self.say(
+                out,
+                Level::WARN,
+                format!(
+                    "vehicle answered {a:?} to SET_MESSAGE_INTERVAL for message {id} at {hz} Hz; \
+                     flying at the vehicle's own stream rate"
+                ),
+            ),
+            Some(None) => self.say(
+                out,
+                Level::WARN,
+                format!(
+                    "no answer (COMMAND_ACK) to SET_MESSAGE_INTERVAL for message {id}; flying at \
+                     the vehicle's own stream rate"
+                ),
+            ),
+        }
+        (Phase::Streams { next: next + 1, ex: None }, true)
+    }
+
+    fn position(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        since: f64,
+        mut announced: bool,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        let vs = v.vehicle;
+        if let (Some(o), Some(_)) = (vs.odometry, vs.yaw_rad) {
+            return (
+                Phase::Rate {
+                    n0: vs.odometry_count,
+                    t0_ms: o.time_boot_ms,
+                    since: now,
+                },
+                true,
+            );
+        }
+        let waited_s = self.params.timeouts.position_s;
+        if now - since > waited_s {
+            let missing = if vs.odometry.is_none() {
+                "LOCAL_POSITION_NED (the vehicle has no position estimate: ArduSub needs a \
+                 positioning system such as a DVL or USBL; SITL sends it about 41 s after boot)"
+            } else {
+                "ATTITUDE"
+            };
+            self.finish_now(
+                Ending::NotStarted(StartFailure::NoPosition {
+                    waited_s,
+                    missing: missing.into(),
+                }),
+                out,
+            );
+        } else if !announced && now - since > ANNOUNCE_WAIT_S {
+            self.say(
+                out,
+                Level::INFO,
+                format!(
+                    "waiting for the vehicle's position estimate (LOCAL_POSITION_NED), up to {waited_s:.0} s"
+                ),
+            );
+            announced = true;
+        }
+        (Phase::Position { since, announced }, false)
+    }
+
+    fn rate(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        n0: u64,
+        t0_ms: u32,
+        since: f64,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        let window_s = self.params.timeouts.rate_window_s;
+        let Some(o) = v.vehicle.odometry else {
+            return (Phase::Rate { n0, t0_ms, since }, false);
+        };
+        let dt_s = o.time_boot_ms.wrapping_sub(t0_ms) as f64 / 1000.0;
+        if dt_s < window_s && now - since < RATE_WINDOW_SLACK * window_s {
+            return (Phase::Rate { n0, t0_ms, since }, false);
+        }
+        let requested = self.params.control_rate_hz;
+        self.odometry_rate_hz = (dt_s > 0.0).then(|| (v.vehicle.odometry_count - n0) as f64 / dt_s);
+        match self.odometry_rate_hz {
+            Some(hz) if hz < SLOW_RATE_FRACTION * requested => self.say(
+                out,
+                Level::WARN,
+                format!(
+                    "LOCAL_POSITION_NED arrives at {hz:.1} Hz, slower than the {requested} Hz \
+                     requested; control runs at the measured rate"
+                ),
+            ),
+            Some(hz) => self.say(out, Level::INFO, format!("LOCAL_POSITION_NED rate {hz:.1} Hz")),
+            None => {}
+        }
+        (Phase::PilotGain { since: now }, true)
+    }
+
+    /// The pilot gain in force: the vehicle's, else the assumed one (said once).
+    fn pilot_gain_now(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> f64 {
+        match v.vehicle.pilot_gain {
+            Some(g) => g,
+            None => {
+                let g = self.params.assumed_pilot_gain;
+                if !self.warned_gain {
+                    self.warned_gain = true;
+                    self.say(
+                        out,
+                        Level::WARN,
+                        format!(
+                            "vehicle has not reported NAMED_VALUE_FLOAT PilotGain; assuming \
+                             JS_GAIN_DEFAULT = {g}"
+                        ),
+                    );
+                }
+                g
+            }
+        }
+    }
+
+    fn pilot_gain(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        since: f64,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        if v.vehicle.pilot_gain.is_none() && now - since < self.params.timeouts.pilot_gain_s {
+            return (Phase::PilotGain { since }, false);
+        }
+        let gain = self.pilot_gain_now(v, out);
+        if let Err(f) = self.prepare_controller(gain, out) {
+            self.finish_now(Ending::NotStarted(f), out);
+            return (Phase::Done, false);
+        }
+        out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+        (Phase::Mode(Attempts::new(now)), true)
+    }
+
+    /// Condition (10) on this plan, vehicle and gain; with auto-tune its proposal is what
+    /// flies. Then the controller.
+    fn prepare_controller(&mut self, gain: f64, out: &mut Vec<Command>) -> Result<(), StartFailure> {
+        let actuator = self
+            .actuator
+            .clone()
+            .expect("the actuator model is built before the controller");
+        let p = &self.params;
+        let inputs = TuneInputs {
+            vehicle: p.actuator.vehicle.clone(),
+            tau_reachable: actuator.reachable_tau(reach(p.setpoint, gain)),
+            actuator: actuator.clone(),
+            control_rate_hz: self.odometry_rate_hz.unwrap_or(p.control_rate_hz),
+            link_delay_s: 0.0,
+            current_mps: p.current_mps,
+            path: self.path.clone(),
+        };
+        let mut flown = p.controller.clone();
+        let check = if p.auto_tune {
+            let (proposal, check) = tune::propose(&flown, &inputs);
+            flown = proposal.apply(&flown);
+            self.say(
+                out,
+                Level::INFO,
+                format!("auto-tune: flying the proposed funnels {proposal:?}"),
+            );
+            check
+        } else {
+            tune::evaluate(&flown, &inputs)
+        };
+        if check.feasible {
+            self.say(
+                out,
+                Level::INFO,
+                format!(
+                    "condition (10): the funnels are feasible on this plan (margin {:.2}, binding: {})",
+                    check.margin, check.binding
+                ),
+            );
+        } else {
+            for f in &check.failures {
+                self.say(out, Level::WARN, format!("condition (10) fails: {f}"));
+            }
+            self.say(
+                out,
+                Level::WARN,
+                "the funnels may break on this plan; `companion tune` proposes feasible ones"
+                    .into(),
+            );
+        }
+        let mut ctrl = Controller::new(
+            &self.path,
+            &self.legs,
+            &flown,
+            actuator,
+            self.params.watchdog.clone(),
+        )
+        .map_err(|e| StartFailure::Plan {
+            error: format!("guidance: {e}"),
+        })?;
+        ctrl.metrics.odometry_rate_hz = self.odometry_rate_hz;
+        self.controller = Some(ctrl);
+        self.funnel = Some(check);
+        self.flown = flown;
+        Ok(())
+    }
+
+    /// A start-up step failed: the mission never started (wound down if arming was
+    /// asked for); in a resume it is the failsafe's abort.
+    fn failed(&mut self, v: &View<'_>, what: StartFailure, out: &mut Vec<Command>) -> (Phase, bool) {
+        match self.resume.take() {
+            Some(r) => {
+                let ending = self.resume_failed(r, what.to_string());
+                self.wind_down(v, ending, out)
+            }
+            None if self.flying() => self.wind_down(v, Ending::NotStarted(what), out),
+            None => self.finish_now(Ending::NotStarted(what), out),
+        }
+        (Phase::Done, false)
+    }
+
+    fn resume_failed(&self, r: Resume, error: String) -> Ending {
+        Ending::Aborted(AbortReason::FailsafeDisarm {
+            failsafe_text: r.failsafe_text,
+            resumes: self.resumes,
+            max_resumes: self.params.failsafe.max_resumes,
+            resume_error: Some(error),
+        })
+    }
+
+    fn mode(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        mut a: Attempts,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        let target = mode::ALT_HOLD;
+        if v.vehicle.custom_mode == Some(target) {
+            self.say(out, Level::INFO, "mode ALT_HOLD".into());
+            return (Phase::Arm(Attempts::new(now)), true);
+        }
+        let waited_s = self.params.timeouts.mode_s;
+        if now - a.since > waited_s {
+            let f = StartFailure::ModeRefused {
+                mode: mode::name(target),
+                waited_s,
+                last: a.last,
+            };
+            return self.failed(v, f, out);
+        }
+        if a.confirm_until.is_some_and(|t| now > t) {
+            a.confirm_until = None;
+            a.last = "accepted, but no HEARTBEAT showed the mode".into();
+        }
+        if a.retry_at.is_some_and(|t| now < t) || a.confirm_until.is_some() {
+            return (Phase::Mode(a), false);
+        }
+        a.retry_at = None;
+        let mut ex = a.ex.take().unwrap_or_else(|| {
+            Exchange::new(Request::set_mode(target), COMMAND_ATTEMPTS, COMMAND_WAIT_S)
+        });
+        match Self::drive(&mut ex, now, heard, out) {
+            None => a.ex = Some(ex),
+            Some(Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED))) => {
+                a.confirm_until = Some(now + CONFIRM_S)
+            }
+            Some(Some(other)) => {
+                a.last = format!("{other:?}");
+                a.retry_at = Some(now + MODE_RETRY_S);
+            }
+            Some(None) => a.last = "no COMMAND_ACK".into(),
+        }
+        (Phase::Mode(a), false)
+    }
+
+    fn arm(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        mut a: Attempts,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        if v.vehicle.armed && self.arm_requested {
+            self.say(out, Level::INFO, "armed".into());
+            return match self.params.depth_m {
+                Some(depth_m) => {
+                    out.push(Command::KeepAlive(Some(AxisDemand::heave(self.params.dive.heave))));
+                    self.say(out, Level::INFO, format!("diving to {depth_m} m"));
+                    (Phase::Dive { since: now }, true)
+                }
+                None => (self.enter_fly(v, out), true),
+            };
+        }
+        let waited_s = self.params.timeouts.arm_s;
+        if now - a.since > waited_s {
+            let f = StartFailure::ArmRefused {
+                waited_s,
+                last: a.last,
+            };
+            return self.failed(v, f, out);
+        }
+        if a.confirm_until.is_some_and(|t| now > t) {
+            a.confirm_until = None;
+            a.last = "accepted, but no HEARTBEAT showed it armed".into();
+        }
+        if let Some(t) = a.retry_at {
+            if now < t {
+                return (Phase::Arm(a), false);
+            }
+            self.say(out, Level::INFO, format!("arming refused: {}; retrying", a.last));
+            a.retry_at = None;
+        }
+        if a.confirm_until.is_some() {
+            return (Phase::Arm(a), false);
+        }
+        let mut ex = match a.ex.take() {
+            Some(ex) => ex,
+            None => {
+                a.texts_at = v.vehicle.statustexts_total();
+                self.arm_requested = true;
+                Exchange::new(Request::arm(), COMMAND_ATTEMPTS, COMMAND_WAIT_S)
+            }
+        };
+        match Self::drive(&mut ex, now, heard, out) {
+            None => a.ex = Some(ex),
+            Some(Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED))) => {
+                a.confirm_until = Some(now + CONFIRM_S)
+            }
+            Some(Some(other)) => {
+                // ArduSub says why it refuses (PreArm: …) before its ACK.
+                let why: Vec<_> = v
+                    .vehicle
+                    .statustexts_since(a.texts_at)
+                    .iter()
+                    .map(|s| s.text.clone())
+                    .collect();
+                a.last = match other {
+                    Answer::Ack(r) => format!("{r:?}"),
+                    Answer::Param(x) => format!("{x}"),
+                };
+                if !why.is_empty() {
+                    a.last = format!("{} ({})", a.last, why.join("; "));
+                }
+                a.retry_at = Some(now + self.params.timeouts.arm_retry_s);
+            }
+            Some(None) => a.last = "no COMMAND_ACK".into(),
+        }
+        (Phase::Arm(a), false)
+    }
+
+    /// Armed but not flying: the vehicle must stay armed and in ALT_HOLD.
+    fn armed_check(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> bool {
+        if !v.vehicle.armed {
+            let error = "the vehicle disarmed during the dive".to_string();
+            let ending = match self.resume.take() {
+                Some(r) => self.resume_failed(r, error),
+                None => Ending::Aborted(AbortReason::Dive { error }),
+            };
+            self.wind_down(v, ending, out);
+            return true;
+        }
+        if v.vehicle.custom_mode != Some(mode::ALT_HOLD) {
+            let mode = v.vehicle.mode_name();
+            self.wind_down(v, Ending::Aborted(AbortReason::ModeChanged { mode }), out);
+            return true;
+        }
+        false
+    }
+
+    fn dive(&mut self, v: &View<'_>, now: f64, since: f64, out: &mut Vec<Command>) -> (Phase, bool) {
+        if self.armed_check(v, out) {
+            return (Phase::Done, false);
+        }
+        let depth_m = self.params.depth_m.unwrap_or(0.0);
+        let z = v.vehicle.odometry.map(|o| o.pos_ned_m[2]).unwrap_or(0.0);
+        if z >= depth_m - self.params.dive.depth_tolerance_m {
+            out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+            return (
+                Phase::Settle {
+                    until: now + self.params.dive.settle_s,
+                },
+                true,
+            );
+        }
+        let dive_s = self.params.timeouts.dive_s;
+        if now - since > dive_s {
+            out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+            let error = format!("did not reach {depth_m} m within {dive_s:.0} s (at {z:.2} m)");
+            let ending = match self.resume.take() {
+                Some(r) => self.resume_failed(r, format!("dive: {error}")),
+                None => Ending::Aborted(AbortReason::Dive { error }),
+            };
+            self.wind_down(v, ending, out);
+            return (Phase::Done, false);
+        }
+        (Phase::Dive { since }, false)
+    }
+
+    fn settle(&mut self, v: &View<'_>, now: f64, until: f64, out: &mut Vec<Command>) -> (Phase, bool) {
+        if self.armed_check(v, out) {
+            return (Phase::Done, false);
+        }
+        if now < until {
+            return (Phase::Settle { until }, false);
+        }
+        if let Some(d) = self.params.depth_m {
+            self.say(out, Level::INFO, format!("at depth {d} m"));
+        }
+        (self.enter_fly(v, out), true)
+    }
+
+    /// From here on our own setpoints feed the vehicle: one per odometry sample.
+    fn enter_fly(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> Phase {
+        out.push(Command::KeepAlive(None));
+        let fresh = self.resume.take().is_some();
+        if fresh {
+            self.resumes += 1;
+            if let Some(c) = self.controller.as_mut() {
+                c.metrics.failsafe_resumes = self.resumes;
+            }
+            self.say(
+                out,
+                Level::INFO,
+                format!(
+                    "re-armed in ALT_HOLD: resuming the mission (resume {} of at most {})",
+                    self.resumes, self.params.failsafe.max_resumes
+                ),
+            );
+        }
+        self.texts_seen = v.vehicle.statustexts_total();
+        Phase::Fly(Box::new(Fly {
+            since_wall: v.wall_s,
+            seen_count: v.vehicle.odometry_count,
+            last_sample_ms: v.vehicle.odometry.map(|o| o.time_boot_ms),
+            last_sample_wall: v.wall_s,
+            odometry_lost: false,
+            fresh,
+            gap_since_armed: false,
+            failsafe_text: None,
+        }))
+    }
+
+    fn fly(
+        &mut self,
+        v: &View<'_>,
+        mut f: Fly,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        // The vehicle's failsafe texts since we last looked.
+        for t in v.vehicle.statustexts_since(self.texts_seen) {
+            if is_failsafe_text(&t.text) {
+                f.failsafe_text = Some((t.text.clone(), 0));
+            }
+        }
+        self.texts_seen = v.vehicle.statustexts_total();
+        if let Some(MavMessage::HEARTBEAT(_)) = heard
+            && v.vehicle.armed
+            && !f.odometry_lost
+        {
+            f.gap_since_armed = false;
+            if let Some((_, n)) = &mut f.failsafe_text {
+                *n += 1;
+                if *n >= FAILSAFE_TEXT_HEARTBEATS {
+                    f.failsafe_text = None;
+                }
+            }
+        }
+        if !v.vehicle.armed {
+            return self.disarmed(v, f, out);
+        }
+        if v.vehicle.custom_mode != Some(mode::ALT_HOLD) {
+            let mode = v.vehicle.mode_name();
+            self.wind_down(v, Ending::Aborted(AbortReason::ModeChanged { mode }), out);
+            return (Phase::Done, false);
+        }
+        if let Some(limit_s) = self.params.timeouts.mission_s
+            && v.wall_s - f.since_wall > limit_s
+        {
+            self.wind_down(v, Ending::Aborted(AbortReason::WallTimeLimit { limit_s }), out);
+            return (Phase::Done, false);
+        }
+        let t = &self.params.timeouts;
+        let new_sample = v.vehicle.odometry_count > f.seen_count;
+        if !f.odometry_lost && !new_sample {
+            let wall_gap_s = v.wall_s - f.last_sample_wall;
+            let vehicle_gap_s = match (v.vehicle.time_boot_ms, f.last_sample_ms) {
+                (Some(now), Some(last)) => now.saturating_sub(last) as f64 / 1000.0,
+                _ => 0.0,
+            };
+            // In lockstep a slow step of ours only slows the vehicle's clock: not a loss.
+            let text = if wall_gap_s > t.odometry_loss_s && !self.lockstep.on {
+                Some(format!(
+                    "no LOCAL_POSITION_NED for {wall_gap_s:.1} s: neutral setpoints, waiting"
+                ))
+            } else if vehicle_gap_s > t.odometry_gap_s {
+                Some(format!(
+                    "no LOCAL_POSITION_NED for {vehicle_gap_s:.1} s of vehicle time: neutral \
+                     setpoints, waiting"
+                ))
+            } else {
+                None
+            };
+            if let Some(text) = text {
+                self.say(out, Level::WARN, text);
+                f.odometry_lost = true;
+                f.gap_since_armed = true;
+                if let Some(c) = self.controller.as_mut() {
+                    c.metrics.odometry_losses += 1;
+                }
+                out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+            }
+        }
+        if new_sample && let Some(o) = v.vehicle.odometry
+        {
+            f.seen_count = v.vehicle.odometry_count;
+            let finite = o.pos_ned_m.iter().chain(&o.vel_ned_mps).all(|x| x.is_finite());
+            let yaw_rad = v.vehicle.yaw_rad.filter(|y| y.is_finite()).unwrap_or(0.0);
+            if !finite {
+                // A corrupt estimate is no sample: the odometry watchdog takes over if
+                // nothing better follows.
+                return (Phase::Fly(Box::new(f)), false);
+            }
+            f.last_sample_ms = Some(o.time_boot_ms);
+            f.last_sample_wall = v.wall_s;
+            let t_s = o.time_boot_ms as f64 / 1000.0;
+            if f.odometry_lost || f.fresh {
+                if f.odometry_lost {
+                    self.say(out, Level::INFO, "odometry is back".into());
+                }
+                out.push(Command::KeepAlive(None));
+                let resumed = f.fresh;
+                f.odometry_lost = false;
+                f.fresh = false;
+                if let Some(c) = self.controller.as_mut() {
+                    // The error may have left the funnel meanwhile: start a fresh one.
+                    if resumed {
+                        c.resume(t_s);
+                    } else {
+                        c.reset_funnel(t_s);
+                    }
+                }
+            }
+            let meas = Measurement {
+                t_s,
+                pos_ned_m: [o.pos_ned_m[0], o.pos_ned_m[1]],
+                vel_ned_mps: [o.vel_ned_mps[0], o.vel_ned_mps[1]],
+                yaw_rad,
+            };
+            let gain = self.pilot_gain_now(v, out);
+            let reach = reach(self.params.setpoint, gain);
+            let step = self.control_step(v, o.time_boot_ms, &meas, o.pos_ned_m[2], reach);
+            if let Some(c) = self.controller.as_mut() {
+                c.metrics.pilot_gain = Some(gain);
+            }
+            if step.tau_max_limited {
+                let eff = self.controller.as_ref().map(|c| c.tau_max_effective());
+                self.say(
+                    out,
+                    Level::WARN,
+                    format!(
+                        "tau_max {:?} cannot be reached through {:?} at the vehicle's pilot gain \
+                         {gain}: the law saturates at {eff:.3?} (raise the gain, \
+                         JS_GAIN_DEFAULT, or use --setpoint rc-override)",
+                        self.flown.ppc.tau_max, self.params.setpoint
+                    ),
+                );
+            }
+            let ending = match step.verdict {
+                Verdict::Fly => None,
+                Verdict::Completed => Some(Ending::Completed),
+                Verdict::Stalled {
+                    waypoint,
+                    total,
+                    for_s,
+                } => Some(Ending::Aborted(AbortReason::Stalled {
+                    waypoint,
+                    total,
+                    for_s,
+                })),
+                Verdict::TimeLimit { limit_s } => {
+                    Some(Ending::Aborted(AbortReason::TimeLimit { limit_s }))
+                }
+            };
+            if let Some(e) = ending {
+                self.wind_down(v, e, out);
+                return (Phase::Done, false);
+            }
+            // The setpoint first: it is what the vehicle waits for.
+            out.push(Command::Setpoint(step.demand));
+            if let Some(mut row) = step.record {
+                row.sent = wire_values(step.demand, self.params.setpoint, gain);
+                row.pilot_gain = gain;
+                let (waypoints_total, max_error_ratio) = self
+                    .metrics()
+                    .map(|m| (m.waypoints_total, m.max_error_ratio))
+                    .unwrap_or((0, 0.0));
+                out.push(Command::Record(Box::new(StepLog {
+                    row,
+                    waypoints_total,
+                    error_ratio: step.error_ratio,
+                    max_error_ratio,
+                })));
+            }
+        }
+        (Phase::Fly(Box::new(f)), false)
+    }
+
+    /// The controller's step, guarded: a panic in it becomes the supervisor's (wind-down).
+    fn control_step(
+        &mut self,
+        v: &View<'_>,
+        time_boot_ms: u32,
+        meas: &Measurement,
+        z_m: f64,
+        reach: f64,
+    ) -> StepOutput {
+        #[cfg(test)]
+        if std::mem::take(&mut self.fail_next_step) {
+            panic!("injected failure in the control step");
+        }
+        let ctrl = self
+            .controller
+            .as_mut()
+            .expect("the controller is built before flying");
+        // The measured round trip is the loop's dead time, except in lockstep, where each
+        // setpoint acts at its sample's own instant.
+        ctrl.set_measured_rtt(v.rtt_s.filter(|_| !self.lockstep.on));
+        ctrl.step(time_boot_ms, meas, z_m, reach)
+    }
+
+    /// The vehicle disarmed in flight: the failsafe's (then abort or resume) or the pilot's.
+    fn disarmed(&mut self, v: &View<'_>, f: Fly, out: &mut Vec<Command>) -> (Phase, bool) {
+        if !(f.gap_since_armed || f.failsafe_text.is_some()) {
+            let last_text = v.vehicle.statustexts.last().map(|s| s.text.clone());
+            self.wind_down(v, Ending::Aborted(AbortReason::Disarmed { last_text }), out);
+            return (Phase::Done, false);
+        }
+        let failsafe_text = f.failsafe_text.map(|(t, _)| t);
+        let policy = self.params.failsafe.after_failsafe_disarm;
+        let max_resumes = self.params.failsafe.max_resumes;
+        self.say(
+            out,
+            Level::WARN,
+            format!(
+                "the vehicle's failsafe disarmed it across a link gap ({failsafe_text:?}); \
+                 policy {policy:?}"
+            ),
+        );
+        if policy == AfterFailsafeDisarm::Abort || self.resumes >= max_resumes {
+            self.wind_down(
+                v,
+                Ending::Aborted(AbortReason::FailsafeDisarm {
+                    failsafe_text,
+                    resumes: self.resumes,
+                    max_resumes,
+                    resume_error: None,
+                }),
+                out,
+            );
+            return (Phase::Done, false);
+        }
+        self.resume = Some(Resume { failsafe_text });
+        out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+        (Phase::Mode(Attempts::new(self.clock(v))), true)
+    }
+
+    /// Neutral, disarm unless the link is dead, flush, end; from any phase.
+    fn wind_down(&mut self, v: &View<'_>, ending: Ending, out: &mut Vec<Command>) {
+        self.winding_down = true;
+        match &ending {
+            Ending::Completed => {
+                let t = self.metrics().map(|m| m.mission_time_s).unwrap_or(0.0);
+                self.say(out, Level::INFO, format!("mission completed in {t:.1} s"));
+            }
+            Ending::Interrupted => {
+                self.say(out, Level::WARN, "interrupted: neutral setpoints, disarming".into())
+            }
+            Ending::Aborted(r) => self.say(out, Level::WARN, format!("mission aborted: {r}")),
+            Ending::NotStarted(f) => self.say(out, Level::WARN, format!("not started: {f}")),
+        }
+        out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+        for _ in 0..WIND_DOWN_NEUTRALS {
+            out.push(Command::Setpoint(AxisDemand::NEUTRAL));
+        }
+        let link_alive = match &ending {
+            Ending::Aborted(r) => r.link_alive(),
+            _ => true,
+        };
+        if v.vehicle.armed && link_alive {
+            let mut ex = Exchange::new(Request::disarm(), COMMAND_ATTEMPTS, DISARM_WAIT_S);
+            Self::drive(&mut ex, self.clock(v), None, out);
+            self.phase = Phase::WindDown {
+                ending,
+                stage: WindStage::Disarming(ex),
+            };
+        } else {
+            self.finish_now(ending, out);
+        }
+    }
+
+    fn wind_down_step(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        ending: Ending,
+        stage: WindStage,
+        heard: Option<&MavMessage>,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        match stage {
+            WindStage::Disarming(mut ex) => match Self::drive(&mut ex, now, heard, out) {
+                None => (
+                    Phase::WindDown {
+                        ending,
+                        stage: WindStage::Disarming(ex),
+                    },
+                    false,
+                ),
+                Some(answer) => {
+                    match answer {
+                        Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
+                            self.say(out, Level::INFO, "disarmed".into())
+                        }
+                        Some(a) => self.say(out, Level::WARN, format!("disarm answered {a:?}")),
+                        None => self.say(
+                            out,
+                            Level::WARN,
+                            "the vehicle did not acknowledge disarming".into(),
+                        ),
+                    }
+                    (
+                        Phase::WindDown {
+                            ending,
+                            stage: WindStage::Draining {
+                                until: now + DRAIN_S,
+                            },
+                        },
+                        true,
+                    )
+                }
+            },
+            WindStage::Draining { until } => {
+                if now < until && v.vehicle.armed {
+                    return (
+                        Phase::WindDown {
+                            ending,
+                            stage: WindStage::Draining { until },
+                        },
+                        false,
+                    );
+                }
+                self.finish_now(ending, out);
+                (Phase::Done, false)
+            }
+        }
+    }
+
+    /// Ends now: the keep-alive stops, the logs are flushed, [`Command::End`].
+    fn finish_now(&mut self, ending: Ending, out: &mut Vec<Command>) {
+        out.push(Command::KeepAlive(None));
+        out.push(Command::Flush);
+        out.push(Command::End(ending.clone()));
+        self.ending = Some(ending);
+        self.phase = Phase::Done;
+    }
+}
+
+/// How a driver says a [`Command::Say`]: on the log, at its level.
+pub fn log(level: Level, text: &str) {
+    match level {
+        Level::ERROR => tracing::error!("{text}"),
+        Level::WARN => tracing::warn!("{text}"),
+        Level::INFO => tracing::info!("{text}"),
+        _ => tracing::debug!("{text}"),
+    }
+}
+
+fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<String>()
+        .cloned()
+        .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+        .unwrap_or_else(|| "panic".into())
+}
+
+#[cfg(test)]
+mod tests {
+    //! The supervisor alone, fed event sequences as the link would deliver them, its
+    //! commands read back. A scripted vehicle answers its requests as ArduSub does.
+    #![allow(clippy::needless_update)] // fields differ with mav2-message-extensions
+
+    use super::*;
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::{
+        ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
+        MavCmd, MavModeFlag, MavSeverity, MavState, MavType, NAMED_VALUE_FLOAT_DATA,
+        PARAM_VALUE_DATA, STATUSTEXT_DATA,
+    };
+
+    const HDR: MavHeader = MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+
+    /// A scripted ArduSub: how it answers requests.
+    struct Script {
+        /// SIM_LOCKSTEP's value, if it has the parameter.
+        sim_lockstep: Option<f32>,
+        /// MOT_DZ_PWM's value, if it has the parameter.
+        dead_band_us: Option<f32>,
+        /// Arming requests refused (with a PreArm text) before one is accepted.
+        arm_refusals: u32,
+        /// Never answers an arming request.
+        arm_silent: bool,
+        /// Answers SET_MESSAGE_INTERVAL with this.
+        interval_result: MavResult,
+    }
+
+    impl Default for Script {
+        fn default() -> Self {
+            Script {
+                sim_lockstep: None,
+                dead_band_us: None,
+                arm_refusals: 0,
+                arm_silent: false,
+                interval_result: MavResult::MAV_RESULT_ACCEPTED,
+            }
+        }
+    }
+
+    /// The supervisor, the vehicle state the link would keep, the clocks, and what was
+    /// commanded so far.
+    struct Bench {
+        sup: Supervisor,
+        v: VehicleState,
+        script: Script,
+        wall_s: f64,
+        t_ms: u32,
+        mode: u32,
+        armed: bool,
+        pos: [f64; 3],
+        /// Everything commanded, in order.
+        log: Vec<Command>,
+        /// Requests whose answers are due with the next event.
+        replies: Vec<MavMessage>,
+    }
+
+    fn params() -> SupervisorParams {
+        let mut p = SupervisorParams::new(ControllerConfig::default());
+        p.depth_m = Some(2.0);
+        p
+    }
+
+    fn heartbeat(armed: bool, mode: u32) -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: mode,
+            mavtype: MavType::MAV_TYPE_SUBMARINE,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            base_mode: if armed {
+                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+            } else {
+                MavModeFlag::empty()
+            },
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn ack(command: MavCmd, result: MavResult) -> MavMessage {
+        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+            ..Default::default()
+        })
+    }
+
+    fn param(name: &str, value: f32) -> MavMessage {
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: value,
+            param_id: name.into(),
+            ..Default::default()
+        })
+    }
+
+    fn text(t: &str) -> MavMessage {
+        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: MavSeverity::MAV_SEVERITY_CRITICAL,
+            text: t.into(),
+            ..Default::default()
+        })
+    }
+
+    impl Bench {
+        fn new(p: SupervisorParams, script: Script) -> Bench {
+            // 30 m straight north: long enough to be in flight for a while.
+            Self::with_path(&[[0.0, 0.0], [30.0, 0.0]], p, script)
+        }
+
+        fn with_path(path: &[[f64; 2]], p: SupervisorParams, script: Script) -> Bench {
+            let mut sup = Supervisor::new(path, &[], p).unwrap();
+            sup.start(0.0);
+            Bench {
+                sup,
+                v: VehicleState::default(),
+                script,
+                wall_s: 0.0,
+                t_ms: 1000,
+                mode: mode::MANUAL,
+                armed: false,
+                pos: [0.0; 3],
+                log: Vec::new(),
+                replies: Vec::new(),
+            }
+        }
+
+        /// Feeds one event and answers what it asked for; returns its commands.
+        fn feed(&mut self, event: Option<&MavMessage>) -> Vec<Command> {
+            let mut out = Vec::new();
+            let view = View {
+                wall_s: self.wall_s,
+                vehicle: &self.v,
+                rtt_s: None,
+            };
+            match event {
+                Some(m) => self.sup.handle(&view, Event::Heard(m), &mut out),
+                None => self.sup.handle(&view, Event::Tick, &mut out),
+            }
+            for c in &out {
+                if let Command::Request { request, .. } = c {
+                    self.answer(request);
+                }
+            }
+            self.log.extend(out.iter().cloned());
+            out
+        }
+
+        fn hear(&mut self, msg: MavMessage) -> Vec<Command> {
+            self.v.observe(&HDR, &msg, None);
+            let mut out = self.feed(Some(&msg));
+            // The scripted vehicle's answers arrive right after (and theirs after them).
+            while !self.replies.is_empty() {
+                for r in std::mem::take(&mut self.replies) {
+                    self.v.observe(&HDR, &r, None);
+                    out.extend(self.feed(Some(&r)));
+                }
+            }
+            out
+        }
+
+        fn tick(&mut self) -> Vec<Command> {
+            self.feed(None)
+        }
+
+        /// What the scripted vehicle says to a request.
+        fn answer(&mut self, r: &Request) {
+            let reply = match r {
+                Request::ReadParam { name } => match name.as_str() {
+                    lockstep::PARAM => self.script.sim_lockstep.map(|v| param(name, v)),
+                    FIRMWARE_DEAD_BAND_PARAM => self.script.dead_band_us.map(|v| param(name, v)),
+                    _ => None,
+                },
+                Request::SetParam { name, value, .. } => {
+                    (name == lockstep::PARAM && self.script.sim_lockstep.is_some())
+                        .then(|| param(name, *value))
+                }
+                Request::Command { command, params } => match command {
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                        Some(ack(*command, self.script.interval_result))
+                    }
+                    MavCmd::MAV_CMD_DO_SET_MODE => {
+                        self.mode = params[1] as u32;
+                        Some(ack(*command, MavResult::MAV_RESULT_ACCEPTED))
+                    }
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if params[0] == 1.0 => {
+                        if self.script.arm_silent {
+                            None
+                        } else if self.script.arm_refusals > 0 {
+                            self.script.arm_refusals -= 1;
+                            self.replies.push(text("PreArm: Battery 1 unhealthy"));
+                            Some(ack(*command, MavResult::MAV_RESULT_DENIED))
+                        } else {
+                            self.armed = true;
+                            Some(ack(*command, MavResult::MAV_RESULT_ACCEPTED))
+                        }
+                    }
+                    MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                        self.armed = false;
+                        Some(ack(*command, MavResult::MAV_RESULT_ACCEPTED))
+                    }
+                    _ => Some(ack(*command, MavResult::MAV_RESULT_UNSUPPORTED)),
+                },
+            };
+            self.replies.extend(reply);
+        }
+
+        /// Time passes (both clocks).
+        fn advance(&mut self, dt_s: f64) {
+            self.wall_s += dt_s;
+            self.t_ms += (dt_s * 1000.0).round() as u32;
+        }
+
+        fn odometry(&self) -> MavMessage {
+            MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: self.t_ms,
+                x: self.pos[0] as f32,
+                y: self.pos[1] as f32,
+                z: self.pos[2] as f32,
+                ..Default::default()
+            })
+        }
+
+        fn attitude(&self) -> MavMessage {
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: self.t_ms,
+                ..Default::default()
+            })
+        }
+
+        /// One 50 ms period of ArduSub's streams: ATTITUDE, LOCAL_POSITION_NED (unless
+        /// `odometry` is false), and the 1 Hz HEARTBEAT and 2 Hz PilotGain when due. The
+        /// vehicle goes where the controller's target is (a perfect plant), and down while
+        /// the dive's demand is streamed.
+        fn period(&mut self, odometry: bool) -> Vec<Command> {
+            self.advance(0.05);
+            let mut out = Vec::new();
+            if self.t_ms % 1000 < 50 {
+                out.extend(self.hear(heartbeat(self.armed, self.mode)));
+            }
+            if self.t_ms % 500 < 50 {
+                out.extend(self.hear(MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                    time_boot_ms: self.t_ms,
+                    value: 0.5,
+                    name: "PilotGain".into(),
+                })));
+            }
+            out.extend(self.hear(self.attitude()));
+            if odometry {
+                out.extend(self.hear(self.odometry()));
+            }
+            if self.armed && self.keepalive().is_some_and(|k| k.heave < 0.0) {
+                self.pos[2] += 0.05;
+            }
+            if let Some(Command::Record(s)) = out.iter().rev().find(|c| matches!(c, Command::Record(_))) {
+                self.pos[0] = s.row.target_x_m;
+                self.pos[1] = s.row.target_y_m;
+            }
+            out
+        }
+
+        /// The keep-alive in force, by the commands so far.
+        fn keepalive(&self) -> Option<AxisDemand> {
+            self.log.iter().rev().find_map(|c| match c {
+                Command::KeepAlive(k) => Some(*k),
+                _ => None,
+            })?
+        }
+
+        /// Runs periods until the supervisor is in `phase` (at most `max_s` of time).
+        fn until_phase(&mut self, phase: &str, max_s: f64) {
+            let end = self.wall_s + max_s;
+            while self.sup.phase_name() != phase {
+                assert!(
+                    self.wall_s < end && !self.sup.is_done(),
+                    "never reached {phase}: in {} with {:?}",
+                    self.sup.phase_name(),
+                    self.sup.ending()
+                );
+                self.period(true);
+            }
+        }
+
+        /// From boot to flying, with the scripted vehicle.
+        fn to_fly(&mut self) {
+            self.hear(heartbeat(false, self.mode));
+            self.until_phase("fly", 200.0);
+        }
+
+        fn ending(&self) -> Ending {
+            self.log
+                .iter()
+                .find_map(|c| match c {
+                    Command::End(e) => Some(e.clone()),
+                    _ => None,
+                })
+                .unwrap_or_else(|| panic!("no ending; in {}", self.sup.phase_name()))
+        }
+
+        fn said(&self, needle: &str) -> bool {
+            self.log
+                .iter()
+                .any(|c| matches!(c, Command::Say { text, .. } if text.contains(needle)))
+        }
+
+        fn requests(&self, pred: impl Fn(&Request) -> bool) -> usize {
+            self.log
+                .iter()
+                .filter(|c| matches!(c, Command::Request { request, .. } if pred(request)))
+                .count()
+        }
+
+        /// Runs periods (with `odometry`) until the mission ends, at most `max_s`.
+        fn until_end(&mut self, odometry: bool, max_s: f64) -> Ending {
+            let end = self.wall_s + max_s;
+            while !self.sup.is_done() {
+                assert!(self.wall_s < end, "no ending; in {}", self.sup.phase_name());
+                self.period(odometry);
+            }
+            self.ending()
+        }
+    }
+
+    fn is_disarm(r: &Request) -> bool {
+        r.arming() == Some(false)
+    }
+
+    fn is_arm(r: &Request) -> bool {
+        r.arming() == Some(true)
+    }
+
+    /// What the wind-down must have done: neutral streamed and sent, then (link alive,
+    /// vehicle armed) a disarm request, then the end.
+    fn assert_wound_down(b: &Bench, disarm: bool) {
+        let end = b.log.iter().position(|c| matches!(c, Command::End(_))).unwrap();
+        let neutral_ka = b.log[..end]
+            .iter()
+            .rposition(|c| *c == Command::KeepAlive(Some(AxisDemand::NEUTRAL)))
+            .expect("neutral keep-alive in the wind-down");
+        let neutrals = b.log[neutral_ka..end]
+            .iter()
+            .filter(|c| **c == Command::Setpoint(AxisDemand::NEUTRAL))
+            .count();
+        assert!(neutrals >= WIND_DOWN_NEUTRALS, "{neutrals} neutral setpoints");
+        let disarms = b.log[neutral_ka..end]
+            .iter()
+            .filter(|c| matches!(c, Command::Request { request, .. } if is_disarm(request)))
+            .count();
+        assert_eq!(disarms > 0, disarm, "disarm requests: {disarms}");
+        // Nothing but neutral after the wind-down began.
+        assert!(b.log[neutral_ka..].iter().all(|c| match c {
+            Command::Setpoint(d) => d.is_neutral(),
+            _ => true,
+        }));
+        assert_eq!(b.log.last(), Some(&Command::End(b.ending())));
+    }
+
+    #[test]
+    fn a_clean_start_up_flies_the_path_to_completion_and_disarms() {
+        let mut b = Bench::new(params(), Script::default());
+        b.hear(heartbeat(false, mode::MANUAL));
+        assert_eq!(b.sup.phase_name(), "lockstep");
+        // The vehicle has no SIM_LOCKSTEP: after the reads, off, and never set.
+        while b.sup.phase_name() == "lockstep" {
+            b.advance(0.05);
+            b.tick();
+        }
+        assert!(!b.sup.in_lockstep());
+        assert_eq!(b.requests(|r| matches!(r, Request::SetParam { .. })), 0);
+        assert_eq!(
+            b.requests(|r| matches!(r, Request::ReadParam { name } if name == lockstep::PARAM)),
+            lockstep::ATTEMPTS as usize
+        );
+        b.until_phase("fly", 200.0);
+        // In order: streams, ALT_HOLD, arm, then the dive's demand streamed, then neutral.
+        let first = |pred: &dyn Fn(&Command) -> bool| b.log.iter().position(pred).unwrap();
+        let interval = first(&|c| {
+            matches!(c, Command::Request { request: Request::Command { command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, .. }, .. })
+        });
+        let mode_req = first(&|c| {
+            matches!(c, Command::Request { request: Request::Command { command: MavCmd::MAV_CMD_DO_SET_MODE, .. }, .. })
+        });
+        let arm = first(&|c| matches!(c, Command::Request { request, .. } if is_arm(request)));
+        let dive = first(&|c| *c == Command::KeepAlive(Some(AxisDemand::heave(-0.2))));
+        assert!(interval < mode_req && mode_req < arm && arm < dive);
+        assert!(b.pos[2] >= 2.0 - 0.05, "dived to {}", b.pos[2]);
+        let e = b.until_end(true, 400.0);
+        assert_eq!(e, Ending::Completed);
+        assert_wound_down(&b, true);
+        let flown = b.sup.finish();
+        assert!(flown.metrics.steps > 100);
+        assert!(flown.funnel.is_some());
+        assert!(!flown.lockstep.on);
+        // Every flown step's setpoint came before its record.
+        let setpoints = b
+            .log
+            .windows(2)
+            .filter(|w| matches!((&w[0], &w[1]), (Command::Setpoint(_), Command::Record(_))))
+            .count() as u64;
+        assert_eq!(setpoints, flown.metrics.steps);
+    }
+
+    #[test]
+    fn arming_refused_is_retried_with_the_vehicles_reason_then_accepted() {
+        let mut b = Bench::new(
+            params(),
+            Script {
+                arm_refusals: 2,
+                ..Default::default()
+            },
+        );
+        b.to_fly();
+        assert_eq!(b.requests(is_arm), 3);
+        assert!(
+            b.said("arming refused: MAV_RESULT_DENIED (PreArm: Battery 1 unhealthy); retrying"),
+            "{:?}",
+            b.log
+        );
+    }
+
+    #[test]
+    fn arming_refused_until_the_timeout_never_starts() {
+        let mut p = params();
+        p.timeouts.arm_s = 5.0;
+        let mut b = Bench::new(
+            p,
+            Script {
+                arm_refusals: u32::MAX,
+                ..Default::default()
+            },
+        );
+        b.hear(heartbeat(false, mode::MANUAL));
+        let e = b.until_end(true, 60.0);
+        match &e {
+            Ending::NotStarted(StartFailure::ArmRefused { waited_s, last }) => {
+                assert_eq!(*waited_s, 5.0);
+                assert!(last.contains("PreArm: Battery 1 unhealthy"), "{last}");
+            }
+            e => panic!("{e:?}"),
+        }
+        assert_eq!(e.exit_code(true), 1);
+        // About one attempt per arm_retry_s, and no disarm of a vehicle that never armed.
+        let n = b.requests(is_arm);
+        assert!((4..=6).contains(&n), "{n} arming requests in 5 s");
+        assert_wound_down(&b, false);
+    }
+
+    #[test]
+    fn a_silent_arming_is_sent_again_with_the_confirmation_raised() {
+        let mut p = params();
+        p.timeouts.arm_s = 4.0;
+        let mut b = Bench::new(
+            p,
+            Script {
+                arm_silent: true,
+                ..Default::default()
+            },
+        );
+        b.hear(heartbeat(false, mode::MANUAL));
+        let e = b.until_end(true, 60.0);
+        assert!(
+            matches!(&e, Ending::NotStarted(StartFailure::ArmRefused { last, .. }) if last == "no COMMAND_ACK"),
+            "{e:?}"
+        );
+        let attempts: Vec<u32> = b
+            .log
+            .iter()
+            .filter_map(|c| match c {
+                Command::Request { request, attempt } if is_arm(request) => Some(*attempt),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(&attempts[..3], &[0, 1, 2], "{attempts:?}");
+    }
+
+    #[test]
+    fn a_dive_that_never_reaches_the_depth_times_out_and_winds_down() {
+        let mut p = params();
+        p.timeouts.dive_s = 10.0;
+        p.depth_m = Some(50.0);
+        let mut b = Bench::new(p, Script::default());
+        b.hear(heartbeat(false, mode::MANUAL));
+        b.until_phase("dive", 100.0);
+        // The vehicle stops sinking at 3 m.
+        let e = loop {
+            b.period(true);
+            b.pos[2] = b.pos[2].min(3.0);
+            if b.sup.is_done() {
+                break b.ending();
+            }
+            // The disarm is answered, which ends the wind-down.
+            assert!(b.wall_s < 200.0);
+        };
+        match &e {
+            Ending::Aborted(AbortReason::Dive { error }) => {
+                assert!(error.contains("did not reach 50 m within 10 s"), "{error}")
+            }
+            e => panic!("{e:?}"),
+        }
+        assert_eq!(e.exit_code(true), 2);
+        assert_wound_down(&b, true);
+    }
+
+    #[test]
+    fn an_odometry_gap_gets_neutral_within_a_period_and_a_fresh_funnel_after() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        for _ in 0..40 {
+            b.period(true);
+        }
+        let resets = b.sup.metrics().unwrap().funnel_resets;
+        // Odometry stops; ATTITUDE and HEARTBEAT go on. Ticks every 50 ms.
+        let lost_at = b.wall_s;
+        let mut neutral_at = None;
+        for _ in 0..30 {
+            let out = b.period(false);
+            assert!(!out.iter().any(|c| matches!(c, Command::Setpoint(d) if !d.is_neutral())));
+            if neutral_at.is_none() && out.contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))) {
+                neutral_at = Some(b.wall_s);
+            }
+        }
+        let after = neutral_at.expect("neutral during the gap") - lost_at;
+        // The vehicle-time watchdog (0.5 s) fires first here, within one 50 ms period.
+        assert!(after > 0.5 && after <= 0.5 + 0.05 + 1e-9, "{after}");
+        assert!(b.said("no LOCAL_POSITION_NED for"));
+        assert_eq!(b.sup.metrics().unwrap().odometry_losses, 1);
+        // Back: the keep-alive stops, a fresh funnel, the controller's setpoints again.
+        let out = b.period(true);
+        assert!(out.contains(&Command::KeepAlive(None)), "{out:?}");
+        assert!(out.iter().any(|c| matches!(c, Command::Setpoint(_))));
+        assert!(b.sup.metrics().unwrap().funnel_resets > resets);
+        assert!(b.said("odometry is back"));
+    }
+
+    #[test]
+    fn the_wall_clock_odometry_watchdog_fires_when_the_vehicle_clock_stops_too() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        b.period(true);
+        // A dead link: nothing at all, only ticks of the wall clock.
+        let start = b.wall_s;
+        let mut at = None;
+        while b.wall_s - start < 2.0 {
+            b.wall_s += 0.1;
+            if b.tick().contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))) {
+                at.get_or_insert(b.wall_s - start);
+            }
+        }
+        let at = at.expect("neutral on a dead link");
+        assert!(at > 0.8 && at <= 0.9 + 1e-9, "{at}");
+        assert!(!b.sup.is_done());
+    }
+
+    /// Into flight, then the link drops long enough for the vehicle's failsafe (no
+    /// odometry, then a disarmed HEARTBEAT).
+    fn failsafe_disarm(p: SupervisorParams) -> Bench {
+        let mut b = Bench::new(p, Script::default());
+        b.to_fly();
+        for _ in 0..20 {
+            b.period(true);
+        }
+        for _ in 0..20 {
+            b.period(false);
+        }
+        b.armed = false;
+        b.hear(heartbeat(false, mode::ALT_HOLD));
+        b
+    }
+
+    #[test]
+    fn a_failsafe_disarm_across_a_gap_aborts_by_default() {
+        let mut b = failsafe_disarm(params());
+        let e = b.ending();
+        assert!(
+            matches!(
+                &e,
+                Ending::Aborted(AbortReason::FailsafeDisarm {
+                    resumes: 0,
+                    resume_error: None,
+                    ..
+                })
+            ),
+            "{e:?}"
+        );
+        assert!(e.reason().unwrap().ends_with("after_failsafe_disarm = abort"));
+        // Disarmed already: neutral, no disarm request, no re-arm.
+        assert_wound_down(&b, false);
+        let arms_before = b.requests(is_arm);
+        b.period(true);
+        assert_eq!(b.requests(is_arm), arms_before);
+    }
+
+    #[test]
+    fn a_failsafe_disarm_resumes_when_configured_and_only_so_often() {
+        let mut p = params();
+        p.failsafe.after_failsafe_disarm = AfterFailsafeDisarm::Resume;
+        p.failsafe.max_resumes = 1;
+        let mut b = failsafe_disarm(p);
+        assert!(!b.sup.is_done());
+        b.until_phase("fly", 100.0);
+        assert_eq!(b.requests(is_arm), 2, "re-armed once");
+        assert!(b.said("resuming the mission"));
+        assert!(b.pos[2] >= 1.95, "back at depth");
+        for _ in 0..5 {
+            b.period(true);
+        }
+        assert_eq!(b.sup.metrics().unwrap().failsafe_resumes, 1);
+        // Its failsafe text, on a link that keeps dropping: the second time, abort.
+        b.hear(text("Lost manual control"));
+        b.armed = false;
+        b.hear(heartbeat(false, mode::ALT_HOLD));
+        let e = b.ending();
+        assert!(
+            matches!(&e, Ending::Aborted(AbortReason::FailsafeDisarm { resumes: 1, failsafe_text: Some(t), .. }) if t == "Lost manual control"),
+            "{e:?}"
+        );
+        assert!(e.reason().unwrap().contains("already resumed 1 times"));
+    }
+
+    #[test]
+    fn a_disarm_on_a_healthy_link_is_the_pilots_and_aborts() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        for _ in 0..30 {
+            b.period(true);
+        }
+        b.hear(text("Disarming motors"));
+        b.armed = false;
+        b.hear(heartbeat(false, mode::ALT_HOLD));
+        let e = b.ending();
+        assert_eq!(
+            e,
+            Ending::Aborted(AbortReason::Disarmed {
+                last_text: Some("Disarming motors".into())
+            })
+        );
+        assert_wound_down(&b, false);
+    }
+
+    #[test]
+    fn a_mode_changed_by_someone_else_aborts_and_disarms() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        for _ in 0..10 {
+            b.period(true);
+        }
+        b.mode = mode::MANUAL;
+        b.hear(heartbeat(true, mode::MANUAL));
+        let e = b.until_end(true, 10.0);
+        assert_eq!(
+            e,
+            Ending::Aborted(AbortReason::ModeChanged {
+                mode: "MANUAL".into()
+            })
+        );
+        assert_wound_down(&b, true);
+    }
+
+    #[test]
+    fn ctrl_c_in_flight_sends_neutral_and_disarms() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        for _ in 0..10 {
+            b.period(true);
+        }
+        let mut out = Vec::new();
+        let view = View {
+            wall_s: b.wall_s,
+            vehicle: &b.v,
+            rtt_s: None,
+        };
+        b.sup
+            .handle(&view, Event::Operator(OperatorRequest::Interrupt), &mut out);
+        for c in &out {
+            if let Command::Request { request, .. } = c {
+                b.answer(request);
+            }
+        }
+        b.log.extend(out);
+        let e = b.until_end(true, 5.0);
+        assert_eq!(e, Ending::Interrupted);
+        assert_eq!(e.exit_code(true), 130);
+        assert_wound_down(&b, true);
+        assert!(!b.armed, "the scripted vehicle was disarmed");
+    }
+
+    #[test]
+    fn ctrl_c_before_arming_ends_without_touching_the_vehicle() {
+        let mut b = Bench::new(params(), Script::default());
+        b.hear(heartbeat(false, mode::MANUAL));
+        b.until_phase("dead-band", 10.0);
+        let mut out = Vec::new();
+        let view = View {
+            wall_s: b.wall_s,
+            vehicle: &b.v,
+            rtt_s: None,
+        };
+        b.sup
+            .handle(&view, Event::Operator(OperatorRequest::Interrupt), &mut out);
+        assert_eq!(out.last(), Some(&Command::End(Ending::Interrupted)));
+        assert!(!out.iter().any(|c| matches!(c, Command::Request { .. } | Command::Setpoint(_))));
+    }
+
+    #[test]
+    fn a_panic_in_the_control_step_winds_down() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        for _ in 0..10 {
+            b.period(true);
+        }
+        b.sup.fail_next_step();
+        let e = b.until_end(true, 5.0);
+        match &e {
+            Ending::Aborted(AbortReason::Panic { message }) => {
+                assert!(message.contains("injected failure"), "{message}")
+            }
+            e => panic!("{e:?}"),
+        }
+        assert!(b.said("the control loop panicked"));
+        assert_wound_down(&b, true);
+    }
+
+    #[test]
+    fn a_silent_vehicle_is_a_lost_link_before_and_after_arming() {
+        let mut p = params();
+        p.timeouts.link_loss_s = 2.0;
+        // Before arming: it never started.
+        let mut b = Bench::new(p.clone(), Script::default());
+        b.hear(heartbeat(false, mode::MANUAL));
+        b.until_phase("dead-band", 10.0);
+        while !b.sup.is_done() {
+            b.wall_s += 0.1;
+            b.tick();
+            assert!(b.wall_s < 10.0);
+        }
+        assert_eq!(
+            b.ending(),
+            Ending::NotStarted(StartFailure::LinkLost { after_s: 2.0 })
+        );
+        // In flight: aborted, and no disarm is tried over a dead link.
+        let mut b = Bench::new(p, Script::default());
+        b.to_fly();
+        b.period(true);
+        while !b.sup.is_done() {
+            b.wall_s += 0.1;
+            b.tick();
+            assert!(b.wall_s < 1000.0);
+        }
+        assert_eq!(
+            b.ending(),
+            Ending::Aborted(AbortReason::LinkLost { after_s: 2.0 })
+        );
+        assert_wound_down(&b, false);
+    }
+
+    #[test]
+    fn no_vehicle_within_the_timeout_never_starts() {
+        let mut p = params();
+        p.timeouts.vehicle_s = 3.0;
+        let mut b = Bench::new(p, Script::default());
+        while !b.sup.is_done() {
+            b.wall_s += 0.1;
+            b.tick();
+        }
+        assert!((b.wall_s - 3.0).abs() < 0.15, "{}", b.wall_s);
+        assert!(matches!(
+            b.ending(),
+            Ending::NotStarted(StartFailure::NoVehicle { waited_s: 3.0, .. })
+        ));
+        assert!(b.log.iter().all(|c| !matches!(c, Command::Request { .. })));
+    }
+
+    #[test]
+    fn lockstep_is_joined_only_where_the_emulator_offers_it() {
+        // SIM_LOCKSTEP = 1: announced by setting it, then the supervisor's clock is the
+        // vehicle's: the dead-band read times out in vehicle time with the wall clock still.
+        let mut b = Bench::new(
+            params(),
+            Script {
+                sim_lockstep: Some(1.0),
+                ..Default::default()
+            },
+        );
+        b.hear(heartbeat(false, mode::MANUAL));
+        assert!(b.sup.in_lockstep());
+        assert!(b.log.contains(&Command::Lockstep));
+        assert_eq!(
+            b.requests(|r| matches!(r, Request::SetParam { name, value, .. } if name == lockstep::PARAM && *value == 1.0)),
+            1
+        );
+        assert!(b.said("lockstep: on"));
+        assert_eq!(b.sup.phase_name(), "dead-band");
+        let wall = b.wall_s;
+        while b.sup.phase_name() == "dead-band" {
+            b.t_ms += 100;
+            b.hear(b.attitude());
+        }
+        assert_eq!(b.wall_s, wall, "no wall time spent on the dead-band read in lockstep");
+        // SIM_LOCKSTEP = 0: a free-running emulator is never set into lockstep.
+        let mut b = Bench::new(
+            params(),
+            Script {
+                sim_lockstep: Some(0.0),
+                ..Default::default()
+            },
+        );
+        b.to_fly();
+        assert!(!b.sup.in_lockstep());
+        assert_eq!(b.requests(|r| matches!(r, Request::SetParam { .. })), 0);
+        assert!(b.said("lockstep: off: SIM_LOCKSTEP = 0"));
+        // --no-lockstep: not even asked.
+        let mut p = params();
+        p.lockstep = false;
+        let mut b = Bench::new(
+            p,
+            Script {
+                sim_lockstep: Some(1.0),
+                ..Default::default()
+            },
+        );
+        b.to_fly();
+        assert!(!b.sup.in_lockstep());
+        assert_eq!(
+            b.requests(|r| matches!(r, Request::ReadParam { name } if name == lockstep::PARAM)),
+            0
+        );
+        let flown = b.sup.finish();
+        assert!(flown.lockstep.why.contains("--no-lockstep"));
+    }
+
+    #[test]
+    fn the_firmwares_own_dead_band_offset_is_not_compensated_twice() {
+        let mut p = params();
+        p.actuator.params.compensation = Compensation::Auto;
+        let mut b = Bench::new(
+            p,
+            Script {
+                dead_band_us: Some(25.0),
+                ..Default::default()
+            },
+        );
+        b.to_fly();
+        assert!(b.said("MOT_DZ_PWM = 25 us"));
+        let m = b.sup.controller.as_ref().unwrap().actuator();
+        let full = ActuatorModel::new(&VehicleParams::default(), true, 0.0);
+        assert!(m.compensated_dead_band_us < full.compensated_dead_band_us);
+    }
+
+    #[test]
+    fn refused_streams_are_a_warning_not_a_failure() {
+        let mut b = Bench::new(
+            params(),
+            Script {
+                interval_result: MavResult::MAV_RESULT_UNSUPPORTED,
+                ..Default::default()
+            },
+        );
+        b.to_fly();
+        assert!(b.said("flying at the vehicle's own stream rate"));
+    }
+
+    #[test]
+    fn a_non_finite_estimate_is_not_flown_on() {
+        let mut b = Bench::new(params(), Script::default());
+        b.to_fly();
+        b.period(true);
+        let steps = b.sup.metrics().unwrap().steps;
+        b.pos[0] = f64::NAN;
+        let out = b.period(true);
+        assert!(!out.iter().any(|c| matches!(c, Command::Setpoint(_) | Command::Record(_))));
+        assert_eq!(b.sup.metrics().unwrap().steps, steps);
+    }
+
+    #[test]
+    fn the_controllers_verdicts_end_the_flight() {
+        // A stall: the vehicle never moves.
+        let mut p = params();
+        p.watchdog.stall_s = 5.0;
+        let mut b = Bench::new(p, Script::default());
+        b.to_fly();
+        let e = loop {
+            b.period(true);
+            b.pos = [0.0, 0.0, 2.0];
+            if b.sup.is_done() {
+                break b.ending();
+            }
+            assert!(b.wall_s < 300.0);
+        };
+        assert!(
+            matches!(e, Ending::Aborted(AbortReason::Stalled { .. })),
+            "{e:?}"
+        );
+        assert_wound_down(&b, true);
+    }
+
+    #[test]
+    fn bad_parameters_and_paths_are_refused_before_anything_starts() {
+        let short = Supervisor::new(&[[0.0, 0.0]], &[], params()).unwrap_err();
+        assert!(short.to_string().contains("at least 2"), "{short}");
+        let mut p = params();
+        p.timeouts.arm_s = -1.0;
+        let e = Supervisor::new(&[[0.0, 0.0], [1.0, 0.0]], &[], p).unwrap_err();
+        assert!(e.to_string().contains("timeouts.arm_s"), "{e}");
+    }
+}
