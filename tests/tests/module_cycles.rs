@@ -361,7 +361,7 @@ fn cycles(g: &BTreeMap<String, BTreeSet<String>>) -> Vec<BTreeSet<String>> {
 }
 
 /// Cycles known on main and being removed (issue 17): each must go, and none may be added.
-const KNOWN: &[&str] = &["companion: mission::run <-> output::progress <-> output::report"];
+const KNOWN: &[&str] = &[];
 
 #[test]
 fn no_module_imports_itself_through_others() {

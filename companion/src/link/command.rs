@@ -264,24 +264,7 @@ impl<T: Transport> Link<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mavlink::dialects::ardupilotmega::{COMMAND_ACK_DATA, PARAM_VALUE_DATA};
-
-    #[allow(clippy::needless_update)]
-    fn ack(command: MavCmd, result: MavResult) -> MavMessage {
-        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-            command,
-            result,
-            ..Default::default()
-        })
-    }
-
-    fn param(name: &str, value: f32) -> MavMessage {
-        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: value,
-            param_id: name.into(),
-            ..Default::default()
-        })
-    }
+    use crate::testkit::msg::{ack, param};
 
     #[test]
     fn an_exchange_sends_again_after_each_wait_then_gives_up() {

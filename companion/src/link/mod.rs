@@ -671,26 +671,13 @@ mod tests {
     }
 
     use mavedge::{MemoryTransport, SigningKey};
-    use mavlink::dialects::ardupilotmega::{
-        HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot, MavModeFlag, MavState, MavType,
-    };
+    use mavlink::dialects::ardupilotmega::LOCAL_POSITION_NED_DATA;
 
     const VEHICLE: &str = "10.0.0.2:14550";
     const STRANGER: &str = "10.0.0.66:14550";
 
     fn vehicle_heartbeat(armed: bool) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: 2,
-            mavtype: MavType::MAV_TYPE_SUBMARINE,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: if armed {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            } else {
-                MavModeFlag::empty()
-            },
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
+        crate::testkit::msg::heartbeat(armed, 2)
     }
 
     fn frame(msg: &MavMessage, seq: u8, signing: Option<&mut Signing>) -> Vec<u8> {

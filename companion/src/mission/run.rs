@@ -315,9 +315,10 @@ mod tests {
         );
         // The fake ArduSub has no SIM_LOCKSTEP: no lockstep, and the reason says why.
         assert!(!out.lockstep.on && out.lockstep.why.contains("real vehicle"));
-        // Every answered sample's latency was measured, and the logs are whole.
+        // Every answered sample's latency was measured (each flown step's, and the last
+        // sample's, answered by the wind-down's neutral), and the logs are whole.
         let lat = out.control_latency.unwrap();
-        assert_eq!(lat.samples, out.metrics.steps);
+        assert_eq!(lat.samples, out.metrics.steps + 1);
         assert!(lat.p50 <= lat.p99 && lat.p99 <= lat.max, "{lat:?}");
         let csv = std::fs::read_to_string(&out.csv_path).unwrap();
         assert_eq!(csv.lines().count() as u64, out.metrics.steps + 1);

@@ -1608,11 +1608,10 @@ mod tests {
     #![allow(clippy::needless_update)] // fields differ with mav2-message-extensions
 
     use super::*;
+    use crate::testkit::msg::{ack, heartbeat, param, statustext as text};
     use mavlink::MavHeader;
     use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, COMMAND_ACK_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA, MavAutopilot,
-        MavCmd, MavModeFlag, MavSeverity, MavState, MavType, NAMED_VALUE_FLOAT_DATA,
-        PARAM_VALUE_DATA, STATUSTEXT_DATA,
+        ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, MavCmd, NAMED_VALUE_FLOAT_DATA,
     };
 
     const HDR: MavHeader = MavHeader {
@@ -1670,45 +1669,6 @@ mod tests {
         p
     }
 
-    fn heartbeat(armed: bool, mode: u32) -> MavMessage {
-        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: mode,
-            mavtype: MavType::MAV_TYPE_SUBMARINE,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: if armed {
-                MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
-            } else {
-                MavModeFlag::empty()
-            },
-            system_status: MavState::MAV_STATE_ACTIVE,
-            mavlink_version: 3,
-        })
-    }
-
-    fn ack(command: MavCmd, result: MavResult) -> MavMessage {
-        MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-            command,
-            result,
-            ..Default::default()
-        })
-    }
-
-    fn param(name: &str, value: f32) -> MavMessage {
-        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: value,
-            param_id: name.into(),
-            ..Default::default()
-        })
-    }
-
-    fn text(t: &str) -> MavMessage {
-        MavMessage::STATUSTEXT(STATUSTEXT_DATA {
-            severity: MavSeverity::MAV_SEVERITY_CRITICAL,
-            text: t.into(),
-            ..Default::default()
-        })
-    }
-
     impl Bench {
         fn new(p: SupervisorParams, script: Script) -> Bench {
             // 30 m straight north: long enough to be in flight for a while.
@@ -1744,6 +1704,24 @@ mod tests {
                 Some(m) => self.sup.handle(&view, Event::Heard(m), &mut out),
                 None => self.sup.handle(&view, Event::Tick, &mut out),
             }
+            for c in &out {
+                if let Command::Request { request, .. } = c {
+                    self.answer(request);
+                }
+            }
+            self.log.extend(out.iter().cloned());
+            out
+        }
+
+        /// The operator asks; the scripted vehicle answers what follows.
+        fn operator(&mut self, r: OperatorRequest) -> Vec<Command> {
+            let mut out = Vec::new();
+            let view = View {
+                wall_s: self.wall_s,
+                vehicle: &self.v,
+                rtt_s: None,
+            };
+            self.sup.handle(&view, Event::Operator(r), &mut out);
             for c in &out {
                 if let Command::Request { request, .. } = c {
                     self.answer(request);
@@ -2270,20 +2248,7 @@ mod tests {
         for _ in 0..10 {
             b.period(true);
         }
-        let mut out = Vec::new();
-        let view = View {
-            wall_s: b.wall_s,
-            vehicle: &b.v,
-            rtt_s: None,
-        };
-        b.sup
-            .handle(&view, Event::Operator(OperatorRequest::Interrupt), &mut out);
-        for c in &out {
-            if let Command::Request { request, .. } = c {
-                b.answer(request);
-            }
-        }
-        b.log.extend(out);
+        b.operator(OperatorRequest::Interrupt);
         let e = b.until_end(true, 5.0);
         assert_eq!(e, Ending::Interrupted);
         assert_eq!(e.exit_code(true), 130);
@@ -2296,14 +2261,7 @@ mod tests {
         let mut b = Bench::new(params(), Script::default());
         b.hear(heartbeat(false, mode::MANUAL));
         b.until_phase("dead-band", 10.0);
-        let mut out = Vec::new();
-        let view = View {
-            wall_s: b.wall_s,
-            vehicle: &b.v,
-            rtt_s: None,
-        };
-        b.sup
-            .handle(&view, Event::Operator(OperatorRequest::Interrupt), &mut out);
+        let out = b.operator(OperatorRequest::Interrupt);
         assert_eq!(out.last(), Some(&Command::End(Ending::Interrupted)));
         assert!(!out.iter().any(|c| matches!(c, Command::Request { .. } | Command::Setpoint(_))));
     }

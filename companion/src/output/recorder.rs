@@ -176,20 +176,19 @@ mod tests {
         })
     }
 
+    fn quiet() -> ProgressSetup {
+        ProgressSetup {
+            wanted: false,
+            water: None,
+        }
+    }
+
     /// Waiting (lockstep) writes every row, in order; control.csv reads back whole.
     #[test]
     fn in_lockstep_every_row_is_written_in_order() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("control.csv");
-        let mut r = Recorder::start(
-            &path,
-            ProgressSetup {
-                wanted: false,
-                water: None,
-            },
-            2,
-        )
-        .unwrap();
+        let mut r = Recorder::start(&path, quiet(), 2).unwrap();
         for k in 0..500 {
             r.record(step(k), true);
         }
@@ -205,15 +204,7 @@ mod tests {
     fn without_waiting_a_full_queue_drops_and_counts() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("control.csv");
-        let mut r = Recorder::start(
-            &path,
-            ProgressSetup {
-                wanted: false,
-                water: None,
-            },
-            1,
-        )
-        .unwrap();
+        let mut r = Recorder::start(&path, quiet(), 1).unwrap();
         for k in 0..20_000 {
             r.record(step(k), false);
         }
