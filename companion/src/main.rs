@@ -8,11 +8,11 @@
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, Subcommand, ValueEnum};
 use companion::config::controller::{ControllerConfig, GuidanceMode};
+use companion::config::failsafe::AfterFailsafeDisarm;
 use companion::config::mission::{self, Mission};
 use companion::control::WatchdogParams;
 use companion::control::actuator::Compensation;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
-use companion::config::failsafe::AfterFailsafeDisarm;
 use companion::mission::outcome::Ending;
 use companion::mission::run::{self, RunOptions};
 use companion::mission::supervisor::{ActuatorSetup, SupervisorParams};

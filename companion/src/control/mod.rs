@@ -16,7 +16,7 @@ pub mod ppc;
 pub mod watchdog;
 
 pub use crate::control::metrics::{FlightMetrics, LatencyMetrics};
-pub use crate::control::watchdog::WatchdogParams;
+pub use crate::control::watchdog::{Verdict, WatchdogParams};
 
 use crate::config::controller::{ControllerConfig, LatencyParams, PpcParams};
 use crate::control::actuator::ActuatorModel;
@@ -80,23 +80,6 @@ impl AxisDemand {
     pub fn is_neutral(&self) -> bool {
         *self == AxisDemand::NEUTRAL
     }
-}
-
-/// How a step ended the mission, if it did.
-#[derive(Debug, Clone, PartialEq)]
-pub enum Verdict {
-    /// Keep flying: send the demand.
-    Fly,
-    /// The last target is reached.
-    Completed,
-    /// No progress along the path for `for_s` vehicle seconds.
-    Stalled {
-        waypoint: usize,
-        total: usize,
-        for_s: f64,
-    },
-    /// The mission's time limit passed.
-    TimeLimit { limit_s: f64 },
 }
 
 /// What one step produced.

@@ -2,8 +2,24 @@
 //! (stalled), and the mission time limit. Pure: the control step feeds it the vehicle's
 //! time and the target's progress.
 
-use crate::control::Verdict;
 use serde::{Deserialize, Serialize};
+
+/// How a step ended the mission, if it did.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    /// Keep flying: send the demand.
+    Fly,
+    /// The last target is reached.
+    Completed,
+    /// No progress along the path for `for_s` vehicle seconds.
+    Stalled {
+        waypoint: usize,
+        total: usize,
+        for_s: f64,
+    },
+    /// The mission's time limit passed.
+    TimeLimit { limit_s: f64 },
+}
 
 /// `[watchdog]` of a mission file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

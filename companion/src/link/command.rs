@@ -312,7 +312,8 @@ mod tests {
             Some(Answer::Param(1.0))
         );
         assert_eq!(read.answer(&param("SIM_SPEEDUP", 1.0)), None);
-        let MavMessage::PARAM_SET(s) = Request::set_param_int8("SIM_LOCKSTEP", 1.0).message(0, (1, 1))
+        let MavMessage::PARAM_SET(s) =
+            Request::set_param_int8("SIM_LOCKSTEP", 1.0).message(0, (1, 1))
         else {
             panic!()
         };

@@ -82,14 +82,14 @@ pub fn encode_setpoint(
                 .iter()
                 .any(|v| v.abs() > 1.0);
             let msg = MavMessage::RC_CHANNELS_OVERRIDE(RC_CHANNELS_OVERRIDE_DATA {
-                chan1_raw: PWM_NEUTRAL_US,         // pitch
-                chan2_raw: PWM_NEUTRAL_US,         // roll
-                chan3_raw: pwm_from_tau(d.heave),  // throttle
-                chan4_raw: pwm_from_tau(d.yaw),    // yaw
+                chan1_raw: PWM_NEUTRAL_US,          // pitch
+                chan2_raw: PWM_NEUTRAL_US,          // roll
+                chan3_raw: pwm_from_tau(d.heave),   // throttle
+                chan4_raw: pwm_from_tau(d.yaw),     // yaw
                 chan5_raw: pwm_from_tau(d.forward), // forward
                 chan6_raw: pwm_from_tau(d.lateral), // lateral
-                chan7_raw: u16::MAX,               // camera pan: no change
-                chan8_raw: u16::MAX,               // camera tilt: no change
+                chan7_raw: u16::MAX,                // camera pan: no change
+                chan8_raw: u16::MAX,                // camera tilt: no change
                 target_system,
                 target_component,
                 ..Default::default()

@@ -309,27 +309,26 @@ mod tests {
     fn a_gcs_or_an_unwanted_system_never_becomes_the_vehicle() {
         let mut v = VehicleState::default();
         assert_eq!(
-            v.observe(
-                &hdr(200),
-                &heartbeat(MavType::MAV_TYPE_GCS, false), None),
+            v.observe(&hdr(200), &heartbeat(MavType::MAV_TYPE_GCS, false), None),
             Heard::Other
         );
         assert_eq!(
             v.observe(
                 &hdr(2),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), Some(1)),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+                Some(1)
+            ),
             Heard::Other
         );
         assert_eq!(v.sysid, None);
         // Odometry before the vehicle is known is not the vehicle's.
-        assert_eq!(
-            v.observe(&hdr(1), &odometry(10, 1.0), None),
-            Heard::Other
-        );
+        assert_eq!(v.observe(&hdr(1), &odometry(10, 1.0), None), Heard::Other);
         assert_eq!(
             v.observe(
                 &hdr(1),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true), Some(1)),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true),
+                Some(1)
+            ),
             Heard::Found
         );
         assert!(v.armed);
@@ -338,13 +337,12 @@ mod tests {
         assert_eq!(
             v.observe(
                 &hdr(3),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+                None
+            ),
             Heard::Other
         );
-        assert_eq!(
-            v.observe(&hdr(3), &odometry(20, 9.0), None),
-            Heard::Other
-        );
+        assert_eq!(v.observe(&hdr(3), &odometry(20, 9.0), None), Heard::Other);
         assert!(v.armed);
         assert_eq!(v.odometry_count, 0);
     }
@@ -354,12 +352,11 @@ mod tests {
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+            None,
+        );
         for (t, x) in [(100, 1.0), (100, 1.0), (200, 2.0)] {
-            assert_eq!(
-                v.observe(&hdr(1), &odometry(t, x), None),
-                Heard::Vehicle
-            );
+            assert_eq!(v.observe(&hdr(1), &odometry(t, x), None), Heard::Vehicle);
         }
         assert_eq!(v.odometry_count, 2);
         assert_eq!(v.time_boot_ms, Some(200));
@@ -397,7 +394,9 @@ mod tests {
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+            None,
+        );
         for i in 0..(MAX_STATUSTEXTS + 100) {
             let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                 severity: mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_INFO,

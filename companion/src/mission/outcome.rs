@@ -284,7 +284,11 @@ impl TryFrom<EndingRecord> for Ending {
     type Error = String;
 
     fn try_from(r: EndingRecord) -> Result<Self, Self::Error> {
-        let cause = || r.cause.clone().ok_or_else(|| format!("{:?} without a cause", r.kind));
+        let cause = || {
+            r.cause
+                .clone()
+                .ok_or_else(|| format!("{:?} without a cause", r.kind))
+        };
         Ok(match r.kind {
             EndingKind::Completed => Ending::Completed,
             EndingKind::Interrupted => Ending::Interrupted,
@@ -448,6 +452,10 @@ mod tests {
             hint: " (nothing was received)".into(),
         });
         assert_eq!(no.exit_code(true), 1);
-        assert!(no.reason().unwrap().starts_with("no vehicle HEARTBEAT on udpin"));
+        assert!(
+            no.reason()
+                .unwrap()
+                .starts_with("no vehicle HEARTBEAT on udpin")
+        );
     }
 }

@@ -132,7 +132,11 @@ pub async fn fly(
         }
         if !interrupt_sent && interrupted.load(Ordering::SeqCst) {
             interrupt_sent = true;
-            sup.handle(&view, Event::Operator(OperatorRequest::Interrupt), &mut cmds);
+            sup.handle(
+                &view,
+                Event::Operator(OperatorRequest::Interrupt),
+                &mut cmds,
+            );
         }
         driver.execute(&mut cmds, &mut link, &mut recorder).await;
     }
@@ -322,7 +326,13 @@ mod tests {
         assert!(lat.p50 <= lat.p99 && lat.p99 <= lat.max, "{lat:?}");
         let csv = std::fs::read_to_string(&out.csv_path).unwrap();
         assert_eq!(csv.lines().count() as u64, out.metrics.steps + 1);
-        assert_eq!(out.log, LogStats { rows: out.metrics.steps, dropped: 0 });
+        assert_eq!(
+            out.log,
+            LogStats {
+                rows: out.metrics.steps,
+                dropped: 0
+            }
+        );
         let frames = crate::tlog::read_frames(&std::fs::read(&out.tlog_path).unwrap()).unwrap();
         assert!(
             frames.len() as u64 >= out.link.traffic.messages_in + out.link.traffic.messages_out - 5
@@ -338,7 +348,10 @@ mod tests {
         let out = fly_path(&[[0.0, 0.0], [1.0, 0.0]], &opts).await;
         let msg = out.ending.reason().unwrap();
         assert!(matches!(out.ending, Ending::NotStarted(_)), "{msg}");
-        assert!(msg.contains("no vehicle HEARTBEAT on udpin:127.0.0.1"), "{msg}");
+        assert!(
+            msg.contains("no vehicle HEARTBEAT on udpin:127.0.0.1"),
+            "{msg}"
+        );
         assert!(msg.contains("nothing was received"), "{msg}");
         assert_eq!(out.ending.exit_code(true), 1);
     }
@@ -361,7 +374,10 @@ mod tests {
         v.stop.store(true, Ordering::SeqCst);
         let msg = out.ending.reason().unwrap();
         assert!(
-            matches!(out.ending, Ending::NotStarted(StartFailure::NoPosition { .. })),
+            matches!(
+                out.ending,
+                Ending::NotStarted(StartFailure::NoPosition { .. })
+            ),
             "{msg}"
         );
         assert!(msg.contains("LOCAL_POSITION_NED"), "{msg}");
@@ -416,7 +432,10 @@ mod tests {
         let log = v.handle.await.unwrap();
         assert_completed_without_failsafe(&out, &log);
         assert!(out.metrics.odometry_losses >= 1);
-        assert!(out.metrics.funnel_resets >= 1, "a fresh funnel after the gap");
+        assert!(
+            out.metrics.funnel_resets >= 1,
+            "a fresh funnel after the gap"
+        );
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

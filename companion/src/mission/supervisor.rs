@@ -61,7 +61,9 @@ use crate::config::controller::ControllerConfig;
 use crate::config::dive::Dive;
 use crate::config::failsafe::{AfterFailsafeDisarm, Failsafe, is_failsafe_text};
 use crate::config::timeouts::Timeouts;
-use crate::control::actuator::{ActuatorModel, ActuatorParams, Compensation, FIRMWARE_DEAD_BAND_PARAM};
+use crate::control::actuator::{
+    ActuatorModel, ActuatorParams, Compensation, FIRMWARE_DEAD_BAND_PARAM,
+};
 use crate::control::ppc::Measurement;
 use crate::control::{AxisDemand, Controller, FlightMetrics, StepOutput, Verdict, WatchdogParams};
 use crate::link::command::{Answer, Exchange, Poll, Request};
@@ -306,20 +308,46 @@ enum WindStage {
 
 #[derive(Debug, Clone)]
 enum Phase {
-    Boot { since_wall: f64 },
+    Boot {
+        since_wall: f64,
+    },
     /// Reading SIM_LOCKSTEP, then (`joining`) announcing ourselves.
-    Lockstep { ex: Exchange, joining: bool },
-    DeadBand { ex: Option<Exchange> },
-    Streams { next: usize, ex: Option<Exchange> },
-    Position { since: f64, announced: bool },
-    Rate { n0: u64, t0_ms: u32, since: f64 },
-    PilotGain { since: f64 },
+    Lockstep {
+        ex: Exchange,
+        joining: bool,
+    },
+    DeadBand {
+        ex: Option<Exchange>,
+    },
+    Streams {
+        next: usize,
+        ex: Option<Exchange>,
+    },
+    Position {
+        since: f64,
+        announced: bool,
+    },
+    Rate {
+        n0: u64,
+        t0_ms: u32,
+        since: f64,
+    },
+    PilotGain {
+        since: f64,
+    },
     Mode(Attempts),
     Arm(Attempts),
-    Dive { since: f64 },
-    Settle { until: f64 },
+    Dive {
+        since: f64,
+    },
+    Settle {
+        until: f64,
+    },
     Fly(Box<Fly>),
-    WindDown { ending: Ending, stage: WindStage },
+    WindDown {
+        ending: Ending,
+        stage: WindStage,
+    },
     Done,
     /// The phase is being stepped (a placeholder while its step method owns it).
     Stepping,
@@ -456,10 +484,7 @@ impl Supervisor {
     pub fn finish(self) -> Flown {
         Flown {
             ending: self.ending.unwrap_or(Ending::Interrupted),
-            metrics: self
-                .controller
-                .map(|c| c.metrics)
-                .unwrap_or_default(),
+            metrics: self.controller.map(|c| c.metrics).unwrap_or_default(),
             funnel: self.funnel,
             controller: self.flown,
             lockstep: self.lockstep,
@@ -618,7 +643,9 @@ impl Supervisor {
             Phase::Dive { since } => self.dive(v, now, since, out),
             Phase::Settle { until } => self.settle(v, now, until, out),
             Phase::Fly(f) => self.fly(v, *f, heard, out),
-            Phase::WindDown { ending, stage } => self.wind_down_step(v, now, ending, stage, heard, out),
+            Phase::WindDown { ending, stage } => {
+                self.wind_down_step(v, now, ending, stage, heard, out)
+            }
             Phase::Done | Phase::Stepping => (Phase::Done, false),
         };
         // A step that wound down or ended set the phase itself.
@@ -808,9 +835,11 @@ impl Supervisor {
         });
         match Self::drive(&mut ex, now, heard, out) {
             None => return (Phase::Streams { next, ex: Some(ex) }, false),
-            Some(Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED))) => {
-                self.say(out, Level::INFO, format!("message {id} interval accepted at {hz} Hz"))
-            }
+            Some(Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED))) => self.say(
+                out,
+                Level::INFO,
+                format!("message {id} interval accepted at {hz} Hz"),
+            ),
             Some(Some(a)) => self.say(
                 out,
                 Level::WARN,
@@ -828,7 +857,13 @@ impl Supervisor {
                 ),
             ),
         }
-        (Phase::Streams { next: next + 1, ex: None }, true)
+        (
+            Phase::Streams {
+                next: next + 1,
+                ex: None,
+            },
+            true,
+        )
     }
 
     fn position(
@@ -906,7 +941,11 @@ impl Supervisor {
                      requested; control runs at the measured rate"
                 ),
             ),
-            Some(hz) => self.say(out, Level::INFO, format!("LOCAL_POSITION_NED rate {hz:.1} Hz")),
+            Some(hz) => self.say(
+                out,
+                Level::INFO,
+                format!("LOCAL_POSITION_NED rate {hz:.1} Hz"),
+            ),
             None => {}
         }
         (Phase::PilotGain { since: now }, true)
@@ -955,7 +994,11 @@ impl Supervisor {
 
     /// Condition (10) on this plan, vehicle and gain; with auto-tune its proposal is what
     /// flies. Then the controller.
-    fn prepare_controller(&mut self, gain: f64, out: &mut Vec<Command>) -> Result<(), StartFailure> {
+    fn prepare_controller(
+        &mut self,
+        gain: f64,
+        out: &mut Vec<Command>,
+    ) -> Result<(), StartFailure> {
         let actuator = self
             .actuator
             .clone()
@@ -1022,7 +1065,12 @@ impl Supervisor {
 
     /// A start-up step failed: the mission never started (wound down if arming was
     /// asked for); in a resume it is the failsafe's abort.
-    fn failed(&mut self, v: &View<'_>, what: StartFailure, out: &mut Vec<Command>) -> (Phase, bool) {
+    fn failed(
+        &mut self,
+        v: &View<'_>,
+        what: StartFailure,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
         match self.resume.take() {
             Some(r) => {
                 let ending = self.resume_failed(r, what.to_string());
@@ -1102,7 +1150,9 @@ impl Supervisor {
             self.say(out, Level::INFO, "armed".into());
             return match self.params.depth_m {
                 Some(depth_m) => {
-                    out.push(Command::KeepAlive(Some(AxisDemand::heave(self.params.dive.heave))));
+                    out.push(Command::KeepAlive(Some(AxisDemand::heave(
+                        self.params.dive.heave,
+                    ))));
                     self.say(out, Level::INFO, format!("diving to {depth_m} m"));
                     (Phase::Dive { since: now }, true)
                 }
@@ -1125,7 +1175,11 @@ impl Supervisor {
             if now < t {
                 return (Phase::Arm(a), false);
             }
-            self.say(out, Level::INFO, format!("arming refused: {}; retrying", a.last));
+            self.say(
+                out,
+                Level::INFO,
+                format!("arming refused: {}; retrying", a.last),
+            );
             a.retry_at = None;
         }
         if a.confirm_until.is_some() {
@@ -1185,7 +1239,13 @@ impl Supervisor {
         false
     }
 
-    fn dive(&mut self, v: &View<'_>, now: f64, since: f64, out: &mut Vec<Command>) -> (Phase, bool) {
+    fn dive(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        since: f64,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
         if self.armed_check(v, out) {
             return (Phase::Done, false);
         }
@@ -1214,7 +1274,13 @@ impl Supervisor {
         (Phase::Dive { since }, false)
     }
 
-    fn settle(&mut self, v: &View<'_>, now: f64, until: f64, out: &mut Vec<Command>) -> (Phase, bool) {
+    fn settle(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        until: f64,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
         if self.armed_check(v, out) {
             return (Phase::Done, false);
         }
@@ -1295,7 +1361,11 @@ impl Supervisor {
         if let Some(limit_s) = self.params.timeouts.mission_s
             && v.wall_s - f.since_wall > limit_s
         {
-            self.wind_down(v, Ending::Aborted(AbortReason::WallTimeLimit { limit_s }), out);
+            self.wind_down(
+                v,
+                Ending::Aborted(AbortReason::WallTimeLimit { limit_s }),
+                out,
+            );
             return (Phase::Done, false);
         }
         let t = &self.params.timeouts;
@@ -1329,10 +1399,13 @@ impl Supervisor {
                 out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
             }
         }
-        if new_sample && let Some(o) = v.vehicle.odometry
-        {
+        if new_sample && let Some(o) = v.vehicle.odometry {
             f.seen_count = v.vehicle.odometry_count;
-            let finite = o.pos_ned_m.iter().chain(&o.vel_ned_mps).all(|x| x.is_finite());
+            let finite = o
+                .pos_ned_m
+                .iter()
+                .chain(&o.vel_ned_mps)
+                .all(|x| x.is_finite());
             let yaw_rad = v.vehicle.yaw_rad.filter(|y| y.is_finite()).unwrap_or(0.0);
             if !finite {
                 // A corrupt estimate is no sample: the odometry watchdog takes over if
@@ -1491,9 +1564,11 @@ impl Supervisor {
                 let t = self.metrics().map(|m| m.mission_time_s).unwrap_or(0.0);
                 self.say(out, Level::INFO, format!("mission completed in {t:.1} s"));
             }
-            Ending::Interrupted => {
-                self.say(out, Level::WARN, "interrupted: neutral setpoints, disarming".into())
-            }
+            Ending::Interrupted => self.say(
+                out,
+                Level::WARN,
+                "interrupted: neutral setpoints, disarming".into(),
+            ),
             Ending::Aborted(r) => self.say(out, Level::WARN, format!("mission aborted: {r}")),
             Ending::NotStarted(f) => self.say(out, Level::WARN, format!("not started: {f}")),
         }
@@ -1756,10 +1831,9 @@ mod tests {
                     FIRMWARE_DEAD_BAND_PARAM => self.script.dead_band_us.map(|v| param(name, v)),
                     _ => None,
                 },
-                Request::SetParam { name, value, .. } => {
-                    (name == lockstep::PARAM && self.script.sim_lockstep.is_some())
-                        .then(|| param(name, *value))
-                }
+                Request::SetParam { name, value, .. } => (name == lockstep::PARAM
+                    && self.script.sim_lockstep.is_some())
+                .then(|| param(name, *value)),
                 Request::Command { command, params } => match command {
                     MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                         Some(ack(*command, self.script.interval_result))
@@ -1824,11 +1898,13 @@ mod tests {
                 out.extend(self.hear(heartbeat(self.armed, self.mode)));
             }
             if self.t_ms % 500 < 50 {
-                out.extend(self.hear(MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
-                    time_boot_ms: self.t_ms,
-                    value: 0.5,
-                    name: "PilotGain".into(),
-                })));
+                out.extend(
+                    self.hear(MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+                        time_boot_ms: self.t_ms,
+                        value: 0.5,
+                        name: "PilotGain".into(),
+                    })),
+                );
             }
             out.extend(self.hear(self.attitude()));
             if odometry {
@@ -1837,7 +1913,9 @@ mod tests {
             if self.armed && self.keepalive().is_some_and(|k| k.heave < 0.0) {
                 self.pos[2] += 0.05;
             }
-            if let Some(Command::Record(s)) = out.iter().rev().find(|c| matches!(c, Command::Record(_))) {
+            if let Some(Command::Record(s)) =
+                out.iter().rev().find(|c| matches!(c, Command::Record(_)))
+            {
                 self.pos[0] = s.row.target_x_m;
                 self.pos[1] = s.row.target_y_m;
             }
@@ -1917,7 +1995,11 @@ mod tests {
     /// What the wind-down must have done: neutral streamed and sent, then (link alive,
     /// vehicle armed) a disarm request, then the end.
     fn assert_wound_down(b: &Bench, disarm: bool) {
-        let end = b.log.iter().position(|c| matches!(c, Command::End(_))).unwrap();
+        let end = b
+            .log
+            .iter()
+            .position(|c| matches!(c, Command::End(_)))
+            .unwrap();
         let neutral_ka = b.log[..end]
             .iter()
             .rposition(|c| *c == Command::KeepAlive(Some(AxisDemand::NEUTRAL)))
@@ -1926,7 +2008,10 @@ mod tests {
             .iter()
             .filter(|c| **c == Command::Setpoint(AxisDemand::NEUTRAL))
             .count();
-        assert!(neutrals >= WIND_DOWN_NEUTRALS, "{neutrals} neutral setpoints");
+        assert!(
+            neutrals >= WIND_DOWN_NEUTRALS,
+            "{neutrals} neutral setpoints"
+        );
         let disarms = b.log[neutral_ka..end]
             .iter()
             .filter(|c| matches!(c, Command::Request { request, .. } if is_disarm(request)))
@@ -1960,10 +2045,28 @@ mod tests {
         // In order: streams, ALT_HOLD, arm, then the dive's demand streamed, then neutral.
         let first = |pred: &dyn Fn(&Command) -> bool| b.log.iter().position(pred).unwrap();
         let interval = first(&|c| {
-            matches!(c, Command::Request { request: Request::Command { command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, .. }, .. })
+            matches!(
+                c,
+                Command::Request {
+                    request: Request::Command {
+                        command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                        ..
+                    },
+                    ..
+                }
+            )
         });
         let mode_req = first(&|c| {
-            matches!(c, Command::Request { request: Request::Command { command: MavCmd::MAV_CMD_DO_SET_MODE, .. }, .. })
+            matches!(
+                c,
+                Command::Request {
+                    request: Request::Command {
+                        command: MavCmd::MAV_CMD_DO_SET_MODE,
+                        ..
+                    },
+                    ..
+                }
+            )
         });
         let arm = first(&|c| matches!(c, Command::Request { request, .. } if is_arm(request)));
         let dive = first(&|c| *c == Command::KeepAlive(Some(AxisDemand::heave(-0.2))));
@@ -2099,8 +2202,12 @@ mod tests {
         let mut neutral_at = None;
         for _ in 0..30 {
             let out = b.period(false);
-            assert!(!out.iter().any(|c| matches!(c, Command::Setpoint(d) if !d.is_neutral())));
-            if neutral_at.is_none() && out.contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))) {
+            assert!(
+                !out.iter()
+                    .any(|c| matches!(c, Command::Setpoint(d) if !d.is_neutral()))
+            );
+            if neutral_at.is_none() && out.contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL)))
+            {
                 neutral_at = Some(b.wall_s);
             }
         }
@@ -2127,7 +2234,9 @@ mod tests {
         let mut at = None;
         while b.wall_s - start < 2.0 {
             b.wall_s += 0.1;
-            if b.tick().contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))) {
+            if b.tick()
+                .contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL)))
+            {
                 at.get_or_insert(b.wall_s - start);
             }
         }
@@ -2167,7 +2276,11 @@ mod tests {
             ),
             "{e:?}"
         );
-        assert!(e.reason().unwrap().ends_with("after_failsafe_disarm = abort"));
+        assert!(
+            e.reason()
+                .unwrap()
+                .ends_with("after_failsafe_disarm = abort")
+        );
         // Disarmed already: neutral, no disarm request, no re-arm.
         assert_wound_down(&b, false);
         let arms_before = b.requests(is_arm);
@@ -2263,7 +2376,10 @@ mod tests {
         b.until_phase("dead-band", 10.0);
         let out = b.operator(OperatorRequest::Interrupt);
         assert_eq!(out.last(), Some(&Command::End(Ending::Interrupted)));
-        assert!(!out.iter().any(|c| matches!(c, Command::Request { .. } | Command::Setpoint(_))));
+        assert!(
+            !out.iter()
+                .any(|c| matches!(c, Command::Request { .. } | Command::Setpoint(_)))
+        );
     }
 
     #[test]
@@ -2360,7 +2476,10 @@ mod tests {
             b.t_ms += 100;
             b.hear(b.attitude());
         }
-        assert_eq!(b.wall_s, wall, "no wall time spent on the dead-band read in lockstep");
+        assert_eq!(
+            b.wall_s, wall,
+            "no wall time spent on the dead-band read in lockstep"
+        );
         // SIM_LOCKSTEP = 0: a free-running emulator is never set into lockstep.
         let mut b = Bench::new(
             params(),
@@ -2432,7 +2551,10 @@ mod tests {
         let steps = b.sup.metrics().unwrap().steps;
         b.pos[0] = f64::NAN;
         let out = b.period(true);
-        assert!(!out.iter().any(|c| matches!(c, Command::Setpoint(_) | Command::Record(_))));
+        assert!(
+            !out.iter()
+                .any(|c| matches!(c, Command::Setpoint(_) | Command::Record(_)))
+        );
         assert_eq!(b.sup.metrics().unwrap().steps, steps);
     }
 

@@ -108,11 +108,7 @@ impl Recorder {
     /// display; returns (rows written, rows dropped).
     pub fn finish(mut self) -> (u64, u64) {
         self.tx = None;
-        let rows = self
-            .thread
-            .take()
-            .and_then(|t| t.join().ok())
-            .unwrap_or(0);
+        let rows = self.thread.take().and_then(|t| t.join().ok()).unwrap_or(0);
         (rows, self.dropped)
     }
 }
@@ -210,6 +206,9 @@ mod tests {
         }
         let (rows, dropped) = r.finish();
         assert_eq!(rows + dropped, 20_000);
-        assert_eq!(crate::output::csvlog::read(&path).unwrap().len() as u64, rows);
+        assert_eq!(
+            crate::output::csvlog::read(&path).unwrap().len() as u64,
+            rows
+        );
     }
 }

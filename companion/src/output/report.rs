@@ -8,8 +8,8 @@
 //! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
 
 use crate::config::controller::ControllerConfig;
-use crate::link::{LinkStats, SetpointKind, StatusText};
 use crate::control::FlightMetrics;
+use crate::link::{LinkStats, SetpointKind, StatusText};
 use crate::mission::latency::LatencySummary;
 use crate::mission::outcome::{
     AbortReason, Ending, FlightOutcome, LatencyReport, LockstepUse, LogStats,
