@@ -324,6 +324,8 @@ fn main() {
 }
 
 /// Where the flight's vehicle is.
+// One per process, built once and moved into the flight: the size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Vehicle {
     /// Over a MAVLink link: a real vehicle, SITL, a separate emulator, or the embedded one
     /// on loopback (stopped after the flight).
@@ -766,12 +768,11 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             };
             let path = f.plan.path.clone();
             let legs = f.plan.legs.clone();
-            let outcome = tokio::task::spawn_blocking(move || {
+            tokio::task::spawn_blocking(move || {
                 companion::mission::simloop::fly_recorded(&path, &legs, &sf, rec)
             })
             .await
-            .map_err(|e| anyhow!("the in-process flight failed: {e}"))??;
-            outcome
+            .map_err(|e| anyhow!("the in-process flight failed: {e}"))??
         }
     };
     // A mission that never started says why, as any other start-up failure (exit 1).

@@ -1945,7 +1945,7 @@ mod tests {
         }
 
         /// From boot to flying, with the scripted vehicle.
-        fn to_fly(&mut self) {
+        fn reach_flight(&mut self) {
             self.hear(heartbeat(false, self.mode));
             self.until_phase("fly", 200.0);
         }
@@ -2097,7 +2097,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        b.to_fly();
+        b.reach_flight();
         assert_eq!(b.requests(is_arm), 3);
         assert!(
             b.said("arming refused: MAV_RESULT_DENIED (PreArm: Battery 1 unhealthy); retrying"),
@@ -2192,7 +2192,7 @@ mod tests {
     #[test]
     fn an_odometry_gap_gets_neutral_within_a_period_and_a_fresh_funnel_after() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..40 {
             b.period(true);
         }
@@ -2227,7 +2227,7 @@ mod tests {
     #[test]
     fn the_wall_clock_odometry_watchdog_fires_when_the_vehicle_clock_stops_too() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         b.period(true);
         // A dead link: nothing at all, only ticks of the wall clock.
         let start = b.wall_s;
@@ -2249,7 +2249,7 @@ mod tests {
     /// odometry, then a disarmed HEARTBEAT).
     fn failsafe_disarm(p: SupervisorParams) -> Bench {
         let mut b = Bench::new(p, Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..20 {
             b.period(true);
         }
@@ -2318,7 +2318,7 @@ mod tests {
     #[test]
     fn a_disarm_on_a_healthy_link_is_the_pilots_and_aborts() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..30 {
             b.period(true);
         }
@@ -2338,7 +2338,7 @@ mod tests {
     #[test]
     fn a_mode_changed_by_someone_else_aborts_and_disarms() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..10 {
             b.period(true);
         }
@@ -2357,7 +2357,7 @@ mod tests {
     #[test]
     fn ctrl_c_in_flight_sends_neutral_and_disarms() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..10 {
             b.period(true);
         }
@@ -2385,7 +2385,7 @@ mod tests {
     #[test]
     fn a_panic_in_the_control_step_winds_down() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         for _ in 0..10 {
             b.period(true);
         }
@@ -2420,7 +2420,7 @@ mod tests {
         );
         // In flight: aborted, and no disarm is tried over a dead link.
         let mut b = Bench::new(p, Script::default());
-        b.to_fly();
+        b.reach_flight();
         b.period(true);
         while !b.sup.is_done() {
             b.wall_s += 0.1;
@@ -2488,7 +2488,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        b.to_fly();
+        b.reach_flight();
         assert!(!b.sup.in_lockstep());
         assert_eq!(b.requests(|r| matches!(r, Request::SetParam { .. })), 0);
         assert!(b.said("lockstep: off: SIM_LOCKSTEP = 0"));
@@ -2502,7 +2502,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        b.to_fly();
+        b.reach_flight();
         assert!(!b.sup.in_lockstep());
         assert_eq!(
             b.requests(|r| matches!(r, Request::ReadParam { name } if name == lockstep::PARAM)),
@@ -2523,7 +2523,7 @@ mod tests {
                 ..Default::default()
             },
         );
-        b.to_fly();
+        b.reach_flight();
         assert!(b.said("MOT_DZ_PWM = 25 us"));
         let m = b.sup.controller.as_ref().unwrap().actuator();
         let full = ActuatorModel::new(&VehicleParams::default(), true, 0.0);
@@ -2539,14 +2539,14 @@ mod tests {
                 ..Default::default()
             },
         );
-        b.to_fly();
+        b.reach_flight();
         assert!(b.said("flying at the vehicle's own stream rate"));
     }
 
     #[test]
     fn a_non_finite_estimate_is_not_flown_on() {
         let mut b = Bench::new(params(), Script::default());
-        b.to_fly();
+        b.reach_flight();
         b.period(true);
         let steps = b.sup.metrics().unwrap().steps;
         b.pos[0] = f64::NAN;
@@ -2564,7 +2564,7 @@ mod tests {
         let mut p = params();
         p.watchdog.stall_s = 5.0;
         let mut b = Bench::new(p, Script::default());
-        b.to_fly();
+        b.reach_flight();
         let e = loop {
             b.period(true);
             b.pos = [0.0, 0.0, 2.0];
