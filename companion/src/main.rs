@@ -171,6 +171,12 @@ enum Cmd {
         /// for MAVProxy or pymavlink).
         #[arg(long)]
         emu_out: Option<String>,
+        /// Embedded in-process emulator: fly this vehicle file (e.g.
+        /// params/vehicle/bluerov2-14v.toml, thrusters off the companion's table, or one with
+        /// odometry noise) while the companion keeps its own table (`[vehicle.actuator]`).
+        /// Its `[environment]` current is replaced by --current / `[emulator]`.
+        #[arg(long, value_name = "FILE")]
+        vehicle_params: Option<PathBuf>,
     },
     /// Check the saturation condition (10) of the mission's funnels on its plan and vehicle;
     /// propose the tightest feasible funnels when it fails.
@@ -216,6 +222,21 @@ enum Cmd {
         /// = false`).
         #[arg(long)]
         no_latency_compensation: bool,
+        /// The vehicle as it is (a vehicle file, e.g. params/vehicle/bluerov2-14v.toml, or one
+        /// with `odometry_*_noise_std`): its odometry noise enters the floor of ρ_p∞ and
+        /// --verify flies it; the companion keeps its own table (`[vehicle.actuator]`).
+        #[arg(long, value_name = "FILE")]
+        vehicle_params: Option<PathBuf>,
+        /// White noise of the vehicle's odometry, position m and velocity m/s (std), e.g.
+        /// 0.02,0.01: what the floor of ρ_p∞ accounts for after the measurement filter
+        /// (default: `[controller.filter]`'s declared figures, else the vehicle file's).
+        #[arg(long, value_parser = parse_pair, value_name = "POS_M,VEL_MPS")]
+        odometry_noise: Option<[f64; 2]>,
+        /// 95 % cross-track error of the vehicle's position estimate, m (its navigation's
+        /// drift between fixes): the side overlap `[planner] overlap` that keeps the true
+        /// swaths together is derived from it (≥ 2·e95/footprint), and --verify flies it.
+        #[arg(long, value_name = "M")]
+        nav_error_m: Option<f64>,
         /// Print the verdict as JSON.
         #[arg(long)]
         json: bool,
@@ -427,6 +448,9 @@ async fn real_main(cli: Cli) -> Result<i32> {
             link_loss,
             link_seed,
             no_latency_compensation,
+            vehicle_params,
+            odometry_noise,
+            nav_error_m,
             json,
             guidance,
         } => tune_cmd(
@@ -445,6 +469,9 @@ async fn real_main(cli: Cli) -> Result<i32> {
                     link_seed,
                 ),
                 latency_compensation: !no_latency_compensation,
+                vehicle_params,
+                odometry_noise,
+                nav_error_m,
                 json,
             },
         ),
@@ -524,6 +551,7 @@ async fn real_main(cli: Cli) -> Result<i32> {
             no_lockstep,
             current,
             emu_out,
+            vehicle_params,
         } => {
             let mut m = Mission::load(&file)?;
             apply_fly_args(&mut m.vehicle, &mut m.watchdog, &fly)?;
@@ -560,6 +588,12 @@ async fn real_main(cli: Cli) -> Result<i32> {
             let current_v = current.unwrap_or(m.emulator.current_ned_mps);
             let extra = emu_out.or(m.emulator.extra_out.clone());
             let signing = fly.signing_key()?;
+            if connect.is_some() && vehicle_params.is_some() {
+                return Err(anyhow!(
+                    "--vehicle-params sets the embedded emulator's vehicle: it has no meaning with \
+                     --connect (or [vehicle] connect)"
+                ));
+            }
             let (vehicle, speedup_r, current_r) = match connect {
                 Some(c) => (
                     Vehicle::Link {
@@ -579,7 +613,10 @@ async fn real_main(cli: Cli) -> Result<i32> {
                         sim.origin_lat_deg = o.lat_deg;
                         sim.origin_lon_deg = o.lon_deg;
                     }
-                    let mut vehicle = vehicle_emu::model::params::VehicleParams::default();
+                    let mut vehicle = match &vehicle_params {
+                        Some(p) => vehicle_emu::model::params::load(p)?,
+                        None => vehicle_emu::model::params::VehicleParams::default(),
+                    };
                     vehicle.environment.current_ned_mps = [current_v[0], current_v[1], 0.0];
                     info!(current = ?current_v, "embedded emulator in-process, in lockstep");
                     (
@@ -587,6 +624,13 @@ async fn real_main(cli: Cli) -> Result<i32> {
                         Some(speedup_v),
                         Some(current_v),
                     )
+                }
+                None if vehicle_params.is_some() => {
+                    return Err(anyhow!(
+                        "--vehicle-params flies the in-process emulator only (lockstep, not \
+                         paced, no --emu-out or signing); run `vehicle-emu --params FILE` and \
+                         --connect to it otherwise"
+                    ));
                 }
                 None => {
                     let emu = EmbeddedEmulator {
@@ -838,6 +882,12 @@ struct TuneArgs {
     /// The simulated link the verification flies over.
     link: companion::mission::simloop::LinkModel,
     latency_compensation: bool,
+    /// The vehicle as it is (default: the companion's table).
+    vehicle_params: Option<PathBuf>,
+    /// Declared white odometry noise [position m, velocity m/s].
+    odometry_noise: Option<[f64; 2]>,
+    /// 95 % cross-track estimate error, m: derive the side overlap.
+    nav_error_m: Option<f64>,
     json: bool,
 }
 
@@ -852,6 +902,9 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         loop_delay_s,
         link,
         latency_compensation,
+        vehicle_params,
+        odometry_noise,
+        nav_error_m,
         json,
     } = a;
     link.validate().map_err(|e| anyhow!("--link-*: {e}"))?;
@@ -873,6 +926,31 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     if !(pilot_gain > 0.0 && pilot_gain <= 1.0) {
         return Err(anyhow!("--pilot-gain must be in (0, 1], got {pilot_gain}"));
     }
+    // The vehicle as it is: its noise keys (or the declared noise) and, for --verify, its
+    // thrusters; the companion's table stays `[vehicle.actuator]`'s.
+    let mut real_vehicle = match &vehicle_params {
+        Some(p) => vehicle_emu::model::params::load(p)?,
+        None => m.actuator_vehicle.clone(),
+    };
+    if let Some([p, v]) = odometry_noise {
+        if !(p.is_finite() && v.is_finite() && (0.0..=10.0).contains(&p) && (0.0..=10.0).contains(&v)) {
+            return Err(anyhow!(
+                "--odometry-noise {p},{v}: position m and velocity m/s must be in [0, 10]"
+            ));
+        }
+        real_vehicle.environment.odometry_pos_noise_std_m = p;
+        real_vehicle.environment.odometry_vel_noise_std_mps = v;
+    }
+    let mut m = m;
+    let overlap = match nav_error_m {
+        Some(e) => {
+            let fp = plan_footprint_m(&m)?;
+            let o = tune::overlap_for_navigation(e, fp).map_err(|r| anyhow!("--nav-error-m: {r}"))?;
+            m.planner.insert("overlap".into(), toml::Value::Float(o));
+            Some(serde_json::json!({"nav_error_95_m": e, "footprint_m": fp, "overlap": o}))
+        }
+        None => None,
+    };
     let plan = plan_mission(&m, None)?;
     let compensate = m.vehicle.actuator.compensation != Compensation::Off;
     let actuator =
@@ -886,8 +964,12 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     if !cur.is_finite() {
         return Err(anyhow!("--current must be finite, got {current_ned:?}"));
     }
+    let mut noisy_table = m.actuator_vehicle.clone();
+    noisy_table.environment.odometry_pos_noise_std_m = real_vehicle.environment.odometry_pos_noise_std_m;
+    noisy_table.environment.odometry_vel_noise_std_mps =
+        real_vehicle.environment.odometry_vel_noise_std_mps;
     let inputs = tune::TuneInputs {
-        vehicle: m.actuator_vehicle.clone(),
+        vehicle: noisy_table,
         tau_reachable: actuator.reachable_tau(u_limit),
         actuator,
         control_rate_hz: m.vehicle.control_rate_hz,
@@ -906,6 +988,7 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     let verification = if verify.is_some() {
         let mut sf =
             companion::mission::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
+        sf.vehicle = real_vehicle.clone();
         sf.supervisor.actuator.params = m.vehicle.actuator.clone();
         sf.supervisor.setpoint = m.vehicle.setpoint;
         sf.supervisor.watchdog = m.watchdog.clone();
@@ -946,6 +1029,10 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
             "tau_max_effective": v.metrics.tau_max_effective,
             "mission_time_s": v.metrics.mission_time_s,
             "coverage": cov.coverage,
+            "raw_funnel_violations": v.metrics.raw_funnel_violations,
+            "measurement_noise": v.metrics.measurement_noise,
+            "delivered_thrust": v.delivered.check(v.metrics.tau_max_effective).map_err(|e| e.to_string()),
+            "path_length_m": plan.path_length_m,
             "path_length_over_cruise_speed_s": plan.path_length_m / flown.guidance.cruise_speed_mps,
         }))
     } else {
@@ -956,6 +1043,7 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
             "given": given,
             "proposal": proposal,
             "proposal_check": proposed,
+            "overlap": overlap,
             "verification": verification,
         });
         let _ = writeln!(out, "{}", serde_json::to_string_pretty(&v)?);
@@ -1016,6 +1104,18 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
                 proposal.cruise_speed_mps
             );
         }
+        let _ = writeln!(
+            out,
+            "  odometry noise {:.3} m / {:.3} m/s, {:.4} m after the measurement filter (3 sigma of it in the floor)",
+            given.odometry_noise.pos_std_m, given.odometry_noise.vel_std_mps, given.filtered_pos_std_m
+        );
+        if let Some(o) = &overlap {
+            let _ = writeln!(
+                out,
+                "  side overlap for the navigation: {} (95 % cross-track error {} m, footprint {} m); path {:.1} m",
+                o["overlap"], o["nav_error_95_m"], o["footprint_m"], plan.path_length_m
+            );
+        }
         if let Some(v) = &verification {
             let _ = writeln!(out, "verification flight (in-process emulator): {v}");
         }
@@ -1046,6 +1146,16 @@ fn plan_mission(m: &Mission, origin: Option<geodesy::GeoOrigin>) -> Result<Plan>
         .map_err(|e| anyhow!("{}: [planner]: {e}", m.source.display()))?;
     planner::pipeline::plan(&loaded.workspace, &opts)
         .map_err(|e| anyhow!("planning {}: {e}", m.workspace_path.display()))
+}
+
+/// The footprint a mission is planned with (`[planner] footprint_m`, else the workspace's).
+fn plan_footprint_m(m: &Mission) -> Result<f64> {
+    if let Some(f) = m.planner.get("footprint_m").and_then(|v| v.as_float()) {
+        return Ok(f);
+    }
+    let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(loaded.workspace.footprint_m)
 }
 
 /// How to run the embedded emulator of `companion mission`.

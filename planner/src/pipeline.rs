@@ -12,6 +12,7 @@
 use crate::decompose::{DecomposeError, DecompositionKind, decompose};
 use crate::edge_pass::{EdgePassCriteria, edge_passes};
 use crate::freespace::FreeSpace;
+use crate::sweep::{OverlappingSweeps, SweepGenerator};
 use crate::gtsp::lazy::BoundArcs;
 use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions};
 use crate::transition::region::RegionIndex;
@@ -57,6 +58,12 @@ pub struct PlanOptions {
     pub edge_pass_min_gain: f64,
     /// Least share of an edge pass's own swath that must be unswept water, in [0, 1].
     pub edge_pass_min_fill: f64,
+    /// Side overlap of neighbouring sweeps, a fraction of the footprint in
+    /// [0, [`crate::sweep::MAX_OVERLAP`]], as QGroundControl's survey "side overlap":
+    /// spacing = footprint·(1 − overlap). Default 0, the paper's sweeps one footprint
+    /// apart. A vehicle whose navigation drifts by e across the track needs at least
+    /// 2e/footprint for the true swaths to leave no gap (`companion tune` derives it).
+    pub overlap: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
     /// Budget of the GTSP search, iterations; default `PLAN_ITERATIONS_BASE +
@@ -91,6 +98,7 @@ impl Default for PlanOptions {
             edge_passes: true,
             edge_pass_min_gain: 2.0,
             edge_pass_min_fill: 0.25,
+            overlap: 0.0,
             seed: 1,
             gtsp_iterations: None,
             time_limit_s: None,
@@ -186,17 +194,27 @@ pub fn plan_with_progress(
     // 2. Decomposition and sweeps, then edge passes where the sweeps leave water unswept.
     let dec = decompose(&ws, opts.decomposition)?;
     lap("decomposition", &mut timings_ms);
-    let mut sweeps = dec.sweeps.clone();
+    // The cells and their directions are the decomposition's; a side overlap only spaces
+    // each cell's sweeps closer.
+    let base_sweeps = if opts.overlap > 0.0 {
+        OverlappingSweeps {
+            overlap: opts.overlap,
+        }
+        .sweeps(&ws, &dec.cells)
+    } else {
+        dec.sweeps.clone()
+    };
+    let mut sweeps = base_sweeps.clone();
     if opts.edge_passes {
         let w = ws.footprint_m;
         let criteria = EdgePassCriteria {
             min_gain_m2: opts.edge_pass_min_gain * w * w,
             min_fill: opts.edge_pass_min_fill,
         };
-        sweeps.extend(edge_passes(&ws, &dec.cells, &dec.sweeps, &criteria));
+        sweeps.extend(edge_passes(&ws, &dec.cells, &base_sweeps, &criteria));
         lap("edge_passes", &mut timings_ms);
     }
-    let edge_pass_indices: Vec<usize> = (dec.sweeps.len()..sweeps.len()).collect();
+    let edge_pass_indices: Vec<usize> = (base_sweeps.len()..sweeps.len()).collect();
     let sweeps = &sweeps;
 
     // 3. GTSP nodes: dock, the two directions of every sweep, the end of an open path.
@@ -431,6 +449,13 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
         return bad(format!(
             "edge_pass_min_gain must be a non-negative number of footprints², got {}",
             opts.edge_pass_min_gain
+        ));
+    }
+    if !(opts.overlap.is_finite() && (0.0..=crate::sweep::MAX_OVERLAP).contains(&opts.overlap)) {
+        return bad(format!(
+            "overlap must be a fraction of the footprint in [0, {}], got {}",
+            crate::sweep::MAX_OVERLAP,
+            opts.overlap
         ));
     }
     if !(0.0..=1.0).contains(&opts.edge_pass_min_fill) {
@@ -774,6 +799,44 @@ mod tests {
         let b = plan(&ws, &o).unwrap();
         assert_eq!(a.path, b.path);
         assert_eq!(a.tour_cost_m, b.tour_cost_m);
+    }
+
+    /// `[planner] overlap`: more sweeps, closer, over the same cells; the path longer by
+    /// about 1/(1 − overlap) and the planned coverage kept; out of range is an error.
+    #[test]
+    fn side_overlap_adds_sweeps_over_the_same_cells() {
+        let ws = seed("fig8-left");
+        let base = plan(&ws, &opts(TransitionKind::Visibility)).unwrap();
+        let o = plan(
+            &ws,
+            &PlanOptions {
+                overlap: 0.3,
+                ..opts(TransitionKind::Visibility)
+            },
+        )
+        .unwrap();
+        assert_eq!(o.cells.len(), base.cells.len());
+        let sweeps = |p: &Plan| p.num_sweeps - p.num_edge_passes;
+        assert!(
+            sweeps(&o) as f64 >= 1.3 * sweeps(&base) as f64,
+            "{} vs {}",
+            sweeps(&o),
+            sweeps(&base)
+        );
+        let ratio = o.sweep_length_m / base.sweep_length_m;
+        assert!((1.25..1.6).contains(&ratio), "sweep length x{ratio}");
+        assert!(o.planned_coverage >= base.planned_coverage - 0.005);
+        for bad in [-0.1, 0.96, f64::NAN] {
+            let e = plan(
+                &ws,
+                &PlanOptions {
+                    overlap: bad,
+                    ..opts(TransitionKind::Visibility)
+                },
+            )
+            .unwrap_err();
+            assert!(e.to_string().contains("overlap"), "{e}");
+        }
     }
 
     #[test]

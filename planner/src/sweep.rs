@@ -74,6 +74,38 @@ impl SweepGenerator for ParallelSweeps {
     }
 
     fn cell_sweeps(&self, ws: &Workspace, cell: &Cell, cell_index: usize) -> Vec<Sweep> {
+        parallel_cell_sweeps(ws, cell, cell_index, ws.footprint_m)
+    }
+}
+
+/// Parallel straight sweeps with a side overlap, as QGroundControl's survey "side
+/// overlap": neighbouring sweeps `footprint·(1 − overlap)` apart, the outer ones still half
+/// a footprint inside the cell. Overlap 0 is [`ParallelSweeps`]. Where the vehicle's
+/// cross-track error (its navigation's, not its controller's) can reach e, an overlap of at
+/// least 2e/footprint leaves no gap between neighbouring swaths on the seafloor.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OverlappingSweeps {
+    /// Fraction of the footprint neighbouring swaths share, in [0, 1).
+    pub overlap: f64,
+}
+
+impl SweepGenerator for OverlappingSweeps {
+    fn name(&self) -> &'static str {
+        "parallel-overlap"
+    }
+
+    fn cell_sweeps(&self, ws: &Workspace, cell: &Cell, cell_index: usize) -> Vec<Sweep> {
+        let spacing = ws.footprint_m * (1.0 - self.overlap.clamp(0.0, MAX_OVERLAP));
+        parallel_cell_sweeps(ws, cell, cell_index, spacing)
+    }
+}
+
+/// Largest side overlap the generator takes (sweeps a twentieth of a footprint apart).
+pub const MAX_OVERLAP: f64 = 0.95;
+
+/// The sweeps of one cell, `spacing_m` apart, the outer ones half a footprint inside.
+fn parallel_cell_sweeps(ws: &Workspace, cell: &Cell, cell_index: usize, spacing_m: f64) -> Vec<Sweep> {
+    {
         let w = ws.footprint_m;
         let frame = Frame::new(cell.sweep_dir_rad);
         let cell_edges = frame.edges(&cell.polygon);
@@ -94,9 +126,9 @@ impl SweepGenerator for ParallelSweeps {
         // φ and φ + π are one direction, so which side is "low" flips under rotation.
         // Keep the one with fewer sweeps, then the longer one (more water swept), so the
         // choice does not depend on the frame.
-        let lo_family = lines(line_offsets(&cell_edges, w));
+        let lo_family = lines(spaced_line_offsets(&cell_edges, w, spacing_m));
         let (lo, hi) = extent(&cell_edges);
-        let mut mirrored: Vec<f64> = line_offsets(&cell_edges, w)
+        let mut mirrored: Vec<f64> = spaced_line_offsets(&cell_edges, w, spacing_m)
             .into_iter()
             .map(|h| lo + hi - h)
             .collect();
@@ -151,6 +183,33 @@ fn line_offsets(cell_edges: &[[(f64, f64); 2]], w: f64) -> Vec<f64> {
     // At most one footprint past the previous line: when less than tol would stay
     // uncovered beyond it, hi − w/2 may lie up to tol further.
     v.push((hi - 0.5 * w).min(lo + (n as f64 - 0.5) * w));
+    v
+}
+
+/// Line offsets `s` apart for a footprint `w` (s ≤ w): the first half a footprint above the
+/// lowest vertex, the last half a footprint below the highest (at most `s` past the one
+/// before); with s = w, (k − ½)·w from the lowest vertex.
+fn spaced_line_offsets(cell_edges: &[[(f64, f64); 2]], w: f64, s: f64) -> Vec<f64> {
+    if s >= w {
+        return line_offsets(cell_edges, w);
+    }
+    let s = s.max(1e-6 * w);
+    let (lo, hi) = extent(cell_edges);
+    if !lo.is_finite() || !hi.is_finite() {
+        return Vec::new();
+    }
+    let width = hi - lo;
+    if width <= w + LINE_TOL_M {
+        return vec![0.5 * (lo + hi)];
+    }
+    // Lines at w/2 + (k − 1)s cover [lo, lo + w + (k − 1)s]; the last one is needed only
+    // if more than the tolerance would stay uncovered, so it is never within tol of the one
+    // before.
+    let n = ((width - w - LINE_TOL_M) / s).ceil().max(0.0) as usize + 1;
+    let mut v: Vec<f64> = (1..n).map(|k| lo + 0.5 * w + (k - 1) as f64 * s).collect();
+    // At most one spacing past the previous line: when less than tol would stay
+    // uncovered beyond it, hi − w/2 may lie up to tol further.
+    v.push((hi - 0.5 * w).min(lo + 0.5 * w + (n - 1) as f64 * s));
     v
 }
 
@@ -330,6 +389,35 @@ mod tests {
             LineString::from(vec![(0.0, 0.0), (w, 0.0), (w, h), (0.0, h)]),
             vec![],
         )
+    }
+
+    /// QGroundControl's side overlap: spacing footprint·(1 − overlap), the outer lines
+    /// still half a footprint inside; overlap 0 is the paper's set R.
+    #[test]
+    fn side_overlap_spaces_sweeps_closer_and_keeps_the_margins() {
+        let w = ws(geo::Rect::new((0.0, 0.0), (10.0, 6.0)).to_polygon(), 1.0);
+        let c = Cell {
+            polygon: w.polygon.clone(),
+            sweep_dir_rad: 0.0,
+            min_width_m: 6.0,
+        };
+        let plain = ParallelSweeps.cell_sweeps(&w, &c, 0);
+        let zero = OverlappingSweeps { overlap: 0.0 }.cell_sweeps(&w, &c, 0);
+        assert_eq!(plain, zero);
+        let ys = |s: &[Sweep]| {
+            let mut v: Vec<f64> = s.iter().map(|s| s.a.y).collect();
+            v.sort_by(f64::total_cmp);
+            v
+        };
+        assert_eq!(plain.len(), 6);
+        let o = OverlappingSweeps { overlap: 0.2 }.cell_sweeps(&w, &c, 0);
+        let y = ys(&o);
+        // 6 m wide: lines from 0.5 to 5.5 at most 0.8 apart: ceil(5 / 0.8) + 1 = 8.
+        assert_eq!(y.len(), 8, "{y:?}");
+        assert!((y[0] - 0.5).abs() < 1e-9 && (y[7] - 5.5).abs() < 1e-9, "{y:?}");
+        for p in y.windows(2) {
+            assert!(p[1] - p[0] <= 0.8 + 1e-9 && p[1] - p[0] > 0.1, "{y:?}");
+        }
     }
 
     #[test]

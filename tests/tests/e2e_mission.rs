@@ -39,8 +39,21 @@ enum Pace {
 }
 
 fn emulator(port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
+    emulator_of(STANDARD, port, pace, current)
+}
+
+/// The vehicle file of the companion's actuator table (the missions' default).
+const STANDARD: &str = "vehicle/bluerov2.toml";
+/// Issue 16's vehicle off that table: 14 V thrust, 33 µs dead band, a more quadratic
+/// curve, a slower ESC.
+const OFF_TABLE: &str = "vehicle/bluerov2-14v.toml";
+
+/// The emulator flying the vehicle file `params/<vehicle>`.
+fn emulator_of(vehicle: &str, port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
     let mut cmd = Command::new(bin("vehicle-emu"));
-    cmd.args(["--out", &format!("udpout:127.0.0.1:{port}")]);
+    cmd.args(["--out", &format!("udpout:127.0.0.1:{port}")])
+        .arg("--params")
+        .arg(common::params(vehicle));
     match pace {
         Pace::Lockstep => cmd.arg("--lockstep"),
         Pace::Paced(s) => cmd.args(["--speedup", &s.to_string()]),
@@ -174,14 +187,38 @@ fn fly_left(dir: &Path, current: Option<&str>) -> Value {
     r
 }
 
-fn assert_tau_within_limits(r: &Value) {
-    let max_tau = r["max_abs_tau"].as_array().unwrap();
-    let tau_max = r["tau_max"].as_array().unwrap();
-    for i in 0..2 {
-        assert!(
-            max_tau[i].as_f64().unwrap() <= tau_max[i].as_f64().unwrap() + 1e-9,
-            "axis {i}: {max_tau:?} > {tau_max:?}"
-        );
+/// The thrust that reached the vehicle, read back from the tlog: every MANUAL_CONTROL as
+/// ArduSub reads it at the pilot gain the vehicle reported, through the companion's table,
+/// and every SERVO_OUTPUT_RAW through the thrusters of `vehicle` (the emulator's file),
+/// within τ_max and the effective τ_max the gain leaves (report.json). Not the law's
+/// clamped τ, which cannot exceed τ_max.
+fn assert_tau_within_limits(out: &Path, r: &Value, vehicle: &str) {
+    let load = |rel: &str| vehicle_emu::model::params::load(common::params(rel)).unwrap();
+    let mut d = companion::output::delivered::DeliveredThrust::new(&load(STANDARD), &load(vehicle));
+    d.read_tlog(&std::fs::read(out.join("telemetry.tlog")).unwrap())
+        .unwrap();
+    let pair = |k: &str| {
+        let a = r[k].as_array().unwrap_or_else(|| panic!("report.json has no {k}: {r}"));
+        [a[0].as_f64().unwrap(), a[1].as_f64().unwrap()]
+    };
+    let (tau_max, eff) = (pair("tau_max"), pair("tau_max_effective"));
+    let limit = [tau_max[0].min(eff[0]), tau_max[1].min(eff[1])];
+    let s = d.check(limit).unwrap_or_else(|e| panic!("{}: {e}", out.display()));
+    eprintln!("thrust at the vehicle: {s:?}");
+    assert!(s.setpoints as f64 >= f(r, "control_steps"), "{s:?}");
+    // SERVO_OUTPUT_RAW streams at 2 Hz (ArduSub's SR0_RC_CHAN).
+    assert!(s.outputs as f64 >= f(r, "mission_time_s"), "{s:?}");
+}
+
+/// control.csv read back and held to its funnels with the companion's own checkers.
+fn assert_inside_funnels(out: &Path) {
+    use companion::control::invariants::assert_inside_funnel;
+    let rows = companion::output::csvlog::read(&out.join("control.csv")).unwrap();
+    assert!(rows.len() > 100, "{} rows", rows.len());
+    for (i, axis) in ["surge", "sway"].iter().enumerate() {
+        let e: Vec<f64> = rows.iter().map(|r| r.e_m[i]).collect();
+        let rho: Vec<f64> = rows.iter().map(|r| r.rho_p_m[i]).collect();
+        assert_inside_funnel(axis, &e, &rho);
     }
 }
 
@@ -209,7 +246,8 @@ fn left_seed_mission_covers_the_workspace_inside_its_funnel() {
         r["funnel"]["parameters"]["rho_p_inf"][0].as_f64(),
         Some(0.1)
     );
-    assert_tau_within_limits(&r);
+    assert_tau_within_limits(&dir.path().join("left"), &r, STANDARD);
+    assert_inside_funnels(&dir.path().join("left"));
     let nominal = f(&r, "path_length_over_cruise_speed_s");
     assert!(f(&r, "mission_time_s") <= 1.3 * nominal, "{r}");
 }
@@ -225,7 +263,8 @@ fn left_seed_mission_completes_against_a_current() {
         "coverage {coverage} with a 0.1 m/s current"
     );
     assert_eq!(f(&r, "funnel_violations"), 0.0);
-    assert_tau_within_limits(&r);
+    assert_tau_within_limits(&dir.path().join("left"), &r, STANDARD);
+    assert_inside_funnels(&dir.path().join("left"));
 }
 
 /// pymavlink's scripts live beside the venv's python.
@@ -241,7 +280,7 @@ fn box_mission_over_udp_covers_it_within_thrust_limits_and_logs_what_pymavlink_r
     assert_eq!(r["completed"], Value::Bool(true));
     let coverage = f(&r, "coverage");
     assert!(coverage >= 0.9, "coverage {coverage}");
-    assert_tau_within_limits(&r);
+    assert_tau_within_limits(&out, &r, STANDARD);
     assert!(f(&r, "mission_time_s") > 0.0);
     assert!(f(&r, "distance_travelled_m") >= 0.9 * f(&r, "path_length_m"));
 
@@ -362,6 +401,26 @@ fn box_mission_in_lockstep_flies_bit_identical_twice() {
         csvs[0] == csvs[1],
         "control.csv differs between two lockstep runs"
     );
+}
+
+/// The box in lockstep against an emulator whose thrusters are not the companion's table
+/// (params/vehicle/bluerov2-14v.toml, the companion inverting bluerov2.toml): completed
+/// inside section 4.3's funnels (report and control.csv), and the thrust in the tlog,
+/// setpoints and motor outputs, within τ_max.
+#[test]
+fn box_mission_off_the_table_holds_its_funnels_and_thrust_limits_at_the_vehicle() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let _emu = emulator_of(OFF_TABLE, port, Pace::Lockstep, None);
+    let r = run_to_report(companion_run(&plan, port, &out, &[]), &out, "box (off the table)", None);
+    assert_eq!(r["completed"], Value::Bool(true));
+    assert_eq!(f(&r, "funnel_violations"), 0.0, "{r}");
+    assert!(f(&r, "coverage") >= 0.9, "{r}");
+    assert_inside_funnels(&out);
+    assert_tau_within_limits(&out, &r, OFF_TABLE);
 }
 
 #[test]

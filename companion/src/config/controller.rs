@@ -345,13 +345,16 @@ impl LatencyParams {
     }
 }
 
-/// `params/controller/ppc.toml`: `[ppc]`, `[guidance]` and `[latency]`.
+/// `params/controller/ppc.toml`: `[ppc]`, `[guidance]`, `[latency]` and `[filter]` (absent
+/// from the shipped file: its defaults are compiled in).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     pub ppc: PpcParams,
     pub guidance: GuidanceParams,
     pub latency: LatencyParams,
+    /// `[filter]`: the measurement filter (not in the paper; `control::filter`).
+    pub filter: crate::control::filter::FilterParams,
 }
 
 /// Why a controller parameter file could not be used.
@@ -389,7 +392,8 @@ impl ControllerConfig {
     pub fn validate(&self) -> Result<(), String> {
         self.ppc.validate()?;
         self.guidance.validate()?;
-        self.latency.validate()
+        self.latency.validate()?;
+        self.filter.validate()
     }
 }
 

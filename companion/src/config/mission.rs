@@ -6,7 +6,7 @@
 //! workspace = "../workspaces/fig8-left.toml"  # relative to this file, else to the repo
 //! [planner]                                   # planner::pipeline::PlanOptions
 //! [controller]
-//! path = "../controller/ppc.toml"             # and/or inline [controller.ppc], [controller.guidance]
+//! path = "../controller/ppc.toml"             # and/or inline [controller.ppc], [controller.guidance], [controller.filter]
 //! [vehicle]
 //! # connect = "udpin:0.0.0.0:14550"           # absent: the embedded emulator
 //! depth_m = 2.0
@@ -30,6 +30,8 @@ pub struct ControllerSection {
     pub path: Option<PathBuf>,
     pub ppc: Option<PpcParams>,
     pub guidance: Option<GuidanceParams>,
+    /// Replaces the file's `[filter]` (the measurement filter, `control::filter`).
+    pub filter: Option<crate::control::filter::FilterParams>,
 }
 
 /// Survey depth when nothing else is said, m: deep enough to be clear of the surface and
@@ -221,6 +223,9 @@ impl Mission {
         };
         if let Some(p) = file.controller.ppc {
             controller.ppc = p;
+        }
+        if let Some(f) = file.controller.filter {
+            controller.filter = f;
         }
         if let Some(g) = file.controller.guidance {
             controller.guidance = g;

@@ -136,16 +136,33 @@ impl ActuatorModel {
             },
             &self.mixer,
         );
+        let mut pwm_us = [0.0; 6];
+        for (p, o) in pwm_us.iter_mut().zip(&out) {
+            *p = self.t200.neutral_us + 400.0 * o;
+        }
+        self.force_of_pwm_n(&pwm_us)
+    }
+
+    /// Steady horizontal body force [surge, sway] (N) of the six motor outputs `pwm_us`
+    /// (SERVO_OUTPUT_RAW's servo1..6), through the thrust curve and the thrusters'
+    /// directions.
+    pub fn force_of_pwm_n(&self, pwm_us: &[f64; 6]) -> [f64; 2] {
         let mut f = [0.0; 2];
-        for (o, d) in out.iter().zip(&self.dir_xy) {
+        for (p, d) in pwm_us.iter().zip(&self.dir_xy) {
             if d[0] == 0.0 && d[1] == 0.0 {
                 continue;
             }
-            let thrust = steady_thrust_n(self.t200.neutral_us + 400.0 * o, &self.t200);
+            let thrust = steady_thrust_n(*p, &self.t200);
             f[0] += thrust * d[0];
             f[1] += thrust * d[1];
         }
         f
+    }
+
+    /// Normalised body force (fraction of full authority) of the motor outputs `pwm_us`.
+    pub fn tau_of_pwm(&self, pwm_us: &[f64; 6]) -> [f64; 2] {
+        let f = self.force_of_pwm_n(pwm_us);
+        [f[0] / self.full_force_n[0], f[1] / self.full_force_n[1]]
     }
 
     /// Normalised body force (fraction of full authority) for the axis demand `u`.

@@ -40,9 +40,26 @@ pub struct FlightMetrics {
     pub time_limit_s: f64,
     /// The dead time the law predicted over.
     pub latency: LatencyMetrics,
+    /// The odometry's white noise as the measurement filter measured (or was told) it.
+    pub measurement_noise: crate::control::filter::NoiseFigures,
+    /// Control steps the measurement filter changed the sample (its noise above the
+    /// thresholds of `[filter]`).
+    pub filtered_steps: u64,
+    /// Largest |e|/ρ_p with e taken on the vehicle's unfiltered estimate (the law's own
+    /// error, `max_error_ratio`, is on the filtered one).
+    pub max_raw_error_ratio: f64,
+    /// Control steps in which the unfiltered estimate was outside ρ_p on some axis.
+    pub raw_funnel_violations: u64,
     /// Flown trajectory (x, y) in local NED, one point per control step.
     #[serde(skip)]
     pub trajectory: Vec<[f64; 2]>,
+    /// The true trajectory where the vehicle sends its ground truth (SIMSTATE), one point
+    /// per control step that had one.
+    #[serde(skip)]
+    pub true_trajectory: Vec<[f64; 2]>,
+    /// |estimate − truth| of those steps, m.
+    #[serde(skip)]
+    pub estimate_error_m: Vec<f64>,
 }
 
 /// The dead time the controller used, for report.json.

@@ -9,6 +9,7 @@
 //! driver feeds the supervisor.
 
 pub mod actuator;
+pub mod filter;
 pub mod guidance;
 pub mod invariants;
 pub mod metrics;
@@ -20,6 +21,7 @@ pub use crate::control::watchdog::WatchdogParams;
 
 use crate::config::controller::{ControllerConfig, LatencyParams, PpcParams};
 use crate::control::actuator::ActuatorModel;
+use crate::control::filter::MeasurementFilter;
 use crate::control::guidance::{Guidance, GuidanceError};
 use crate::control::ppc::{Measurement, PpcOutput, PpcState};
 use crate::control::watchdog::Watchdog;
@@ -132,9 +134,13 @@ pub struct Controller {
     watchdog: Watchdog,
     cruise_speed_mps: f64,
     state: PpcState,
+    /// The odometry as guidance and the law see it.
+    filter: MeasurementFilter,
     latency: LatencyParams,
     /// The link's filtered round trip, as the caller last set it.
     rtt_s: Option<f64>,
+    /// The vehicle's true position at the coming sample, as the caller last set it.
+    true_pos_ned_m: Option<[f64; 2]>,
     t_start_s: Option<f64>,
     pub metrics: FlightMetrics,
 }
@@ -158,8 +164,10 @@ impl Controller {
             watchdog_params: watchdog,
             cruise_speed_mps: controller.guidance.cruise_speed_mps,
             state: PpcState::new(0.0),
+            filter: MeasurementFilter::new(controller.filter.clone()),
             latency: controller.latency.clone(),
             rtt_s: None,
+            true_pos_ned_m: None,
             t_start_s: None,
             metrics: FlightMetrics {
                 latency: LatencyMetrics::new(controller.latency.compensate),
@@ -174,6 +182,13 @@ impl Controller {
     /// (`LatencyParams::dead_time_s`); it never reads a clock.
     pub fn set_measured_rtt(&mut self, rtt_s: Option<f64>) {
         self.rtt_s = rtt_s;
+    }
+
+    /// The vehicle's true position at the next sample, [north, east] m, where the vehicle
+    /// sends its ground truth (`VehicleState::true_pos_ned_m`); recorded beside the
+    /// estimate for coverage on the seafloor, never used for control.
+    pub fn set_true_position(&mut self, true_pos_ned_m: Option<[f64; 2]>) {
+        self.true_pos_ned_m = true_pos_ned_m;
     }
 
     /// The dead time the next step predicts over, s.
@@ -234,6 +249,12 @@ impl Controller {
         reach: f64,
     ) -> StepOutput {
         let tau_max_limited = self.update_reach(reach);
+        // Guidance, law and watchdogs judge the filtered sample; the flown track (coverage,
+        // distance) and control.csv's x/y stay the vehicle's own estimate.
+        let raw = *meas;
+        let meas = &self.filter.update(&raw);
+        self.metrics.measurement_noise = self.filter.noise();
+        self.metrics.filtered_steps = self.filter.filtered_samples;
         let t_s = meas.t_s;
         let t_start = match self.t_start_s {
             Some(t) => t,
@@ -295,15 +316,32 @@ impl Controller {
         }
         .clip(reach);
         m.clipped_setpoints += clipped as u64;
-        let ratio = m.record_step(meas, &out);
+        let ratio = m.record_step(&raw, &out);
+        if let Some(t) = self.true_pos_ned_m {
+            m.true_trajectory.push(t);
+            m.estimate_error_m
+                .push((raw.pos_ned_m[0] - t[0]).hypot(raw.pos_ned_m[1] - t[1]));
+        }
+        // The same error on the unfiltered estimate, for the report.
+        let (sy, cy) = raw.yaw_rad.sin_cos();
+        let d = [
+            raw.pos_ned_m[0] - g.target.pos_ned_m[0],
+            raw.pos_ned_m[1] - g.target.pos_ned_m[1],
+        ];
+        let e_raw = [cy * d[0] + sy * d[1], -sy * d[0] + cy * d[1]];
+        let raw_ratio = (0..2)
+            .map(|i| e_raw[i].abs() / out.rho_p[i].max(1e-12))
+            .fold(0.0, f64::max);
+        m.max_raw_error_ratio = m.max_raw_error_ratio.max(raw_ratio);
+        m.raw_funnel_violations += (raw_ratio >= 1.0) as u64;
         let record = ControlRecord {
             t_s: t_s - t_start,
             time_boot_ms,
-            x_m: meas.pos_ned_m[0],
-            y_m: meas.pos_ned_m[1],
+            x_m: raw.pos_ned_m[0],
+            y_m: raw.pos_ned_m[1],
             z_m,
-            vx_mps: meas.vel_ned_mps[0],
-            vy_mps: meas.vel_ned_mps[1],
+            vx_mps: raw.vel_ned_mps[0],
+            vy_mps: raw.vel_ned_mps[1],
             yaw_rad: meas.yaw_rad,
             target_x_m: g.target.pos_ned_m[0],
             target_y_m: g.target.pos_ned_m[1],

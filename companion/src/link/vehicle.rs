@@ -68,6 +68,64 @@ pub struct VehicleState {
     pub stale_odometry: u64,
     /// COMMAND_ACKs not yet claimed by the command protocol (bounded, oldest dropped).
     pub acks: VecDeque<COMMAND_ACK_DATA>,
+    /// The vehicle's estimate in geodetic coordinates: the latest GLOBAL_POSITION_INT
+    /// (lat, lon in degE7), the reference the simulator's truth is compared to.
+    pub global_e7: Option<(i32, i32)>,
+    /// The vehicle's EKF origin (GPS_GLOBAL_ORIGIN, lat, lon in degE7), when it sent it.
+    pub origin_e7: Option<(i32, i32)>,
+    /// Ground truth where the vehicle is a simulator (SIMSTATE, as ArduPilot SITL and our
+    /// emulator send): see [`Truth`].
+    pub truth: Option<Truth>,
+    /// SIMSTATE messages heard.
+    pub simstate_count: u64,
+}
+
+/// The simulator's true position against the vehicle's estimate.
+///
+/// SIMSTATE (ardupilotmega 164) carries the true latitude and longitude (degE7) and no
+/// local position. With the vehicle's EKF origin (GPS_GLOBAL_ORIGIN, which ArduSub and our
+/// emulator send when their position comes up) the truth is placed in the local frame
+/// (the tangent plane at the origin, as `geodesy` places everything) and compared with
+/// the latest LOCAL_POSITION_NED. Without the origin, the estimate's own geodetic position
+/// (GLOBAL_POSITION_INT) is the reference: their difference in the tangent plane at the
+/// estimate is the estimate's error. SIMSTATE has no timestamp: it is paired with the
+/// latest sample, off by at most one sample interval of motion where the streams' rates
+/// differ (ArduSub: EXTRA1 and POSITION), 1.1 cm of degE7 quantisation besides.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Truth {
+    /// True position minus estimated position, [north, east], m.
+    pub offset_ned_m: [f64; 2],
+    /// The vehicle's time at the estimate it was compared with, ms.
+    pub time_boot_ms: Option<u32>,
+}
+
+impl VehicleState {
+    /// The true local position at the latest odometry sample, [north, east] m, when the
+    /// vehicle sends its truth.
+    pub fn true_pos_ned_m(&self) -> Option<[f64; 2]> {
+        let o = self.odometry?;
+        let t = self.truth?;
+        Some([
+            o.pos_ned_m[0] + t.offset_ned_m[0],
+            o.pos_ned_m[1] + t.offset_ned_m[1],
+        ])
+    }
+}
+
+/// Largest estimate error believed from a SIMSTATE, m: beyond it the pair of messages is
+/// inconsistent (a different vehicle, a reset simulator), not an estimate error.
+pub const MAX_TRUTH_OFFSET_M: f64 = 1000.0;
+
+/// `truth_e7` in the tangent plane at `at_e7`, [north, east] m; `None` for a position
+/// that is not a position.
+pub fn truth_offset_m(at_e7: (i32, i32), truth_e7: (i32, i32)) -> Option<[f64; 2]> {
+    let at = geodesy::GeoOrigin::from_e7(at_e7.0, at_e7.1);
+    let t = geodesy::GeoOrigin::from_e7(truth_e7.0, truth_e7.1);
+    if !(at.is_valid() && t.is_valid()) {
+        return None;
+    }
+    let d = geodesy::TangentPlane::new(at).to_local(t.lon_deg, t.lat_deg);
+    (d[0].is_finite() && d[1].is_finite()).then_some(d)
 }
 
 impl VehicleState {
@@ -198,6 +256,33 @@ impl VehicleState {
             MavMessage::ATTITUDE(a) => {
                 self.yaw_rad = Some(a.yaw as f64);
                 self.attitude_count += 1;
+            }
+            MavMessage::GLOBAL_POSITION_INT(g) => {
+                self.global_e7 = Some((g.lat, g.lon));
+            }
+            MavMessage::GPS_GLOBAL_ORIGIN(o) => {
+                self.origin_e7 = Some((o.latitude, o.longitude));
+            }
+            MavMessage::SIMSTATE(st) => {
+                if self.simstate_count == 0 {
+                    info!("the vehicle sends SIMSTATE: coverage is also measured on its ground truth");
+                }
+                self.simstate_count += 1;
+                let offset = match (self.origin_e7, self.odometry) {
+                    (Some(origin), Some(o)) => truth_offset_m(origin, (st.lat, st.lng))
+                        .map(|p| [p[0] - o.pos_ned_m[0], p[1] - o.pos_ned_m[1]]),
+                    _ => self
+                        .global_e7
+                        .and_then(|est| truth_offset_m(est, (st.lat, st.lng))),
+                };
+                if let Some(d) = offset
+                    && d[0].hypot(d[1]) <= MAX_TRUTH_OFFSET_M
+                {
+                    self.truth = Some(Truth {
+                        offset_ned_m: d,
+                        time_boot_ms: self.time_boot_ms,
+                    });
+                }
             }
             MavMessage::NAMED_VALUE_FLOAT(nv)
                 if nv.name.to_str().map(|s| s.trim()) == Ok("PilotGain") =>
@@ -441,5 +526,95 @@ mod tests {
         assert!(v.take_ack(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).is_none());
         v.forget_acks(MavCmd::MAV_CMD_REQUEST_MESSAGE);
         assert!(v.acks.is_empty());
+    }
+
+    /// SIMSTATE (decoded as ArduPilot SITL sends it: true lat/lng in degE7) placed in the
+    /// local frame through the EKF origin, and, without an origin, against the estimate's
+    /// own GLOBAL_POSITION_INT.
+    #[test]
+    fn simstate_gives_the_true_position_beside_the_estimate() {
+        use mavlink::dialects::ardupilotmega::{
+            GLOBAL_POSITION_INT_DATA, GPS_GLOBAL_ORIGIN_DATA, SIMSTATE_DATA,
+        };
+        let origin = geodesy::GeoOrigin {
+            lat_deg: -35.363262,
+            lon_deg: 149.165237,
+        };
+        let tp = geodesy::TangentPlane::new(origin);
+        let e7 = |n: f64, e: f64| {
+            let (lon, lat) = tp.to_geodetic(n, e);
+            (geodesy::deg_to_e7(lat), geodesy::deg_to_e7(lon))
+        };
+        let (olat, olon) = origin.to_e7();
+        let estimate = [10.0, -4.0];
+        let truth = [10.9, -3.6];
+        let local = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: 5000,
+            x: estimate[0] as f32,
+            y: estimate[1] as f32,
+            ..Default::default()
+        });
+        let (tlat, tlon) = e7(truth[0], truth[1]);
+        let simstate = MavMessage::SIMSTATE(SIMSTATE_DATA {
+            lat: tlat,
+            lng: tlon,
+            ..Default::default()
+        });
+        let (glat, glon) = e7(estimate[0], estimate[1]);
+        let global = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+            time_boot_ms: 5000,
+            lat: glat,
+            lon: glon,
+            ..Default::default()
+        });
+        for with_origin in [true, false] {
+            let mut v = VehicleState::default();
+            v.observe(&hdr(1), &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            // Nothing to compare with yet: no truth.
+            v.observe(&hdr(1), &simstate, None);
+            assert_eq!((v.simstate_count, v.truth), (1, None));
+            if with_origin {
+                v.observe(
+                    &hdr(1),
+                    &MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                        latitude: olat,
+                        longitude: olon,
+                        ..Default::default()
+                    }),
+                    None,
+                );
+            } else {
+                v.observe(&hdr(1), &global, None);
+            }
+            v.observe(&hdr(1), &local, None);
+            v.observe(&hdr(1), &simstate, None);
+            let p = v.true_pos_ned_m().unwrap();
+            // degE7 is 1.1 cm of latitude.
+            assert!(
+                (p[0] - truth[0]).abs() < 0.02 && (p[1] - truth[1]).abs() < 0.02,
+                "origin {with_origin}: {p:?}"
+            );
+            // Another system's SIMSTATE is not this vehicle's truth.
+            let far = MavMessage::SIMSTATE(SIMSTATE_DATA {
+                lat: tlat + 1000,
+                lng: tlon,
+                ..Default::default()
+            });
+            v.observe(&hdr(7), &far, None);
+            assert_eq!(v.true_pos_ned_m(), Some(p));
+            // A truth kilometres away is not an estimate error.
+            let wild = MavMessage::SIMSTATE(SIMSTATE_DATA {
+                lat: tlat + 200_000,
+                lng: tlon,
+                ..Default::default()
+            });
+            v.observe(&hdr(1), &wild, None);
+            assert_eq!(v.true_pos_ned_m(), Some(p));
+        }
+        // A vehicle without SIMSTATE has no truth.
+        let mut v = VehicleState::default();
+        v.observe(&hdr(1), &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+        v.observe(&hdr(1), &local, None);
+        assert_eq!(v.true_pos_ned_m(), None);
     }
 }

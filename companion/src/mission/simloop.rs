@@ -35,6 +35,7 @@ use crate::mission::supervisor::{
 };
 use crate::mission::tune::FunnelCheck;
 use crate::output::csvlog::ControlRecord;
+use crate::output::delivered::DeliveredThrust;
 use crate::output::recorder::{DEFAULT_CAPACITY, ProgressSetup, Recorder, StepLog};
 use crate::tlog::Tlog;
 use std::path::PathBuf;
@@ -242,6 +243,9 @@ pub struct SimOutcome {
     pub sim_time_s: f64,
     /// Messages lost on the link model, [down, up].
     pub link_lost: [u64; 2],
+    /// The thrust that reached the vehicle: every setpoint as the vehicle read it, every
+    /// SERVO_OUTPUT_RAW through the vehicle's own thrusters.
+    pub delivered: DeliveredThrust,
 }
 
 /// Our header on the emulator's link 0 (the companion's GCS identity).
@@ -257,6 +261,9 @@ pub trait Taps {
     /// A message sent by `header`'s system at simulated time `t_us`: the companion's when
     /// it sends it, the vehicle's when it arrives.
     fn frame(&mut self, _header: &MavHeader, _msg: &MavMessage, _t_us: u64) {}
+    /// The vehicle's six motor outputs changed (µs): the Sim's own thruster commands, not
+    /// the SERVO_OUTPUT_RAW samples of them.
+    fn outputs(&mut self, _pwm_us: &[u16; 6]) {}
     /// A flown control step.
     fn step(&mut self, _s: Box<StepLog>) {}
     fn flush(&mut self) {}
@@ -266,13 +273,26 @@ pub trait Taps {
     }
 }
 
-/// Keeps the control.csv rows in memory (or nothing).
+/// Keeps the control.csv rows in memory (or nothing), and the thrust that reached the
+/// vehicle.
 struct KeepRows {
     keep: bool,
     rows: Vec<ControlRecord>,
+    delivered: DeliveredThrust,
 }
 
 impl Taps for KeepRows {
+    fn frame(&mut self, header: &MavHeader, msg: &MavMessage, _t_us: u64) {
+        // Every change of the outputs comes through `outputs`; their 2 Hz samples add nothing.
+        if !matches!(msg, MavMessage::SERVO_OUTPUT_RAW(_)) {
+            self.delivered.observe(header, msg);
+        }
+    }
+
+    fn outputs(&mut self, pwm_us: &[u16; 6]) {
+        self.delivered.motor_outputs(pwm_us);
+    }
+
     fn step(&mut self, s: Box<StepLog>) {
         if self.keep {
             self.rows.push(s.row);
@@ -352,6 +372,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
     let mut taps = KeepRows {
         keep: f.keep_records,
         rows: Vec::new(),
+        delivered: DeliveredThrust::new(&f.supervisor.actuator.vehicle, &f.vehicle),
     };
     let l = run_loop(path, legs, f, &mut taps)?;
     Ok(SimOutcome {
@@ -363,6 +384,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         records: taps.rows,
         sim_time_s: l.sim_time_s,
         link_lost: l.link_lost,
+        delivered: taps.delivered,
     })
 }
 
@@ -403,9 +425,14 @@ fn run_loop<T: Taps>(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight, taps: &mut 
     let mut interrupt_sent = false;
     let mut cmds = Vec::new();
     let mut inbox: Vec<MavMessage> = Vec::new();
+    let mut last_pwm = sim.pwm;
     sup.start(0.0);
     while !sup.is_done() {
         sim.step();
+        if sim.pwm != last_pwm {
+            last_pwm = sim.pwm;
+            c.taps.outputs(&last_pwm);
+        }
         while let Some(m) = c.up.arrived(sim.time_us()) {
             sim.handle(0, &GCS, &m);
         }
@@ -618,7 +645,7 @@ mod tests {
     use super::*;
     use crate::config::mission::Mission;
     use crate::control::actuator::Compensation;
-    use crate::control::invariants::assert_within_saturation;
+    use crate::control::invariants::assert_inside_funnel;
     use crate::mission::outcome::AbortReason;
 
     /// Plans a mission file (or bare workspace) of the repository and flies it in-process.
@@ -637,16 +664,14 @@ mod tests {
     }
 
     /// Section 4.3's parameters, unchanged, on the emulator's T200 model (dead band, curve,
-    /// lag): the whole mission inside the funnel, within τ_max, with its coverage, in
-    /// about the time the path takes at cruise speed.
+    /// lag): the whole mission inside the funnel, within τ_max where the thrust reaches the
+    /// vehicle, with its coverage, in about the time the path takes at cruise speed.
     fn assert_funnel_held(o: &SimOutcome, plan: &planner::Plan, f_tau_max: [f64; 2]) {
         assert_eq!(o.ending, Ending::Completed);
         let m = &o.metrics;
         assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
         assert!(m.max_error_ratio < 1.0);
-        for (t, lim) in m.max_abs_tau.iter().zip(f_tau_max) {
-            assert!(*t <= lim + 1e-12, "{:?}", m.max_abs_tau);
-        }
+        assert_thrust_delivered_within(o, f_tau_max);
         let cov = crate::output::report::flown_coverage(plan, &m.trajectory).coverage;
         assert!(cov >= 0.98, "coverage {cov}");
         let nominal = plan.path_length_m / 0.3;
@@ -657,15 +682,26 @@ mod tests {
         );
     }
 
+    /// Every setpoint as the vehicle read it (pilot gain, truncation) and every motor output
+    /// it reported, through the vehicle's own thrusters, within τ_max (and the effective
+    /// τ_max the pilot gain leaves).
+    fn assert_thrust_delivered_within(o: &SimOutcome, tau_max: [f64; 2]) {
+        let eff = o.metrics.tau_max_effective;
+        let limit = [tau_max[0].min(eff[0]), tau_max[1].min(eff[1])];
+        let s = o.delivered.check(limit).unwrap_or_else(|e| panic!("{e}"));
+        assert!(s.setpoints as u64 >= o.metrics.steps, "{s:?}");
+        assert!(s.outputs as f64 >= o.metrics.mission_time_s, "{s:?}");
+    }
+
     #[test]
     fn left_seed_mission_holds_section_4_3_funnels_on_the_t200_model() {
         let (o, plan) = fly_mission("params/missions/left.toml", |f| f.keep_records = true);
         assert_funnel_held(&o, &plan, [0.3, 0.5]);
-        let surge: Vec<f64> = o.records.iter().map(|r| r.tau_sat[0]).collect();
-        let sway: Vec<f64> = o.records.iter().map(|r| r.tau_sat[1]).collect();
-        assert_within_saturation(&surge, 0.3);
-        assert_within_saturation(&sway, 0.5);
-        assert!(surge.len() as u64 == o.metrics.steps);
+        let e = |i: usize| o.records.iter().map(|r| r.e_m[i]).collect::<Vec<f64>>();
+        let rho = |i: usize| o.records.iter().map(|r| r.rho_p_m[i]).collect::<Vec<f64>>();
+        assert_inside_funnel("surge", &e(0), &rho(0));
+        assert_inside_funnel("sway", &e(1), &rho(1));
+        assert!(o.records.len() as u64 == o.metrics.steps);
         // And the thrust does not chatter between its limits to hold it (real T200s
         // would buzz): under 1 % of the steps saturated on either axis.
         for i in 0..2 {
@@ -676,6 +712,24 @@ mod tests {
                 o.metrics.steps
             );
         }
+    }
+
+    fn vehicle_file(rel: &str) -> VehicleParams {
+        vehicle_emu::model::params::load(crate::config::mission::repo_root().join(rel)).unwrap()
+    }
+
+    /// Issue 16's vehicle off the table (params/vehicle/bluerov2-14v.toml: 14 % less
+    /// thrust, a wider dead band, a more quadratic curve, a slower ESC) flown while the
+    /// companion inverts bluerov2.toml: the funnels hold with section 4.3's parameters
+    /// and the thrust that reaches it stays within τ_max of its own authority.
+    #[test]
+    fn left_seed_mission_holds_its_funnels_on_thrusters_off_the_table() {
+        let weak = vehicle_file("params/vehicle/bluerov2-14v.toml");
+        let (o, plan) = fly_mission("params/missions/left.toml", |f| {
+            assert_ne!(f.vehicle.t200, weak.t200, "the table is not the vehicle");
+            f.vehicle = weak.clone();
+        });
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
     }
 
     #[test]
@@ -793,9 +847,7 @@ mod tests {
         assert_eq!(o.ending, Ending::Completed);
         let cov = coverage(&o, &plan);
         assert!(cov >= 0.93, "coverage {cov}");
-        for (t, lim) in o.metrics.max_abs_tau.iter().zip([0.3, 0.5]) {
-            assert!(*t <= lim + 1e-12, "{:?}", o.metrics.max_abs_tau);
-        }
+        assert_thrust_delivered_within(&o, [0.3, 0.5]);
     }
 
     #[test]

@@ -1246,6 +1246,16 @@ impl Supervisor {
             );
         }
         self.texts_seen = v.vehicle.statustexts_total();
+        if !fresh && self.resumes == 0 {
+            // By now (boot, arming, dive) a simulator has streamed its EXTRA1 group.
+            if v.vehicle.simstate_count == 0 {
+                self.say(
+                    out,
+                    Level::INFO,
+                    crate::output::report::NO_TRUTH_REASON.to_string(),
+                );
+            }
+        }
         Phase::Fly(Box::new(Fly {
             since_wall: v.wall_s,
             seen_count: v.vehicle.odometry_count,
@@ -1444,6 +1454,7 @@ impl Supervisor {
         // The measured round trip is the loop's dead time, except in lockstep, where each
         // setpoint acts at its sample's own instant.
         ctrl.set_measured_rtt(v.rtt_s.filter(|_| !self.lockstep.on));
+        ctrl.set_true_position(v.vehicle.true_pos_ned_m());
         ctrl.step(time_boot_ms, meas, z_m, reach)
     }
 

@@ -26,6 +26,7 @@
 
 use crate::config::controller::{ControllerConfig, GuidanceMode};
 use crate::control::actuator::ActuatorModel;
+use crate::control::filter::{NoiseFigures, steady_state_pos_std_m};
 use crate::control::ppc::{transform, transform_deriv};
 use serde::Serialize;
 use vehicle_emu::model::params::VehicleParams;
@@ -89,6 +90,12 @@ pub struct FunnelCheck {
     pub parameters: FunnelParameters,
     /// Conditions that fail, in words.
     pub failures: Vec<String>,
+    /// The odometry's white noise the floor accounts for: `[filter]`'s declared figures,
+    /// else the vehicle file's `odometry_*_noise_std` keys (or what `tune` was told).
+    pub odometry_noise: NoiseFigures,
+    /// What the measurement filter leaves of that noise on the position, std m: 3σ of it
+    /// is the noise's share of the ρ_p∞ floor.
+    pub filtered_pos_std_m: f64,
 }
 
 /// The funnel parameters a check or a proposal is about.
@@ -203,7 +210,18 @@ pub fn evaluate(c: &ControllerConfig, inp: &TuneInputs) -> FunnelCheck {
     };
     let h = 1.0 / inp.control_rate_hz.max(1e-3);
     let dead_time = h + vp.t200.time_constant_s + 2.0 * inp.link_delay_s;
-    let noise = vp.environment.odometry_pos_noise_std_m;
+    let odometry_noise = NoiseFigures {
+        pos_std_m: c
+            .filter
+            .pos_noise_std_m
+            .unwrap_or(vp.environment.odometry_pos_noise_std_m),
+        vel_std_mps: c
+            .filter
+            .vel_noise_std_mps
+            .unwrap_or(vp.environment.odometry_vel_noise_std_mps),
+        samples: 0,
+    };
+    let noise = steady_state_pos_std_m(&c.filter, &odometry_noise, h);
     let mut failures = Vec::new();
     let mut margin = f64::INFINITY;
     let mut binding = String::new();
@@ -237,8 +255,9 @@ pub fn evaluate(c: &ControllerConfig, inp: &TuneInputs) -> FunnelCheck {
             p.lambda_p[i],
         );
         let speed_margin = speed_at_tau_max - cruise - inp.current_mps;
-        // Floor: 3σ of odometry noise + the distance a full-τ_max acceleration covers
-        // over the dead time before the law can react.
+        // Floor: 3σ of the odometry noise the law sees (after the measurement filter) + the
+        // distance a full-τ_max acceleration covers over the dead time before the law can
+        // react.
         let accel = tau_max * full / mass_kg(vp, i);
         let mut floor = 3.0 * noise + 0.5 * accel * dead_time * dead_time;
         if !inp.actuator.compensating {
@@ -318,6 +337,8 @@ pub fn evaluate(c: &ControllerConfig, inp: &TuneInputs) -> FunnelCheck {
         max_uncut_corner_deg: corner_deg,
         parameters: FunnelParameters::of(c),
         failures,
+        odometry_noise,
+        filtered_pos_std_m: noise,
     }
 }
 
@@ -383,6 +404,29 @@ pub fn propose(c: &ControllerConfig, inp: &TuneInputs) -> (FunnelParameters, Fun
     (fp, final_check)
 }
 
+/// The side overlap (`[planner] overlap`) that leaves no gap between neighbouring true
+/// swaths when the navigation's cross-track estimate error stays within `e95_m` (95 %):
+/// each of two neighbours may be off by e towards the other, so the swaths must share 2e,
+/// overlap ≥ 2·e95/footprint (rounded up to a hundredth; capped at the planner's largest).
+pub fn overlap_for_navigation(e95_m: f64, footprint_m: f64) -> Result<f64, String> {
+    if !(e95_m.is_finite() && e95_m >= 0.0) {
+        return Err(format!("the estimate error must be a distance >= 0 m, got {e95_m}"));
+    }
+    if !(footprint_m.is_finite() && footprint_m > 0.0) {
+        return Err(format!("the footprint must be > 0 m, got {footprint_m}"));
+    }
+    let o = (2.0 * e95_m / footprint_m * 100.0 - 1e-9).ceil() / 100.0;
+    if o > planner::sweep::MAX_OVERLAP {
+        return Err(format!(
+            "a 95 % estimate error of {e95_m} m needs an overlap of {o:.2} of the {footprint_m} m \
+             footprint, more than the planner's {}: the navigation cannot keep this footprint's \
+             swaths together",
+            planner::sweep::MAX_OVERLAP
+        ));
+    }
+    Ok(o.max(0.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -439,6 +483,46 @@ mod tests {
             assert!(fp.lambda_v[i] <= c.ppc.lambda_v[i]);
         }
         assert!(fp.cruise_speed_mps < c.guidance.cruise_speed_mps);
+    }
+
+    /// The floor accounts for the odometry's noise as the measurement filter leaves it:
+    /// 5 cm / 2 cm/s of white noise unfiltered puts the floor above the paper's 0.1 m
+    /// (named, and a wider funnel proposed); filtered, section 4.3's funnel holds.
+    #[test]
+    fn the_floor_takes_the_odometry_noise_after_the_filter() {
+        let mut c = ControllerConfig::default();
+        let mut inp = inputs(&c);
+        inp.vehicle.environment.odometry_pos_noise_std_m = 0.05;
+        inp.vehicle.environment.odometry_vel_noise_std_mps = 0.02;
+        let filtered = evaluate(&c, &inp);
+        assert!(filtered.feasible, "{:#?}", filtered.failures);
+        assert_eq!(filtered.odometry_noise.pos_std_m, 0.05);
+        assert!(filtered.filtered_pos_std_m < 0.02, "{}", filtered.filtered_pos_std_m);
+        c.filter.enabled = false;
+        let raw = evaluate(&c, &inp);
+        assert!(!raw.feasible);
+        assert_eq!(raw.filtered_pos_std_m, 0.05);
+        assert!(
+            raw.failures.iter().any(|f| f.contains("rho_p_inf") && f.contains("floor")),
+            "{:#?}",
+            raw.failures
+        );
+        let (fp, after) = propose(&c, &inp);
+        assert!(after.feasible, "{:#?}", after.failures);
+        assert!(fp.rho_p_inf[0] >= 0.15 && fp.rho_p_inf[1] >= 0.15, "{fp:?}");
+        // Declared noise in [filter] takes precedence over the vehicle file's keys.
+        c.filter.pos_noise_std_m = Some(0.01);
+        assert_eq!(evaluate(&c, &inp).odometry_noise.pos_std_m, 0.01);
+    }
+
+    #[test]
+    fn the_overlap_covers_twice_the_estimate_error() {
+        assert_eq!(overlap_for_navigation(0.0, 1.0), Ok(0.0));
+        assert_eq!(overlap_for_navigation(0.1, 1.0), Ok(0.2));
+        assert_eq!(overlap_for_navigation(0.123, 1.0), Ok(0.25));
+        assert_eq!(overlap_for_navigation(0.25, 2.0), Ok(0.25));
+        assert!(overlap_for_navigation(0.6, 1.0).unwrap_err().contains("cannot keep"));
+        assert!(overlap_for_navigation(-1.0, 1.0).is_err());
     }
 
     #[test]

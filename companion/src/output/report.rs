@@ -58,6 +58,19 @@ pub struct Report {
     pub waypoints_done: usize,
     /// Free water within half a footprint of the flown trajectory / free water.
     pub coverage: f64,
+    /// The same on the seafloor: free water within half a footprint of the *true*
+    /// trajectory, where the vehicle sent its ground truth (SIMSTATE: ArduPilot SITL, our
+    /// emulator); null without it, `coverage_true_reason` saying why. `coverage` is then
+    /// the estimate's.
+    pub coverage_true: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coverage_true_reason: Option<String>,
+    /// Largest and 95th-percentile |estimated − true| horizontal position over the control
+    /// steps with a truth, m (null without one).
+    pub max_estimate_error_m: Option<f64>,
+    pub p95_estimate_error_m: Option<f64>,
+    /// Control steps that had a ground truth.
+    pub truth_steps: usize,
     /// The same for the planned path (from plan.json).
     pub planned_coverage: f64,
     /// Free water the flown trajectory came back over, more than 3 footprints of path
@@ -70,8 +83,16 @@ pub struct Report {
     pub max_error_ratio: f64,
     /// Per axis `[surge, sway]`.
     pub max_error_ratio_axis: [f64; 2],
-    /// Control steps where the position error reached its funnel on some axis.
+    /// Control steps where the position error reached its funnel on some axis (the error
+    /// the law flew on: the measurement filter's estimate).
     pub funnel_violations: u64,
+    /// The same judged on the vehicle's unfiltered estimate (LOCAL_POSITION_NED as it came).
+    pub raw_funnel_violations: u64,
+    pub max_raw_error_ratio: f64,
+    /// The odometry's white noise the measurement filter measured or was told, and the
+    /// control steps it filtered (0: the odometry was used as it came).
+    pub measurement_noise: crate::control::filter::NoiseFigures,
+    pub filtered_steps: u64,
     pub velocity_funnel_breaks: u64,
     /// Fraction of control steps at the saturation limit, `[surge, sway]`.
     pub saturated_fraction: [f64; 2],
@@ -112,6 +133,53 @@ pub struct Report {
     /// Present when `companion report` rebuilt this from control.csv.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub rebuilt: Option<Rebuilt>,
+    /// The true track, for report.svg.
+    #[serde(skip)]
+    pub true_trajectory: Vec<[f64; 2]>,
+}
+
+/// Why there is no `coverage_true` when the vehicle sent no ground truth (also said at the
+/// start of the survey).
+pub const NO_TRUTH_REASON: &str = "the vehicle sends no SIMSTATE: coverage is the estimate's";
+
+/// Coverage on the seafloor and the estimate's error, from the true track.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TruthSummary {
+    pub coverage_true: Option<f64>,
+    pub reason: Option<String>,
+    pub max_estimate_error_m: Option<f64>,
+    pub p95_estimate_error_m: Option<f64>,
+    pub steps: usize,
+}
+
+/// `coverage_true` and the estimate's error of a flight, or why there are none.
+pub fn truth_summary(plan: &Plan, m: &FlightMetrics) -> TruthSummary {
+    if m.true_trajectory.is_empty() {
+        return TruthSummary {
+            coverage_true: None,
+            reason: Some(NO_TRUTH_REASON.into()),
+            max_estimate_error_m: None,
+            p95_estimate_error_m: None,
+            steps: 0,
+        };
+    }
+    let mut e = m.estimate_error_m.clone();
+    e.sort_by(f64::total_cmp);
+    let p95 = e[((e.len() as f64 * 0.95).ceil() as usize).clamp(1, e.len()) - 1];
+    let partial = m.true_trajectory.len() < m.trajectory.len();
+    TruthSummary {
+        coverage_true: Some(flown_coverage(plan, &m.true_trajectory).coverage),
+        reason: partial.then(|| {
+            format!(
+                "the vehicle's ground truth covers {} of {} control steps",
+                m.true_trajectory.len(),
+                m.trajectory.len()
+            )
+        }),
+        max_estimate_error_m: e.last().copied(),
+        p95_estimate_error_m: Some(p95),
+        steps: m.true_trajectory.len(),
+    }
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -308,6 +376,7 @@ pub fn flown_coverage(plan: &Plan, traj: &[[f64; 2]]) -> planner::coverage::Cove
 pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir: &Path) -> Report {
     let m = &outcome.metrics;
     let cov = flown_coverage(plan, &m.trajectory);
+    let truth = truth_summary(plan, m);
     let steps = m.steps.max(1) as f64;
     Report {
         completed: outcome.ending == Ending::Completed,
@@ -325,6 +394,11 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         waypoints: m.waypoints_total,
         waypoints_done: m.waypoints_done,
         coverage: cov.coverage,
+        coverage_true: truth.coverage_true,
+        coverage_true_reason: truth.reason,
+        max_estimate_error_m: truth.max_estimate_error_m,
+        p95_estimate_error_m: truth.p95_estimate_error_m,
+        truth_steps: truth.steps,
         planned_coverage: plan.planned_coverage,
         redundant_coverage: cov.redundant_coverage,
         covered_area_m2: cov.covered_area_m2,
@@ -332,6 +406,10 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         max_error_ratio: m.max_error_ratio,
         max_error_ratio_axis: m.max_error_ratio_axis,
         funnel_violations: m.funnel_violations,
+        raw_funnel_violations: m.raw_funnel_violations,
+        max_raw_error_ratio: m.max_raw_error_ratio,
+        measurement_noise: m.measurement_noise,
+        filtered_steps: m.filtered_steps,
         velocity_funnel_breaks: m.velocity_funnel_breaks,
         saturated_fraction: [
             m.saturated_steps[0] as f64 / steps,
@@ -370,6 +448,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
             funnel_svg: out_dir.join("funnel.svg"),
         },
         rebuilt: None,
+        true_trajectory: m.true_trajectory.clone(),
     }
 }
 
@@ -532,6 +611,8 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
         csv_path,
     };
     let mut report = build(&plan, &outcome, &run_ctx.report_context(), run_dir);
+    report.coverage_true_reason =
+        Some("rebuilt from control.csv, which does not carry the true track".into());
     report.rebuilt = Some(Rebuilt {
         rows: rows.len(),
         context,
@@ -542,6 +623,9 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
             "odometry_losses",
             "failsafe_resumes",
             "clipped_setpoints",
+            "coverage_true",
+            "raw_funnel_violations",
+            "measurement_noise",
         ],
     });
     write_report_files(run_dir, &plan, &report, &outcome.metrics.trajectory, &rows).map_err(
@@ -627,8 +711,17 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         .map(|p| Coord { x: p[0], y: p[1] })
         .collect();
     let flown = decimate(trajectory, ws.footprint_m / 20.0);
+    let truth = decimate(&report.true_trajectory, ws.footprint_m / 20.0);
+    let true_cov = match report.coverage_true {
+        Some(c) => format!(
+            ", true {c:.3} (estimate error max {:.2} m, p95 {:.2} m)",
+            report.max_estimate_error_m.unwrap_or(0.0),
+            report.p95_estimate_error_m.unwrap_or(0.0)
+        ),
+        None => String::new(),
+    };
     let mut title = format!(
-        "{}: coverage {:.3} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
+        "{}: coverage {:.3}{true_cov} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
         ws.name,
         report.coverage,
         report.planned_coverage,
@@ -649,6 +742,16 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
     let canvas = |swath_px: Option<f64>| {
         let mut c = SvgCanvas::new(&water).title(&title);
         if let Some(px) = swath_px
+            && truth.len() >= 2
+        {
+            c = c.polyline(
+                &truth,
+                Style::new("#f59e0b", px)
+                    .opacity(0.3)
+                    .label("covered on the seafloor (true footprint)"),
+            );
+        }
+        if let Some(px) = swath_px
             && flown.len() >= 2
         {
             c = c.polyline(
@@ -667,6 +770,14 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         if flown.len() >= 2 {
             c = c.polyline(&flown, Style::trajectory());
         }
+        if truth.len() >= 2 {
+            c = c.polyline(
+                &truth,
+                Style::new("#111827", 1.0)
+                    .dashed("2 2")
+                    .label("true trajectory (SIMSTATE)"),
+            );
+        }
         c
     };
     let scale = canvas(None).mapping().scale;
@@ -676,6 +787,50 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The true track's coverage beside the estimate's: a track flown 0.8 m off to the
+    /// side on the seafloor leaves a strip unswept that the estimate says was covered.
+    #[test]
+    fn coverage_on_the_seafloor_is_measured_on_the_true_track_or_said_missing() {
+        let ws = planner::types::Workspace {
+            name: "strip".into(),
+            footprint_m: 1.0,
+            polygon: geo::Rect::new((0.0, 0.0), (10.0, 2.0)).to_polygon(),
+            origin: None,
+            source: String::new(),
+        };
+        let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
+        let mut m = FlightMetrics::default();
+        let track = |y: f64, m: &mut Vec<[f64; 2]>| {
+            for x in 0..=100 {
+                m.push([x as f64 * 0.1, y]);
+            }
+            for x in (0..=100).rev() {
+                m.push([x as f64 * 0.1, y + 1.0]);
+            }
+        };
+        track(0.5, &mut m.trajectory);
+        let none = truth_summary(&plan, &m);
+        assert_eq!(none.coverage_true, None);
+        assert_eq!(none.reason.as_deref(), Some(NO_TRUTH_REASON));
+        track(1.3, &mut m.true_trajectory);
+        m.estimate_error_m = (0..m.true_trajectory.len())
+            .map(|k| 0.8 + 0.001 * (k % 100) as f64)
+            .collect();
+        let t = truth_summary(&plan, &m);
+        let estimated = flown_coverage(&plan, &m.trajectory).coverage;
+        let truth = t.coverage_true.unwrap();
+        assert!(estimated > 0.97, "{estimated}");
+        assert!(truth < 0.7 && truth > 0.5, "{truth}");
+        assert_eq!(t.reason, None);
+        assert!((t.max_estimate_error_m.unwrap() - 0.899).abs() < 1e-9);
+        let p95 = t.p95_estimate_error_m.unwrap();
+        assert!((0.89..0.899).contains(&p95), "{p95}");
+        // A truth for part of the flight is said to be partial.
+        m.true_trajectory.truncate(50);
+        m.estimate_error_m.truncate(50);
+        assert!(truth_summary(&plan, &m).reason.unwrap().contains("50 of 202"));
+    }
 
     #[test]
     fn decimation_keeps_ends_and_spacing() {
