@@ -159,6 +159,50 @@ impl ActuatorModel {
         f
     }
 
+    /// The pilot axes [forward, lateral] the six motor outputs `pwm_us` carry, separated
+    /// from the yaw the autopilot's heading hold adds: the least-squares solution of
+    /// o_i = dir_i (F_i·forward + L_i·lateral + Y_i·yaw) over the horizontal motors (the
+    /// mixer's factor table), o_i = (pwm_i − neutral)/400. In ALT_HOLD the vehicle mixes its
+    /// own yaw correction into the same four thrusters; through the convex thrust curve
+    /// that adds a little body force no pilot input asked for (about 1 % of full authority
+    /// at τ = 0.3 with a 0.1 yaw correction), which is not the law's thrust.
+    pub fn pilot_axes_of_pwm(&self, pwm_us: &[f64; 6]) -> [f64; 2] {
+        let mut ata = [[0.0; 3]; 3];
+        let mut atb = [0.0; 3];
+        for ((m, p), d) in self.mixer.motors.iter().zip(pwm_us).zip(&self.dir_xy) {
+            if d[0] == 0.0 && d[1] == 0.0 {
+                continue;
+            }
+            let row = [m.direction * m.forward, m.direction * m.lateral, m.direction * m.yaw];
+            let o = (p - self.t200.neutral_us) / 400.0;
+            for r in 0..3 {
+                atb[r] += row[r] * o;
+                for c in 0..3 {
+                    ata[r][c] += row[r] * row[c];
+                }
+            }
+        }
+        // Cramer's rule on the 3×3 normal equations (the vectored frame's rows are
+        // orthogonal; any frame with independent forward, lateral and yaw rows works).
+        let det3 = |m: [[f64; 3]; 3]| {
+            m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
+                - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+                + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0])
+        };
+        let det = det3(ata);
+        if det.abs() < 1e-12 {
+            return [0.0, 0.0];
+        }
+        let solve = |k: usize| {
+            let mut m = ata;
+            for r in 0..3 {
+                m[r][k] = atb[r];
+            }
+            det3(m) / det
+        };
+        [solve(0), solve(1)]
+    }
+
     /// Normalised body force (fraction of full authority) of the motor outputs `pwm_us`.
     pub fn tau_of_pwm(&self, pwm_us: &[f64; 6]) -> [f64; 2] {
         let f = self.force_of_pwm_n(pwm_us);

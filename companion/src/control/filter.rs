@@ -24,7 +24,8 @@
 //! `vel_noise_std_mps`, e.g. the navigation's documented error) or, by default, measured
 //! from the odometry itself: the second difference of a sampled smooth signal is nearly
 //! zero, so the spread of x_k − 2 x_{k−1} + x_{k−2} over the last samples (its median
-//! absolute value, robust to the vehicle's own manoeuvres) is √6 σ of the white noise.
+//! absolute value, robust to the vehicle's own manoeuvres; scaled for irregular sample
+//! times) is √6 σ of the white noise.
 //! Below `min_noise_*` the odometry is used as it comes: that is sub-millimetre sampling
 //! of a manoeuvring vehicle, not noise, and filtering it would only add lag.
 //!
@@ -120,27 +121,36 @@ pub struct NoiseFigures {
     pub samples: usize,
 }
 
-/// The white noise of a sampled series measured from its second differences: the median
-/// |x_k − 2x_{k−1} + x_{k−2}| / (0.6745·√6) over a window.
+/// The white noise of a sampled series measured from its second differences: with
+/// r = (t_k − t_{k−1})/(t_{k−1} − t_{k−2}), the residual of the straight-line extrapolation
+/// d = x_k − x_{k−1} − r (x_{k−1} − x_{k−2}) has variance (1 + (1 + r)² + r²) σ² for white
+/// noise of σ (6σ² at a steady rate, the plain x_k − 2x_{k−1} + x_{k−2}) and nearly none
+/// for a smooth signal, even sampled irregularly; σ is the median |d| over a window,
+/// normalised, / 0.6745.
 #[derive(Debug, Clone, Default)]
 struct SecondDifferences {
-    last: [Option<f64>; 2],
+    /// (t, x) of the two samples before.
+    last: [Option<(f64, f64)>; 2],
     window: Vec<f64>,
     next: usize,
 }
 
 impl SecondDifferences {
-    fn push(&mut self, x: f64, cap: usize) {
-        if let [Some(a), Some(b)] = self.last {
-            let d = (x - 2.0 * b + a).abs();
-            if self.window.len() < cap {
-                self.window.push(d);
-            } else {
-                self.window[self.next] = d;
+    fn push(&mut self, t: f64, x: f64, cap: usize) {
+        if let [Some((ta, a)), Some((tb, b))] = self.last {
+            let (h0, h1) = (tb - ta, t - tb);
+            if h0 > 1e-6 && h1 > 1e-6 && h1 < 10.0 * h0 && h0 < 10.0 * h1 {
+                let r = h1 / h0;
+                let d = (x - b - r * (b - a)).abs() / (1.0 + (1.0 + r).powi(2) + r * r).sqrt();
+                if self.window.len() < cap {
+                    self.window.push(d);
+                } else {
+                    self.window[self.next] = d;
+                }
+                self.next = (self.next + 1) % cap;
             }
-            self.next = (self.next + 1) % cap;
         }
-        self.last = [self.last[1], Some(x)];
+        self.last = [self.last[1], Some((t, x))];
     }
 
     fn sigma(&self) -> f64 {
@@ -150,7 +160,7 @@ impl SecondDifferences {
         let mut w = self.window.clone();
         let mid = w.len() / 2;
         let (_, m, _) = w.select_nth_unstable_by(mid, f64::total_cmp);
-        *m / (0.674_49 * 6f64.sqrt())
+        *m / 0.674_49
     }
 }
 
@@ -275,8 +285,8 @@ impl MeasurementFilter {
     fn measure_noise(&mut self, m: &Measurement) {
         let cap = self.params.noise_window;
         for i in 0..2 {
-            self.pos_d2[i].push(m.pos_ned_m[i], cap);
-            self.vel_d2[i].push(m.vel_ned_mps[i], cap);
+            self.pos_d2[i].push(m.t_s, m.pos_ned_m[i], cap);
+            self.vel_d2[i].push(m.t_s, m.vel_ned_mps[i], cap);
         }
         self.seen += 1;
         // Re-measured every tenth of a window once a window is full.
@@ -353,7 +363,10 @@ mod tests {
 
     /// A vehicle accelerating to 0.3 m/s, cruising and stopping, sampled at 20 Hz.
     fn truth(k: usize) -> (f64, f64) {
-        let t = k as f64 * 0.05;
+        truth_at(k as f64 * 0.05)
+    }
+
+    fn truth_at(t: f64) -> (f64, f64) {
         let v = if t < 3.0 { 0.1 * t } else if t < 60.0 { 0.3 } else { (0.3 - 0.1 * (t - 60.0)).max(0.0) };
         let p = if t < 3.0 {
             0.05 * t * t
@@ -404,11 +417,15 @@ mod tests {
 
     #[test]
     fn clean_odometry_passes_unchanged_and_declared_noise_is_used() {
+        // Sampled irregularly (a paced link: ±15 ms on 50 ms), positions and velocities
+        // of the sample's own time.
         let mut f = MeasurementFilter::new(FilterParams::default());
+        let mut jitter = Noise(3);
         for k in 0..400 {
-            let (p, v) = truth(k);
+            let t = k as f64 * 0.05 + 0.015 * (2.0 * jitter.uniform() - 1.0);
+            let (p, v) = truth_at(t);
             let m = Measurement {
-                t_s: k as f64 * 0.05,
+                t_s: t,
                 pos_ned_m: [p, -p],
                 vel_ned_mps: [v, -v],
                 yaw_rad: 0.3,

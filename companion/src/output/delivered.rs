@@ -10,9 +10,13 @@
 //!   pilot gain the vehicle last reported (NAMED_VALUE_FLOAT "PilotGain"; full gain 1.0, the
 //!   worst case, before it did), or RC_CHANNELS_OVERRIDE ch5/ch6 → `norm_input` → the mixer
 //!   → the thrust curve of the companion's table: the force the companion commanded.
-//! - An output's thrust: the six motor pulse widths through the *vehicle's* thrusters (its
-//!   own file, which may differ from the companion's table), over that vehicle's own full
-//!   authority: the force that reached the water, in steady state.
+//! - An output's thrust: the six motor pulse widths separated into the mixer's forward,
+//!   lateral and yaw parts (least squares on the factor table: ArduSub's heading hold mixes
+//!   its own yaw into the same thrusters), the forward and lateral parts through the
+//!   *vehicle's* thrusters (its own file, which may differ from the companion's table),
+//!   over that vehicle's own full authority: the pilot axes' force that reached the water,
+//!   in steady state. The whole force, yaw included, is reported beside it
+//!   (measured over a lossy link: 0.302 against τ_max 0.291 in surge).
 //!
 //! Resolution: ArduSub truncates twice (stick → channel, mixer output → PWM) and the
 //! actuator inverse aims [`QUANTISATION_MARGIN_US`] past the dead band, so a demand at
@@ -43,8 +47,14 @@ pub struct DeliveredThrust {
     state: VehicleState,
     /// τ [surge, sway] carried by each setpoint, in the order sent.
     pub setpoint_tau: Vec<[f64; 2]>,
-    /// τ [surge, sway] of each SERVO_OUTPUT_RAW, in the order received.
+    /// τ [surge, sway] of the pilot axes each set of motor outputs carries (SERVO_OUTPUT_RAW,
+    /// or the emulator's own), in the order received: the outputs' forward and lateral
+    /// parts through the vehicle's thrusters, without the autopilot's yaw correction.
     pub output_tau: Vec<[f64; 2]>,
+    /// max |τ| of the motor outputs' whole horizontal force, the autopilot's heading hold
+    /// included, [surge, sway]: reported, not held to τ_max (see
+    /// `ActuatorModel::pilot_axes_of_pwm`).
+    pub max_output_tau_with_yaw: [f64; 2],
 }
 
 /// The largest thrust that reached the vehicle, and what it was held against.
@@ -54,8 +64,10 @@ pub struct DeliveredSummary {
     pub outputs: usize,
     /// max |τ| over the setpoints, [surge, sway].
     pub max_setpoint_tau: [f64; 2],
-    /// max |τ| over the motor outputs, [surge, sway].
+    /// max |τ| over the motor outputs' pilot axes, [surge, sway].
     pub max_output_tau: [f64; 2],
+    /// max |τ| of the outputs' whole horizontal force, heading hold included.
+    pub max_output_tau_with_yaw: [f64; 2],
     /// The limit held: τ_max plus the thrust of [`RESOLUTION_US`] at τ_max, [surge, sway].
     pub limit: [f64; 2],
 }
@@ -70,6 +82,7 @@ impl DeliveredThrust {
             state: VehicleState::default(),
             setpoint_tau: Vec::new(),
             output_tau: Vec::new(),
+            max_output_tau_with_yaw: [0.0; 2],
         }
     }
 
@@ -113,7 +126,12 @@ impl DeliveredThrust {
     /// own thruster commands).
     pub fn motor_outputs(&mut self, pwm_us: &[u16; 6]) {
         let pwm = pwm_us.map(|p| p as f64);
-        self.output_tau.push(self.vehicle.tau_of_pwm(&pwm));
+        let u = self.vehicle.pilot_axes_of_pwm(&pwm);
+        self.output_tau.push(self.vehicle.tau_of(u));
+        let all = self.vehicle.tau_of_pwm(&pwm);
+        for a in 0..2 {
+            self.max_output_tau_with_yaw[a] = self.max_output_tau_with_yaw[a].max(all[a].abs());
+        }
     }
 
     /// The thrust of [`RESOLUTION_US`] of pulse width at `tau_max` on each axis, in the
@@ -165,6 +183,7 @@ impl DeliveredThrust {
             outputs: self.output_tau.len(),
             max_setpoint_tau: [max(&self.setpoint_tau, 0), max(&self.setpoint_tau, 1)],
             max_output_tau: [max(&self.output_tau, 0), max(&self.output_tau, 1)],
+            max_output_tau_with_yaw: self.max_output_tau_with_yaw,
             limit,
         })
     }
@@ -307,6 +326,19 @@ mod tests {
         assert_eq!(d.output_tau[1], [0.0, 0.0]);
         let e = d.check([0.3, 0.5]).unwrap_err();
         assert!(e.contains("motor output 0") && e.contains("surge"), "{e}");
+        // The heading hold's yaw (factors +1, −1, −1, +1) on top of a forward demand is
+        // not the pilot axes' thrust: judged on the forward part alone.
+        let mut d = DeliveredThrust::new(&table, &table);
+        let fwd = 0.2;
+        let yaw = 0.15;
+        let o = [-fwd + yaw, -fwd - yaw, fwd - yaw, fwd + yaw];
+        let p = o.map(|o| (1500.0 + 400.0 * o) as u16);
+        d.motor_outputs(&[p[0], p[1], p[2], p[3], 1500, 1500]);
+        let act = ActuatorModel::new(&table, false, 0.0);
+        let alone = act.tau_of([fwd, 0.0])[0];
+        assert!((d.output_tau[0][0] - alone).abs() < 0.01, "{:?} vs {alone}", d.output_tau);
+        assert!(d.output_tau[0][1].abs() < 0.01);
+        assert!(d.max_output_tau_with_yaw[0] > alone + 0.005, "{:?}", d.max_output_tau_with_yaw);
     }
 
     #[test]
