@@ -67,6 +67,11 @@ pub struct SimFlight {
     pub loop_delay_s: f64,
     /// The link between companion and vehicle (default: none, instant and lossless).
     pub link: LinkModel,
+    /// Send the Sim's truth as SIMSTATE beside each ATTITUDE (EXTRA1, as ArduPilot SITL
+    /// does), so that the flight records its true track through the same message and code
+    /// path as against SITL. Default true; to be dropped once the emulator streams SIMSTATE
+    /// itself (its navigation model, issue 16), which it does not yet.
+    pub compose_simstate: bool,
 }
 
 /// One direction of a simulated link.
@@ -224,6 +229,7 @@ impl SimFlight {
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
             link: LinkModel::default(),
+            compose_simstate: true,
         }
     }
 }
@@ -458,8 +464,13 @@ fn run_loop<T: Taps>(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight, taps: &mut 
             ));
         }
         inbox.clear();
+        let mut attitude = false;
         for o in sim.drain_outbox() {
+            attitude |= matches!(o.msg, MavMessage::ATTITUDE(_));
             inbox.extend(down.send(now_us, o.msg));
+        }
+        if attitude && f.compose_simstate && sim.position_available() {
+            inbox.extend(down.send(now_us, simstate(&sim)));
         }
         while let Some(m) = down.arrived(now_us) {
             inbox.push(m);
@@ -532,6 +543,22 @@ fn run_loop<T: Taps>(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight, taps: &mut 
         messages: [received, sent],
         heartbeats_out,
         statustexts: vehicle.statustexts,
+    })
+}
+
+/// SIMSTATE of the Sim's truth, as ArduPilot SITL fills it (`SITL::simstate_send`: true
+/// attitude in radians, lat/lng in degE7).
+fn simstate(sim: &Sim) -> MavMessage {
+    let t = sim.telemetry();
+    let (lat, lng) =
+        vehicle_emu::protocol::streams::ned_to_latlon_e7(&t, t.pos_ned_m[0], t.pos_ned_m[1]);
+    MavMessage::SIMSTATE(SIMSTATE_DATA {
+        lat,
+        lng,
+        roll: t.estimate.roll_rad as f32,
+        pitch: t.estimate.pitch_rad as f32,
+        yaw: t.estimate.yaw_rad as f32,
+        ..Default::default()
     })
 }
 
@@ -730,6 +757,32 @@ mod tests {
             f.vehicle = weak.clone();
         });
         assert_funnel_held(&o, &plan, [0.3, 0.5]);
+    }
+
+    /// Issue 16's white odometry noise (2 cm / 1 cm/s, the vehicle file's keys) with the
+    /// thrusters off the table: the measurement filter measures the noise and the law holds
+    /// section 4.3's funnels on the filtered estimate, on time, and the true track (the
+    /// Sim's truth as SIMSTATE) covers the workspace. Unfiltered, the same flight broke its
+    /// funnel (measured: 22 violations, 7694 s, 15 % saturated).
+    #[test]
+    fn left_seed_mission_holds_its_funnels_on_noisy_odometry_and_covers_the_seafloor() {
+        let weak = vehicle_file("params/vehicle/bluerov2-14v.toml");
+        let (o, plan) = fly_mission("params/missions/left.toml", |f| {
+            f.vehicle = weak.clone();
+            f.vehicle.environment.odometry_pos_noise_std_m = 0.02;
+            f.vehicle.environment.odometry_vel_noise_std_mps = 0.01;
+        });
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
+        let m = &o.metrics;
+        assert!(m.filtered_steps * 10 > m.steps * 9, "{} of {}", m.filtered_steps, m.steps);
+        assert!((m.measurement_noise.pos_std_m - 0.02).abs() < 0.004, "{:?}", m.measurement_noise);
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        assert!(cov >= 0.97, "coverage on the seafloor {cov}");
+        assert_eq!(t.steps as u64, m.steps, "a truth at every step");
+        // The estimate's error is the noise: a few σ at most.
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e > 0.02 && max_e < 0.15, "{t:?}");
     }
 
     #[test]
