@@ -8,11 +8,11 @@
 use anyhow::{Context, Result, anyhow};
 use clap::{Parser, Subcommand, ValueEnum};
 use companion::config::controller::{ControllerConfig, GuidanceMode};
+use companion::config::failsafe::AfterFailsafeDisarm;
 use companion::config::mission::{self, Mission};
 use companion::control::WatchdogParams;
 use companion::control::actuator::Compensation;
 use companion::link::{Endpoint, LinkConfig, SetpointKind};
-use companion::config::failsafe::AfterFailsafeDisarm;
 use companion::mission::outcome::Ending;
 use companion::mission::run::{self, RunOptions};
 use companion::mission::supervisor::{ActuatorSetup, SupervisorParams};
@@ -933,7 +933,11 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         None => m.actuator_vehicle.clone(),
     };
     if let Some([p, v]) = odometry_noise {
-        if !(p.is_finite() && v.is_finite() && (0.0..=10.0).contains(&p) && (0.0..=10.0).contains(&v)) {
+        if !(p.is_finite()
+            && v.is_finite()
+            && (0.0..=10.0).contains(&p)
+            && (0.0..=10.0).contains(&v))
+        {
             return Err(anyhow!(
                 "--odometry-noise {p},{v}: position m and velocity m/s must be in [0, 10]"
             ));
@@ -945,7 +949,8 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
     let overlap = match nav_error_m {
         Some(e) => {
             let fp = plan_footprint_m(&m)?;
-            let o = tune::overlap_for_navigation(e, fp).map_err(|r| anyhow!("--nav-error-m: {r}"))?;
+            let o =
+                tune::overlap_for_navigation(e, fp).map_err(|r| anyhow!("--nav-error-m: {r}"))?;
             m.planner.insert("overlap".into(), toml::Value::Float(o));
             Some(serde_json::json!({"nav_error_95_m": e, "footprint_m": fp, "overlap": o}))
         }
@@ -965,7 +970,8 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         return Err(anyhow!("--current must be finite, got {current_ned:?}"));
     }
     let mut noisy_table = m.actuator_vehicle.clone();
-    noisy_table.environment.odometry_pos_noise_std_m = real_vehicle.environment.odometry_pos_noise_std_m;
+    noisy_table.environment.odometry_pos_noise_std_m =
+        real_vehicle.environment.odometry_pos_noise_std_m;
     noisy_table.environment.odometry_vel_noise_std_mps =
         real_vehicle.environment.odometry_vel_noise_std_mps;
     let inputs = tune::TuneInputs {
@@ -1107,7 +1113,9 @@ fn tune_cmd(file: &Path, a: TuneArgs) -> Result<i32> {
         let _ = writeln!(
             out,
             "  odometry noise {:.3} m / {:.3} m/s, {:.4} m after the measurement filter (3 sigma of it in the floor)",
-            given.odometry_noise.pos_std_m, given.odometry_noise.vel_std_mps, given.filtered_pos_std_m
+            given.odometry_noise.pos_std_m,
+            given.odometry_noise.vel_std_mps,
+            given.filtered_pos_std_m
         );
         if let Some(o) = &overlap {
             let _ = writeln!(

@@ -12,9 +12,9 @@
 use crate::decompose::{DecomposeError, DecompositionKind, decompose};
 use crate::edge_pass::{EdgePassCriteria, edge_passes};
 use crate::freespace::FreeSpace;
-use crate::sweep::{OverlappingSweeps, SweepGenerator};
 use crate::gtsp::lazy::BoundArcs;
 use crate::gtsp::{self, GtspError, GtspInstance, SolveOptions};
+use crate::sweep::{OverlappingSweeps, SweepGenerator};
 use crate::transition::region::RegionIndex;
 use crate::transition::{self, Pose, Transition, TransitionError, TransitionKind};
 use crate::types::{

@@ -104,7 +104,12 @@ impl SweepGenerator for OverlappingSweeps {
 pub const MAX_OVERLAP: f64 = 0.95;
 
 /// The sweeps of one cell, `spacing_m` apart, the outer ones half a footprint inside.
-fn parallel_cell_sweeps(ws: &Workspace, cell: &Cell, cell_index: usize, spacing_m: f64) -> Vec<Sweep> {
+fn parallel_cell_sweeps(
+    ws: &Workspace,
+    cell: &Cell,
+    cell_index: usize,
+    spacing_m: f64,
+) -> Vec<Sweep> {
     {
         let w = ws.footprint_m;
         let frame = Frame::new(cell.sweep_dir_rad);
@@ -414,7 +419,10 @@ mod tests {
         let y = ys(&o);
         // 6 m wide: lines from 0.5 to 5.5 at most 0.8 apart: ceil(5 / 0.8) + 1 = 8.
         assert_eq!(y.len(), 8, "{y:?}");
-        assert!((y[0] - 0.5).abs() < 1e-9 && (y[7] - 5.5).abs() < 1e-9, "{y:?}");
+        assert!(
+            (y[0] - 0.5).abs() < 1e-9 && (y[7] - 5.5).abs() < 1e-9,
+            "{y:?}"
+        );
         for p in y.windows(2) {
             assert!(p[1] - p[0] <= 0.8 + 1e-9 && p[1] - p[0] > 0.1, "{y:?}");
         }

@@ -198,12 +198,16 @@ fn assert_tau_within_limits(out: &Path, r: &Value, vehicle: &str) {
     d.read_tlog(&std::fs::read(out.join("telemetry.tlog")).unwrap())
         .unwrap();
     let pair = |k: &str| {
-        let a = r[k].as_array().unwrap_or_else(|| panic!("report.json has no {k}: {r}"));
+        let a = r[k]
+            .as_array()
+            .unwrap_or_else(|| panic!("report.json has no {k}: {r}"));
         [a[0].as_f64().unwrap(), a[1].as_f64().unwrap()]
     };
     let (tau_max, eff) = (pair("tau_max"), pair("tau_max_effective"));
     let limit = [tau_max[0].min(eff[0]), tau_max[1].min(eff[1])];
-    let s = d.check(limit).unwrap_or_else(|e| panic!("{}: {e}", out.display()));
+    let s = d
+        .check(limit)
+        .unwrap_or_else(|e| panic!("{}: {e}", out.display()));
     eprintln!("thrust at the vehicle: {s:?}");
     assert!(s.setpoints as f64 >= f(r, "control_steps"), "{s:?}");
     // SERVO_OUTPUT_RAW streams at 2 Hz (ArduSub's SR0_RC_CHAN).
@@ -415,12 +419,25 @@ fn box_mission_off_the_table_holds_its_funnels_and_thrust_limits_at_the_vehicle(
     let out = dir.path().join("run");
     let port = free_udp_port();
     let _emu = emulator_of(OFF_TABLE, port, Pace::Lockstep, None);
-    let r = run_to_report(companion_run(&plan, port, &out, &[]), &out, "box (off the table)", None);
+    let r = run_to_report(
+        companion_run(&plan, port, &out, &[]),
+        &out,
+        "box (off the table)",
+        None,
+    );
     assert_eq!(r["completed"], Value::Bool(true));
     assert_eq!(f(&r, "funnel_violations"), 0.0, "{r}");
     assert!(f(&r, "coverage") >= 0.9, "{r}");
     assert_inside_funnels(&out);
     assert_tau_within_limits(&out, &r, OFF_TABLE);
+    // Our emulator as a process sends no SIMSTATE (yet): no coverage on the seafloor, and why.
+    assert!(r["coverage_true"].is_null(), "{r}");
+    assert!(
+        r["coverage_true_reason"]
+            .as_str()
+            .is_some_and(|s| s.contains("no SIMSTATE")),
+        "{r}"
+    );
 }
 
 #[test]

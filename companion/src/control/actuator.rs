@@ -173,7 +173,11 @@ impl ActuatorModel {
             if d[0] == 0.0 && d[1] == 0.0 {
                 continue;
             }
-            let row = [m.direction * m.forward, m.direction * m.lateral, m.direction * m.yaw];
+            let row = [
+                m.direction * m.forward,
+                m.direction * m.lateral,
+                m.direction * m.yaw,
+            ];
             let o = (p - self.t200.neutral_us) / 400.0;
             for r in 0..3 {
                 atb[r] += row[r] * o;

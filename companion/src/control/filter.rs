@@ -93,7 +93,10 @@ impl FilterParams {
                 return Err(format!("{k} must be in [0, 10], got {v}"));
             }
         }
-        if !(self.accel_std_mps2.is_finite() && self.accel_std_mps2 > 0.0 && self.accel_std_mps2 <= 100.0) {
+        if !(self.accel_std_mps2.is_finite()
+            && self.accel_std_mps2 > 0.0
+            && self.accel_std_mps2 <= 100.0)
+        {
             return Err(format!(
                 "filter.accel_std_mps2 must be in (0, 100] m/s^2, got {}",
                 self.accel_std_mps2
@@ -216,7 +219,8 @@ impl Axis {
 /// after the filter, the figure condition (10)'s floor takes (`mission::tune`). Noise
 /// below the thresholds of `params` passes unfiltered: its own σ.
 pub fn steady_state_pos_std_m(params: &FilterParams, noise: &NoiseFigures, h_s: f64) -> f64 {
-    let below = noise.pos_std_m <= params.min_noise_pos_m && noise.vel_std_mps <= params.min_noise_vel_mps;
+    let below =
+        noise.pos_std_m <= params.min_noise_pos_m && noise.vel_std_mps <= params.min_noise_vel_mps;
     if !params.enabled || below || !(h_s > 0.0) {
         return noise.pos_std_m;
     }
@@ -329,7 +333,13 @@ impl MeasurementFilter {
         }
         let h = gap.unwrap_or(0.0);
         for i in 0..2 {
-            self.axes[i].step(h, self.params.accel_std_mps2, m.pos_ned_m[i], m.vel_ned_mps[i], &n);
+            self.axes[i].step(
+                h,
+                self.params.accel_std_mps2,
+                m.pos_ned_m[i],
+                m.vel_ned_mps[i],
+                &n,
+            );
         }
         self.filtered_samples += 1;
         Measurement {
@@ -367,7 +377,13 @@ mod tests {
     }
 
     fn truth_at(t: f64) -> (f64, f64) {
-        let v = if t < 3.0 { 0.1 * t } else if t < 60.0 { 0.3 } else { (0.3 - 0.1 * (t - 60.0)).max(0.0) };
+        let v = if t < 3.0 {
+            0.1 * t
+        } else if t < 60.0 {
+            0.3
+        } else {
+            (0.3 - 0.1 * (t - 60.0)).max(0.0)
+        };
         let p = if t < 3.0 {
             0.05 * t * t
         } else if t < 60.0 {
@@ -474,7 +490,10 @@ mod tests {
         assert!(ss < 0.02 && ss > 0.0, "{ss}");
         // The flown error (with the manoeuvres the model does not predict) near the
         // covariance's figure.
-        assert!((est - ss).abs() < 0.5 * ss + 0.001, "flown {est}, steady state {ss}");
+        assert!(
+            (est - ss).abs() < 0.5 * ss + 0.001,
+            "flown {est}, steady state {ss}"
+        );
         let off = FilterParams {
             enabled: false,
             ..FilterParams::default()

@@ -265,7 +265,9 @@ impl VehicleState {
             }
             MavMessage::SIMSTATE(st) => {
                 if self.simstate_count == 0 {
-                    info!("the vehicle sends SIMSTATE: coverage is also measured on its ground truth");
+                    info!(
+                        "the vehicle sends SIMSTATE: coverage is also measured on its ground truth"
+                    );
                 }
                 self.simstate_count += 1;
                 let offset = match (self.origin_e7, self.odometry) {
@@ -394,27 +396,26 @@ mod tests {
     fn a_gcs_or_an_unwanted_system_never_becomes_the_vehicle() {
         let mut v = VehicleState::default();
         assert_eq!(
-            v.observe(
-                &hdr(200),
-                &heartbeat(MavType::MAV_TYPE_GCS, false), None),
+            v.observe(&hdr(200), &heartbeat(MavType::MAV_TYPE_GCS, false), None),
             Heard::Other
         );
         assert_eq!(
             v.observe(
                 &hdr(2),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), Some(1)),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+                Some(1)
+            ),
             Heard::Other
         );
         assert_eq!(v.sysid, None);
         // Odometry before the vehicle is known is not the vehicle's.
-        assert_eq!(
-            v.observe(&hdr(1), &odometry(10, 1.0), None),
-            Heard::Other
-        );
+        assert_eq!(v.observe(&hdr(1), &odometry(10, 1.0), None), Heard::Other);
         assert_eq!(
             v.observe(
                 &hdr(1),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true), Some(1)),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, true),
+                Some(1)
+            ),
             Heard::Found
         );
         assert!(v.armed);
@@ -423,13 +424,12 @@ mod tests {
         assert_eq!(
             v.observe(
                 &hdr(3),
-                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+                None
+            ),
             Heard::Other
         );
-        assert_eq!(
-            v.observe(&hdr(3), &odometry(20, 9.0), None),
-            Heard::Other
-        );
+        assert_eq!(v.observe(&hdr(3), &odometry(20, 9.0), None), Heard::Other);
         assert!(v.armed);
         assert_eq!(v.odometry_count, 0);
     }
@@ -439,12 +439,11 @@ mod tests {
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+            None,
+        );
         for (t, x) in [(100, 1.0), (100, 1.0), (200, 2.0)] {
-            assert_eq!(
-                v.observe(&hdr(1), &odometry(t, x), None),
-                Heard::Vehicle
-            );
+            assert_eq!(v.observe(&hdr(1), &odometry(t, x), None), Heard::Vehicle);
         }
         assert_eq!(v.odometry_count, 2);
         assert_eq!(v.time_boot_ms, Some(200));
@@ -482,7 +481,9 @@ mod tests {
         let mut v = VehicleState::default();
         v.observe(
             &hdr(1),
-            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+            None,
+        );
         for i in 0..(MAX_STATUSTEXTS + 100) {
             let st = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
                 severity: mavlink::dialects::ardupilotmega::MavSeverity::MAV_SEVERITY_INFO,
@@ -569,7 +570,11 @@ mod tests {
         });
         for with_origin in [true, false] {
             let mut v = VehicleState::default();
-            v.observe(&hdr(1), &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+            v.observe(
+                &hdr(1),
+                &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+                None,
+            );
             // Nothing to compare with yet: no truth.
             v.observe(&hdr(1), &simstate, None);
             assert_eq!((v.simstate_count, v.truth), (1, None));
@@ -613,7 +618,11 @@ mod tests {
         }
         // A vehicle without SIMSTATE has no truth.
         let mut v = VehicleState::default();
-        v.observe(&hdr(1), &heartbeat(MavType::MAV_TYPE_SUBMARINE, false), None);
+        v.observe(
+            &hdr(1),
+            &heartbeat(MavType::MAV_TYPE_SUBMARINE, false),
+            None,
+        );
         v.observe(&hdr(1), &local, None);
         assert_eq!(v.true_pos_ned_m(), None);
     }

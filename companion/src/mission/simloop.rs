@@ -38,12 +38,12 @@ use crate::output::csvlog::ControlRecord;
 use crate::output::delivered::DeliveredThrust;
 use crate::output::recorder::{DEFAULT_CAPACITY, ProgressSetup, Recorder, StepLog};
 use crate::tlog::Tlog;
-use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::*;
 use planner::types::Leg;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use vehicle_emu::model::params::VehicleParams;
 use vehicle_emu::sim::{Sim, SimConfig};
 
@@ -341,7 +341,13 @@ impl<T: Taps> Companion<'_, T> {
     }
 
     /// Does what the supervisor asked, in order.
-    fn execute(&mut self, cmds: &mut Vec<Command>, sim: &mut Sim, vehicle: &VehicleState, gain: f64) {
+    fn execute(
+        &mut self,
+        cmds: &mut Vec<Command>,
+        sim: &mut Sim,
+        vehicle: &VehicleState,
+        gain: f64,
+    ) {
         for cmd in cmds.drain(..) {
             match cmd {
                 Command::Setpoint(d) => self.setpoint(sim, d, vehicle, gain),
@@ -394,7 +400,12 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
     })
 }
 
-fn run_loop<T: Taps>(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight, taps: &mut T) -> Result<Loop, String> {
+fn run_loop<T: Taps>(
+    path: &[[f64; 2]],
+    legs: &[Leg],
+    f: &SimFlight,
+    taps: &mut T,
+) -> Result<Loop, String> {
     f.link.validate()?;
     if !(f.loop_delay_s.is_finite() && f.loop_delay_s >= 0.0) {
         return Err(format!("loop delay must be >= 0 s, got {}", f.loop_delay_s));
@@ -584,7 +595,10 @@ impl Taps for Files {
     fn frame(&mut self, header: &MavHeader, msg: &MavMessage, t_us: u64) {
         self.buf.clear();
         mavedge::encode(*header, msg, None, &mut self.buf);
-        if let Err(e) = self.tlog.write_frame_at(self.start_unix_us + t_us, &self.buf) {
+        if let Err(e) = self
+            .tlog
+            .write_frame_at(self.start_unix_us + t_us, &self.buf)
+        {
             tracing::error!("writing the tlog failed: {e}");
         }
     }
@@ -621,7 +635,8 @@ pub fn fly_recorded(
     let tlog_path = rec.out_dir.join("telemetry.tlog");
     let csv_path = rec.out_dir.join("control.csv");
     let tlog = Tlog::create(&tlog_path).map_err(io(&tlog_path))?;
-    let recorder = Recorder::start(&csv_path, rec.progress, DEFAULT_CAPACITY).map_err(io(&csv_path))?;
+    let recorder =
+        Recorder::start(&csv_path, rec.progress, DEFAULT_CAPACITY).map_err(io(&csv_path))?;
     let start_unix_us = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_micros() as u64)
@@ -774,8 +789,17 @@ mod tests {
         });
         assert_funnel_held(&o, &plan, [0.3, 0.5]);
         let m = &o.metrics;
-        assert!(m.filtered_steps * 10 > m.steps * 9, "{} of {}", m.filtered_steps, m.steps);
-        assert!((m.measurement_noise.pos_std_m - 0.02).abs() < 0.004, "{:?}", m.measurement_noise);
+        assert!(
+            m.filtered_steps * 10 > m.steps * 9,
+            "{} of {}",
+            m.filtered_steps,
+            m.steps
+        );
+        assert!(
+            (m.measurement_noise.pos_std_m - 0.02).abs() < 0.004,
+            "{:?}",
+            m.measurement_noise
+        );
         let t = crate::output::report::truth_summary(&plan, m);
         let cov = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
         assert!(cov >= 0.97, "coverage on the seafloor {cov}");
@@ -995,7 +1019,9 @@ mod tests {
             f.supervisor.watchdog.stall_s = 60.0;
         });
         match o.ending {
-            Ending::Aborted(AbortReason::Stalled { waypoint, total, .. }) => {
+            Ending::Aborted(AbortReason::Stalled {
+                waypoint, total, ..
+            }) => {
                 assert!(waypoint <= total)
             }
             other => panic!("expected a stall, got {other:?}"),

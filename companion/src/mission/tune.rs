@@ -410,7 +410,9 @@ pub fn propose(c: &ControllerConfig, inp: &TuneInputs) -> (FunnelParameters, Fun
 /// overlap ≥ 2·e95/footprint (rounded up to a hundredth; capped at the planner's largest).
 pub fn overlap_for_navigation(e95_m: f64, footprint_m: f64) -> Result<f64, String> {
     if !(e95_m.is_finite() && e95_m >= 0.0) {
-        return Err(format!("the estimate error must be a distance >= 0 m, got {e95_m}"));
+        return Err(format!(
+            "the estimate error must be a distance >= 0 m, got {e95_m}"
+        ));
     }
     if !(footprint_m.is_finite() && footprint_m > 0.0) {
         return Err(format!("the footprint must be > 0 m, got {footprint_m}"));
@@ -497,13 +499,19 @@ mod tests {
         let filtered = evaluate(&c, &inp);
         assert!(filtered.feasible, "{:#?}", filtered.failures);
         assert_eq!(filtered.odometry_noise.pos_std_m, 0.05);
-        assert!(filtered.filtered_pos_std_m < 0.02, "{}", filtered.filtered_pos_std_m);
+        assert!(
+            filtered.filtered_pos_std_m < 0.02,
+            "{}",
+            filtered.filtered_pos_std_m
+        );
         c.filter.enabled = false;
         let raw = evaluate(&c, &inp);
         assert!(!raw.feasible);
         assert_eq!(raw.filtered_pos_std_m, 0.05);
         assert!(
-            raw.failures.iter().any(|f| f.contains("rho_p_inf") && f.contains("floor")),
+            raw.failures
+                .iter()
+                .any(|f| f.contains("rho_p_inf") && f.contains("floor")),
             "{:#?}",
             raw.failures
         );
@@ -521,7 +529,11 @@ mod tests {
         assert_eq!(overlap_for_navigation(0.1, 1.0), Ok(0.2));
         assert_eq!(overlap_for_navigation(0.123, 1.0), Ok(0.25));
         assert_eq!(overlap_for_navigation(0.25, 2.0), Ok(0.25));
-        assert!(overlap_for_navigation(0.6, 1.0).unwrap_err().contains("cannot keep"));
+        assert!(
+            overlap_for_navigation(0.6, 1.0)
+                .unwrap_err()
+                .contains("cannot keep")
+        );
         assert!(overlap_for_navigation(-1.0, 1.0).is_err());
     }
 

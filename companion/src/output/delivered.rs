@@ -209,8 +209,8 @@ fn override_demand(pwm: u16) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::link::setpoint::{SetpointKind, encode_setpoint};
     use crate::control::AxisDemand;
+    use crate::link::setpoint::{SetpointKind, encode_setpoint};
     use mavlink::dialects::ardupilotmega::*;
 
     fn vehicle(rel: &str) -> VehicleParams {
@@ -259,7 +259,14 @@ mod tests {
         for kind in [SetpointKind::ManualControl, SetpointKind::RcOverride] {
             let mut d = DeliveredThrust::new(&v, &v);
             heard_vehicle(&mut d, 1.0);
-            for t in [[0.3, 0.0], [-0.3, 0.0], [0.0, 0.5], [0.0, -0.5], [0.3, -0.5], [0.1, 0.2]] {
+            for t in [
+                [0.3, 0.0],
+                [-0.3, 0.0],
+                [0.0, 0.5],
+                [0.0, -0.5],
+                [0.3, -0.5],
+                [0.1, 0.2],
+            ] {
                 let u = act.command_for(t);
                 let dm = AxisDemand {
                     forward: u[0],
@@ -294,7 +301,10 @@ mod tests {
             forward: u[0],
             ..AxisDemand::NEUTRAL
         };
-        d.observe(&GCS, &encode_setpoint(dm, SetpointKind::ManualControl, 0.5, 1, 1).0);
+        d.observe(
+            &GCS,
+            &encode_setpoint(dm, SetpointKind::ManualControl, 0.5, 1, 1).0,
+        );
         assert!(d.check(tau_max).is_err());
     }
 
@@ -322,7 +332,11 @@ mod tests {
         // A setpoint from the vehicle is not ours; a SERVO_OUTPUT_RAW from us is not the vehicle's.
         d.observe(&GCS, &full);
         assert_eq!(d.output_tau.len(), 2);
-        assert!((d.output_tau[0][0] - 1.0).abs() < 0.05, "{:?}", d.output_tau);
+        assert!(
+            (d.output_tau[0][0] - 1.0).abs() < 0.05,
+            "{:?}",
+            d.output_tau
+        );
         assert_eq!(d.output_tau[1], [0.0, 0.0]);
         let e = d.check([0.3, 0.5]).unwrap_err();
         assert!(e.contains("motor output 0") && e.contains("surge"), "{e}");
@@ -336,9 +350,17 @@ mod tests {
         d.motor_outputs(&[p[0], p[1], p[2], p[3], 1500, 1500]);
         let act = ActuatorModel::new(&table, false, 0.0);
         let alone = act.tau_of([fwd, 0.0])[0];
-        assert!((d.output_tau[0][0] - alone).abs() < 0.01, "{:?} vs {alone}", d.output_tau);
+        assert!(
+            (d.output_tau[0][0] - alone).abs() < 0.01,
+            "{:?} vs {alone}",
+            d.output_tau
+        );
         assert!(d.output_tau[0][1].abs() < 0.01);
-        assert!(d.max_output_tau_with_yaw[0] > alone + 0.005, "{:?}", d.max_output_tau_with_yaw);
+        assert!(
+            d.max_output_tau_with_yaw[0] > alone + 0.005,
+            "{:?}",
+            d.max_output_tau_with_yaw
+        );
     }
 
     #[test]

@@ -8,8 +8,8 @@
 //! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
 
 use crate::config::controller::ControllerConfig;
-use crate::link::{LinkStats, SetpointKind, StatusText};
 use crate::control::FlightMetrics;
+use crate::link::{LinkStats, SetpointKind, StatusText};
 use crate::mission::latency::LatencySummary;
 use crate::mission::outcome::{
     AbortReason, Ending, FlightOutcome, LatencyReport, LockstepUse, LogStats,
@@ -829,7 +829,12 @@ mod tests {
         // A truth for part of the flight is said to be partial.
         m.true_trajectory.truncate(50);
         m.estimate_error_m.truncate(50);
-        assert!(truth_summary(&plan, &m).reason.unwrap().contains("50 of 202"));
+        assert!(
+            truth_summary(&plan, &m)
+                .reason
+                .unwrap()
+                .contains("50 of 202")
+        );
     }
 
     #[test]
