@@ -221,7 +221,7 @@ impl Axis {
 pub fn steady_state_pos_std_m(params: &FilterParams, noise: &NoiseFigures, h_s: f64) -> f64 {
     let below =
         noise.pos_std_m <= params.min_noise_pos_m && noise.vel_std_mps <= params.min_noise_vel_mps;
-    if !params.enabled || below || !(h_s > 0.0) {
+    if !params.enabled || below || h_s.is_nan() || h_s <= 0.0 {
         return noise.pos_std_m;
     }
     let mut a = Axis::default();
@@ -294,7 +294,7 @@ impl MeasurementFilter {
         }
         self.seen += 1;
         // Re-measured every tenth of a window once a window is full.
-        if self.seen >= cap && self.seen % (cap / 10).max(1) == 0 {
+        if self.seen >= cap && self.seen.is_multiple_of((cap / 10).max(1)) {
             // The noisier axis: one filter for both, never trusting a measurement more
             // than its worse axis deserves.
             let worst = |d: &[SecondDifferences; 2]| d[0].sigma().max(d[1].sigma());

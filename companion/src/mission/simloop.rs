@@ -526,7 +526,7 @@ fn run_loop<T: Taps>(
         if sup.is_done() {
             break;
         }
-        let interrupt = !interrupt_sent && now_us % 1000 == 0 && c.taps.interrupted();
+        let interrupt = !interrupt_sent && now_us.is_multiple_of(1000) && c.taps.interrupted();
         if !heard_any || interrupt {
             let view = View {
                 wall_s,

@@ -129,8 +129,8 @@ impl DeliveredThrust {
         let u = self.vehicle.pilot_axes_of_pwm(&pwm);
         self.output_tau.push(self.vehicle.tau_of(u));
         let all = self.vehicle.tau_of_pwm(&pwm);
-        for a in 0..2 {
-            self.max_output_tau_with_yaw[a] = self.max_output_tau_with_yaw[a].max(all[a].abs());
+        for (m, t) in self.max_output_tau_with_yaw.iter_mut().zip(all) {
+            *m = m.max(t.abs());
         }
     }
 
@@ -279,9 +279,9 @@ mod tests {
             }
             let s = d.check(tau_max).unwrap_or_else(|e| panic!("{kind:?}: {e}"));
             assert_eq!(s.setpoints, 6);
-            for a in 0..2 {
-                assert!((s.max_setpoint_tau[a] - tau_max[a]).abs() < 0.02, "{s:?}");
-                assert!(s.limit[a] - tau_max[a] < 0.03, "{s:?}");
+            for (a, t) in tau_max.iter().enumerate() {
+                assert!((s.max_setpoint_tau[a] - t).abs() < 0.02, "{s:?}");
+                assert!(s.limit[a] - t < 0.03, "{s:?}");
             }
             // τ = 0.36 in surge: a clamp that was not there.
             let u = act.command_for([0.36, 0.0]);

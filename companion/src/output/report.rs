@@ -583,13 +583,11 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
         .as_ref()
         .and_then(|v| serde_json::from_value::<LockstepUse>(v["lockstep"].clone()).ok());
     let metrics = metrics_from_log(&rows, &plan, &run_ctx);
-    let ending = previous_ending.unwrap_or_else(|| {
-        Ending::Aborted(AbortReason::Unreported {
-            last_step_s: metrics.mission_time_s,
-            waypoint: metrics.waypoints_done,
-            total: metrics.waypoints_total,
-        })
-    });
+    let ending = previous_ending.unwrap_or(Ending::Aborted(AbortReason::Unreported {
+        last_step_s: metrics.mission_time_s,
+        waypoint: metrics.waypoints_done,
+        total: metrics.waypoints_total,
+    }));
     let outcome = FlightOutcome {
         ending,
         funnel: None,
