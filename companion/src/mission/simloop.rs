@@ -35,6 +35,7 @@ use crate::mission::supervisor::{
 };
 use crate::mission::tune::FunnelCheck;
 use crate::output::csvlog::ControlRecord;
+use crate::output::delivered::DeliveredThrust;
 use crate::output::recorder::{DEFAULT_CAPACITY, ProgressSetup, Recorder, StepLog};
 use crate::tlog::Tlog;
 use mavlink::MavHeader;
@@ -66,6 +67,11 @@ pub struct SimFlight {
     pub loop_delay_s: f64,
     /// The link between companion and vehicle (default: none, instant and lossless).
     pub link: LinkModel,
+    /// Send the Sim's truth as SIMSTATE beside each ATTITUDE (EXTRA1, as ArduPilot SITL
+    /// does), so that the flight records its true track through the same message and code
+    /// path as against SITL. Default true; to be dropped once the emulator streams SIMSTATE
+    /// itself (its navigation model, issue 16), which it does not yet.
+    pub compose_simstate: bool,
 }
 
 /// One direction of a simulated link.
@@ -223,6 +229,7 @@ impl SimFlight {
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
             link: LinkModel::default(),
+            compose_simstate: true,
         }
     }
 }
@@ -242,6 +249,9 @@ pub struct SimOutcome {
     pub sim_time_s: f64,
     /// Messages lost on the link model, [down, up].
     pub link_lost: [u64; 2],
+    /// The thrust that reached the vehicle: every setpoint as the vehicle read it, every
+    /// SERVO_OUTPUT_RAW through the vehicle's own thrusters.
+    pub delivered: DeliveredThrust,
 }
 
 /// Our header on the emulator's link 0 (the companion's GCS identity).
@@ -257,6 +267,9 @@ pub trait Taps {
     /// A message sent by `header`'s system at simulated time `t_us`: the companion's when
     /// it sends it, the vehicle's when it arrives.
     fn frame(&mut self, _header: &MavHeader, _msg: &MavMessage, _t_us: u64) {}
+    /// The vehicle's six motor outputs changed (µs): the Sim's own thruster commands, not
+    /// the SERVO_OUTPUT_RAW samples of them.
+    fn outputs(&mut self, _pwm_us: &[u16; 6]) {}
     /// A flown control step.
     fn step(&mut self, _s: Box<StepLog>) {}
     fn flush(&mut self) {}
@@ -266,13 +279,26 @@ pub trait Taps {
     }
 }
 
-/// Keeps the control.csv rows in memory (or nothing).
+/// Keeps the control.csv rows in memory (or nothing), and the thrust that reached the
+/// vehicle.
 struct KeepRows {
     keep: bool,
     rows: Vec<ControlRecord>,
+    delivered: DeliveredThrust,
 }
 
 impl Taps for KeepRows {
+    fn frame(&mut self, header: &MavHeader, msg: &MavMessage, _t_us: u64) {
+        // Every change of the outputs comes through `outputs`; their 2 Hz samples add nothing.
+        if !matches!(msg, MavMessage::SERVO_OUTPUT_RAW(_)) {
+            self.delivered.observe(header, msg);
+        }
+    }
+
+    fn outputs(&mut self, pwm_us: &[u16; 6]) {
+        self.delivered.motor_outputs(pwm_us);
+    }
+
     fn step(&mut self, s: Box<StepLog>) {
         if self.keep {
             self.rows.push(s.row);
@@ -358,6 +384,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
     let mut taps = KeepRows {
         keep: f.keep_records,
         rows: Vec::new(),
+        delivered: DeliveredThrust::new(&f.supervisor.actuator.vehicle, &f.vehicle),
     };
     let l = run_loop(path, legs, f, &mut taps)?;
     Ok(SimOutcome {
@@ -369,6 +396,7 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         records: taps.rows,
         sim_time_s: l.sim_time_s,
         link_lost: l.link_lost,
+        delivered: taps.delivered,
     })
 }
 
@@ -414,9 +442,14 @@ fn run_loop<T: Taps>(
     let mut interrupt_sent = false;
     let mut cmds = Vec::new();
     let mut inbox: Vec<MavMessage> = Vec::new();
+    let mut last_pwm = sim.pwm;
     sup.start(0.0);
     while !sup.is_done() {
         sim.step();
+        if sim.pwm != last_pwm {
+            last_pwm = sim.pwm;
+            c.taps.outputs(&last_pwm);
+        }
         while let Some(m) = c.up.arrived(sim.time_us()) {
             sim.handle(0, &GCS, &m);
         }
@@ -442,8 +475,13 @@ fn run_loop<T: Taps>(
             ));
         }
         inbox.clear();
+        let mut attitude = false;
         for o in sim.drain_outbox() {
+            attitude |= matches!(o.msg, MavMessage::ATTITUDE(_));
             inbox.extend(down.send(now_us, o.msg));
+        }
+        if attitude && f.compose_simstate && sim.position_available() {
+            inbox.extend(down.send(now_us, simstate(&sim)));
         }
         while let Some(m) = down.arrived(now_us) {
             inbox.push(m);
@@ -516,6 +554,22 @@ fn run_loop<T: Taps>(
         messages: [received, sent],
         heartbeats_out,
         statustexts: vehicle.statustexts,
+    })
+}
+
+/// SIMSTATE of the Sim's truth, as ArduPilot SITL fills it (`SITL::simstate_send`: true
+/// attitude in radians, lat/lng in degE7).
+fn simstate(sim: &Sim) -> MavMessage {
+    let t = sim.telemetry();
+    let (lat, lng) =
+        vehicle_emu::protocol::streams::ned_to_latlon_e7(&t, t.pos_ned_m[0], t.pos_ned_m[1]);
+    MavMessage::SIMSTATE(SIMSTATE_DATA {
+        lat,
+        lng,
+        roll: t.estimate.roll_rad as f32,
+        pitch: t.estimate.pitch_rad as f32,
+        yaw: t.estimate.yaw_rad as f32,
+        ..Default::default()
     })
 }
 
@@ -633,7 +687,7 @@ mod tests {
     use super::*;
     use crate::config::mission::Mission;
     use crate::control::actuator::Compensation;
-    use crate::control::invariants::assert_within_saturation;
+    use crate::control::invariants::assert_inside_funnel;
     use crate::mission::outcome::AbortReason;
 
     /// Plans a mission file (or bare workspace) of the repository and flies it in-process.
@@ -652,16 +706,14 @@ mod tests {
     }
 
     /// Section 4.3's parameters, unchanged, on the emulator's T200 model (dead band, curve,
-    /// lag): the whole mission inside the funnel, within τ_max, with its coverage, in
-    /// about the time the path takes at cruise speed.
+    /// lag): the whole mission inside the funnel, within τ_max where the thrust reaches the
+    /// vehicle, with its coverage, in about the time the path takes at cruise speed.
     fn assert_funnel_held(o: &SimOutcome, plan: &planner::Plan, f_tau_max: [f64; 2]) {
         assert_eq!(o.ending, Ending::Completed);
         let m = &o.metrics;
         assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
         assert!(m.max_error_ratio < 1.0);
-        for (t, lim) in m.max_abs_tau.iter().zip(f_tau_max) {
-            assert!(*t <= lim + 1e-12, "{:?}", m.max_abs_tau);
-        }
+        assert_thrust_delivered_within(o, f_tau_max);
         let cov = crate::output::report::flown_coverage(plan, &m.trajectory).coverage;
         assert!(cov >= 0.98, "coverage {cov}");
         let nominal = plan.path_length_m / 0.3;
@@ -672,15 +724,26 @@ mod tests {
         );
     }
 
+    /// Every setpoint as the vehicle read it (pilot gain, truncation) and every motor output
+    /// it reported, through the vehicle's own thrusters, within τ_max (and the effective
+    /// τ_max the pilot gain leaves).
+    fn assert_thrust_delivered_within(o: &SimOutcome, tau_max: [f64; 2]) {
+        let eff = o.metrics.tau_max_effective;
+        let limit = [tau_max[0].min(eff[0]), tau_max[1].min(eff[1])];
+        let s = o.delivered.check(limit).unwrap_or_else(|e| panic!("{e}"));
+        assert!(s.setpoints as u64 >= o.metrics.steps, "{s:?}");
+        assert!(s.outputs as f64 >= o.metrics.mission_time_s, "{s:?}");
+    }
+
     #[test]
     fn left_seed_mission_holds_section_4_3_funnels_on_the_t200_model() {
         let (o, plan) = fly_mission("params/missions/left.toml", |f| f.keep_records = true);
         assert_funnel_held(&o, &plan, [0.3, 0.5]);
-        let surge: Vec<f64> = o.records.iter().map(|r| r.tau_sat[0]).collect();
-        let sway: Vec<f64> = o.records.iter().map(|r| r.tau_sat[1]).collect();
-        assert_within_saturation(&surge, 0.3);
-        assert_within_saturation(&sway, 0.5);
-        assert!(surge.len() as u64 == o.metrics.steps);
+        let e = |i: usize| o.records.iter().map(|r| r.e_m[i]).collect::<Vec<f64>>();
+        let rho = |i: usize| o.records.iter().map(|r| r.rho_p_m[i]).collect::<Vec<f64>>();
+        assert_inside_funnel("surge", &e(0), &rho(0));
+        assert_inside_funnel("sway", &e(1), &rho(1));
+        assert!(o.records.len() as u64 == o.metrics.steps);
         // And the thrust does not chatter between its limits to hold it (real T200s
         // would buzz): under 1 % of the steps saturated on either axis.
         for i in 0..2 {
@@ -691,6 +754,59 @@ mod tests {
                 o.metrics.steps
             );
         }
+    }
+
+    fn vehicle_file(rel: &str) -> VehicleParams {
+        vehicle_emu::model::params::load(crate::config::mission::repo_root().join(rel)).unwrap()
+    }
+
+    /// Issue 16's vehicle off the table (params/vehicle/bluerov2-14v.toml: 14 % less
+    /// thrust, a wider dead band, a more quadratic curve, a slower ESC) flown while the
+    /// companion inverts bluerov2.toml: the funnels hold with section 4.3's parameters
+    /// and the thrust that reaches it stays within τ_max of its own authority.
+    #[test]
+    fn left_seed_mission_holds_its_funnels_on_thrusters_off_the_table() {
+        let weak = vehicle_file("params/vehicle/bluerov2-14v.toml");
+        let (o, plan) = fly_mission("params/missions/left.toml", |f| {
+            assert_ne!(f.vehicle.t200, weak.t200, "the table is not the vehicle");
+            f.vehicle = weak.clone();
+        });
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
+    }
+
+    /// Issue 16's white odometry noise (2 cm / 1 cm/s, the vehicle file's keys) with the
+    /// thrusters off the table: the measurement filter measures the noise and the law holds
+    /// section 4.3's funnels on the filtered estimate, on time, and the true track (the
+    /// Sim's truth as SIMSTATE) covers the workspace. Unfiltered, the same flight broke its
+    /// funnel (measured: 22 violations, 7694 s, 15 % saturated).
+    #[test]
+    fn left_seed_mission_holds_its_funnels_on_noisy_odometry_and_covers_the_seafloor() {
+        let weak = vehicle_file("params/vehicle/bluerov2-14v.toml");
+        let (o, plan) = fly_mission("params/missions/left.toml", |f| {
+            f.vehicle = weak.clone();
+            f.vehicle.environment.odometry_pos_noise_std_m = 0.02;
+            f.vehicle.environment.odometry_vel_noise_std_mps = 0.01;
+        });
+        assert_funnel_held(&o, &plan, [0.3, 0.5]);
+        let m = &o.metrics;
+        assert!(
+            m.filtered_steps * 10 > m.steps * 9,
+            "{} of {}",
+            m.filtered_steps,
+            m.steps
+        );
+        assert!(
+            (m.measurement_noise.pos_std_m - 0.02).abs() < 0.004,
+            "{:?}",
+            m.measurement_noise
+        );
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        assert!(cov >= 0.97, "coverage on the seafloor {cov}");
+        assert_eq!(t.steps as u64, m.steps, "a truth at every step");
+        // The estimate's error is the noise: a few σ at most.
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e > 0.02 && max_e < 0.15, "{t:?}");
     }
 
     #[test]
@@ -808,9 +924,7 @@ mod tests {
         assert_eq!(o.ending, Ending::Completed);
         let cov = coverage(&o, &plan);
         assert!(cov >= 0.93, "coverage {cov}");
-        for (t, lim) in o.metrics.max_abs_tau.iter().zip([0.3, 0.5]) {
-            assert!(*t <= lim + 1e-12, "{:?}", o.metrics.max_abs_tau);
-        }
+        assert_thrust_delivered_within(&o, [0.3, 0.5]);
     }
 
     #[test]
