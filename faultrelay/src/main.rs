@@ -21,6 +21,7 @@ use faultrelay::faults::DEFAULT_REORDER_MAX_HOLD_MS;
 use faultrelay::flood::{FloodConfig, FloodKind};
 use faultrelay::relay::{self, Relay, RelayConfig};
 use faultrelay::{Blackout, Faults};
+use mavedge::cli::values;
 use std::io::Write;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
@@ -46,10 +47,10 @@ enum Cmd {
         #[arg(long)]
         target: String,
         /// Datagrams per second.
-        #[arg(long)]
+        #[arg(long, value_parser = values::positive_up_to(faultrelay::flood::MAX_RATE, "datagrams/s"))]
         rate: f64,
         /// How long, s.
-        #[arg(long)]
+        #[arg(long, value_parser = values::positive_up_to(86_400.0, "s"))]
         seconds: f64,
         #[arg(long, value_enum, default_value_t = FloodKind::Mixed)]
         kind: FloodKind,
@@ -84,85 +85,63 @@ struct RelayArgs {
     #[arg(long = "blackout", value_name = "START+DURATION")]
     blackouts: Vec<Blackout>,
     /// Seconds of blackout SIGUSR1 starts.
-    #[arg(long, default_value_t = 3.0, value_parser = parse_seconds)]
+    #[arg(long, default_value_t = 3.0, value_parser = values::positive_up_to(1e9, "s"))]
     signal_blackout: f64,
     /// Write the statistics as JSON here at exit.
     #[arg(long)]
     stats: Option<PathBuf>,
 
     /// Loss probability, both directions.
-    #[arg(long, value_parser = parse_probability)]
+    #[arg(long, value_parser = values::probability)]
     loss: Option<f64>,
     /// Fixed delay, ms, both directions.
-    #[arg(long, value_parser = parse_ms)]
+    #[arg(long, value_parser = ms)]
     delay_ms: Option<f64>,
     /// Uniform jitter about the delay (± ms), both directions.
-    #[arg(long, value_parser = parse_ms)]
+    #[arg(long, value_parser = ms)]
     jitter_ms: Option<f64>,
     /// Probability of holding a datagram back behind the next one, both directions.
-    #[arg(long, value_parser = parse_probability)]
+    #[arg(long, value_parser = values::probability)]
     reorder: Option<f64>,
     /// Longest a held-back datagram waits for the next, ms.
-    #[arg(long, value_parser = parse_ms)]
+    #[arg(long, value_parser = ms)]
     reorder_max_hold_ms: Option<f64>,
     /// Duplication probability, both directions.
-    #[arg(long, value_parser = parse_probability)]
+    #[arg(long, value_parser = values::probability)]
     duplicate: Option<f64>,
     /// Corruption probability (flip bytes or truncate), both directions.
-    #[arg(long, value_parser = parse_probability)]
+    #[arg(long, value_parser = values::probability)]
     corrupt: Option<f64>,
 
-    #[arg(long, value_parser = parse_probability, help = "Loss probability, client → vehicle")]
+    #[arg(long, value_parser = values::probability, help = "Loss probability, client → vehicle")]
     up_loss: Option<f64>,
-    #[arg(long, value_parser = parse_ms, help = "Delay, ms, client → vehicle")]
+    #[arg(long, value_parser = ms, help = "Delay, ms, client → vehicle")]
     up_delay_ms: Option<f64>,
-    #[arg(long, value_parser = parse_ms, help = "Jitter, ± ms, client → vehicle")]
+    #[arg(long, value_parser = ms, help = "Jitter, ± ms, client → vehicle")]
     up_jitter_ms: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Reorder probability, client → vehicle")]
+    #[arg(long, value_parser = values::probability, help = "Reorder probability, client → vehicle")]
     up_reorder: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Duplication probability, client → vehicle")]
+    #[arg(long, value_parser = values::probability, help = "Duplication probability, client → vehicle")]
     up_duplicate: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Corruption probability, client → vehicle")]
+    #[arg(long, value_parser = values::probability, help = "Corruption probability, client → vehicle")]
     up_corrupt: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Loss probability, vehicle → client")]
+    #[arg(long, value_parser = values::probability, help = "Loss probability, vehicle → client")]
     down_loss: Option<f64>,
-    #[arg(long, value_parser = parse_ms, help = "Delay, ms, vehicle → client")]
+    #[arg(long, value_parser = ms, help = "Delay, ms, vehicle → client")]
     down_delay_ms: Option<f64>,
-    #[arg(long, value_parser = parse_ms, help = "Jitter, ± ms, vehicle → client")]
+    #[arg(long, value_parser = ms, help = "Jitter, ± ms, vehicle → client")]
     down_jitter_ms: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Reorder probability, vehicle → client")]
+    #[arg(long, value_parser = values::probability, help = "Reorder probability, vehicle → client")]
     down_reorder: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Duplication probability, vehicle → client")]
+    #[arg(long, value_parser = values::probability, help = "Duplication probability, vehicle → client")]
     down_duplicate: Option<f64>,
-    #[arg(long, value_parser = parse_probability, help = "Corruption probability, vehicle → client")]
+    #[arg(long, value_parser = values::probability, help = "Corruption probability, vehicle → client")]
     down_corrupt: Option<f64>,
 }
 
-fn parse_probability(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if !(0.0..=1.0).contains(&v) {
-        return Err(format!("probability {s:?} must be within [0, 1]"));
-    }
-    Ok(v)
-}
-
-fn parse_ms(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if !v.is_finite() || !(0.0..=faultrelay::faults::MAX_DELAY_MS).contains(&v) {
-        return Err(format!(
-            "{s:?} must be within [0, {}] ms",
-            faultrelay::faults::MAX_DELAY_MS
-        ));
-    }
-    Ok(v)
-}
-
-fn parse_seconds(s: &str) -> Result<f64, String> {
-    let v: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
-    if !v.is_finite() || v <= 0.0 || v > 1e9 {
-        return Err(format!("{s:?} must be within (0, 1e9] s"));
-    }
-    Ok(v)
+/// Delays and jitters, ms.
+fn ms(s: &str) -> Result<f64, String> {
+    values::number_in(0.0, faultrelay::faults::MAX_DELAY_MS, "ms")(s)
 }
 
 impl RelayArgs {

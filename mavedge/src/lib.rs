@@ -10,7 +10,8 @@
 //! - [`counters`]: traffic counters, bad traffic by kind.
 //! - [`tlog`]: the `.tlog` writer and reader.
 //! - [`ardusub`]: ArduSub's mode numbers and pulse widths, one set for both sides.
-//! - [`cli`]: the start-up the edge's binaries share (logging, argument parsing).
+//! - [`cli`]: the start-up the edge's binaries share (logging, argument parsing, the value parsers of
+//!   their flags in [`cli::values`]).
 
 pub mod ardusub;
 pub mod cli;

@@ -11,6 +11,7 @@
 
 use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
+use mavedge::cli::values;
 use mavedge::{Endpoint, SigningKey};
 use std::io::Write;
 use std::path::PathBuf;
@@ -35,7 +36,7 @@ enum Cmd {
     /// (ArduSub's default rates) to one client on loopback that decodes every datagram.
     Bench {
         /// Simulated seconds to run.
-        #[arg(long, default_value_t = 120.0)]
+        #[arg(long, default_value_t = 120.0, value_parser = values::positive_up_to(1e7, "s"))]
         sim_seconds: f64,
     },
 }
@@ -54,7 +55,7 @@ struct RunArgs {
     compid: u8,
     /// Simulated seconds per wall second; 0 or "max" = as fast as possible. Default 1, or
     /// "max" with --lockstep.
-    #[arg(long, value_parser = parse_speedup)]
+    #[arg(long, value_parser = values::speedup)]
     speedup: Option<f64>,
     /// Lockstep (SIM_LOCKSTEP = 1): simulated time stops at boot until a client sets
     /// SIM_LOCKSTEP to 1 (the companion does when it finds the parameter), then at each
@@ -63,32 +64,33 @@ struct RunArgs {
     #[arg(long)]
     lockstep: bool,
     /// Wall seconds the lockstep waits for its client before running free.
-    #[arg(long, default_value_t = vehicle_emu::server::DEFAULT_LOCKSTEP_TIMEOUT_S)]
+    #[arg(long, default_value_t = vehicle_emu::server::DEFAULT_LOCKSTEP_TIMEOUT_S,
+          value_parser = values::positive_up_to(86_400.0, "s"))]
     lockstep_timeout: f64,
     /// Vehicle parameter file (TOML); default: built-in BlueROV2 values (same as
     /// params/vehicle/bluerov2.toml).
     #[arg(long)]
     params: Option<PathBuf>,
     /// Water current north,east[,down] in m/s (overrides the parameter file).
-    #[arg(long, value_parser = parse_current, allow_hyphen_values = true)]
+    #[arg(long, value_parser = values::current_ned, allow_hyphen_values = true)]
     current: Option<[f64; 3]>,
     /// Seed of the current variation and odometry noise.
     #[arg(long)]
     seed: Option<u64>,
     /// Origin of LOCAL_POSITION_NED as lat,lon in degrees.
-    #[arg(long, value_parser = parse_origin, allow_hyphen_values = true)]
+    #[arg(long, value_parser = values::lat_lon, allow_hyphen_values = true)]
     origin: Option<(f64, f64)>,
     /// Depth of the vehicle at boot, m.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = values::number_in(0.0, 10_000.0, "m"))]
     home_depth: f64,
     /// Seconds after boot before LOCAL_POSITION_NED is sent (SIM_POS_DELAY; ArduSub SITL ~41).
-    #[arg(long)]
+    #[arg(long, value_parser = values::number_in(0.0, 86_400.0, "s"))]
     pos_delay: Option<f64>,
     /// Stop after this many simulated seconds and print a JSON summary.
-    #[arg(long)]
+    #[arg(long, value_parser = values::positive_up_to(1e9, "s"))]
     duration: Option<f64>,
     /// Set a parameter at boot, NAME=VALUE (repeatable), e.g. --set FS_PILOT_TIMEOUT=1.5.
-    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = parse_set)]
+    #[arg(long = "set", value_name = "NAME=VALUE", value_parser = values::name_value)]
     set: Vec<(String, f32)>,
     /// MAVLink 2 signing key file (32 raw bytes, or 64 hex digits): every link signs what
     /// it sends and ignores unsigned, wrongly signed and replayed messages. Without it,
@@ -98,68 +100,6 @@ struct RunArgs {
     /// Signing key as a passphrase, hashed (SHA-256) as MAVProxy's `signing setup` does.
     #[arg(long, value_name = "TEXT")]
     signing_passphrase: Option<String>,
-}
-
-/// Above this a paced speed-up means nothing (the sim cannot run that fast): say "max".
-const MAX_SPEEDUP: f64 = 1e6;
-
-fn parse_speedup(s: &str) -> Result<f64, String> {
-    if s.eq_ignore_ascii_case("max") {
-        return Ok(f64::INFINITY);
-    }
-    let v: f64 = s
-        .parse()
-        .map_err(|_| format!("speed-up {s:?} is not a number"))?;
-    if !v.is_finite() || v < 0.0 {
-        return Err(format!("speed-up {s:?} must be >= 0"));
-    }
-    if v > MAX_SPEEDUP {
-        return Err(format!(
-            "speed-up {s:?} is above {MAX_SPEEDUP:e}; use \"max\" (or 0) for as fast as possible"
-        ));
-    }
-    Ok(if v == 0.0 { f64::INFINITY } else { v })
-}
-
-fn parse_floats(s: &str, what: &str) -> Result<Vec<f64>, String> {
-    s.split(',')
-        .map(|p| {
-            p.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|v| v.is_finite())
-                .ok_or_else(|| format!("{what} {s:?}: {p:?} is not a number"))
-        })
-        .collect()
-}
-
-fn parse_current(s: &str) -> Result<[f64; 3], String> {
-    match parse_floats(s, "current")?.as_slice() {
-        [n, e] => Ok([*n, *e, 0.0]),
-        [n, e, d] => Ok([*n, *e, *d]),
-        _ => Err(format!("current {s:?}: expected N,E or N,E,D in m/s")),
-    }
-}
-
-fn parse_origin(s: &str) -> Result<(f64, f64), String> {
-    match parse_floats(s, "origin")?.as_slice() {
-        [lat, lon] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok((*lat, *lon)),
-        [_, _] => Err(format!(
-            "origin {s:?}: latitude within ±90, longitude within ±180"
-        )),
-        _ => Err(format!("origin {s:?}: expected LAT,LON in degrees")),
-    }
-}
-
-fn parse_set(s: &str) -> Result<(String, f32), String> {
-    let (name, value) = s
-        .split_once('=')
-        .ok_or_else(|| format!("--set {s:?}: expected NAME=VALUE"))?;
-    let v: f32 = value
-        .trim()
-        .parse()
-        .map_err(|_| format!("--set {s:?}: {value:?} is not a number"))?;
-    Ok((name.trim().to_string(), v))
 }
 
 fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
@@ -178,11 +118,6 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         cfg.vehicle.environment.seed = s;
     }
     cfg.lockstep = a.lockstep;
-    anyhow::ensure!(
-        a.lockstep_timeout.is_finite() && a.lockstep_timeout > 0.0,
-        "--lockstep-timeout {} must be > 0 s",
-        a.lockstep_timeout
-    );
     cfg.lockstep_timeout_s = a.lockstep_timeout;
     cfg.speedup = a
         .speedup
@@ -193,18 +128,9 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         cfg.sim.origin_lat_deg = lat;
         cfg.sim.origin_lon_deg = lon;
     }
-    anyhow::ensure!(
-        a.home_depth.is_finite() && a.home_depth >= 0.0,
-        "--home-depth {} must be a depth >= 0 m",
-        a.home_depth
-    );
     cfg.sim.home_depth_m = a.home_depth;
     if let Some(d) = a.pos_delay {
-        anyhow::ensure!(d.is_finite() && d >= 0.0, "--pos-delay {d} must be >= 0 s");
         cfg.sim.pos_delay_s = d;
-    }
-    if let Some(d) = a.duration {
-        anyhow::ensure!(d.is_finite() && d > 0.0, "--duration {d} must be > 0 s");
     }
     cfg.max_sim_time_s = a.duration;
     cfg.param_overrides = a.set.clone();

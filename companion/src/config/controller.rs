@@ -157,7 +157,7 @@ impl PpcParams {
 }
 
 /// How the plan's path becomes controller targets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum GuidanceMode {
     /// The paper's scheme: fixed waypoints, the controller re-initialised for each one.
@@ -352,6 +352,22 @@ pub struct ControllerConfig {
     pub ppc: PpcParams,
     pub guidance: GuidanceParams,
     pub latency: LatencyParams,
+}
+
+/// `[controller]` of a mission file: the controller file, and sections that replace its own.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerSection {
+    /// Controller parameter file (`[ppc]`, `[guidance]`, `[latency]`), relative to the mission file; absent =
+    /// the compiled-in section 4.3 values, equal to `params/controller/ppc.toml` (`--controller FILE`
+    /// replaces both).
+    pub path: Option<PathBuf>,
+    /// `[controller.ppc]`: replaces the file's `[ppc]` (keys left out take the paper's values).
+    pub ppc: Option<PpcParams>,
+    /// `[controller.guidance]`: replaces the file's `[guidance]`.
+    pub guidance: Option<GuidanceParams>,
+    /// `[controller.latency]`: replaces the file's `[latency]`.
+    pub latency: Option<LatencyParams>,
 }
 
 /// Why a controller parameter file could not be used.

@@ -1,114 +1,52 @@
-//! Mission files (`params/missions/*.toml`): which workspace, how to plan it, which
-//! controller, which vehicle. `companion mission` plans and flies one; with no vehicle
-//! endpoint it starts our emulator in-process on loopback.
+//! Mission files (`params/missions/*.toml`): which workspace, how to plan it, which controller, which
+//! vehicle. `companion mission` plans and flies one; with no vehicle endpoint it starts our emulator
+//! in-process on loopback.
 //!
 //! ```toml
-//! workspace = "../workspaces/fig8-left.toml"  # relative to this file, else to the repo
+//! workspace = "../workspaces/fig8-left.toml"  # relative to this file
 //! [planner]                                   # planner::pipeline::PlanOptions
-//! [controller]
-//! path = "../controller/ppc.toml"             # and/or inline [controller.ppc], [controller.guidance]
-//! [vehicle]
+//! [controller]                                # config::controller::ControllerSection
+//! # path = "../controller/ppc.toml"           # absent: the compiled-in section 4.3 values
+//! [vehicle]                                   # config::vehicle::VehicleSection
 //! # connect = "udpin:0.0.0.0:14550"           # absent: the embedded emulator
 //! depth_m = 2.0
-//! gcs_sysid = 255
-//! setpoint = "manual-control"
-//! [emulator]
-//! speedup = 1.0
-//! current_ned_mps = [0.0, 0.0]
+//! [vehicle.actuator]                          # config::vehicle::ActuatorParams
+//! [emulator]                                  # config::emulator::EmulatorSection
+//! [watchdog]  [timeouts]  [dive]  [failsafe]
 //! ```
+//!
+//! Files are read only where the user names them: the mission file (or a bare workspace) on the command line,
+//! and what the mission file names, relative to the mission file's own folder. Everything else is compiled in:
+//! [`MissionFile::default`] is `params/missions/defaults.toml`, `ControllerConfig::default` is
+//! `params/controller/ppc.toml` and `VehicleParams::default` is `params/vehicle/bluerov2.toml` (the tests of
+//! `crate::config` check them key by key). [`ParameterFiles`] records what was read, for report.json.
 
-use crate::config::controller::{ControllerConfig, GuidanceParams, PpcParams};
-use crate::link::SetpointKind;
+use crate::config::controller::{ControllerConfig, ControllerSection};
+use crate::config::dive::Dive;
+use crate::config::emulator::EmulatorSection;
+use crate::config::failsafe::Failsafe;
+use crate::config::timeouts::Timeouts;
+use crate::config::vehicle::{ActuatorParams, VehicleSection};
+use crate::control::WatchdogParams;
+use planner::pipeline::PlanOptions;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+use vehicle_emu::model::params::VehicleParams;
 
-/// `[controller]`: a parameter file and/or inline sections that replace its sections.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControllerSection {
-    /// Controller parameter file; default `params/controller/ppc.toml` of the repo.
-    pub path: Option<PathBuf>,
-    pub ppc: Option<PpcParams>,
-    pub guidance: Option<GuidanceParams>,
-}
+pub use crate::config::vehicle::{DEFAULT_SURVEY_DEPTH_M, SURFACE_DEPTH_M, check_depth};
 
-/// Survey depth when nothing else is said, m: deep enough to be clear of the surface and
-/// its waves (the BlueROV2 floats with its centre 0.13–0.16 m deep), shallow enough for a
-/// harbour or a pool.
-pub const DEFAULT_SURVEY_DEPTH_M: f64 = 2.0;
-
-/// Shallower than this is "at the surface": refused unless `allow_surface`.
-pub const SURFACE_DEPTH_M: f64 = 0.5;
-
-/// `[vehicle]`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct VehicleSection {
-    /// MAVLink endpoint of a real or simulated vehicle; `None` = the embedded emulator.
-    pub connect: Option<String>,
-    /// Dive to this depth (m, positive down) before flying. Default
-    /// [`DEFAULT_SURVEY_DEPTH_M`]; `None` (or absent with `allow_surface`) flies where the
-    /// vehicle is.
-    pub depth_m: Option<f64>,
-    /// Allow a survey shallower than [`SURFACE_DEPTH_M`] (or at the vehicle's current depth
-    /// when `depth_m` is unset). A survey is never flown at the surface by accident.
-    pub allow_surface: bool,
-    /// Thruster compensation and the vehicle model it uses (`[vehicle.actuator]`).
-    pub actuator: crate::control::actuator::ActuatorParams,
-    /// Our GCS system id (ArduSub's SYSID_MYGCS, default 255).
-    pub gcs_sysid: u8,
-    pub setpoint: SetpointKind,
-    /// Control rate requested from the vehicle (LOCAL_POSITION_NED, ATTITUDE), Hz.
-    pub control_rate_hz: f64,
-    /// Wait this long (s, wall clock) for the vehicle's position estimate.
-    pub position_timeout_s: f64,
-}
-
-impl Default for VehicleSection {
-    fn default() -> Self {
-        VehicleSection {
-            connect: None,
-            depth_m: Some(DEFAULT_SURVEY_DEPTH_M),
-            allow_surface: false,
-            actuator: crate::control::actuator::ActuatorParams::default(),
-            gcs_sysid: 255,
-            setpoint: SetpointKind::ManualControl,
-            control_rate_hz: 20.0,
-            position_timeout_s: 120.0,
-        }
-    }
-}
-
-/// `[emulator]`: only used when no vehicle endpoint is given.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct EmulatorSection {
-    /// Simulated seconds per wall second.
-    pub speedup: f64,
-    /// Water current, m/s, (north, east).
-    pub current_ned_mps: [f64; 2],
-    /// Extra endpoint the emulator also streams to (e.g. MAVProxy or pymavlink watching),
-    /// like `udpout:127.0.0.1:14560`.
-    pub extra_out: Option<String>,
-}
-
-impl Default for EmulatorSection {
-    fn default() -> Self {
-        EmulatorSection {
-            speedup: 1.0,
-            current_ned_mps: [0.0, 0.0],
-            extra_out: None,
-        }
-    }
-}
-
-/// A mission file.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+/// A mission file; without `workspace`, the sections a bare workspace is flown with
+/// (`params/missions/defaults.toml`, compiled in as [`MissionFile::default`]). Every section is optional and
+/// every key in it: what is left out takes its default.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MissionFile {
-    pub workspace: PathBuf,
+    /// The workspace to cover (TOML, GeoJSON or a QGroundControl .plan), relative to the mission file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub workspace: Option<PathBuf>,
+    /// `[planner]`: `planner::pipeline::PlanOptions`, the keys of `params/planner/default.toml`.
     #[serde(default)]
-    pub planner: toml::Table,
+    pub planner: PlanOptions,
     #[serde(default)]
     pub controller: ControllerSection,
     #[serde(default)]
@@ -116,44 +54,91 @@ pub struct MissionFile {
     #[serde(default)]
     pub emulator: EmulatorSection,
     #[serde(default)]
-    pub watchdog: crate::control::WatchdogParams,
+    pub watchdog: WatchdogParams,
+    #[serde(default)]
+    pub timeouts: Timeouts,
+    #[serde(default)]
+    pub dive: Dive,
+    #[serde(default)]
+    pub failsafe: Failsafe,
 }
 
-/// A mission with its paths resolved and its controller loaded.
-#[derive(Debug, Clone)]
-pub struct Mission {
-    pub source: PathBuf,
-    pub workspace_path: PathBuf,
-    pub planner: toml::Table,
-    pub controller: ControllerConfig,
-    pub controller_path: PathBuf,
-    pub vehicle: VehicleSection,
-    pub emulator: EmulatorSection,
-    pub watchdog: crate::control::WatchdogParams,
-    /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
-    pub actuator_vehicle: vehicle_emu::model::params::VehicleParams,
+/// Where a set of parameters came from: a file the user named, or the values compiled into the binary.
+/// In JSON: the file's path, or the string `"compiled-in defaults"`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum ParamSource {
+    #[default]
+    CompiledIn,
+    File(PathBuf),
 }
 
-/// The repository root: the folder holding `params/` above the crate.
-pub fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .parent()
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| PathBuf::from("."))
-}
+/// How [`ParamSource::CompiledIn`] reads in report.json and context.json.
+pub const COMPILED_IN: &str = "compiled-in defaults";
 
-/// Resolves `p` relative to `base_dir` if it exists there, else to the current folder,
-/// else to the repository root.
-pub fn resolve(p: &Path, base_dir: &Path) -> PathBuf {
-    if p.is_absolute() {
-        return p.to_path_buf();
-    }
-    for cand in [base_dir.join(p), p.to_path_buf(), repo_root().join(p)] {
-        if cand.exists() {
-            return cand;
+impl Serialize for ParamSource {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            ParamSource::CompiledIn => s.serialize_str(COMPILED_IN),
+            ParamSource::File(p) => p.serialize(s),
         }
     }
-    base_dir.join(p)
+}
+
+impl<'de> Deserialize<'de> for ParamSource {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = PathBuf::deserialize(d)?;
+        Ok(if s.as_os_str() == COMPILED_IN {
+            ParamSource::CompiledIn
+        } else {
+            ParamSource::File(s)
+        })
+    }
+}
+
+impl std::fmt::Display for ParamSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ParamSource::CompiledIn => f.write_str(COMPILED_IN),
+            ParamSource::File(p) => write!(f, "{}", p.display()),
+        }
+    }
+}
+
+/// Which files a flight's parameters came from (report.json `parameters`). Paths are absolute.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterFiles {
+    /// The mission file; absent for a bare workspace and for `companion run --plan`, which take the
+    /// compiled-in mission sections.
+    pub mission: Option<PathBuf>,
+    /// The workspace file planned; absent for `companion run --plan`.
+    pub workspace: Option<PathBuf>,
+    /// The plan file flown by `companion run --plan`.
+    pub plan: Option<PathBuf>,
+    /// The controller parameters (`[controller] path`, `--controller`).
+    pub controller: ParamSource,
+    /// The vehicle model of the thruster compensation (`[vehicle.actuator] vehicle`).
+    pub vehicle: ParamSource,
+}
+
+/// A mission with its paths resolved and its files loaded.
+#[derive(Debug, Clone)]
+pub struct Mission {
+    /// The file named on the command line (a mission file or a bare workspace).
+    pub source: PathBuf,
+    pub workspace_path: PathBuf,
+    pub planner: PlanOptions,
+    pub controller: ControllerConfig,
+    pub vehicle: VehicleSection,
+    pub emulator: EmulatorSection,
+    pub watchdog: WatchdogParams,
+    pub timeouts: Timeouts,
+    pub dive: Dive,
+    pub failsafe: Failsafe,
+    /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
+    pub actuator_vehicle: VehicleParams,
+    /// What was read.
+    pub files: ParameterFiles,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -178,216 +163,279 @@ pub fn is_mission_text(text: &str) -> bool {
         .unwrap_or(false)
 }
 
-impl Mission {
-    /// Loads a mission file, or wraps a workspace file in a default mission.
-    pub fn load(path: &Path) -> Result<Mission, MissionError> {
-        let text = std::fs::read_to_string(path).map_err(|source| MissionError::Io {
+/// `p` as named in a file in `base_dir`: itself if absolute, else relative to that folder.
+pub fn relative_to(p: &Path, base_dir: &Path) -> PathBuf {
+    let joined = if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base_dir.join(p)
+    };
+    absolute(&joined)
+}
+
+/// An absolute form of `p` (for the report), or `p` itself if the current folder is unknown.
+pub fn absolute(p: &Path) -> PathBuf {
+    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+}
+
+impl MissionFile {
+    /// Parses a mission file's text; `path` names it in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<MissionFile, MissionError> {
+        toml::from_str(text).map_err(|e| MissionError::Parse {
             path: path.to_path_buf(),
-            source,
-        })?;
-        let base = path.parent().unwrap_or(Path::new("."));
-        let file: MissionFile = if is_mission_text(&text) {
-            toml::from_str(&text).map_err(|e| MissionError::Parse {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?
-        } else {
-            // A bare workspace (TOML or GeoJSON): the defaults mission's sections.
-            defaults_for(path)?
-        };
-        let workspace_path = resolve(&file.workspace, base);
-        if !workspace_path.exists() {
-            return Err(MissionError::Invalid {
-                path: path.to_path_buf(),
-                message: format!(
-                    "workspace '{}' not found (looked beside the mission file, in the current folder and in the repository)",
-                    file.workspace.display()
-                ),
-            });
-        }
-        let controller_path = match &file.controller.path {
-            Some(p) => resolve(p, base),
-            None => repo_root().join("params/controller/ppc.toml"),
-        };
-        let mut controller = if controller_path.exists() {
-            crate::config::controller::load(&controller_path)?
-        } else if file.controller.path.is_some() {
-            return Err(MissionError::Invalid {
-                path: path.to_path_buf(),
-                message: format!("controller file '{}' not found", controller_path.display()),
-            });
-        } else {
-            ControllerConfig::default()
-        };
-        if let Some(p) = file.controller.ppc {
-            controller.ppc = p;
-        }
-        if let Some(g) = file.controller.guidance {
-            controller.guidance = g;
-        }
-        controller
-            .validate()
-            .map_err(|message| MissionError::Invalid {
-                path: path.to_path_buf(),
-                message: format!("[controller]: {message}"),
-            })?;
-        if !(file.emulator.speedup > 0.0 && file.emulator.speedup.is_finite()) {
-            return Err(MissionError::Invalid {
-                path: path.to_path_buf(),
-                message: format!(
-                    "[emulator] speedup = {} must be positive",
-                    file.emulator.speedup
-                ),
-            });
-        }
-        let invalid = |message: String| MissionError::Invalid {
-            path: path.to_path_buf(),
-            message,
-        };
-        file.watchdog
-            .validate()
-            .map_err(|m| invalid(format!("[watchdog]: {m}")))?;
-        check_depth(&file.vehicle).map_err(invalid)?;
-        let actuator_vehicle = load_actuator_vehicle(&file.vehicle.actuator, base)
-            .map_err(|m| invalid(format!("[vehicle.actuator]: {m}")))?;
-        Ok(Mission {
-            source: path.to_path_buf(),
-            workspace_path,
-            planner: file.planner,
-            controller,
-            controller_path,
-            vehicle: file.vehicle,
-            emulator: file.emulator,
-            watchdog: file.watchdog,
-            actuator_vehicle,
+            message: e.to_string(),
         })
     }
+
+    /// Range checks of every section; the message names the section and key.
+    pub fn validate(&self) -> Result<(), String> {
+        self.vehicle.validate()?;
+        self.emulator.validate()?;
+        self.watchdog.validate()?;
+        self.timeouts.validate()?;
+        self.dive.validate()?;
+        self.failsafe.validate()
+    }
 }
 
-/// `params/missions/defaults.toml`: the sections a bare workspace is flown with.
-pub fn defaults_path() -> PathBuf {
-    repo_root().join("params/missions/defaults.toml")
-}
-
-/// The defaults mission for the workspace `path` (the built-in defaults if the file is
-/// missing).
-pub fn defaults_for(path: &Path) -> Result<MissionFile, MissionError> {
-    let dp = defaults_path();
-    let mut table: toml::Table = match std::fs::read_to_string(&dp) {
-        Ok(t) => toml::from_str(&t).map_err(|e| MissionError::Parse {
-            path: dp.clone(),
-            message: e.to_string(),
-        })?,
-        Err(_) => toml::Table::new(),
+/// The controller a `[controller]` section gives (file relative to `base_dir`, then its inline sections), and
+/// where it came from.
+pub fn load_controller(
+    section: &ControllerSection,
+    base_dir: &Path,
+) -> Result<(ControllerConfig, ParamSource), crate::config::controller::ParamsError> {
+    let (mut c, source) = match &section.path {
+        Some(p) => {
+            let p = relative_to(p, base_dir);
+            (crate::config::controller::load(&p)?, ParamSource::File(p))
+        }
+        None => (ControllerConfig::default(), ParamSource::CompiledIn),
     };
-    table.insert(
-        "workspace".into(),
-        toml::Value::String(path.to_string_lossy().into_owned()),
-    );
-    let mut file: MissionFile =
-        toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| MissionError::Parse {
-                path: dp.clone(),
-                message: e.to_string(),
-            })?;
-    // The defaults' own paths are relative to the defaults file, not to the workspace.
-    let dir = dp.parent().unwrap_or(Path::new("."));
-    if let Some(c) = &file.controller.path {
-        file.controller.path = Some(resolve(c, dir));
+    if let Some(p) = &section.ppc {
+        c.ppc = p.clone();
     }
-    if let Some(v) = &file.vehicle.actuator.vehicle {
-        file.vehicle.actuator.vehicle = Some(resolve(v, dir));
+    if let Some(g) = &section.guidance {
+        c.guidance = g.clone();
     }
-    Ok(file)
+    if let Some(l) = &section.latency {
+        c.latency = l.clone();
+    }
+    Ok((c, source))
 }
 
-/// A survey at the surface only when asked for.
-pub fn check_depth(v: &VehicleSection) -> Result<(), String> {
-    match v.depth_m {
-        Some(d) if !(d.is_finite() && d >= 0.0) => Err(format!(
-            "[vehicle] depth_m = {d}: must be a depth in metres, positive down"
-        )),
-        Some(d) if d < SURFACE_DEPTH_M && !v.allow_surface => Err(format!(
-            "[vehicle] depth_m = {d} m flies the survey at the surface (shallower than \
-             {SURFACE_DEPTH_M} m); set allow_surface = true if that is meant"
-        )),
-        None if !v.allow_surface => Err(
-            "[vehicle] has no depth_m: the survey would be flown at whatever depth the vehicle \
-             is (at the surface after launch); give depth_m or set allow_surface = true"
-                .into(),
-        ),
-        _ => Ok(()),
-    }
-}
-
-/// The vehicle file of `[vehicle.actuator]`, with its `[t200]` replaced if given.
+/// The vehicle model of `[vehicle.actuator]` (file relative to `base_dir`, else compiled in), its `[t200]`
+/// replaced if given, and where it came from.
 pub fn load_actuator_vehicle(
-    a: &crate::control::actuator::ActuatorParams,
-    base: &Path,
-) -> Result<vehicle_emu::model::params::VehicleParams, String> {
-    let p = match &a.vehicle {
-        Some(p) => resolve(p, base),
-        None => repo_root().join("params/vehicle/bluerov2.toml"),
+    a: &ActuatorParams,
+    base_dir: &Path,
+) -> Result<(VehicleParams, ParamSource), String> {
+    let (mut v, source) = match &a.vehicle {
+        Some(p) => {
+            let p = relative_to(p, base_dir);
+            (
+                vehicle_emu::model::params::load(&p).map_err(|e| e.to_string())?,
+                ParamSource::File(p),
+            )
+        }
+        None => (VehicleParams::default(), ParamSource::CompiledIn),
     };
-    let mut v = vehicle_emu::model::params::load(&p).map_err(|e| e.to_string())?;
     if let Some(t) = a.t200 {
         v.t200 = t;
         v.validate()
             .map_err(|(field, msg)| format!("t200 override: {field}: {msg}"))?;
     }
-    Ok(v)
+    Ok((v, source))
+}
+
+impl Mission {
+    /// Loads a mission file, or wraps a workspace file (TOML, GeoJSON, .plan) in the compiled-in mission
+    /// sections.
+    pub fn load(path: &Path) -> Result<Mission, MissionError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MissionError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let invalid = |message: String| MissionError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        let base = path.parent().unwrap_or(Path::new("."));
+        let (file, mission_path, workspace_path) = if is_mission_text(&text) {
+            let file = MissionFile::from_toml_str(&text, path)?;
+            let ws = file
+                .workspace
+                .as_deref()
+                .map(|w| relative_to(w, base))
+                .ok_or_else(|| invalid("no workspace".into()))?;
+            if !ws.exists() {
+                return Err(invalid(format!(
+                    "workspace '{}' not found (it is read relative to the mission file: {})",
+                    file.workspace.as_deref().unwrap_or(Path::new("")).display(),
+                    ws.display()
+                )));
+            }
+            (file, Some(absolute(path)), ws)
+        } else {
+            // A bare workspace: the compiled-in sections.
+            (MissionFile::default(), None, absolute(path))
+        };
+        file.validate().map_err(invalid)?;
+        let (controller, controller_source) = load_controller(&file.controller, base)?;
+        controller
+            .validate()
+            .map_err(|message| invalid(format!("[controller]: {message}")))?;
+        let (actuator_vehicle, vehicle_source) =
+            load_actuator_vehicle(&file.vehicle.actuator, base)
+                .map_err(|m| invalid(format!("[vehicle.actuator]: {m}")))?;
+        Ok(Mission {
+            source: path.to_path_buf(),
+            files: ParameterFiles {
+                mission: mission_path,
+                workspace: Some(workspace_path.clone()),
+                plan: None,
+                controller: controller_source,
+                vehicle: vehicle_source,
+            },
+            workspace_path,
+            planner: file.planner,
+            controller,
+            vehicle: file.vehicle,
+            emulator: file.emulator,
+            watchdog: file.watchdog,
+            timeouts: file.timeouts,
+            dive: file.dive,
+            failsafe: file.failsafe,
+            actuator_vehicle,
+        })
+    }
+}
+
+/// The checkout's root, for tests that read the shipped files (never the binary: it reads only what the user
+/// names).
+#[cfg(test)]
+pub(crate) fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    fn repo() -> PathBuf {
+        repo_root()
+    }
+
     #[test]
-    fn shipped_missions_load() {
-        let dir = repo_root().join("params/missions");
+    fn shipped_missions_load_with_the_compiled_in_parameters() {
+        let dir = repo().join("params/missions");
         let mut n = 0;
         for e in std::fs::read_dir(&dir).unwrap() {
             let p = e.unwrap().path();
-            if p.extension().is_some_and(|x| x == "toml") && p != defaults_path() {
+            if p.extension().is_some_and(|x| x == "toml") && !p.ends_with("defaults.toml") {
                 let m = Mission::load(&p).unwrap_or_else(|e| panic!("{e}"));
-                assert!(m.workspace_path.exists());
+                assert!(m.workspace_path.is_absolute() && m.workspace_path.exists());
+                assert_eq!(m.files.mission, Some(absolute(&p)));
+                assert_eq!(m.files.controller, ParamSource::CompiledIn);
+                assert_eq!(m.controller, ControllerConfig::default());
                 n += 1;
             }
         }
-        assert!(n >= 1);
+        assert!(n >= 2);
     }
 
     #[test]
-    fn a_bare_workspace_anywhere_takes_the_defaults_with_their_own_paths() {
+    fn a_bare_workspace_anywhere_takes_the_compiled_in_sections() {
         let dir = tempfile::tempdir().unwrap();
         let ws = dir.path().join("ws.toml");
-        std::fs::copy(repo_root().join("params/workspaces/fig5.toml"), &ws).unwrap();
+        std::fs::copy(repo().join("params/workspaces/fig5.toml"), &ws).unwrap();
         let m = Mission::load(&ws).unwrap();
         assert_eq!(m.vehicle.depth_m, Some(DEFAULT_SURVEY_DEPTH_M));
+        assert_eq!(m.controller, ControllerConfig::default());
+        assert_eq!(m.actuator_vehicle, VehicleParams::default());
+        assert_eq!(m.timeouts, Timeouts::default());
         assert_eq!(
-            m.controller,
-            crate::config::controller::ControllerConfig::default()
+            m.files,
+            ParameterFiles {
+                mission: None,
+                workspace: Some(ws.clone()),
+                plan: None,
+                controller: ParamSource::CompiledIn,
+                vehicle: ParamSource::CompiledIn,
+            }
         );
-        assert_eq!(
-            m.actuator_vehicle,
-            vehicle_emu::model::params::VehicleParams::default()
-        );
+        let json = serde_json::to_value(&m.files).unwrap();
+        assert_eq!(json["controller"], COMPILED_IN);
+        let back: ParameterFiles = serde_json::from_value(json).unwrap();
+        assert_eq!(back, m.files);
     }
 
+    /// Files named by a mission file are read beside it, never from the current folder or the checkout.
     #[test]
-    fn unknown_keys_and_missing_workspaces_are_named() {
+    fn named_files_are_read_relative_to_the_mission_file_only() {
         let dir = tempfile::tempdir().unwrap();
-        let p = dir.path().join("m.toml");
-        std::fs::write(&p, "workspace = \"nowhere.toml\"\n").unwrap();
-        let e = Mission::load(&p).unwrap_err().to_string();
-        assert!(e.contains("nowhere.toml"), "{e}");
+        let sub = dir.path().join("m");
+        std::fs::create_dir_all(&sub).unwrap();
+        std::fs::copy(
+            repo().join("params/workspaces/fig5.toml"),
+            sub.join("ws.toml"),
+        )
+        .unwrap();
+        std::fs::write(sub.join("ppc.toml"), "[ppc]\nrho_p_inf = [0.2, 0.2]\n").unwrap();
+        let p = sub.join("mission.toml");
         std::fs::write(
             &p,
-            "workspace = \"nowhere.toml\"\n[vehicle]\nconect = \"udpin:0.0.0.0:1\"\n",
+            "workspace = \"ws.toml\"\n[controller]\npath = \"ppc.toml\"\n[controller.guidance]\nmode = \"waypoint\"\n",
+        )
+        .unwrap();
+        let m = Mission::load(&p).unwrap();
+        assert_eq!(m.controller.ppc.rho_p_inf, [0.2, 0.2]);
+        assert_eq!(
+            m.controller.guidance.mode,
+            crate::config::controller::GuidanceMode::Waypoint
+        );
+        assert_eq!(m.files.controller, ParamSource::File(sub.join("ppc.toml")));
+        // `params/controller/ppc.toml` exists relative to the checkout, not to this file: refused, named.
+        std::fs::write(
+            &p,
+            "workspace = \"ws.toml\"\n[controller]\npath = \"params/controller/ppc.toml\"\n",
         )
         .unwrap();
         let e = Mission::load(&p).unwrap_err().to_string();
-        assert!(e.contains("conect"), "{e}");
+        assert!(
+            e.contains(&sub.join("params/controller/ppc.toml").display().to_string()),
+            "{e}"
+        );
+        std::fs::write(&p, "workspace = \"../ws.toml\"\n").unwrap();
+        let e = Mission::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("../ws.toml") && e.contains("relative to the mission file"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::copy(
+            repo().join("params/workspaces/fig5.toml"),
+            dir.path().join("ws.toml"),
+        )
+        .unwrap();
+        let p = dir.path().join("m.toml");
+        for (text, needle) in [
+            ("[vehicle]\nconect = \"udpin:0.0.0.0:1\"\n", "conect"),
+            ("[planner]\ndecompositon = \"none\"\n", "decompositon"),
+            ("[timeouts]\narm_s = -1.0\n", "timeouts.arm_s"),
+            ("[dive]\nheave = 0.3\n", "dive.heave"),
+            ("[failsafe]\nafter_failsafe_disarm = \"retry\"\n", "retry"),
+            ("[emulator]\nspeedup = 0.0\n", "emulator.speedup"),
+            ("[watchdog]\nstall_s = 0.0\n", "stall_s"),
+            ("[vehicle]\ndepth_m = 0.1\n", "allow_surface"),
+            ("[controller.ppc]\ntau_max = [0.3, 2.0]\n", "tau_max[1]"),
+        ] {
+            std::fs::write(&p, format!("workspace = \"ws.toml\"\n{text}")).unwrap();
+            let e = Mission::load(&p).unwrap_err().to_string();
+            assert!(e.contains(needle) && e.contains("m.toml"), "{text}: {e}");
+        }
     }
 }

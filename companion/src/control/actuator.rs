@@ -24,25 +24,10 @@
 //! compensated twice: [`ActuatorModel::new`] takes the offset the firmware applies and
 //! compensates only what is left.
 
-use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+pub use crate::config::vehicle::{ActuatorParams, Compensation};
 use vehicle_emu::model::mixer::{AxisDemand, MixerParams, mix};
 use vehicle_emu::model::params::VehicleParams;
 use vehicle_emu::model::thrusters::{T200Params, steady_thrust_n};
-
-/// Whether the companion compensates the thrusters' dead band and curve.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum Compensation {
-    /// Compensate with the model, minus what the firmware reports compensating itself
-    /// (the vehicle parameter [`FIRMWARE_DEAD_BAND_PARAM`], absent on upstream ArduSub).
-    #[default]
-    Auto,
-    /// Compensate with the model, whatever the firmware does.
-    On,
-    /// Send τ as the axis demand, as upstream ArduSub expects of a pilot.
-    Off,
-}
 
 /// A vehicle parameter through which forks of ArduSub that offset the ESC dead band after
 /// mixing report the offset, µs (0 or absent = no offset).
@@ -52,30 +37,6 @@ pub const FIRMWARE_DEAD_BAND_PARAM: &str = "MOT_DZ_PWM";
 /// truncates twice (stick → channel, output → PWM), so a pulse computed to land exactly on
 /// the edge can fall 1 µs inside the dead band and give nothing.
 pub const QUANTISATION_MARGIN_US: f64 = 1.0;
-
-/// `[vehicle.actuator]` of a mission file.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ActuatorParams {
-    /// Dead-band and curve compensation; default `auto`.
-    pub compensation: Compensation,
-    /// Vehicle parameter file whose `[t200]`, `[[thrusters]]` and `[mixer]` describe the
-    /// real vehicle; default `params/vehicle/bluerov2.toml` of the repository.
-    pub vehicle: Option<PathBuf>,
-    /// Replaces the file's `[t200]` (keys left out take the T200 defaults), e.g. the dead
-    /// band measured on your own ESCs.
-    pub t200: Option<T200Params>,
-}
-
-impl Default for ActuatorParams {
-    fn default() -> Self {
-        ActuatorParams {
-            compensation: Compensation::Auto,
-            vehicle: None,
-            t200: None,
-        }
-    }
-}
 
 /// What lies between an axis demand and the body force; see the module doc.
 #[derive(Debug, Clone, PartialEq)]
@@ -234,7 +195,8 @@ mod tests {
 
     fn vehicle() -> VehicleParams {
         vehicle_emu::model::params::load(
-            crate::config::mission::repo_root().join("params/vehicle/bluerov2.toml"),
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../params/vehicle/bluerov2.toml"),
         )
         .unwrap()
     }

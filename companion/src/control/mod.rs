@@ -187,6 +187,8 @@ pub struct Controller {
     last_pos: Option<[f64; 2]>,
     best_progress_m: f64,
     progress_at_s: f64,
+    /// A reset by [`Controller::reset_funnel`] not yet in a control.csv row.
+    reset_pending: bool,
     pub metrics: FlightMetrics,
 }
 
@@ -216,6 +218,7 @@ impl Controller {
             last_pos: None,
             best_progress_m: 0.0,
             progress_at_s: 0.0,
+            reset_pending: false,
             metrics: FlightMetrics {
                 latency: LatencyMetrics {
                     compensation: controller.latency.compensate,
@@ -273,11 +276,11 @@ impl Controller {
         self.ppc_eff.tau_max
     }
 
-    /// Starts fresh funnels at `t_s` (after an odometry gap).
+    /// Starts fresh funnels at `t_s` (after an odometry gap); the next control.csv row says so.
     pub fn reset_funnel(&mut self, t_s: f64) {
         self.state = self.state.reinit(t_s);
         self.guidance.notify_funnel_reset(t_s);
-        self.metrics.funnel_resets += 1;
+        self.reset_pending = true;
     }
 
     /// One step on one odometry sample. `gain` is the vehicle's pilot gain now; returns
@@ -291,6 +294,8 @@ impl Controller {
     ) -> (StepOutput, bool) {
         let gain_changed = self.update_gain(gain);
         let t_s = meas.t_s;
+        // A reset from outside (odometry gap, failsafe resume) counts at the step that flies it.
+        let external_reset = self.reset_pending;
         let t_start = *self.t_start_s.get_or_insert_with(|| {
             self.state = PpcState::new(t_s);
             self.progress_at_s = t_s;
@@ -341,8 +346,10 @@ impl Controller {
         }
         if g.reset_funnel {
             self.state = self.state.reinit(t_s);
-            m.funnel_resets += 1;
         }
+        let funnel_reset = g.reset_funnel || external_reset;
+        m.funnel_resets += funnel_reset as u64;
+        self.reset_pending = false;
         let dead_time_s = self.latency.dead_time_s(self.rtt_s);
         let (next, out) =
             ppc::step_with_dead_time(&self.state, &self.ppc_eff, meas, &g.target, dead_time_s);
@@ -400,7 +407,7 @@ impl Controller {
             target_vx_mps: g.target.vel_ned_mps[0],
             target_vy_mps: g.target.vel_ned_mps[1],
             waypoint_index: g.waypoint_index,
-            funnel_reset: g.reset_funnel,
+            funnel_reset,
             t_funnel_s: out.t_rel_s,
             e_m: out.e_body_m,
             rho_p_m: out.rho_p,
@@ -414,6 +421,10 @@ impl Controller {
             funnel_broken_p: out.funnel_broken_p,
             sent,
             pilot_gain: gain,
+            tau_max: self.ppc_eff.tau_max,
+            saturated: out.saturated,
+            funnel_broken_v: out.funnel_broken_v,
+            clipped,
         };
         (
             StepOutput {

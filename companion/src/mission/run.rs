@@ -30,80 +30,13 @@ use std::time::Duration;
 use tokio::time::Instant;
 use tracing::{info, warn};
 
-/// Timeouts of the start-up sequence and the link failsafes (wall clock, seconds).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Timeouts {
-    /// First vehicle HEARTBEAT.
-    pub vehicle_s: f64,
-    /// First LOCAL_POSITION_NED: ArduSub SITL sends it only ~41 s after boot, a real
-    /// BlueROV2 only with a DVL or acoustic positioning.
-    pub position_s: f64,
-    /// Arming accepted (ArduSub refuses in its first seconds).
-    pub arm_s: f64,
-    /// No odometry for this long: neutral setpoints, wait for it to return. 0.8 s so that,
-    /// with one receive tick (0.1 s) on top, a dead link gets neutral within 1 s: 16 samples
-    /// of ArduSub's 20 Hz stream, never a jittery one.
-    pub odometry_loss_s: f64,
-    /// Nothing from the vehicle (no HEARTBEAT, no telemetry) for this long: neutral, abort.
-    pub heartbeat_loss_s: f64,
-    /// Dive: give up reaching the depth after this long.
-    pub dive_s: f64,
-    /// Whole mission, wall clock; `None` = no limit.
-    pub mission_s: Option<f64>,
-    /// What to do when the vehicle's own failsafe disarmed it across a link gap.
-    pub after_failsafe_disarm: AfterFailsafeDisarm,
-}
+pub use crate::config::dive::Dive;
+use crate::config::failsafe::is_failsafe_text;
+pub use crate::config::failsafe::{AfterFailsafeDisarm, Failsafe};
+pub use crate::config::timeouts::Timeouts;
 
-/// What the companion does after the vehicle's failsafe (ArduSub's pilot-input or GCS
-/// failsafe, `ArduSub/failsafe.cpp`) disarmed it because it could not hear us.
-///
-/// A disarm counts as the failsafe's when the vehicle's failsafe STATUSTEXT ("Lost manual
-/// control", "MYGCS: …, heartbeat lost") arrived, or when we had lost its odometry between
-/// the last HEARTBEAT that showed it armed and the first that showed it disarmed (the
-/// STATUSTEXT is then usually lost in the same gap). A disarm on a healthy link is the
-/// pilot's and always ends the mission.
-///
-/// The default is `Abort`: ArduSub itself never re-arms after a failsafe, the vehicle has
-/// drifted with its thrusters off meanwhile, and nobody has confirmed that starting them
-/// again is safe (a diver, a snagged tether, a pilot on another console), so re-arming on
-/// our own is a choice the operator makes in advance.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
-#[serde(rename_all = "lowercase")]
-pub enum AfterFailsafeDisarm {
-    /// End the mission (exit 2, [`AbortReason::FailsafeDisarm`]).
-    #[default]
-    Abort,
-    /// Re-arm in ALT_HOLD, dive back to the survey depth and continue from where it was,
-    /// at most [`MAX_FAILSAFE_RESUMES`] times.
-    Resume,
-}
-
-/// Resumes after failsafe disarms per flight: a link that keeps dropping for longer than
-/// the vehicle's timeouts is not one to keep flying on.
+/// Resumes after failsafe disarms per flight by default (`[failsafe] max_resumes`).
 pub const MAX_FAILSAFE_RESUMES: u32 = 3;
-
-/// ArduSub's failsafe texts (`ArduSub/failsafe.cpp`: `failsafe_pilot_input_check`,
-/// `failsafe_gcs_check`).
-fn is_failsafe_text(text: &str) -> bool {
-    text == "Lost manual control"
-        || (text.starts_with("MYGCS: ") && text.ends_with("heartbeat lost"))
-}
-
-impl Default for Timeouts {
-    fn default() -> Self {
-        Timeouts {
-            vehicle_s: 15.0,
-            position_s: 120.0,
-            arm_s: 60.0,
-            odometry_loss_s: 0.8,
-            heartbeat_loss_s: 5.0,
-            dive_s: 120.0,
-            mission_s: None,
-            after_failsafe_disarm: AfterFailsafeDisarm::Abort,
-        }
-    }
-}
 
 /// Everything `fly` needs besides the plan.
 #[derive(Debug, Clone)]
@@ -117,6 +50,10 @@ pub struct RunOptions {
     /// Dive to this depth (m, positive down) before flying; `None` = fly where it is.
     pub depth_m: Option<f64>,
     pub timeouts: Timeouts,
+    /// How the dive to `depth_m` is flown (`[dive]`).
+    pub dive: Dive,
+    /// What to do after the vehicle's failsafe disarmed it (`[failsafe]`).
+    pub failsafe: Failsafe,
     pub out_dir: PathBuf,
     /// Show a progress line (only on a terminal).
     pub progress: bool,
@@ -158,6 +95,8 @@ impl RunOptions {
             control_rate_hz: 20.0,
             depth_m: None,
             timeouts: Timeouts::default(),
+            dive: Dive::default(),
+            failsafe: Failsafe::default(),
             out_dir,
             progress: true,
             coverage_water: None,
@@ -314,6 +253,25 @@ impl Serialize for Ending {
     }
 }
 
+/// Reads what `Serialize` wrote (report.json's `ending`); an abort's reason comes back in
+/// its own words ([`AbortReason::Recorded`]).
+impl<'de> Deserialize<'de> for Ending {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(tag = "kind", rename_all = "lowercase")]
+        enum Recorded {
+            Completed,
+            Interrupted,
+            Aborted { reason: String },
+        }
+        Ok(match Recorded::deserialize(d)? {
+            Recorded::Completed => Ending::Completed,
+            Recorded::Interrupted => Ending::Interrupted,
+            Recorded::Aborted { reason } => Ending::Aborted(AbortReason::Recorded(reason)),
+        })
+    }
+}
+
 pub use crate::control::FlightMetrics;
 
 /// The result of `fly`: how it ended, what was measured, link counters.
@@ -397,7 +355,7 @@ async fn wait_position(link: &mut Link, opts: &RunOptions) -> Result<Option<f64>
     loop {
         let t = link.vehicle.odometry.unwrap().time_boot_ms;
         let dt_s = (t.wrapping_sub(t0)) as f64 / 1000.0;
-        if dt_s >= 2.0 || wall0.elapsed() > Duration::from_secs(5) {
+        if dt_s >= opts.timeouts.rate_window_s || wall0.elapsed() > Duration::from_secs(5) {
             let n = link.vehicle.odometry_count - n0;
             if dt_s <= 0.0 {
                 return Ok(None);
@@ -421,11 +379,11 @@ async fn wait_position(link: &mut Link, opts: &RunOptions) -> Result<Option<f64>
 
 fn check_heartbeat(link: &Link, opts: &RunOptions) -> Result<(), RunError> {
     if let Some(t) = link.vehicle.last_heard
-        && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
+        && t.elapsed().as_secs_f64() > opts.timeouts.link_loss_s
     {
         return Err(RunError::Vehicle(format!(
             "nothing from the vehicle for {:.0} s: link lost",
-            opts.timeouts.heartbeat_loss_s
+            opts.timeouts.link_loss_s
         )));
     }
     Ok(())
@@ -480,7 +438,9 @@ pub async fn fly(
 
     // Pilot gain: ArduSub reports it at 2 Hz; give it a moment.
     let t = Instant::now();
-    while link.vehicle.pilot_gain.is_none() && t.elapsed() < Duration::from_secs(2) {
+    while link.vehicle.pilot_gain.is_none()
+        && t.elapsed() < Duration::from_secs_f64(opts.timeouts.pilot_gain_s)
+    {
         link.recv(Duration::from_millis(100)).await?;
     }
     // Condition (10) on this plan, vehicle and pilot gain; with auto-tune, fly its proposal.
@@ -531,9 +491,12 @@ pub async fn fly(
 
     // 2. ALT_HOLD, arm (neutral input streaming from here on).
     link.set_keepalive(Some(kind));
-    link.set_mode(mode::ALT_HOLD, Duration::from_secs(15))
-        .await
-        .map_err(|e| RunError::Vehicle(format!("cannot set ALT_HOLD: {e}")))?;
+    link.set_mode(
+        mode::ALT_HOLD,
+        Duration::from_secs_f64(opts.timeouts.mode_s),
+    )
+    .await
+    .map_err(|e| RunError::Vehicle(format!("cannot set ALT_HOLD: {e}")))?;
     link.arm(Duration::from_secs_f64(opts.timeouts.arm_s))
         .await
         .map_err(|e| RunError::Vehicle(format!("cannot arm: {e}")))?;
@@ -631,7 +594,7 @@ async fn actuator_model(link: &mut Link, setup: &ActuatorSetup) -> Result<Actuat
 async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), String> {
     let kind = opts.setpoint;
     let down = Setpoint {
-        heave: -0.2,
+        heave: opts.dive.heave,
         ..Setpoint::NEUTRAL
     };
     info!(depth_m, "diving");
@@ -639,7 +602,7 @@ async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), St
     let start = Instant::now();
     loop {
         let z = link.vehicle.odometry.map(|o| o.pos_ned_m[2]).unwrap_or(0.0);
-        if z >= depth_m - 0.05 {
+        if z >= depth_m - opts.dive.depth_tolerance_m {
             break;
         }
         if start.elapsed().as_secs_f64() > opts.timeouts.dive_s {
@@ -658,7 +621,9 @@ async fn dive(link: &mut Link, opts: &RunOptions, depth_m: f64) -> Result<(), St
     }
     link.set_keepalive(Some(kind));
     // Let ALT_HOLD capture the depth.
-    let _ = link.pump_for(Duration::from_millis(500)).await;
+    let _ = link
+        .pump_for(Duration::from_secs_f64(opts.dive.settle_s))
+        .await;
     info!(depth_m, "at depth");
     Ok(())
 }
@@ -668,9 +633,12 @@ async fn resume_after_failsafe(link: &mut Link, opts: &RunOptions) -> Result<(),
     let kind = opts.setpoint;
     link.set_keepalive(Some(kind));
     if link.vehicle.custom_mode != Some(mode::ALT_HOLD) {
-        link.set_mode(mode::ALT_HOLD, Duration::from_secs(15))
-            .await
-            .map_err(|e| format!("cannot set ALT_HOLD: {e}"))?;
+        link.set_mode(
+            mode::ALT_HOLD,
+            Duration::from_secs_f64(opts.timeouts.mode_s),
+        )
+        .await
+        .map_err(|e| format!("cannot set ALT_HOLD: {e}"))?;
     }
     link.arm(Duration::from_secs_f64(opts.timeouts.arm_s))
         .await
@@ -684,10 +652,10 @@ async fn resume_after_failsafe(link: &mut Link, opts: &RunOptions) -> Result<(),
 /// Checks of the vehicle's state that end a flight, on the wall clock and its heartbeat.
 fn vehicle_check(link: &Link, opts: &RunOptions, start_wall: Instant) -> Option<AbortReason> {
     if let Some(t) = link.vehicle.last_heard
-        && t.elapsed().as_secs_f64() > opts.timeouts.heartbeat_loss_s
+        && t.elapsed().as_secs_f64() > opts.timeouts.link_loss_s
     {
         return Some(AbortReason::LinkLost {
-            after_s: opts.timeouts.heartbeat_loss_s,
+            after_s: opts.timeouts.link_loss_s,
         });
     }
     if !link.vehicle.armed {
@@ -747,11 +715,11 @@ async fn control_loop(
                 let failsafe_text = failsafe_text.take().map(|(t, _)| t);
                 warn!(
                     ?failsafe_text,
-                    policy = ?opts.timeouts.after_failsafe_disarm,
+                    policy = ?opts.failsafe.after_failsafe_disarm,
                     "the vehicle's failsafe disarmed it across a link gap"
                 );
-                if opts.timeouts.after_failsafe_disarm == AfterFailsafeDisarm::Abort
-                    || resumes >= MAX_FAILSAFE_RESUMES
+                if opts.failsafe.after_failsafe_disarm == AfterFailsafeDisarm::Abort
+                    || resumes >= opts.failsafe.max_resumes
                 {
                     break Ending::Aborted(AbortReason::FailsafeDisarm {
                         failsafe_text,
@@ -977,13 +945,6 @@ mod tests {
 
     #[test]
     fn a_failsafe_disarm_aborts_by_default_and_reads_ardusubs_texts() {
-        assert_eq!(
-            Timeouts::default().after_failsafe_disarm,
-            AfterFailsafeDisarm::Abort
-        );
-        let t: Timeouts = serde_json::from_str(r#"{"after_failsafe_disarm": "resume"}"#).unwrap();
-        assert_eq!(t.after_failsafe_disarm, AfterFailsafeDisarm::Resume);
-        assert!(serde_json::from_str::<Timeouts>(r#"{"after_failsafe_disarm": "retry"}"#).is_err());
         assert!(is_failsafe_text("Lost manual control"));
         assert!(is_failsafe_text("MYGCS: 255, heartbeat lost"));
         assert!(!is_failsafe_text("GCS Failsafe Cleared"));
@@ -1082,7 +1043,7 @@ mod tests {
     async fn aborts_when_the_vehicle_goes_silent() {
         let dir = tempfile::tempdir().unwrap();
         let (mut opts, addr) = options(dir.path()).await;
-        opts.timeouts.heartbeat_loss_s = 1.0;
+        opts.timeouts.link_loss_s = 1.0;
         let v = testkit::spawn(
             FakeVehicleConfig {
                 speedup: 10.0,

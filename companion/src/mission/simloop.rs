@@ -50,6 +50,10 @@ pub struct SimFlight {
     pub control_rate_hz: f64,
     /// Survey depth, m.
     pub depth_m: f64,
+    /// Arm and dive timeouts (`[timeouts]` `arm_s`, `dive_s`), here on simulated time.
+    pub timeouts: crate::config::timeouts::Timeouts,
+    /// How the dive is flown (`[dive]`).
+    pub dive: crate::config::dive::Dive,
     /// Keep every control.csv row in the outcome.
     pub keep_records: bool,
     /// Give up after this much simulated time, s (a harness guard; the watchdogs end
@@ -211,6 +215,8 @@ impl SimFlight {
             },
             control_rate_hz: 20.0,
             depth_m: crate::config::mission::DEFAULT_SURVEY_DEPTH_M,
+            timeouts: crate::config::timeouts::Timeouts::default(),
+            dive: crate::config::dive::Dive::default(),
             keep_records: false,
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
@@ -393,20 +399,20 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
                             sim.handle(0, &GCS, &m);
                             if sim.autopilot.armed {
                                 phase = Phase::Dive { since_s: t_s };
-                            } else if t_s > 60.0 {
+                            } else if t_s > f.timeouts.arm_s {
                                 break 'outer SimEnding::Vehicle("would not arm".into());
                             }
                         }
                         Phase::Dive { since_s } => {
-                            if p.z as f64 >= f.depth_m - 0.05 {
+                            if p.z as f64 >= f.depth_m - f.dive.depth_tolerance_m {
                                 send(&mut up, &mut sim, Setpoint::NEUTRAL, gain);
                                 dive_s = t_s - since_s;
                                 phase = Phase::Fly;
-                            } else if t_s - since_s > 120.0 {
+                            } else if t_s - since_s > f.timeouts.dive_s {
                                 break 'outer SimEnding::Vehicle("did not reach the depth".into());
                             } else {
                                 let down = Setpoint {
-                                    heave: -0.2,
+                                    heave: f.dive.heave,
                                     ..Setpoint::NEUTRAL
                                 };
                                 send(&mut up, &mut sim, down, gain);
@@ -468,9 +474,7 @@ mod tests {
         let ws = planner::workspace::load(&m.workspace_path, &Default::default())
             .unwrap()
             .workspace;
-        let opts: planner::pipeline::PlanOptions =
-            toml::Value::Table(m.planner.clone()).try_into().unwrap();
-        let plan = planner::pipeline::plan(&ws, &opts).unwrap();
+        let plan = planner::pipeline::plan(&ws, &m.planner).unwrap();
         let mut f = SimFlight::new(m.controller.clone(), m.actuator_vehicle.clone());
         f.depth_m = m.vehicle.depth_m.unwrap();
         tweak(&mut f);

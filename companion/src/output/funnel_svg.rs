@@ -38,12 +38,13 @@ pub struct FunnelSummary {
     pub first_break: Option<(f64, usize)>,
 }
 
-/// |τ| at τ_max; the log has five decimals.
-fn saturated(r: &ControlRecord, i: usize, tau_max: [f64; 2]) -> bool {
-    r.tau[i].abs() >= tau_max[i] - 5e-6
+/// |τ| at the saturation level of that step, as the law decided it (control.csv's
+/// `saturated_*`).
+fn saturated(r: &ControlRecord, i: usize) -> bool {
+    r.saturated[i]
 }
 
-pub fn summarise(rows: &[ControlRecord], tau_max: [f64; 2]) -> FunnelSummary {
+pub fn summarise(rows: &[ControlRecord]) -> FunnelSummary {
     let mut s = FunnelSummary::default();
     for r in rows {
         for i in 0..2 {
@@ -54,7 +55,7 @@ pub fn summarise(rows: &[ControlRecord], tau_max: [f64; 2]) -> FunnelSummary {
                 s.worst_t_s = r.t_s;
                 s.worst_waypoint = r.waypoint_index;
             }
-            let sat = saturated(r, i, tau_max);
+            let sat = saturated(r, i);
             s.saturated_steps_axis[i] += sat as u64;
             if r.funnel_broken_p[i] {
                 s.broken_steps_axis[i] += 1;
@@ -125,14 +126,15 @@ fn titles(name: &str, s: &FunnelSummary, rows: usize, waypoints_total: usize) ->
     }
 }
 
-/// funnel.svg for `rows` (control.csv) of a mission over workspace `name`.
+/// funnel.svg for `rows` (control.csv) of a mission over workspace `name`; `tau_max` is the
+/// configured saturation level, the limit drawn is the one each row flew.
 pub fn svg(
     rows: &[ControlRecord],
     tau_max: [f64; 2],
     name: &str,
     waypoints_total: usize,
 ) -> String {
-    let summary = summarise(rows, tau_max);
+    let summary = summarise(rows);
     let (title, subtitle) = titles(name, &summary, rows.len(), waypoints_total);
     let (t0, t1) = match (rows.first(), rows.last()) {
         (Some(a), Some(b)) => (a.t_s, b.t_s),
@@ -162,7 +164,7 @@ pub fn svg(
     chart = chart.events(&events, "waypoint reached (index)");
     for i in 0..2 {
         let broken: Vec<bool> = rows.iter().map(|r| r.funnel_broken_p[i]).collect();
-        let sat: Vec<bool> = rows.iter().map(|r| saturated(r, i, tau_max)).collect();
+        let sat: Vec<bool> = rows.iter().map(|r| saturated(r, i)).collect();
         let broken = spans(&ts, &broken, px_s);
         let sat = spans(&ts, &sat, px_s);
         let e = series(&|r| r.e_m[i]);
@@ -176,6 +178,9 @@ pub fn svg(
         let rho_typ = rhos.get(rhos.len() / 2).copied().unwrap_or(1.0);
         let lim_e = (1.15 * max_e).max(2.0 * rho_typ).max(1e-3);
         let lim_tau = 1.35 * tau_max[i].max(1e-3);
+        // The level flown: τ_max, or less where the pilot gain limits it.
+        let flown = series(&|r| r.tau_max[i]);
+        let flown_max = rows.iter().map(|r| r.tau_max[i]).fold(0.0, f64::max);
         // Breaks shaded in the error panel, saturation in the thrust panel right below
         // it: a break lines up with its cause.
         chart = chart
@@ -191,20 +196,22 @@ pub fn svg(
             )
             .panel(
                 Panel::new(
-                    &format!(
-                        "{}: thrust τ (normalised) inside ±τ_max = {:.2}",
-                        AXES[i], tau_max[i]
-                    ),
+                    &if flown_max < tau_max[i] - 1e-9 {
+                        format!(
+                            "{}: thrust τ (normalised) inside ±τ_max = {:.3} flown (configured {:.2})",
+                            AXES[i], flown_max, tau_max[i]
+                        )
+                    } else {
+                        format!(
+                            "{}: thrust τ (normalised) inside ±τ_max = {:.2}",
+                            AXES[i], tau_max[i]
+                        )
+                    },
                     -lim_tau,
                     lim_tau,
                 )
                 .spans(&sat, SATURATED, 0.25, "τ saturated (|τ| ≥ τ_max)")
-                .envelope(
-                    &[(t0, tau_max[i]), (t_end, tau_max[i])],
-                    "#7f7f7f",
-                    0.10,
-                    "limit ±τ_max",
-                )
+                .envelope(&flown, "#7f7f7f", 0.10, "limit ±τ_max flown")
                 .line(
                     &series(&|r| r.tau[i]),
                     Style::new("#8c564b", 0.8)
@@ -246,6 +253,8 @@ mod tests {
                     tau: [tau, 0.1],
                     tau_sat: [tau.clamp(-0.3, 0.3), 0.1],
                     funnel_broken_p: [bad, false],
+                    tau_max: [0.3, 0.5],
+                    saturated: [tau.abs() >= 0.3, false],
                     ..Default::default()
                 }
             })
@@ -255,7 +264,7 @@ mod tests {
     #[test]
     fn summary_tells_where_and_why_the_funnel_broke() {
         let rows = mission();
-        let s = summarise(&rows, [0.3, 0.5]);
+        let s = summarise(&rows);
         assert_eq!(s.broken_steps, 200);
         assert_eq!(s.broken_steps_axis, [200, 0]);
         assert_eq!(s.broken_and_saturated_axis[0], 200);

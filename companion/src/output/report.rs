@@ -4,10 +4,17 @@
 //! beside control.csv, telemetry.tlog, plan.json and context.json.
 //!
 //! context.json is written before the flight with what the report needs besides the
-//! plan and the log (controller parameters, setpoint, endpoint), so that [`rebuild`]
-//! (`companion report RUN_DIR`) can make the report again from control.csv after a crash.
+//! plan and the log (controller parameters, setpoint, endpoint, watchdog, the parameter
+//! files), so that [`rebuild`] (`companion report RUN_DIR`) can make the report again from
+//! control.csv: after a crash, or to redraw it. Every figure control.csv carries is derived
+//! from it again, with the same arithmetic as the flight; what only the flight knew
+//! ([`FLIGHT_RECORD`]: the ending, link counters, vehicle messages, …) is kept from the
+//! flight's own report.json, or named in `rebuilt.not_in_log` when there is none.
 
 use crate::config::controller::ControllerConfig;
+use crate::config::mission::{ParamSource, ParameterFiles};
+use crate::config::vehicle::Compensation;
+use crate::control::WatchdogParams;
 use crate::link::{Endpoint, LinkStats, SetpointKind, StatusText};
 use crate::mission::run::{AbortReason, Ending, FlightMetrics, FlightOutcome};
 use crate::output::csvlog::{self, ControlRecord};
@@ -15,6 +22,7 @@ use geo::{Coord, LineString, Polygon};
 use planner::Plan;
 use planner::svg::{Style, SvgCanvas};
 use serde::{Deserialize, Serialize};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use tracing::warn;
 
@@ -96,6 +104,8 @@ pub struct Report {
     /// The link's delay as TIMESYNC measured it and the dead time the law predicted over.
     pub latency: crate::control::LatencyMetrics,
     pub vehicle_messages: Vec<StatusText>,
+    /// Which parameter files the flight was configured from (paths, or "compiled-in defaults").
+    pub parameters: ParameterFiles,
     pub files: ReportFiles,
     /// Present when `companion report` rebuilt this from control.csv.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -112,16 +122,35 @@ pub struct ReportFiles {
 }
 
 /// How a rebuilt report was made, and what it could not know.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Rebuilt {
     /// Rows of control.csv used.
     pub rows: usize,
-    /// Where the controller parameters came from: context.json or a fallback file.
-    pub context: PathBuf,
-    /// Fields control.csv does not carry, left at zero / empty (or, for `ending`,
-    /// taken from a previous report.json when there was one).
-    pub not_in_log: Vec<&'static str>,
+    /// Where the run's context came from: its context.json, or (without one) the
+    /// controller parameters given (`--controller`, else the compiled-in defaults).
+    pub context: ParamSource,
+    /// The [`FLIGHT_RECORD`] fields no report.json of the flight said: estimated from
+    /// the log or left empty.
+    pub not_in_log: Vec<String>,
 }
+
+/// report.json's fields that only the flight knew: control.csv does not carry them.
+/// [`rebuild`] keeps them from the flight's own report.json and names the missing ones in
+/// `rebuilt.not_in_log`. Every other field is derived again from plan.json,
+/// context.json and control.csv.
+pub const FLIGHT_RECORD: &[&str] = &[
+    "ending",
+    "funnel",
+    "time_limit_s",
+    "mission_time_s",
+    "waypoints_done",
+    "odometry_rate_hz",
+    "odometry_losses",
+    "failsafe_resumes",
+    "link",
+    "latency",
+    "vehicle_messages",
+];
 
 /// The geographic side of a report (WGS84 degrees, through the shared tangent plane).
 #[derive(Debug, Clone, Serialize)]
@@ -180,6 +209,12 @@ pub struct RunContext {
     /// Thruster compensation flown ("model", "off").
     #[serde(default)]
     pub thruster_compensation: Option<String>,
+    /// The watchdogs flown (for the time limit of a run without its report.json).
+    #[serde(default)]
+    pub watchdog: WatchdogParams,
+    /// Which parameter files were used.
+    #[serde(default)]
+    pub parameters: ParameterFiles,
 }
 
 impl RunContext {
@@ -197,6 +232,8 @@ impl RunContext {
             speedup,
             current_ned_mps,
             thruster_compensation: None,
+            watchdog: WatchdogParams::default(),
+            parameters: ParameterFiles::default(),
         }
     }
 
@@ -215,7 +252,17 @@ impl RunContext {
                 .thruster_compensation
                 .clone()
                 .unwrap_or_else(|| "unknown".into()),
+            parameters: self.parameters.clone(),
         }
+    }
+}
+
+/// Thruster compensation as report.json names it: "model" (the dead band and curve
+/// inverted, `auto` or `on`) or "off".
+pub fn compensation_name(c: Compensation) -> &'static str {
+    match c {
+        Compensation::Off => "off",
+        Compensation::Auto | Compensation::On => "model",
     }
 }
 
@@ -248,6 +295,7 @@ pub struct ReportContext {
     pub current_ned_mps: Option<[f64; 2]>,
     pub funnel: Option<crate::mission::tune::FunnelCheck>,
     pub thruster_compensation: String,
+    pub parameters: ParameterFiles,
 }
 
 /// Free water of a plan: its boundary with the obstacles as holes.
@@ -347,6 +395,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         link: outcome.link,
         latency: m.latency.clone(),
         vehicle_messages: outcome.statustexts.clone(),
+        parameters: ctx.parameters.clone(),
         files: ReportFiles {
             control_csv: outcome.csv_path.clone(),
             telemetry_tlog: outcome.tlog_path.clone(),
@@ -387,20 +436,22 @@ pub fn write_all(
             Vec::new()
         }
     };
-    write_report_files(out_dir, plan, report, trajectory, &rows)
+    let json = serde_json::to_value(report).map_err(std::io::Error::other)?;
+    write_report_files(out_dir, plan, report, &json, trajectory, &rows)
 }
 
-/// report.json, report.svg and funnel.svg (from `rows`, none if empty).
+/// report.json (as `json`), report.svg and funnel.svg (from `rows`, none if empty).
 fn write_report_files(
     out_dir: &Path,
     plan: &Plan,
     report: &Report,
+    json: &Value,
     trajectory: &[[f64; 2]],
     rows: &[ControlRecord],
 ) -> std::io::Result<()> {
     std::fs::write(
         out_dir.join("report.json"),
-        serde_json::to_string_pretty(report).map_err(std::io::Error::other)?,
+        serde_json::to_string_pretty(json).map_err(std::io::Error::other)?,
     )?;
     std::fs::write(out_dir.join("report.svg"), svg(plan, report, trajectory))?;
     if !rows.is_empty() {
@@ -431,17 +482,26 @@ pub enum RebuildError {
     Log(#[from] csvlog::ReadError),
     #[error("{0}: no control steps logged: nothing to report")]
     NoRows(PathBuf),
-    #[error(transparent)]
-    Controller(#[from] crate::config::controller::ParamsError),
+}
+
+/// A field of the flight's report.json, read with its type's serde; `None` if absent
+/// or of another shape.
+fn recorded<T: serde::de::DeserializeOwned>(previous: Option<&Value>, key: &str) -> Option<T> {
+    previous
+        .and_then(|v| v.get(key))
+        .and_then(|v| serde_json::from_value(v.clone()).ok())
 }
 
 /// Rebuilds report.json, report.svg and funnel.svg in `run_dir` from its control.csv,
-/// plan.json and context.json (or, for a run without context.json, the controller file
-/// `fallback_controller`). What the log does not carry (link counters, vehicle messages,
-/// velocity-funnel breaks, odometry losses, clipped setpoints) is listed in
-/// `rebuilt.not_in_log`; the ending is taken from an earlier report.json if there is
-/// one, else it is an abort "stopped without a report".
-pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, RebuildError> {
+/// plan.json and context.json (for a run without context.json, `fallback`'s controller
+/// parameters and its source). Every figure control.csv carries is derived again as the
+/// flight derived it; the [`FLIGHT_RECORD`] fields are kept from the run's own
+/// report.json, and where there is none (a crash) they are estimated from the log (the
+/// ending: an abort "stopped without a report") and listed in `rebuilt.not_in_log`.
+pub fn rebuild(
+    run_dir: &Path,
+    fallback: (ControllerConfig, ParamSource),
+) -> Result<Report, RebuildError> {
     let read = |name: &str| {
         let path = run_dir.join(name);
         std::fs::read_to_string(&path).map_err(|source| RebuildError::Io { path, source })
@@ -456,41 +516,75 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
     let (run_ctx, context) = if context_path.exists() {
         let c: RunContext = serde_json::from_str(&read("context.json")?)
             .map_err(|e| invalid("context.json", &e))?;
-        (c, context_path)
+        (
+            c,
+            ParamSource::File(crate::config::mission::absolute(&context_path)),
+        )
     } else {
         warn!(
             "{} is missing: taking the controller parameters from {}",
             context_path.display(),
-            fallback_controller.display()
+            fallback.1
         );
-        let controller = crate::config::controller::load(fallback_controller)?;
         let c = RunContext {
-            controller,
+            controller: fallback.0,
             setpoint: SetpointKind::default(),
             endpoint: "unknown".into(),
             speedup: None,
             current_ned_mps: None,
             thruster_compensation: None,
+            watchdog: WatchdogParams::default(),
+            parameters: ParameterFiles {
+                controller: fallback.1.clone(),
+                ..ParameterFiles::default()
+            },
         };
-        (c, fallback_controller.to_path_buf())
+        (c, fallback.1)
     };
     let csv_path = run_dir.join("control.csv");
     let rows = csvlog::read(&csv_path)?;
     if rows.is_empty() {
         return Err(RebuildError::NoRows(csv_path));
     }
-    let previous_ending = read("report.json")
+    // The flight's own report, if it wrote one (a rebuilt one keeps what it did not know).
+    let previous: Option<Value> = read("report.json")
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| ending_from_json(&v["ending"]));
-    let metrics = metrics_from_log(&rows, &plan, &run_ctx);
-    let ending = previous_ending.unwrap_or_else(|| {
+        .and_then(|t| serde_json::from_str::<Value>(&t).ok())
+        .filter(Value::is_object);
+    let previous = previous.as_ref();
+    // The flight's report holds its whole record (a field it left out was none); a
+    // rebuilt one holds what its own rebuild knew; without either, nothing is known.
+    let not_in_log: Vec<String> = match (previous, recorded::<Rebuilt>(previous, "rebuilt")) {
+        (Some(_), Some(earlier)) => earlier.not_in_log,
+        (Some(_), None) => Vec::new(),
+        (None, _) => FLIGHT_RECORD.iter().map(|k| k.to_string()).collect(),
+    };
+    let mut metrics = metrics_from_log(&rows, &plan, &run_ctx);
+    let ending = recorded::<Ending>(previous, "ending").unwrap_or_else(|| {
         Ending::Aborted(AbortReason::Recorded(format!(
             "stopped without a report (rebuilt from control.csv): last step at t = {:.1} s, \
              waypoint {} of {}",
             metrics.mission_time_s, metrics.waypoints_done, metrics.waypoints_total
         )))
     });
+    if let Some(t) = recorded(previous, "mission_time_s") {
+        metrics.mission_time_s = t;
+    }
+    if let Some(t) = recorded(previous, "time_limit_s") {
+        metrics.time_limit_s = t;
+    }
+    if let Some(w) = recorded(previous, "waypoints_done") {
+        metrics.waypoints_done = w;
+    }
+    if let Some(r) = recorded(previous, "odometry_rate_hz") {
+        metrics.odometry_rate_hz = r;
+    }
+    if let Some(n) = recorded(previous, "odometry_losses") {
+        metrics.odometry_losses = n;
+    }
+    if let Some(n) = recorded(previous, "failsafe_resumes") {
+        metrics.failsafe_resumes = n;
+    }
     let outcome = FlightOutcome {
         ending,
         funnel: None,
@@ -505,38 +599,34 @@ pub fn rebuild(run_dir: &Path, fallback_controller: &Path) -> Result<Report, Reb
     report.rebuilt = Some(Rebuilt {
         rows: rows.len(),
         context,
-        not_in_log: vec![
-            "link",
-            "vehicle_messages",
-            "velocity_funnel_breaks",
-            "odometry_losses",
-            "failsafe_resumes",
-            "clipped_setpoints",
-        ],
+        not_in_log,
     });
-    write_report_files(run_dir, &plan, &report, &outcome.metrics.trajectory, &rows).map_err(
-        |source| RebuildError::Io {
-            path: run_dir.to_path_buf(),
-            source,
-        },
-    )?;
+    // What only the flight knew, as it wrote it.
+    let mut json = serde_json::to_value(&report).map_err(|e| invalid("report.json", &e))?;
+    if let (Some(p), Some(j)) = (previous, json.as_object_mut()) {
+        for k in FLIGHT_RECORD {
+            if let Some(v) = p.get(*k) {
+                j.insert(k.to_string(), v.clone());
+            }
+        }
+    }
+    write_report_files(
+        run_dir,
+        &plan,
+        &report,
+        &json,
+        &outcome.metrics.trajectory,
+        &rows,
+    )
+    .map_err(|source| RebuildError::Io {
+        path: run_dir.to_path_buf(),
+        source,
+    })?;
     Ok(report)
 }
 
-/// The ending as report.json wrote it (`{"kind": …, "reason": …}`).
-fn ending_from_json(v: &serde_json::Value) -> Option<Ending> {
-    match v["kind"].as_str()? {
-        "completed" => Some(Ending::Completed),
-        "interrupted" => Some(Ending::Interrupted),
-        "aborted" => Some(Ending::Aborted(AbortReason::Recorded(
-            v["reason"].as_str()?.to_string(),
-        ))),
-        _ => None,
-    }
-}
-
-/// The loop's metrics again, from the rows it logged (see [`rebuild`] for what the log
-/// cannot give).
+/// The loop's metrics again, from the rows it logged, with the flight's own arithmetic
+/// (see [`rebuild`] for what the log cannot give: those are estimated here).
 fn metrics_from_log(rows: &[ControlRecord], plan: &Plan, ctx: &RunContext) -> FlightMetrics {
     let ppc = &ctx.controller.ppc;
     let mut m = FlightMetrics {
@@ -552,12 +642,14 @@ fn metrics_from_log(rows: &[ControlRecord], plan: &Plan, ctx: &RunContext) -> Fl
             ratio = ratio.max(q);
             m.max_abs_tau[i] = m.max_abs_tau[i].max(r.tau_sat[i].abs());
             m.max_abs_tau_unsaturated[i] = m.max_abs_tau_unsaturated[i].max(r.tau[i].abs());
-            // As the law decides it (|τ| ≥ τ_max), to the log's five decimals.
-            m.saturated_steps[i] += (r.tau[i].abs() >= ppc.tau_max[i] - 5e-6) as u64;
+            m.saturated_steps[i] += r.saturated[i] as u64;
+            m.tau_max_unreachable[i] |= r.tau_max[i] < ppc.tau_max[i] - 1e-9;
         }
         m.max_error_ratio = m.max_error_ratio.max(ratio);
         m.funnel_violations += r.funnel_broken_p.iter().any(|&b| b) as u64;
+        m.velocity_funnel_breaks += r.funnel_broken_v.iter().any(|&b| b) as u64;
         m.funnel_resets += r.funnel_reset as u64;
+        m.clipped_setpoints += r.clipped as u64;
         let p = [r.x_m, r.y_m];
         if let Some(l) = last {
             m.distance_travelled_m += (p[0] - l[0]).hypot(p[1] - l[1]);
@@ -571,30 +663,34 @@ fn metrics_from_log(rows: &[ControlRecord], plan: &Plan, ctx: &RunContext) -> Fl
     let span_s = end.time_boot_ms.wrapping_sub(first.time_boot_ms) as f64 / 1000.0;
     m.odometry_rate_hz = (rows.len() > 1 && span_s > 0.0).then(|| (rows.len() - 1) as f64 / span_s);
     m.pilot_gain = Some(end.pilot_gain);
-    if ctx.setpoint == SetpointKind::ManualControl {
-        for i in 0..2 {
-            m.tau_max_unreachable[i] = ppc.tau_max[i] > end.pilot_gain + 1e-9;
-        }
-    }
-    // The guidance's waypoint count: the plan's path with the approach from where the
-    // vehicle was at the first step, as the loop built it.
-    m.waypoints_total = crate::control::guidance::Guidance::new(
+    m.tau_max_effective = end.tau_max;
+    m.latency.compensation = ctx.controller.latency.compensate;
+    // The guidance as the loop built it: the plan's path with the approach from where
+    // the vehicle was at the first step; its waypoints and, without a report, the time
+    // limit the watchdog set from its length.
+    let guidance = crate::control::guidance::Guidance::new(
         &plan.path,
         &plan.legs,
         ppc,
         &ctx.controller.guidance,
-    )
-    .map(|mut g| {
-        g.update(&crate::control::ppc::Measurement {
-            t_s: first.time_boot_ms as f64 / 1000.0,
-            pos_ned_m: [first.x_m, first.y_m],
-            vel_ned_mps: [first.vx_mps, first.vy_mps],
-            yaw_rad: first.yaw_rad,
+    );
+    let (total, track_m) = guidance
+        .map(|mut g| {
+            let out = g.update(&crate::control::ppc::Measurement {
+                t_s: first.time_boot_ms as f64 / 1000.0,
+                pos_ned_m: [first.x_m, first.y_m],
+                vel_ned_mps: [first.vx_mps, first.vy_mps],
+                yaw_rad: first.yaw_rad,
+            });
+            (out.waypoints_total, g.track_length_m())
         })
-        .waypoints_total
-    })
-    .unwrap_or(0)
-    .max(end.waypoint_index);
+        .unwrap_or((0, 0.0));
+    m.waypoints_total = total.max(end.waypoint_index);
+    let w = &ctx.watchdog;
+    m.time_limit_s = w.time_limit_s.unwrap_or(
+        w.time_limit_factor * track_m / ctx.controller.guidance.cruise_speed_mps
+            + w.time_limit_extra_s,
+    );
     m
 }
 
@@ -671,48 +767,102 @@ mod tests {
         }
     }
 
-    /// issue 11: after a crash (no report.json), `companion report RUN_DIR` makes the
-    /// report again from control.csv, plan.json and context.json, with the figures the
-    /// flight itself reported.
+    /// The tolerance of a field re-derived from control.csv's text, `(absolute, relative)`:
+    /// positions are written to 0.1 mm, e, ρ and τ to 10 µm; everything else (counts, flags,
+    /// τ_max, what the plan or context.json say, what the flight recorded) must be equal.
+    fn tolerance(path: &str) -> (f64, f64) {
+        let field = path.split(['[', '.']).next().unwrap_or("");
+        match field {
+            // Free water within half a footprint of the flown track, on a raster.
+            "coverage" => (1e-3, 0.0),
+            "covered_area_m2" => (0.0, 1e-3),
+            // A few raster cells of a small box flip with the rounding of the positions.
+            "redundant_coverage" => (2e-3, 0.02),
+            "max_error_ratio" | "max_error_ratio_axis" => (0.0, 1e-3),
+            "max_abs_tau" | "max_abs_tau_unsaturated" => (5e-6, 0.0),
+            "distance_travelled_m" => (1e-3, 1e-4),
+            _ => (0.0, 0.0),
+        }
+    }
+
+    /// Every leaf of `a` and `b` (report.json as written) compared, but `skip`'s fields.
+    fn differences(a: &Value, b: &Value, path: &str, skip: &[String], out: &mut Vec<String>) {
+        let top = path.split(['[', '.']).next().unwrap_or("");
+        if skip.iter().any(|s| s == top) {
+            return;
+        }
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) => {
+                let keys: std::collections::BTreeSet<_> = x.keys().chain(y.keys()).collect();
+                for k in keys {
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    match (x.get(k), y.get(k)) {
+                        (Some(u), Some(v)) => differences(u, v, &p, skip, out),
+                        _ if skip.iter().any(|s| s == k) => {}
+                        (u, v) => out.push(format!("{p}: {u:?} vs {v:?}")),
+                    }
+                }
+            }
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+                for (i, (u, v)) in x.iter().zip(y).enumerate() {
+                    differences(u, v, &format!("{path}[{i}]"), skip, out);
+                }
+            }
+            (Value::Number(x), Value::Number(y)) => {
+                let (x, y) = (x.as_f64().unwrap(), y.as_f64().unwrap());
+                let (abs, rel) = tolerance(path);
+                if (x - y).abs() > abs + rel * x.abs().max(y.abs()) {
+                    out.push(format!("{path}: {x} vs {y}"));
+                }
+            }
+            (x, y) if x == y => {}
+            (x, y) => out.push(format!("{path}: {x} vs {y}")),
+        }
+    }
+
+    /// issue 17: `companion report RUN_DIR` rebuilds the live report.json field by field, with
+    /// report.json present (the flight's record kept) and after a crash without one (every
+    /// field the log carries still equal, the rest named in `rebuilt.not_in_log`). Flown in
+    /// lockstep against the emulator in-process over loopback UDP, as `companion mission`.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_run_without_its_report_is_rebuilt_from_its_log() {
-        use crate::link::Endpoint;
+    async fn the_rebuilt_report_equals_the_live_one_field_by_field() {
         use crate::mission::run::{self, RunOptions};
-        use crate::testkit::{self, FakeVehicleConfig};
         use std::sync::Arc;
-        use std::sync::atomic::{AtomicBool, Ordering};
+        use std::sync::atomic::AtomicBool;
 
         let dir = tempfile::tempdir().unwrap();
         let ws = planner::types::Workspace {
             name: "box".into(),
             footprint_m: 1.0,
-            polygon: geo::Rect::new((0.0, 0.0), (3.0, 2.0)).to_polygon(),
+            polygon: geo::Rect::new((0.0, 0.0), (4.0, 3.0)).to_polygon(),
             origin: None,
             source: String::new(),
         };
         let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
-        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        let cfg = vehicle_emu::server::EmuConfig {
+            endpoints: vec!["udpin:127.0.0.1:0".parse().unwrap()],
+            speedup: f64::INFINITY,
+            lockstep: true,
+            ..Default::default()
+        };
+        let emu = tokio::task::spawn_blocking(move || vehicle_emu::server::spawn(cfg))
+            .await
             .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+            .unwrap();
+        let endpoint = Endpoint::udpout(emu.local_addrs[0]);
         let controller = ControllerConfig::default();
-        let mut opts = RunOptions::new(Endpoint::udpin(addr), controller, dir.path().into());
+        let mut opts = RunOptions::new(endpoint, controller, dir.path().into());
         opts.progress = false;
-        opts.timeouts.mission_s = Some(60.0);
-        let ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        opts.depth_m = Some(2.0);
+        let mut ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        ctx.thruster_compensation =
+            Some(compensation_name(opts.actuator.params.compensation).into());
+        ctx.parameters.controller = ParamSource::CompiledIn;
         write_context(dir.path(), &ctx).unwrap();
-        let v = testkit::spawn(
-            FakeVehicleConfig {
-                speedup: 20.0,
-                position_after_s: 1.0,
-                arm_after_s: 0.0,
-                ..Default::default()
-            },
-            addr,
-        )
-        .await;
         let out = run::fly(
             &plan.path,
             &plan.legs,
@@ -721,70 +871,97 @@ mod tests {
         )
         .await
         .unwrap();
-        v.stop.store(true, Ordering::SeqCst);
+        tokio::task::spawn_blocking(move || emu.stop())
+            .await
+            .unwrap()
+            .unwrap();
         assert_eq!(out.ending, Ending::Completed, "{:?}", out.ending);
-        let original = build(&plan, &out, &ctx.report_context(), dir.path());
-        write_all(dir.path(), &plan, &original, &out.metrics.trajectory).unwrap();
-        let funnel = std::fs::read_to_string(dir.path().join("funnel.svg")).unwrap();
-        assert!(funnel.contains("box: "), "{}", &funnel[..300]);
+        let mut rctx = ctx.report_context();
+        rctx.funnel = out.funnel.clone();
+        let live = build(&plan, &out, &rctx, dir.path());
+        write_all(dir.path(), &plan, &live, &out.metrics.trajectory).unwrap();
+        // Enough of a flight to compare: steps, a pilot-gain-limited τ_max, corners.
+        assert!(live.control_steps > 500, "{}", live.control_steps);
+        assert!(live.tau_max_effective[0] > 0.0 && live.tau_max_effective[0] < live.tau_max[0]);
+        assert!(live.funnel_resets > 0 && live.distance_travelled_m > 10.0);
+        let live_json: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+                .unwrap();
 
-        let original_json = std::fs::read_to_string(dir.path().join("report.json")).unwrap();
-        for f in ["report.json", "report.svg", "funnel.svg"] {
-            std::fs::remove_file(dir.path().join(f)).unwrap();
-        }
-        let again = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
-        for f in ["report.json", "report.svg", "funnel.svg"] {
+        let fallback = || (ControllerConfig::default(), ParamSource::CompiledIn);
+        let skip = vec!["rebuilt".to_string()];
+        // 1. With the flight's report.json: every field equal.
+        let again = rebuild(dir.path(), fallback()).unwrap();
+        let rebuilt: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+                .unwrap();
+        let mut diff = Vec::new();
+        differences(&live_json, &rebuilt, "", &skip, &mut diff);
+        assert!(
+            diff.is_empty(),
+            "rebuilt with report.json:\n{}",
+            diff.join("\n")
+        );
+        assert_eq!(rebuilt["rebuilt"]["not_in_log"], serde_json::json!([]));
+        assert_eq!(again.tau_max_effective, live.tau_max_effective);
+        assert_eq!(again.saturated_fraction, live.saturated_fraction);
+        for f in ["report.svg", "funnel.svg"] {
             assert!(dir.path().join(f).exists(), "{f}");
         }
-        assert!(original.control_steps > 50, "{}", original.control_steps);
-        assert!(original.max_error_ratio > 0.0 && original.distance_travelled_m > 3.0);
-        assert_eq!(again.control_steps, original.control_steps);
-        assert_eq!(again.funnel_violations, original.funnel_violations);
-        assert_eq!(again.funnel_resets, original.funnel_resets);
-        assert_eq!(again.waypoints, original.waypoints);
-        assert_eq!(again.waypoints_done, original.waypoints_done);
-        // control.csv keeps positions to 0.1 mm and e, ρ_p to 10 µm.
+
+        // 2. After a crash: no report.json. What the log carries is still equal; the
+        // flight's record is named as not in the log.
+        std::fs::remove_file(dir.path().join("report.json")).unwrap();
+        let crashed = rebuild(dir.path(), fallback()).unwrap();
+        let rebuilt: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.path().join("report.json")).unwrap())
+                .unwrap();
+        let not_in_log = crashed.rebuilt.as_ref().unwrap().not_in_log.clone();
+        assert_eq!(not_in_log, FLIGHT_RECORD);
+        let mut skip_crash = skip.clone();
+        skip_crash.extend(not_in_log.iter().cloned());
+        // `completed` and `funnel_held` follow the ending, which only the flight knew.
+        skip_crash.extend(["completed".to_string(), "funnel_held".to_string()]);
+        let mut diff = Vec::new();
+        differences(&live_json, &rebuilt, "", &skip_crash, &mut diff);
         assert!(
-            (again.coverage - original.coverage).abs() < 1e-3,
-            "{} vs {}",
-            again.coverage,
-            original.coverage
+            diff.is_empty(),
+            "rebuilt without report.json:\n{}",
+            diff.join("\n")
         );
-        // Redundancy of a 6 m² box is a few hundred raster cells: a few flip with the
-        // rounding of the logged positions.
-        assert!(
-            (again.redundant_coverage - original.redundant_coverage).abs()
-                < 0.02 * original.redundant_coverage + 2e-3,
-            "{} vs {}",
-            again.redundant_coverage,
-            original.redundant_coverage
-        );
-        let rel =
-            (again.max_error_ratio - original.max_error_ratio).abs() / original.max_error_ratio;
-        assert!(
-            rel < 1e-3,
-            "{} vs {}",
-            again.max_error_ratio,
-            original.max_error_ratio
-        );
-        for i in 0..2 {
-            assert!((again.max_abs_tau[i] - original.max_abs_tau[i]).abs() < 1e-5);
-            assert!((again.saturated_fraction[i] - original.saturated_fraction[i]).abs() < 0.01);
-        }
-        assert!((again.mission_time_s - original.mission_time_s).abs() < 0.1);
-        assert!((again.distance_travelled_m - original.distance_travelled_m).abs() < 0.01);
-        assert_eq!(again.tau_max, original.tau_max);
-        assert_eq!(again.guidance, original.guidance);
-        // What the log cannot know is said, not invented.
-        let r = again.rebuilt.as_ref().unwrap();
-        assert!(r.not_in_log.contains(&"link") && r.context.ends_with("context.json"));
-        match &again.ending {
+        match &crashed.ending {
             Ending::Aborted(why) => assert!(why.to_string().contains("without a report"), "{why}"),
             e => panic!("{e:?}"),
         }
-        // With the flight's own report.json present, its ending is kept.
-        std::fs::write(dir.path().join("report.json"), original_json).unwrap();
-        let kept = rebuild(dir.path(), Path::new("/nonexistent/ppc.toml")).unwrap();
-        assert_eq!(kept.ending, Ending::Completed);
+        // The estimates of what the flight recorded are close to it.
+        assert!((crashed.mission_time_s - live.mission_time_s).abs() < 0.2);
+        assert!((crashed.time_limit_s - live.time_limit_s).abs() < 0.01 * live.time_limit_s);
+        // The rebuilt report, rebuilt again, keeps saying what it did not know.
+        let twice = rebuild(dir.path(), fallback()).unwrap();
+        assert_eq!(twice.rebuilt.unwrap().not_in_log, not_in_log);
+    }
+
+    /// The comparison finds a changed field, a missing one and a float beyond its tolerance.
+    #[test]
+    fn the_comparison_finds_what_differs() {
+        let a = serde_json::json!({"coverage": 0.9, "n": 3, "link": {"x": 1}, "max_abs_tau": [0.1, 0.2]});
+        let mut out = Vec::new();
+        differences(&a, &a, "", &[], &mut out);
+        assert!(out.is_empty());
+        let b = serde_json::json!({"coverage": 0.9005, "n": 4, "max_abs_tau": [0.1, 0.20001]});
+        differences(&a, &b, "", &[], &mut out);
+        assert_eq!(out.len(), 3, "{out:?}");
+        assert!(out.iter().any(|d| d.starts_with("n:")));
+        assert!(out.iter().any(|d| d.starts_with("link:")));
+        assert!(out.iter().any(|d| d.starts_with("max_abs_tau[1]")));
+        out.clear();
+        differences(
+            &a,
+            &b,
+            "",
+            &["n".into(), "link".into(), "max_abs_tau".into()],
+            &mut out,
+        );
+        assert!(out.is_empty(), "{out:?}");
     }
 }

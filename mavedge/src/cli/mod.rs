@@ -1,7 +1,10 @@
 //! What the binaries on the MAVLink edge (companion, vehicle-emu, subsweep-relay) do
-//! alike at start-up, so a vehicle-side process behaves the same whichever it is.
+//! alike at start-up, so a vehicle-side process behaves the same whichever it is: logging,
+//! argument parsing, and the value parsers of their flags ([`values`]).
 
 use std::io::IsTerminal;
+
+pub mod values;
 
 /// Logs to stderr (`RUST_LOG`, default `info`), coloured only on a terminal. A closed
 /// stderr (a dropped SSH session) must not stop a flight: tracing's default reports its
@@ -21,8 +24,22 @@ pub fn init_tracing() {
 /// Parses the command line with negative numbers allowed everywhere, so that `-1` reaches
 /// the value checks (and their clear errors) instead of being taken for an unknown flag.
 pub fn parse<C: clap::Parser>() -> C {
-    let cmd = with_negative_numbers(C::command());
+    let cmd = command::<C>();
     C::from_arg_matches(&cmd.get_matches()).unwrap_or_else(|e| e.exit())
+}
+
+/// [`parse`] of `args` (the program name first), returning clap's error instead of exiting: for tests.
+pub fn try_parse_from<C: clap::Parser, I, T>(args: I) -> Result<C, clap::Error>
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    C::from_arg_matches(&command::<C>().try_get_matches_from(args)?)
+}
+
+/// The command of `C` as [`parse`] reads it.
+pub fn command<C: clap::CommandFactory>() -> clap::Command {
+    with_negative_numbers(C::command())
 }
 
 fn with_negative_numbers(c: clap::Command) -> clap::Command {

@@ -1,0 +1,667 @@
+//! `companion run` and `companion mission`: the flags of a flight over the mission file's sections, the
+//! embedded emulator, and the outputs written after it.
+
+use crate::cli::{apply_guidance, current};
+use crate::config::controller::{ControllerConfig, GuidanceMode};
+use crate::config::dive::Dive;
+use crate::config::failsafe::{AfterFailsafeDisarm, Failsafe};
+use crate::config::mission::{
+    Mission, MissionFile, ParamSource, ParameterFiles, absolute, check_depth,
+};
+use crate::config::timeouts::Timeouts;
+use crate::config::vehicle::{Compensation, MAX_DEPTH_M, VehicleSection};
+use crate::control::WatchdogParams;
+use crate::link::{Endpoint, LinkConfig, SetpointKind};
+use crate::mission::run::{self, ActuatorSetup, Ending, RunOptions};
+use crate::output::report;
+use anyhow::{Context, Result, anyhow};
+use mavedge::cli::values;
+use planner::Plan;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use tracing::{info, warn};
+
+/// The flags of a flight (`run` and `mission`); each replaces its key of the mission file.
+#[derive(clap::Args, Clone)]
+pub struct FlyArgs {
+    /// MAVLink endpoint of the vehicle: udpin:ADDR:PORT (BlueOS and ArduSub SITL send to
+    /// 14550) or udpout:HOST:PORT (`[vehicle] connect`).
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// Controller parameter file ([ppc], [guidance], [latency]) instead of the mission's
+    /// (`[controller]`; default: the compiled-in section 4.3 values).
+    #[arg(long)]
+    pub controller: Option<PathBuf>,
+    /// Setpoint message (`[vehicle] setpoint`).
+    #[arg(long, value_enum)]
+    pub setpoint: Option<SetpointKind>,
+    /// Guidance mode (`[guidance] mode` of the controller file).
+    #[arg(long, value_enum)]
+    pub guidance: Option<GuidanceMode>,
+    /// Output folder; default runs/<timestamp>/.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Dive to this depth (m) first (`[vehicle] depth_m`).
+    #[arg(long, value_parser = values::number_in(0.0, MAX_DEPTH_M, "m"))]
+    pub depth: Option<f64>,
+    /// Our GCS system id, ArduSub's SYSID_MYGCS (`[vehicle] gcs_sysid`).
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..))]
+    pub gcs_sysid: Option<u8>,
+    /// Control rate requested from the vehicle, Hz (`[vehicle] control_rate_hz`).
+    #[arg(long, value_parser = values::positive_up_to(400.0, "Hz"))]
+    pub rate: Option<f64>,
+    /// Wait this long for the vehicle's position estimate, s (`[timeouts] position_s`).
+    #[arg(long, value_parser = values::positive_up_to(86_400.0, "s"))]
+    pub position_timeout: Option<f64>,
+    /// Wait this long for the vehicle's first HEARTBEAT, s (`[timeouts] vehicle_s`).
+    #[arg(long, value_parser = values::positive_up_to(86_400.0, "s"))]
+    pub vehicle_timeout: Option<f64>,
+    /// Abort the mission after this much wall time, s (`[timeouts] mission_s`).
+    #[arg(long, value_parser = values::positive_up_to(1e7, "s"))]
+    pub max_time: Option<f64>,
+    /// Mission time limit in vehicle seconds (`[watchdog] time_limit_s`; default: 3 x path
+    /// / cruise speed + 120 s).
+    #[arg(long)]
+    pub time_limit: Option<f64>,
+    /// End the mission as stalled after this many vehicle seconds without progress
+    /// (`[watchdog] stall_s`).
+    #[arg(long)]
+    pub stall_timeout: Option<f64>,
+    /// Thruster dead-band and curve compensation (`[vehicle.actuator] compensation`).
+    #[arg(long, value_enum)]
+    pub compensation: Option<Compensation>,
+    /// Allow a survey at the surface (no --depth, or shallower than 0.5 m).
+    #[arg(long)]
+    pub allow_surface: bool,
+    /// Fly the funnels `companion tune` proposes when condition (10) fails for the given ones.
+    #[arg(long)]
+    pub auto_tune: bool,
+    /// MAVLink 2 signing key: a file of 32 bytes, or of 64 hex digits. What we send is
+    /// signed; unsigned, wrongly signed and replayed telemetry is ignored.
+    #[arg(long, value_name = "FILE", conflicts_with = "signing_passphrase")]
+    pub signing_key: Option<PathBuf>,
+    /// MAVLink 2 signing passphrase, turned into the key as MAVProxy's `signing setup`
+    /// does (SHA-256 of the passphrase).
+    #[arg(long, value_name = "TEXT")]
+    pub signing_passphrase: Option<String>,
+    /// No progress line.
+    #[arg(long)]
+    pub quiet: bool,
+    /// After the vehicle's failsafe disarmed it across a link gap: end the mission (exit
+    /// 2), or re-arm in ALT_HOLD and continue (`[failsafe] after_failsafe_disarm`).
+    #[arg(long, value_enum)]
+    pub after_failsafe_disarm: Option<AfterFailsafeDisarm>,
+}
+
+/// The embedded emulator's flags (`companion mission` without a vehicle endpoint).
+#[derive(clap::Args, Clone)]
+pub struct EmulatorArgs {
+    /// Embedded emulator paced at this many simulated seconds per wall second, to watch
+    /// it live (MAVProxy, QGroundControl). Default: lockstep as fast as the machine
+    /// allows. With --no-lockstep the mission file's `[emulator] speedup` is the default.
+    #[arg(long, conflicts_with = "realtime", value_parser = values::paced_speedup)]
+    pub speedup: Option<f64>,
+    /// Embedded emulator paced at real time (--speedup 1).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Embedded emulator without lockstep: paced against the wall clock only, the
+    /// companion's loop racing the vehicle's clock as with a real vehicle.
+    #[arg(long)]
+    pub no_lockstep: bool,
+    /// Embedded emulator: water current N,E in m/s (`[emulator] current_ned_mps`).
+    #[arg(long, value_parser = current, allow_hyphen_values = true)]
+    pub current: Option<[f64; 2]>,
+    /// Embedded emulator: also stream to this endpoint, e.g. udpout:127.0.0.1:14560
+    /// for MAVProxy or pymavlink (`[emulator] extra_out`).
+    #[arg(long)]
+    pub emu_out: Option<String>,
+}
+
+impl FlyArgs {
+    /// The signing key asked for, if any.
+    fn signing_key(&self) -> Result<Option<mavedge::SigningKey>> {
+        Ok(mavedge::SigningKey::from_options(
+            self.signing_key.as_deref(),
+            self.signing_passphrase.as_deref(),
+        )?)
+    }
+
+    /// The flags over a mission's sections; the changed sections are checked again.
+    fn apply(
+        &self,
+        vehicle: &mut VehicleSection,
+        watchdog: &mut WatchdogParams,
+        timeouts: &mut Timeouts,
+        failsafe: &mut Failsafe,
+    ) -> Result<()> {
+        if let Some(d) = self.depth {
+            vehicle.depth_m = Some(d);
+        }
+        vehicle.allow_surface |= self.allow_surface;
+        if let Some(c) = self.compensation {
+            vehicle.actuator.compensation = c;
+        }
+        if let Some(s) = self.setpoint {
+            vehicle.setpoint = s;
+        }
+        if let Some(g) = self.gcs_sysid {
+            vehicle.gcs_sysid = g;
+        }
+        if let Some(r) = self.rate {
+            vehicle.control_rate_hz = r;
+        }
+        if let Some(c) = &self.connect {
+            vehicle.connect = Some(c.clone());
+        }
+        if let Some(t) = self.time_limit {
+            watchdog.time_limit_s = Some(t);
+        }
+        if let Some(t) = self.stall_timeout {
+            watchdog.stall_s = t;
+        }
+        if let Some(t) = self.vehicle_timeout {
+            timeouts.vehicle_s = t;
+        }
+        if let Some(t) = self.position_timeout {
+            timeouts.position_s = t;
+        }
+        if self.max_time.is_some() {
+            timeouts.mission_s = self.max_time;
+        }
+        if let Some(a) = self.after_failsafe_disarm {
+            failsafe.after_failsafe_disarm = a;
+        }
+        watchdog.validate().map_err(|e| anyhow!("{e}"))?;
+        timeouts.validate().map_err(|e| anyhow!("{e}"))?;
+        check_depth(vehicle).map_err(|e| anyhow!("{e}"))?;
+        Ok(())
+    }
+
+    /// `--controller FILE` (read where the user named it), else `default` with its source.
+    fn controller(
+        &self,
+        default: (ControllerConfig, ParamSource),
+    ) -> Result<(ControllerConfig, ParamSource)> {
+        let (mut c, source) = match &self.controller {
+            Some(p) => (
+                crate::config::controller::load(p)?,
+                ParamSource::File(absolute(p)),
+            ),
+            None => default,
+        };
+        apply_guidance(&mut c, self.guidance);
+        Ok((c, source))
+    }
+}
+
+/// Everything a flight needs, resolved.
+struct Flight {
+    plan: Plan,
+    controller: ControllerConfig,
+    endpoint: Endpoint,
+    vehicle: VehicleSection,
+    /// Embedded emulator only: its pace and current, for the report.
+    speedup: Option<f64>,
+    current: Option<[f64; 2]>,
+    actuator: ActuatorSetup,
+    watchdog: WatchdogParams,
+    timeouts: Timeouts,
+    dive: Dive,
+    failsafe: Failsafe,
+    /// Take lockstep if the vehicle offers it.
+    lockstep: bool,
+    files: ParameterFiles,
+}
+
+/// `companion run --plan FILE`: the compiled-in mission sections, the flags over them.
+pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32> {
+    let text = std::fs::read_to_string(plan)
+        .with_context(|| format!("cannot read plan {}", plan.display()))?;
+    let plan_v: Plan = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a subsweep plan.json", plan.display()))?;
+    let mut s = MissionFile::default();
+    fly.apply(
+        &mut s.vehicle,
+        &mut s.watchdog,
+        &mut s.timeouts,
+        &mut s.failsafe,
+    )?;
+    let (actuator_vehicle, vehicle_source) = (
+        vehicle_emu::model::params::VehicleParams::default(),
+        ParamSource::CompiledIn,
+    );
+    let (controller, controller_source) =
+        fly.controller((ControllerConfig::default(), ParamSource::CompiledIn))?;
+    let endpoint: Endpoint = s
+        .vehicle
+        .connect
+        .as_deref()
+        .unwrap_or("udpin:0.0.0.0:14550")
+        .parse()
+        .map_err(|e: mavedge::EndpointError| anyhow!(e))?;
+    let flight = Flight {
+        plan: plan_v,
+        controller,
+        endpoint,
+        speedup: None,
+        current: None,
+        actuator: ActuatorSetup {
+            params: s.vehicle.actuator.clone(),
+            vehicle: actuator_vehicle,
+        },
+        vehicle: s.vehicle,
+        watchdog: s.watchdog,
+        timeouts: s.timeouts,
+        dive: s.dive,
+        failsafe: s.failsafe,
+        lockstep,
+        files: ParameterFiles {
+            plan: Some(absolute(plan)),
+            controller: controller_source,
+            vehicle: vehicle_source,
+            ..ParameterFiles::default()
+        },
+    };
+    execute(flight, fly, None).await
+}
+
+/// `companion mission FILE`: plans the mission's workspace and flies it, against the embedded emulator when
+/// no vehicle endpoint is given.
+pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i32> {
+    let mut m = Mission::load(file)?;
+    fly.apply(
+        &mut m.vehicle,
+        &mut m.watchdog,
+        &mut m.timeouts,
+        &mut m.failsafe,
+    )?;
+    let (controller, controller_source) =
+        fly.controller((m.controller.clone(), m.files.controller.clone()))?;
+    m.files.controller = controller_source;
+    info!(workspace = %m.workspace_path.display(), "planning");
+    // A lon/lat workspace is placed about the vehicle's EKF origin; the embedded
+    // emulator instead takes the workspace's own origin.
+    let origin = match &m.vehicle.connect {
+        Some(c) if crate::link::origin::is_lonlat(&m.workspace_path) => {
+            Some(vehicle_origin(c, &m.vehicle, &m.timeouts).await?)
+        }
+        _ => None,
+    };
+    let plan = plan_mission(&m, origin)?;
+    info!(
+        sweeps = plan.num_sweeps,
+        path_length_m = format!("{:.1}", plan.path_length_m),
+        planned_coverage = format!("{:.3}", plan.planned_coverage),
+        "plan ready"
+    );
+    let speedup = if emu.realtime { Some(1.0) } else { emu.speedup };
+    let lockstep = !emu.no_lockstep;
+    // Lockstep: paced only when asked; without lockstep the mission file's pace.
+    let speedup_v = match (speedup, lockstep) {
+        (Some(s), _) => s,
+        (None, true) => f64::INFINITY,
+        (None, false) => m.emulator.speedup,
+    };
+    let current_v = emu.current.unwrap_or(m.emulator.current_ned_mps);
+    let (endpoint, handle, speedup_r, current_r) = match &m.vehicle.connect {
+        Some(c) => (
+            c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
+            None,
+            None,
+            None,
+        ),
+        None => {
+            let embedded = EmbeddedEmulator {
+                speedup: speedup_v,
+                lockstep,
+                current_ned_mps: current_v,
+                extra_out: emu.emu_out.clone().or(m.emulator.extra_out.clone()),
+                origin: plan.origin,
+                signing: fly.signing_key()?,
+            };
+            let (ep, handle) = start_emulator(&embedded)
+                .await
+                .context("cannot start the embedded emulator")?;
+            (ep, Some(handle), Some(speedup_v), Some(current_v))
+        }
+    };
+    let flight = Flight {
+        plan,
+        controller,
+        endpoint,
+        speedup: speedup_r,
+        current: current_r,
+        actuator: ActuatorSetup {
+            params: m.vehicle.actuator.clone(),
+            vehicle: m.actuator_vehicle.clone(),
+        },
+        vehicle: m.vehicle,
+        watchdog: m.watchdog,
+        timeouts: m.timeouts,
+        dive: m.dive,
+        failsafe: m.failsafe,
+        lockstep,
+        files: m.files,
+    };
+    execute(flight, fly, handle).await
+}
+
+/// The EKF origin of the vehicle at `connect`, on a short link of its own.
+async fn vehicle_origin(
+    connect: &str,
+    vehicle: &VehicleSection,
+    timeouts: &Timeouts,
+) -> Result<geodesy::GeoOrigin> {
+    let endpoint: Endpoint = connect
+        .parse()
+        .map_err(|e: mavedge::EndpointError| anyhow!(e))?;
+    let cfg = LinkConfig {
+        gcs_sysid: vehicle.gcs_sysid,
+        ..LinkConfig::default()
+    };
+    let mut link = crate::link::Link::open(endpoint, cfg, None).await?;
+    link.wait_vehicle(std::time::Duration::from_secs_f64(timeouts.vehicle_s))
+        .await?;
+    let wait = std::time::Duration::from_secs_f64(timeouts.position_s);
+    Ok(
+        crate::link::origin::vehicle_origin(&mut link, wait, std::time::Duration::from_secs(2))
+            .await?,
+    )
+}
+
+fn default_out_dir() -> PathBuf {
+    let stamp = chrono::Local::now().format("%Y%m%d-%H%M%S");
+    let mut dir = PathBuf::from("runs").join(stamp.to_string());
+    let mut i = 1;
+    while dir.exists() {
+        dir = PathBuf::from("runs").join(format!("{stamp}-{i}"));
+        i += 1;
+    }
+    dir
+}
+
+/// Flies, then (the embedded emulator stopped at once: it would only hold or idle) writes
+/// the report.
+async fn execute(
+    f: Flight,
+    fly: &FlyArgs,
+    emu: Option<vehicle_emu::server::EmuHandle>,
+) -> Result<i32> {
+    let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
+    std::fs::create_dir_all(&out_dir)
+        .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
+    info!(out = %out_dir.display(), endpoint = %f.endpoint, "flying");
+    info!(
+        controller = %f.files.controller,
+        vehicle = %f.files.vehicle,
+        "parameters"
+    );
+    let mut opts = RunOptions::new(f.endpoint, f.controller.clone(), out_dir.clone());
+    opts.link = LinkConfig {
+        gcs_sysid: f.vehicle.gcs_sysid,
+        ..LinkConfig::default()
+    };
+    opts.setpoint = f.vehicle.setpoint;
+    opts.control_rate_hz = f.vehicle.control_rate_hz;
+    opts.depth_m = f.vehicle.depth_m;
+    opts.timeouts = f.timeouts.clone();
+    opts.dive = f.dive.clone();
+    opts.failsafe = f.failsafe.clone();
+    opts.progress = !fly.quiet;
+    opts.actuator = f.actuator.clone();
+    opts.watchdog = f.watchdog.clone();
+    opts.lockstep = f.lockstep;
+    opts.auto_tune = fly.auto_tune;
+    opts.signing_key = fly.signing_key()?;
+    opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
+    opts.coverage_water = Some((
+        report::water_polygon(&f.plan),
+        f.plan.workspace.footprint_m / 2.0,
+    ));
+
+    let interrupted = Arc::new(AtomicBool::new(false));
+    // SIGTERM (a supervisor stopping us) and SIGHUP (the terminal or SSH session gone)
+    // wind down as Ctrl-C does: neutral setpoints, disarm, every output written.
+    for kind in [
+        tokio::signal::unix::SignalKind::terminate(),
+        tokio::signal::unix::SignalKind::hangup(),
+    ] {
+        if let Ok(mut sig) = tokio::signal::unix::signal(kind) {
+            let flag = interrupted.clone();
+            tokio::spawn(async move {
+                if sig.recv().await.is_some() {
+                    warn!("{kind:?}: stopping (neutral setpoints, disarm, writing outputs)");
+                    flag.store(true, Ordering::SeqCst);
+                }
+            });
+        }
+    }
+    {
+        let flag = interrupted.clone();
+        tokio::spawn(async move {
+            if tokio::signal::ctrl_c().await.is_ok() {
+                warn!("Ctrl-C: stopping (neutral setpoints, disarm, writing outputs)");
+                flag.store(true, Ordering::SeqCst);
+            }
+        });
+    }
+    // Plan copy first, so that even a failed start leaves a record.
+    write_plan(&out_dir, &f.plan)?;
+    let mut run_ctx = report::RunContext::new(
+        &f.controller,
+        f.vehicle.setpoint,
+        &f.endpoint,
+        f.speedup,
+        f.current,
+    );
+    run_ctx.thruster_compensation =
+        Some(report::compensation_name(f.actuator.params.compensation).into());
+    run_ctx.watchdog = f.watchdog.clone();
+    run_ctx.parameters = f.files.clone();
+    report::write_context(&out_dir, &run_ctx)?;
+    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
+    if let Some(h) = emu {
+        stop_emulator(h).await;
+    }
+    let outcome = outcome?;
+    // What was flown (the proposal, with --auto-tune) is what the report describes.
+    run_ctx.controller = outcome.controller.clone();
+    report::write_context(&out_dir, &run_ctx)?;
+    let mut ctx = run_ctx.report_context();
+    ctx.funnel = outcome.funnel.clone();
+    let rep = report::build(&f.plan, &outcome, &ctx, &out_dir);
+    report::write_all(&out_dir, &f.plan, &rep, &outcome.metrics.trajectory)
+        .with_context(|| format!("cannot write the report into {}", out_dir.display()))?;
+    // A lon/lat plan: workspace, plan and flown track as GeoJSON for GIS.
+    if let Some(origin) = f.plan.origin {
+        let gj = planner::workspace::to_geojson(
+            &f.plan.workspace,
+            &f.plan.path,
+            Some(&outcome.metrics.trajectory),
+            origin,
+        );
+        let p = out_dir.join("track.geojson");
+        std::fs::write(&p, serde_json::to_string(&gj)?)
+            .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    let funnel_held = rep.funnel_violations == 0;
+    let verdict = match &rep.ending {
+        Ending::Completed if funnel_held => "completed, funnel held".to_string(),
+        Ending::Completed => format!(
+            "completed, FUNNEL BROKEN ({} of {} steps outside rho_p, max |e|/rho {:.2})",
+            rep.funnel_violations, outcome.metrics.steps, rep.max_error_ratio
+        ),
+        Ending::Interrupted => "interrupted".to_string(),
+        Ending::Aborted(r) => format!("ABORTED: {r}"),
+    };
+    // The last line says how it ended; a closed stdout must not turn the exit status into
+    // a panic's.
+    let _ = writeln!(
+        std::io::stdout(),
+        "{}: {verdict}; {:.1} s vehicle time, coverage {:.3} (planned {:.3}), redundant {:.3}, max |e|/rho {:.2}; report {}",
+        rep.workspace,
+        rep.mission_time_s,
+        rep.coverage,
+        rep.planned_coverage,
+        rep.redundant_coverage,
+        rep.max_error_ratio,
+        out_dir.join("report.svg").display()
+    );
+    Ok(exit_code(&outcome.ending, funnel_held))
+}
+
+/// 0 completed with the funnel held; 3 completed with the funnel broken; 2 aborted in
+/// flight; 130 interrupted (1, could not start, comes from errors before the flight).
+fn exit_code(ending: &Ending, funnel_held: bool) -> i32 {
+    match ending {
+        Ending::Completed if funnel_held => 0,
+        Ending::Completed => 3,
+        Ending::Interrupted => 130,
+        Ending::Aborted(_) => 2,
+    }
+}
+
+fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
+    let p = out_dir.join("plan.json");
+    std::fs::write(&p, report::plan_json(plan)?)
+        .with_context(|| format!("cannot write {}", p.display()))
+}
+
+/// Loads the mission's workspace (a lon/lat one about `origin` when given) and plans it
+/// with its `[planner]` options.
+pub fn plan_mission(m: &Mission, origin: Option<geodesy::GeoOrigin>) -> Result<Plan> {
+    let opts = planner::workspace::LoadOptions {
+        origin,
+        ..Default::default()
+    };
+    let loaded = planner::workspace::load(&m.workspace_path, &opts).map_err(|e| anyhow!("{e}"))?;
+    planner::pipeline::plan(&loaded.workspace, &m.planner).map_err(|e| {
+        anyhow!(
+            "{}: planning {}: {e}",
+            m.source.display(),
+            m.workspace_path.display()
+        )
+    })
+}
+
+/// How to run the embedded emulator of `companion mission`.
+struct EmbeddedEmulator {
+    /// Simulated seconds per wall second; infinite = as fast as the machine allows.
+    speedup: f64,
+    /// SIM_LOCKSTEP at boot: its time waits for our setpoints (we announce ourselves).
+    lockstep: bool,
+    current_ned_mps: [f64; 2],
+    extra_out: Option<String>,
+    /// The plan's geographic origin (a lon/lat workspace): the emulator's EKF origin.
+    origin: Option<geodesy::GeoOrigin>,
+    /// MAVLink 2 signing: the emulator requires it with the companion's key.
+    signing: Option<mavedge::SigningKey>,
+}
+
+/// Starts our emulator in-process, listening on a free loopback port; we connect to it.
+async fn start_emulator(
+    e: &EmbeddedEmulator,
+) -> Result<(Endpoint, vehicle_emu::server::EmuHandle)> {
+    let mut cfg = vehicle_emu::server::EmuConfig {
+        endpoints: vec!["udpin:127.0.0.1:0".parse().map_err(|e| anyhow!("{e}"))?],
+        speedup: e.speedup,
+        lockstep: e.lockstep,
+        signing: e.signing.clone(),
+        ..Default::default()
+    };
+    // A lon/lat plan: the emulator's EKF origin is the plan's.
+    if let Some(o) = e.origin {
+        cfg.sim.origin_lat_deg = o.lat_deg;
+        cfg.sim.origin_lon_deg = o.lon_deg;
+    }
+    if let Some(x) = &e.extra_out {
+        cfg.endpoints
+            .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);
+    }
+    cfg.vehicle.environment.current_ned_mps = [e.current_ned_mps[0], e.current_ned_mps[1], 0.0];
+    let handle = tokio::task::spawn_blocking(move || vehicle_emu::server::spawn(cfg))
+        .await
+        .map_err(|e| anyhow!("{e}"))??;
+    let addr = handle.local_addrs[0];
+    info!(
+        %addr,
+        speedup = if e.speedup.is_finite() { format!("{}", e.speedup) } else { "max".into() },
+        lockstep = e.lockstep,
+        current = ?e.current_ned_mps,
+        "embedded emulator started"
+    );
+    Ok((Endpoint::udpout(addr), handle))
+}
+
+async fn stop_emulator(h: vehicle_emu::server::EmuHandle) {
+    match tokio::task::spawn_blocking(move || h.stop()).await {
+        Ok(Ok(s)) => info!(
+            sim_time_s = format!("{:.1}", s.sim_time_s),
+            wall_time_s = format!("{:.1}", s.wall_time_s),
+            "embedded emulator stopped"
+        ),
+        Ok(Err(e)) => warn!("embedded emulator: {e:#}"),
+        Err(e) => warn!("embedded emulator: {e}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn flags_replace_their_keys_and_are_checked_again() {
+        #[derive(clap::Parser)]
+        struct T {
+            #[command(flatten)]
+            fly: FlyArgs,
+        }
+        let t: T = mavedge::cli::try_parse_from([
+            "t",
+            "--depth",
+            "3",
+            "--rate",
+            "10",
+            "--vehicle-timeout",
+            "4",
+            "--after-failsafe-disarm",
+            "resume",
+            "--stall-timeout",
+            "60",
+        ])
+        .unwrap();
+        let mut s = MissionFile::default();
+        t.fly
+            .apply(
+                &mut s.vehicle,
+                &mut s.watchdog,
+                &mut s.timeouts,
+                &mut s.failsafe,
+            )
+            .unwrap();
+        assert_eq!(s.vehicle.depth_m, Some(3.0));
+        assert_eq!(s.vehicle.control_rate_hz, 10.0);
+        assert_eq!(s.timeouts.vehicle_s, 4.0);
+        assert_eq!(s.watchdog.stall_s, 60.0);
+        assert_eq!(
+            s.failsafe.after_failsafe_disarm,
+            AfterFailsafeDisarm::Resume
+        );
+        // What a flag leaves alone keeps the file's value.
+        assert_eq!(s.timeouts.position_s, Timeouts::default().position_s);
+        let t: T = mavedge::cli::try_parse_from(["t", "--stall-timeout", "-1"]).unwrap();
+        let e = t
+            .fly
+            .apply(
+                &mut s.vehicle,
+                &mut s.watchdog,
+                &mut s.timeouts,
+                &mut s.failsafe,
+            )
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("stall_s"), "{e}");
+    }
+}

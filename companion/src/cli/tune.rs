@@ -1,0 +1,232 @@
+//! `companion tune`: condition (10) of the mission's funnels on its plan and vehicle, the tightest feasible
+//! funnels when it fails, and with `--verify` an in-process flight of what it recommends.
+
+use crate::cli::fly::plan_mission;
+use crate::cli::{apply_guidance, current};
+use crate::config::controller::GuidanceMode;
+use crate::config::mission::Mission;
+use crate::config::vehicle::Compensation;
+use crate::link::SetpointKind;
+use crate::mission::simloop::LinkModel;
+use anyhow::{Result, anyhow};
+use mavedge::cli::values;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// `companion tune`'s arguments.
+#[derive(clap::Args, Clone)]
+pub struct TuneArgs {
+    /// Mission TOML or a workspace.
+    pub file: PathBuf,
+    /// Replace τ_max [surge, sway], e.g. 0.1,0.1.
+    #[arg(long, value_parser = values::surge_sway, allow_hyphen_values = true)]
+    pub tau_max: Option<[f64; 2]>,
+    /// Water current N,E in m/s to allow for and to fly the verification in (default:
+    /// the mission's emulator current).
+    #[arg(long, value_parser = current, allow_hyphen_values = true)]
+    pub current: Option<[f64; 2]>,
+    /// Guidance mode (overrides the controller file).
+    #[arg(long, value_enum)]
+    pub guidance: Option<GuidanceMode>,
+    /// Pilot gain of the vehicle (MANUAL_CONTROL reaches at most this axis demand).
+    #[arg(long, default_value_t = 0.5, value_parser = values::positive_up_to(1.0, ""))]
+    pub pilot_gain: f64,
+    /// Fly the verdict's parameters against the emulator in-process (lockstep, as fast
+    /// as the CPU allows) and report what the flight measured.
+    #[arg(long)]
+    pub verify: bool,
+    /// With --verify: fly the given funnels even when the check proposes others.
+    #[arg(long, requires = "verify")]
+    pub as_given: bool,
+    /// Loop delay (sample to setpoint), s: checked, and flown with --verify.
+    #[arg(long, default_value_t = 0.0, value_parser = values::number_in(0.0, 2.0, "s"))]
+    pub loop_delay: f64,
+    /// With --verify: a simulated link, this mean delay each way, ms (checked too).
+    #[arg(long, default_value_t = 0.0, value_parser = values::number_in(0.0, 10_000.0, "ms"))]
+    pub link_delay: f64,
+    /// With --verify: uniform jitter of the link's delay, ± ms each way (reorders).
+    #[arg(long, default_value_t = 0.0, value_parser = values::number_in(0.0, 10_000.0, "ms"))]
+    pub link_jitter: f64,
+    /// With --verify: probability that a message is lost, each way, in [0, 1).
+    #[arg(long, default_value_t = 0.0, value_parser = values::probability)]
+    pub link_loss: f64,
+    /// With --verify: seed of the link's delays and losses.
+    #[arg(long, default_value_t = 1)]
+    pub link_seed: u64,
+    /// With --verify: the controller ignores the measured delay (`[latency] compensate
+    /// = false`).
+    #[arg(long)]
+    pub no_latency_compensation: bool,
+    /// Print the verdict as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `companion tune`; exit 0 when the given or the proposed funnels are feasible, 3 when neither.
+pub fn run(a: &TuneArgs) -> Result<i32> {
+    use crate::mission::tune;
+    let link = LinkModel::symmetric(
+        a.link_delay / 1e3,
+        a.link_jitter / 1e3,
+        a.link_loss,
+        a.link_seed,
+    );
+    link.validate().map_err(|e| anyhow!("--link-*: {e}"))?;
+    let file = &a.file;
+    let m = Mission::load(file)?;
+    let mut controller = m.controller.clone();
+    controller.latency.compensate &= !a.no_latency_compensation;
+    apply_guidance(&mut controller, a.guidance);
+    if let Some(t) = a.tau_max {
+        controller.ppc.tau_max = t;
+        controller
+            .validate()
+            .map_err(|e| anyhow!("--tau-max: {e}"))?;
+    }
+    let plan = plan_mission(&m, None)?;
+    let compensate = m.vehicle.actuator.compensation != Compensation::Off;
+    let actuator =
+        crate::control::actuator::ActuatorModel::new(&m.actuator_vehicle, compensate, 0.0);
+    let u_limit = match m.vehicle.setpoint {
+        SetpointKind::ManualControl => a.pilot_gain,
+        SetpointKind::RcOverride => 1.0,
+    };
+    let current_ned = a.current.unwrap_or(m.emulator.current_ned_mps);
+    let cur = current_ned[0].hypot(current_ned[1]);
+    let inputs = tune::TuneInputs {
+        vehicle: m.actuator_vehicle.clone(),
+        tau_reachable: actuator.reachable_tau(u_limit),
+        actuator,
+        control_rate_hz: m.vehicle.control_rate_hz,
+        link_delay_s: a.loop_delay / 2.0 + link.down.delay_s.max(link.up.delay_s),
+        current_mps: cur,
+        path: plan.path.clone(),
+    };
+    let given = tune::evaluate(&controller, &inputs);
+    let (proposal, proposed) = tune::propose(&controller, &inputs);
+    let mut out = std::io::stdout();
+    let flown = if a.as_given {
+        controller.clone()
+    } else {
+        proposal.apply(&controller)
+    };
+    let verification = if a.verify {
+        let mut sf =
+            crate::mission::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
+        sf.actuator = inputs.actuator.clone();
+        sf.kind = m.vehicle.setpoint;
+        sf.watchdog = m.watchdog.clone();
+        sf.timeouts = m.timeouts.clone();
+        sf.dive = m.dive.clone();
+        sf.depth_m = m
+            .vehicle
+            .depth_m
+            .unwrap_or(crate::config::mission::DEFAULT_SURVEY_DEPTH_M);
+        sf.control_rate_hz = m.vehicle.control_rate_hz;
+        sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
+        sf.sim.speedup = 0.0;
+        sf.loop_delay_s = a.loop_delay;
+        sf.link = link;
+        let v =
+            crate::mission::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
+        let cov = crate::output::report::flown_coverage(&plan, &v.metrics.trajectory);
+        Some(serde_json::json!({
+            "ending": format!("{:?}", v.ending),
+            "link": {
+                "delay_ms": link.down.delay_s * 1e3,
+                "jitter_ms": link.down.jitter_s * 1e3,
+                "loss": link.down.loss,
+                "seed": link.seed,
+                "lost_down_up": v.link_lost,
+            },
+            "latency": v.metrics.latency,
+            "funnel_violations": v.metrics.funnel_violations,
+            "max_error_ratio": v.metrics.max_error_ratio,
+            "max_abs_tau": v.metrics.max_abs_tau,
+            "saturated_fraction": [
+                v.metrics.saturated_steps[0] as f64 / v.metrics.steps.max(1) as f64,
+                v.metrics.saturated_steps[1] as f64 / v.metrics.steps.max(1) as f64,
+            ],
+            "tau_max_effective": v.metrics.tau_max_effective,
+            "mission_time_s": v.metrics.mission_time_s,
+            "coverage": cov.coverage,
+            "path_length_over_cruise_speed_s": plan.path_length_m / flown.guidance.cruise_speed_mps,
+        }))
+    } else {
+        None
+    };
+    if a.json {
+        let v = serde_json::json!({
+            "given": given,
+            "proposal": proposal,
+            "proposal_check": proposed,
+            "verification": verification,
+        });
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        let p = &given.parameters;
+        let _ = writeln!(
+            out,
+            "{}: condition (10) with rho_p_inf {:?} m, lambda_p {:?}, rho_v0/inf {:?}/{:?} m/s, lambda_v {:?}, tau_max {:?} (flown {:.3?}), cruise {} m/s:",
+            m.source.display(),
+            p.rho_p_inf,
+            p.lambda_p,
+            p.rho_v0,
+            p.rho_v_inf,
+            p.lambda_v,
+            p.tau_max,
+            [given.axes[0].tau_max, given.axes[1].tau_max],
+            p.cruise_speed_mps
+        );
+        for a in &given.axes {
+            let _ = writeln!(
+                out,
+                "  {:5}: needs tau {:.3} of {:.3} (damping {:.3} + reference {:.3} + rho_v {:.3}), tau(0) {:.3}; rho_p floor {:.3} m, corners {:.3} m; closing speed {:.3} of {:.3} m/s spare",
+                a.axis,
+                a.tau_needed,
+                a.tau_max,
+                a.tau_damping,
+                a.tau_reference_accel,
+                a.tau_rho_v_rate,
+                a.tau_at_start,
+                a.rho_p_floor_m,
+                a.rho_p_corner_m,
+                a.closing_speed_needed_mps,
+                a.speed_margin_mps
+            );
+        }
+        if given.feasible {
+            let _ = writeln!(
+                out,
+                "FEASIBLE: margin {:.2} (binding: {})",
+                given.margin, given.binding
+            );
+        } else {
+            for f in &given.failures {
+                let _ = writeln!(out, "  fails: {f}");
+            }
+            let _ = writeln!(
+                out,
+                "INFEASIBLE; proposal ({}): rho_p_inf {:?} m, lambda_p {:?}, rho_v_inf {:?} m/s, lambda_v {:?}, cruise_speed {} m/s",
+                if proposed.feasible {
+                    "feasible"
+                } else {
+                    "still infeasible"
+                },
+                proposal.rho_p_inf,
+                proposal.lambda_p,
+                proposal.rho_v_inf,
+                proposal.lambda_v,
+                proposal.cruise_speed_mps
+            );
+        }
+        if let Some(v) = &verification {
+            let _ = writeln!(out, "verification flight (in-process emulator): {v}");
+        }
+    }
+    Ok(if given.feasible || proposed.feasible {
+        0
+    } else {
+        3
+    })
+}
