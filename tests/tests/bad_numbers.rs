@@ -54,6 +54,32 @@ fn emulator_numbers() {
 }
 
 #[test]
+fn relay_numbers() {
+    let relay = |extra: &[&str], needle: &str| {
+        let mut a = vec!["--listen", "127.0.0.1:0", "--forward", "127.0.0.1:9"];
+        a.extend_from_slice(extra);
+        refused("subsweep-relay", &a, needle);
+    };
+    relay(&["--loss", "2"], "probability '2' must be within [0, 1]");
+    relay(&["--up-delay-ms", "-1"], "'-1' for '--up-delay-ms");
+    relay(&["--jitter-ms", "nan"], "finite");
+    relay(&["--signal-blackout", "0"], "'0' for '--signal-blackout");
+    refused(
+        "subsweep-relay",
+        &[
+            "flood",
+            "--target",
+            "127.0.0.1:9",
+            "--rate",
+            "0",
+            "--seconds",
+            "1",
+        ],
+        "'0' for '--rate",
+    );
+}
+
+#[test]
 fn companion_numbers() {
     let left = params("missions/left.toml");
     let left = left.to_str().unwrap();
@@ -113,8 +139,10 @@ fn companion_numbers() {
         a.extend_from_slice(extra);
         refused("companion", &a, needle);
     };
-    run(&["--rate", "0"], "--rate 0");
-    run(&["--rate", "1e300"], "--rate 1e300");
+    run(&["--rate", "0"], "'0' for '--rate");
+    run(&["--rate", "1e300"], "'1e300' for '--rate");
+    run(&["--depth", "-3"], "'-3' for '--depth");
+    run(&["--gcs-sysid", "0"], "'0' for '--gcs-sysid");
     run(&["--vehicle-timeout", "-1"], "vehicle-timeout");
     run(&["--position-timeout", "inf"], "position-timeout");
     refused(

@@ -163,7 +163,7 @@ pub fn is_mission_text(text: &str) -> bool {
         .unwrap_or(false)
 }
 
-/// `p` as named in a file in `base_dir`: itself if absolute, else relative to that folder.
+/// `p` as named in a file in `base_dir`: itself if absolute, else relative to that folder; see [`absolute`].
 pub fn relative_to(p: &Path, base_dir: &Path) -> PathBuf {
     let joined = if p.is_absolute() {
         p.to_path_buf()
@@ -173,9 +173,12 @@ pub fn relative_to(p: &Path, base_dir: &Path) -> PathBuf {
     absolute(&joined)
 }
 
-/// An absolute form of `p` (for the report), or `p` itself if the current folder is unknown.
+/// The file `p` names, as the report gives it: canonical if it exists (`..` and links resolved), else
+/// absolute as written (to say where it was looked for), else `p` itself.
 pub fn absolute(p: &Path) -> PathBuf {
-    std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf())
+    std::fs::canonicalize(p)
+        .or_else(|_| std::path::absolute(p))
+        .unwrap_or_else(|_| p.to_path_buf())
 }
 
 impl MissionFile {
@@ -357,7 +360,7 @@ mod tests {
             m.files,
             ParameterFiles {
                 mission: None,
-                workspace: Some(ws.clone()),
+                workspace: Some(absolute(&ws)),
                 plan: None,
                 controller: ParamSource::CompiledIn,
                 vehicle: ParamSource::CompiledIn,
@@ -393,7 +396,10 @@ mod tests {
             m.controller.guidance.mode,
             crate::config::controller::GuidanceMode::Waypoint
         );
-        assert_eq!(m.files.controller, ParamSource::File(sub.join("ppc.toml")));
+        assert_eq!(
+            m.files.controller,
+            ParamSource::File(absolute(&sub.join("ppc.toml")))
+        );
         // `params/controller/ppc.toml` exists relative to the checkout, not to this file: refused, named.
         std::fs::write(
             &p,

@@ -31,8 +31,11 @@ pub fn bin(name: &str) -> PathBuf {
     let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
     let path = profile_dir.join(name);
     if !path.exists() {
-        // Each binary lives in the package of the same name.
-        let package = name;
+        // Each binary lives in the package of the same name, but the relay.
+        let package = match name {
+            "subsweep-relay" => "faultrelay",
+            n => n,
+        };
         let mut cmd = Command::new(env!("CARGO"));
         cmd.args(["build", "-p", package, "--bin", name]);
         if profile_dir.file_name().and_then(|s| s.to_str()) == Some("release") {
