@@ -179,13 +179,21 @@ fn every_shipped_key_is_a_field_and_every_default_a_key() {
     check(&f, fields, true, &["planner"]);
     checked.insert(f);
 
+    // planner/default.toml: `[planner]` (PlanOptions) and `[replan]` (ReplanOptions).
     let f = p.join("planner/default.toml");
     let section = planner::pipeline::PlannerSection::default();
     assert_eq!(
         planner::pipeline::PlanOptions::from_toml_file(&f).unwrap(),
         section.planner
     );
-    check(&f, serde_json::to_value(&section).unwrap(), true, &[]);
+    let replan = planner::replan::ReplanOptions::default();
+    assert_eq!(
+        planner::replan::ReplanOptions::from_toml_file(&f).unwrap(),
+        replan
+    );
+    let mut fields = serde_json::to_value(&section).unwrap();
+    fields["replan"] = serde_json::to_value(&replan).unwrap();
+    check(&f, fields, true, &[]);
     checked.insert(f);
 
     let f = p.join("vehicle/bluerov2.toml");
