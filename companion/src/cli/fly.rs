@@ -12,7 +12,9 @@ use crate::config::timeouts::Timeouts;
 use crate::config::vehicle::{Compensation, MAX_DEPTH_M, VehicleSection};
 use crate::control::WatchdogParams;
 use crate::link::{Endpoint, LinkConfig, SetpointKind};
-use crate::mission::run::{self, ActuatorSetup, Ending, RunOptions};
+use crate::mission::outcome::Ending;
+use crate::mission::run::{self, RunOptions};
+use crate::mission::supervisor::{ActuatorSetup, SupervisorParams};
 use crate::output::report;
 use anyhow::{Context, Result, anyhow};
 use mavedge::cli::values;
@@ -196,11 +198,39 @@ impl FlyArgs {
     }
 }
 
+/// Where the flight's vehicle is.
+// One per process, built once and moved into the flight: the size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
+enum Vehicle {
+    /// Over a MAVLink link: a real vehicle, SITL, a separate emulator, or the embedded one
+    /// on loopback (stopped after the flight).
+    Link {
+        endpoint: Endpoint,
+        emu: Option<vehicle_emu::server::EmuHandle>,
+    },
+    /// The embedded emulator in-process, without sockets: in lockstep, as fast as the
+    /// machine allows (`companion mission` without a vehicle endpoint, pacing or --emu-out).
+    InProcess {
+        sim: vehicle_emu::sim::SimConfig,
+        vehicle: vehicle_emu::model::params::VehicleParams,
+    },
+}
+
+impl Vehicle {
+    fn name(&self) -> String {
+        match self {
+            Vehicle::Link { endpoint, .. } => endpoint.to_string(),
+            Vehicle::InProcess { .. } => "in-process emulator".into(),
+        }
+    }
+}
+
 /// Everything a flight needs, resolved.
 struct Flight {
     plan: Plan,
     controller: ControllerConfig,
-    endpoint: Endpoint,
+    /// Where the vehicle is.
+    at: Vehicle,
     vehicle: VehicleSection,
     /// Embedded emulator only: its pace and current, for the report.
     speedup: Option<f64>,
@@ -244,7 +274,10 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
     let flight = Flight {
         plan: plan_v,
         controller,
-        endpoint,
+        at: Vehicle::Link {
+            endpoint,
+            emu: None,
+        },
         speedup: None,
         current: None,
         actuator: ActuatorSetup {
@@ -264,7 +297,7 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
             ..ParameterFiles::default()
         },
     };
-    execute(flight, fly, None).await
+    execute(flight, fly).await
 }
 
 /// `companion mission FILE`: plans the mission's workspace and flies it, against the embedded emulator when
@@ -305,32 +338,62 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         (None, false) => m.emulator.speedup,
     };
     let current_v = emu.current.unwrap_or(m.emulator.current_ned_mps);
-    let (endpoint, handle, speedup_r, current_r) = match &m.vehicle.connect {
+    let extra = emu.emu_out.clone().or(m.emulator.extra_out.clone());
+    let signing = fly.signing_key()?;
+    let (at, speedup_r, current_r) = match &m.vehicle.connect {
         Some(c) => (
-            c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
-            None,
+            Vehicle::Link {
+                endpoint: c.parse().map_err(|e: mavedge::EndpointError| anyhow!(e))?,
+                emu: None,
+            },
             None,
             None,
         ),
+        // Lockstep as fast as possible, nobody watching the wire: in-process.
+        None if lockstep && speedup.is_none() && extra.is_none() && signing.is_none() => {
+            let mut sim = vehicle_emu::sim::SimConfig {
+                speedup: 0.0,
+                ..Default::default()
+            };
+            if let Some(o) = plan.origin {
+                sim.origin_lat_deg = o.lat_deg;
+                sim.origin_lon_deg = o.lon_deg;
+            }
+            let mut vehicle = vehicle_emu::model::params::VehicleParams::default();
+            vehicle.environment.current_ned_mps = [current_v[0], current_v[1], 0.0];
+            info!(current = ?current_v, "embedded emulator in-process, in lockstep");
+            (
+                Vehicle::InProcess { sim, vehicle },
+                Some(speedup_v),
+                Some(current_v),
+            )
+        }
         None => {
             let embedded = EmbeddedEmulator {
                 speedup: speedup_v,
                 lockstep,
                 current_ned_mps: current_v,
-                extra_out: emu.emu_out.clone().or(m.emulator.extra_out.clone()),
+                extra_out: extra,
                 origin: plan.origin,
-                signing: fly.signing_key()?,
+                signing,
             };
-            let (ep, handle) = start_emulator(&embedded)
+            let (endpoint, handle) = start_emulator(&embedded)
                 .await
                 .context("cannot start the embedded emulator")?;
-            (ep, Some(handle), Some(speedup_v), Some(current_v))
+            (
+                Vehicle::Link {
+                    endpoint,
+                    emu: Some(handle),
+                },
+                Some(speedup_v),
+                Some(current_v),
+            )
         }
     };
     let flight = Flight {
         plan,
         controller,
-        endpoint,
+        at,
         speedup: speedup_r,
         current: current_r,
         actuator: ActuatorSetup {
@@ -345,7 +408,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         lockstep,
         files: m.files,
     };
-    execute(flight, fly, handle).await
+    execute(flight, fly).await
 }
 
 /// The EKF origin of the vehicle at `connect`, on a short link of its own.
@@ -384,42 +447,34 @@ fn default_out_dir() -> PathBuf {
 
 /// Flies, then (the embedded emulator stopped at once: it would only hold or idle) writes
 /// the report.
-async fn execute(
-    f: Flight,
-    fly: &FlyArgs,
-    emu: Option<vehicle_emu::server::EmuHandle>,
-) -> Result<i32> {
+async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
-    info!(out = %out_dir.display(), endpoint = %f.endpoint, "flying");
+    info!(out = %out_dir.display(), vehicle = %f.at.name(), "flying");
     info!(
         controller = %f.files.controller,
         vehicle = %f.files.vehicle,
         "parameters"
     );
-    let mut opts = RunOptions::new(f.endpoint, f.controller.clone(), out_dir.clone());
-    opts.link = LinkConfig {
-        gcs_sysid: f.vehicle.gcs_sysid,
-        ..LinkConfig::default()
-    };
-    opts.setpoint = f.vehicle.setpoint;
-    opts.control_rate_hz = f.vehicle.control_rate_hz;
-    opts.depth_m = f.vehicle.depth_m;
-    opts.timeouts = f.timeouts.clone();
-    opts.dive = f.dive.clone();
-    opts.failsafe = f.failsafe.clone();
-    opts.progress = !fly.quiet;
-    opts.actuator = f.actuator.clone();
-    opts.watchdog = f.watchdog.clone();
-    opts.lockstep = f.lockstep;
-    opts.auto_tune = fly.auto_tune;
-    opts.signing_key = fly.signing_key()?;
-    opts.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
-    opts.coverage_water = Some((
+    // The mission file's sections (the flags over them) are the supervisor's.
+    let mut sp = SupervisorParams::new(f.controller.clone());
+    sp.setpoint = f.vehicle.setpoint;
+    sp.control_rate_hz = f.vehicle.control_rate_hz;
+    sp.depth_m = f.vehicle.depth_m;
+    sp.timeouts = f.timeouts.clone();
+    sp.dive = f.dive.clone();
+    sp.failsafe = f.failsafe.clone();
+    sp.actuator = f.actuator.clone();
+    sp.watchdog = f.watchdog.clone();
+    sp.lockstep = f.lockstep;
+    sp.auto_tune = fly.auto_tune;
+    sp.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
+    sp.validate().map_err(|e| anyhow!("{e}"))?;
+    let water = (
         report::water_polygon(&f.plan),
         f.plan.workspace.footprint_m / 2.0,
-    ));
+    );
 
     let interrupted = Arc::new(AtomicBool::new(false));
     // SIGTERM (a supervisor stopping us) and SIGHUP (the terminal or SSH session gone)
@@ -452,7 +507,7 @@ async fn execute(
     let mut run_ctx = report::RunContext::new(
         &f.controller,
         f.vehicle.setpoint,
-        &f.endpoint,
+        &f.at.name(),
         f.speedup,
         f.current,
     );
@@ -461,11 +516,44 @@ async fn execute(
     run_ctx.watchdog = f.watchdog.clone();
     run_ctx.parameters = f.files.clone();
     report::write_context(&out_dir, &run_ctx)?;
-    let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
-    if let Some(h) = emu {
-        stop_emulator(h).await;
+    let outcome = match f.at {
+        Vehicle::Link { endpoint, emu } => {
+            let mut opts = RunOptions::new(endpoint, sp, out_dir.clone());
+            opts.link.gcs_sysid = f.vehicle.gcs_sysid;
+            opts.progress = !fly.quiet;
+            opts.signing_key = fly.signing_key()?;
+            opts.coverage_water = Some(water);
+            let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
+            if let Some(h) = emu {
+                stop_emulator(h).await;
+            }
+            outcome?
+        }
+        Vehicle::InProcess { sim, vehicle } => {
+            let mut sf = crate::mission::simloop::SimFlight::new(f.controller.clone(), vehicle);
+            sf.supervisor = sp;
+            sf.sim = sim;
+            let rec = crate::mission::simloop::Recording {
+                out_dir: out_dir.clone(),
+                progress: crate::output::recorder::ProgressSetup {
+                    wanted: !fly.quiet,
+                    water: Some(water),
+                },
+                interrupted,
+            };
+            let path = f.plan.path.clone();
+            let legs = f.plan.legs.clone();
+            tokio::task::spawn_blocking(move || {
+                crate::mission::simloop::fly_recorded(&path, &legs, &sf, rec)
+            })
+            .await
+            .map_err(|e| anyhow!("the in-process flight failed: {e}"))??
+        }
+    };
+    // A mission that never started says why, as any other start-up failure (exit 1).
+    if let Ending::NotStarted(why) = &outcome.ending {
+        return Err(anyhow!("{why}"));
     }
-    let outcome = outcome?;
     // What was flown (the proposal, with --auto-tune) is what the report describes.
     run_ctx.controller = outcome.controller.clone();
     report::write_context(&out_dir, &run_ctx)?;
@@ -495,6 +583,7 @@ async fn execute(
         ),
         Ending::Interrupted => "interrupted".to_string(),
         Ending::Aborted(r) => format!("ABORTED: {r}"),
+        Ending::NotStarted(f) => format!("NOT STARTED: {f}"),
     };
     // The last line says how it ended; a closed stdout must not turn the exit status into
     // a panic's.
@@ -509,18 +598,7 @@ async fn execute(
         rep.max_error_ratio,
         out_dir.join("report.svg").display()
     );
-    Ok(exit_code(&outcome.ending, funnel_held))
-}
-
-/// 0 completed with the funnel held; 3 completed with the funnel broken; 2 aborted in
-/// flight; 130 interrupted (1, could not start, comes from errors before the flight).
-fn exit_code(ending: &Ending, funnel_held: bool) -> i32 {
-    match ending {
-        Ending::Completed if funnel_held => 0,
-        Ending::Completed => 3,
-        Ending::Interrupted => 130,
-        Ending::Aborted(_) => 2,
-    }
+    Ok(outcome.ending.exit_code(funnel_held))
 }
 
 fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {

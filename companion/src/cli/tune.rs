@@ -113,16 +113,18 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
     let verification = if a.verify {
         let mut sf =
             crate::mission::simloop::SimFlight::new(flown.clone(), m.actuator_vehicle.clone());
-        sf.actuator = inputs.actuator.clone();
-        sf.kind = m.vehicle.setpoint;
-        sf.watchdog = m.watchdog.clone();
-        sf.timeouts = m.timeouts.clone();
-        sf.dive = m.dive.clone();
-        sf.depth_m = m
-            .vehicle
-            .depth_m
-            .unwrap_or(crate::config::mission::DEFAULT_SURVEY_DEPTH_M);
-        sf.control_rate_hz = m.vehicle.control_rate_hz;
+        sf.supervisor.actuator.params = m.vehicle.actuator.clone();
+        sf.supervisor.setpoint = m.vehicle.setpoint;
+        sf.supervisor.watchdog = m.watchdog.clone();
+        sf.supervisor.timeouts = m.timeouts.clone();
+        sf.supervisor.dive = m.dive.clone();
+        sf.supervisor.failsafe = m.failsafe.clone();
+        sf.supervisor.depth_m = Some(
+            m.vehicle
+                .depth_m
+                .unwrap_or(crate::config::mission::DEFAULT_SURVEY_DEPTH_M),
+        );
+        sf.supervisor.control_rate_hz = m.vehicle.control_rate_hz;
         sf.vehicle.environment.current_ned_mps = [current_ned[0], current_ned[1], 0.0];
         sf.sim.speedup = 0.0;
         sf.loop_delay_s = a.loop_delay;
@@ -131,7 +133,8 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
             crate::mission::simloop::fly(&plan.path, &plan.legs, &sf).map_err(|e| anyhow!(e))?;
         let cov = crate::output::report::flown_coverage(&plan, &v.metrics.trajectory);
         Some(serde_json::json!({
-            "ending": format!("{:?}", v.ending),
+            "ending": v.ending,
+            "lockstep": v.lockstep,
             "link": {
                 "delay_ms": link.down.delay_s * 1e3,
                 "jitter_ms": link.down.jitter_s * 1e3,
@@ -139,7 +142,10 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
                 "seed": link.seed,
                 "lost_down_up": v.link_lost,
             },
-            "latency": v.metrics.latency,
+            "latency": crate::mission::outcome::LatencyReport {
+                law: v.metrics.latency.clone(),
+                timesync: Some(v.timesync.clone()),
+            },
             "funnel_violations": v.metrics.funnel_violations,
             "max_error_ratio": v.metrics.max_error_ratio,
             "max_abs_tau": v.metrics.max_abs_tau,

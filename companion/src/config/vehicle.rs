@@ -2,10 +2,20 @@
 //! and the thruster model the companion inverts (`crate::control::actuator`).
 
 use crate::config::check;
-use crate::link::SetpointKind;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use vehicle_emu::model::thrusters::T200Params;
+
+/// Which MAVLink message carries the setpoints (`[vehicle] setpoint`; encoded by `crate::link::setpoint`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SetpointKind {
+    /// MANUAL_CONTROL, scaled by the vehicle's pilot gain so the vehicle receives exactly τ.
+    #[default]
+    ManualControl,
+    /// RC_CHANNELS_OVERRIDE, ch5 forward, ch6 lateral, ch3 throttle at 1500 + 400·τ µs.
+    RcOverride,
+}
 
 /// Survey depth when nothing else is said, m: deep enough to be clear of the surface and its waves (the
 /// BlueROV2 floats with its centre 0.13–0.16 m deep), shallow enough for a harbour or a pool.

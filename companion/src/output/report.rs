@@ -14,9 +14,12 @@
 use crate::config::controller::ControllerConfig;
 use crate::config::mission::{ParamSource, ParameterFiles};
 use crate::config::vehicle::Compensation;
-use crate::control::WatchdogParams;
-use crate::link::{Endpoint, LinkStats, SetpointKind, StatusText};
-use crate::mission::run::{AbortReason, Ending, FlightMetrics, FlightOutcome};
+use crate::control::{FlightMetrics, WatchdogParams};
+use crate::link::{LinkStats, SetpointKind, StatusText};
+use crate::mission::latency::LatencySummary;
+use crate::mission::outcome::{
+    AbortReason, Ending, FlightOutcome, LatencyReport, LockstepUse, LogStats,
+};
 use crate::output::csvlog::{self, ControlRecord};
 use geo::{Coord, LineString, Polygon};
 use planner::Plan;
@@ -41,6 +44,14 @@ pub struct Report {
     pub tau_max_effective: [f64; 2],
     /// Thruster compensation: "model" (dead band and curve inverted), "off".
     pub thruster_compensation: String,
+    /// Whether the flight ran in lockstep with the vehicle, and why.
+    pub lockstep: LockstepUse,
+    /// From each odometry sample's arrival (the kernel's receive time) to the setpoint
+    /// that answered it: p50, p99, max, ms (absent when rebuilt, or in-process).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub control_latency_ms: Option<LatencySummary>,
+    /// control.csv rows written, and dropped because the writer fell behind.
+    pub log: LogStats,
     /// Mission time limit in force, vehicle seconds.
     pub time_limit_s: f64,
     /// Where the local frame is on the Earth (a lon/lat workspace): the origin and the
@@ -102,7 +113,7 @@ pub struct Report {
     pub current_ned_mps: Option<[f64; 2]>,
     pub link: LinkStats,
     /// The link's delay as TIMESYNC measured it and the dead time the law predicted over.
-    pub latency: crate::control::LatencyMetrics,
+    pub latency: LatencyReport,
     pub vehicle_messages: Vec<StatusText>,
     /// Which parameter files the flight was configured from (paths, or "compiled-in defaults").
     pub parameters: ParameterFiles,
@@ -149,6 +160,9 @@ pub const FLIGHT_RECORD: &[&str] = &[
     "failsafe_resumes",
     "link",
     "latency",
+    "control_latency_ms",
+    "lockstep",
+    "log",
     "vehicle_messages",
 ];
 
@@ -221,7 +235,7 @@ impl RunContext {
     pub fn new(
         controller: &ControllerConfig,
         setpoint: SetpointKind,
-        endpoint: &Endpoint,
+        endpoint: &impl std::fmt::Display,
         speedup: Option<f64>,
         current_ned_mps: Option<[f64; 2]>,
     ) -> Self {
@@ -352,6 +366,9 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         funnel: ctx.funnel.clone(),
         tau_max_effective: m.tau_max_effective,
         thruster_compensation: ctx.thruster_compensation.clone(),
+        lockstep: outcome.lockstep.clone(),
+        control_latency_ms: outcome.control_latency,
+        log: outcome.log,
         time_limit_s: m.time_limit_s,
         lonlat: lonlat_summary(plan, &m.trajectory),
         mission_time_s: m.mission_time_s,
@@ -393,7 +410,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         speedup: ctx.speedup,
         current_ned_mps: ctx.current_ned_mps,
         link: outcome.link,
-        latency: m.latency.clone(),
+        latency: outcome.latency_report(),
         vehicle_messages: outcome.statustexts.clone(),
         parameters: ctx.parameters.clone(),
         files: ReportFiles {
@@ -560,13 +577,14 @@ pub fn rebuild(
         (None, _) => FLIGHT_RECORD.iter().map(|k| k.to_string()).collect(),
     };
     let mut metrics = metrics_from_log(&rows, &plan, &run_ctx);
-    let ending = recorded::<Ending>(previous, "ending").unwrap_or_else(|| {
-        Ending::Aborted(AbortReason::Recorded(format!(
-            "stopped without a report (rebuilt from control.csv): last step at t = {:.1} s, \
-             waypoint {} of {}",
-            metrics.mission_time_s, metrics.waypoints_done, metrics.waypoints_total
-        )))
-    });
+    let ending = recorded::<Ending>(previous, "ending").unwrap_or(Ending::Aborted(
+        AbortReason::Unreported {
+            last_step_s: metrics.mission_time_s,
+            waypoint: metrics.waypoints_done,
+            total: metrics.waypoints_total,
+        },
+    ));
+    let previous_lockstep = recorded::<LockstepUse>(previous, "lockstep");
     if let Some(t) = recorded(previous, "mission_time_s") {
         metrics.mission_time_s = t;
     }
@@ -590,7 +608,17 @@ pub fn rebuild(
         funnel: None,
         controller: run_ctx.controller.clone(),
         metrics,
+        lockstep: previous_lockstep.unwrap_or(LockstepUse {
+            on: false,
+            why: "unknown: rebuilt from control.csv without a report".into(),
+        }),
         link: LinkStats::default(),
+        timesync: None,
+        control_latency: None,
+        log: LogStats {
+            rows: rows.len() as u64,
+            dropped: 0,
+        },
         statustexts: Vec::new(),
         tlog_path: run_dir.join("telemetry.tlog"),
         csv_path,
@@ -831,6 +859,7 @@ mod tests {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn the_rebuilt_report_equals_the_live_one_field_by_field() {
         use crate::mission::run::{self, RunOptions};
+        use crate::mission::supervisor::SupervisorParams;
         use std::sync::Arc;
         use std::sync::atomic::AtomicBool;
 
@@ -853,14 +882,20 @@ mod tests {
             .await
             .unwrap()
             .unwrap();
-        let endpoint = Endpoint::udpout(emu.local_addrs[0]);
-        let controller = ControllerConfig::default();
-        let mut opts = RunOptions::new(endpoint, controller, dir.path().into());
+        let endpoint = crate::link::Endpoint::udpout(emu.local_addrs[0]);
+        let mut sp = SupervisorParams::new(ControllerConfig::default());
+        sp.depth_m = Some(2.0);
+        let mut opts = RunOptions::new(endpoint, sp, dir.path().into());
         opts.progress = false;
-        opts.depth_m = Some(2.0);
-        let mut ctx = RunContext::new(&opts.controller, opts.setpoint, &opts.endpoint, None, None);
+        let mut ctx = RunContext::new(
+            &opts.supervisor.controller,
+            opts.supervisor.setpoint,
+            &opts.endpoint,
+            None,
+            None,
+        );
         ctx.thruster_compensation =
-            Some(compensation_name(opts.actuator.params.compensation).into());
+            Some(compensation_name(opts.supervisor.actuator.params.compensation).into());
         ctx.parameters.controller = ParamSource::CompiledIn;
         write_context(dir.path(), &ctx).unwrap();
         let out = run::fly(
@@ -930,7 +965,9 @@ mod tests {
             diff.join("\n")
         );
         match &crashed.ending {
-            Ending::Aborted(why) => assert!(why.to_string().contains("without a report"), "{why}"),
+            Ending::Aborted(why @ AbortReason::Unreported { .. }) => {
+                assert!(why.to_string().contains("without a report"), "{why}")
+            }
             e => panic!("{e:?}"),
         }
         // The estimates of what the flight recorded are close to it.
