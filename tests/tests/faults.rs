@@ -706,7 +706,7 @@ fn a_killed_emulator_ends_the_mission_within_the_heartbeat_timeout_with_every_ou
     let took = killed.elapsed().as_secs_f64();
     eprintln!("companion exited {status:?} {took:.2} s after the emulator was killed");
     assert_eq!(status.code(), Some(2));
-    // heartbeat_loss_s (5 s) after the last HEARTBEAT (≤ 0.1 s before the kill at 10x),
+    // `[timeouts] link_loss_s` (5 s) after the last HEARTBEAT (≤ 0.1 s before the kill at 10x),
     // plus the wind-down and the report.
     assert!(took <= 6.0, "{took:.2} s");
     let stdout = read(dir.path(), "companion.stdout");

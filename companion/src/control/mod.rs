@@ -125,6 +125,8 @@ pub struct Controller {
     /// The vehicle's true position at the coming sample, as the caller last set it.
     true_pos_ned_m: Option<[f64; 2]>,
     t_start_s: Option<f64>,
+    /// A reset by [`Controller::reset_funnel`] not yet in a control.csv row.
+    reset_pending: bool,
     pub metrics: FlightMetrics,
 }
 
@@ -152,6 +154,7 @@ impl Controller {
             rtt_s: None,
             true_pos_ned_m: None,
             t_start_s: None,
+            reset_pending: false,
             metrics: FlightMetrics {
                 latency: LatencyMetrics::new(controller.latency.compensate),
                 ..FlightMetrics::default()
@@ -208,11 +211,11 @@ impl Controller {
         self.ppc_eff.tau_max
     }
 
-    /// Starts fresh funnels at `t_s` (after an odometry gap).
+    /// Starts fresh funnels at `t_s` (after an odometry gap); the next control.csv row says so.
     pub fn reset_funnel(&mut self, t_s: f64) {
         self.state = self.state.reinit(t_s);
         self.guidance.notify_funnel_reset(t_s);
-        self.metrics.funnel_resets += 1;
+        self.reset_pending = true;
     }
 
     /// Flies on after the vehicle could not fly for a while (a failsafe disarm, re-armed
@@ -239,6 +242,8 @@ impl Controller {
         self.metrics.measurement_noise = self.filter.noise();
         self.metrics.filtered_steps = self.filter.filtered_samples;
         let t_s = meas.t_s;
+        // A reset from outside (odometry gap, failsafe resume) counts at the step that flies it.
+        let external_reset = self.reset_pending;
         let t_start = match self.t_start_s {
             Some(t) => t,
             None => {
@@ -285,8 +290,10 @@ impl Controller {
         }
         if g.reset_funnel {
             self.state = self.state.reinit(t_s);
-            m.funnel_resets += 1;
         }
+        let funnel_reset = g.reset_funnel || external_reset;
+        m.funnel_resets += funnel_reset as u64;
+        self.reset_pending = false;
         let dead_time_s = self.latency.dead_time_s(self.rtt_s);
         let (next, out) =
             ppc::step_with_dead_time(&self.state, &self.ppc_eff, meas, &g.target, dead_time_s);
@@ -331,7 +338,7 @@ impl Controller {
             target_vx_mps: g.target.vel_ned_mps[0],
             target_vy_mps: g.target.vel_ned_mps[1],
             waypoint_index: g.waypoint_index,
-            funnel_reset: g.reset_funnel,
+            funnel_reset,
             t_funnel_s: out.t_rel_s,
             e_m: out.e_body_m,
             rho_p_m: out.rho_p,
@@ -345,6 +352,10 @@ impl Controller {
             funnel_broken_p: out.funnel_broken_p,
             sent: [0, 0],
             pilot_gain: 0.0,
+            tau_max: self.ppc_eff.tau_max,
+            saturated: out.saturated,
+            funnel_broken_v: out.funnel_broken_v,
+            clipped,
         };
         StepOutput {
             verdict: Verdict::Fly,

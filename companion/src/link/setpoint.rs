@@ -2,24 +2,15 @@
 //! by the vehicle's pilot gain) or RC_CHANNELS_OVERRIDE, as ArduSub reads them
 //! (joystick.cpp: channel = 1500 + x·0.4·gain).
 
+// Which message carries the setpoints is configuration (`[vehicle] setpoint`), so it lives in
+// `config::vehicle`, below both this module and `control`.
+pub use crate::config::vehicle::SetpointKind;
 pub use crate::control::AxisDemand;
 use mavedge::ardusub::{PWM_HALF_RANGE_US, PWM_NEUTRAL_US};
 use mavlink::dialects::ardupilotmega::{
     HEARTBEAT_DATA, MANUAL_CONTROL_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
     RC_CHANNELS_OVERRIDE_DATA,
 };
-use serde::{Deserialize, Serialize};
-
-/// Which MAVLink message carries the setpoints.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum SetpointKind {
-    /// MANUAL_CONTROL, scaled by the vehicle's pilot gain so the vehicle receives exactly τ.
-    #[default]
-    ManualControl,
-    /// RC_CHANNELS_OVERRIDE, ch5 forward, ch6 lateral, ch3 throttle at 1500 + 400·τ µs.
-    RcOverride,
-}
 
 /// The MANUAL_CONTROL stick value that makes ArduSub (channel = 1500 + x·0.4·gain) output
 /// 1500 + 400·`tau` µs, and whether it had to be clipped to ±1000.

@@ -696,9 +696,7 @@ mod tests {
         let ws = planner::workspace::load(&m.workspace_path, &Default::default())
             .unwrap()
             .workspace;
-        let opts: planner::pipeline::PlanOptions =
-            toml::Value::Table(m.planner.clone()).try_into().unwrap();
-        let plan = planner::pipeline::plan(&ws, &opts).unwrap();
+        let plan = planner::pipeline::plan(&ws, &m.planner).unwrap();
         let mut f = SimFlight::new(m.controller.clone(), m.actuator_vehicle.clone());
         f.supervisor.depth_m = m.vehicle.depth_m;
         tweak(&mut f);
