@@ -367,3 +367,44 @@ fn a_silent_sitl_is_waited_for_and_a_stalled_backend_gets_the_frame_again() {
     assert!(log.iter().any(|l| l.contains("no servo packet from SITL")));
     assert!(log.iter().any(|l| l.contains("SITL is sending again")));
 }
+
+#[test]
+fn a_world_file_stops_the_hull_at_a_wall_and_sets_the_floor() {
+    let dir = tempfile::tempdir().unwrap();
+    let world = dir.path().join("wall.toml");
+    std::fs::write(
+        &world,
+        "name = \"wall\"\n\
+         obstacles = [{ name = \"wall\", ring = [[2.0, -5.0], [3.0, -5.0], [3.0, 5.0], [2.0, 5.0]] }]\n\
+         [floor]\nkind = \"flat\"\ndepth_m = 8.0\n",
+    )
+    .unwrap();
+    let params = dir.path().join("json.toml");
+    std::fs::write(&params, "[json]\nstart_depth_m = 3.0\n").unwrap();
+    let b = start(&[
+        "--world",
+        world.to_str().unwrap(),
+        "--backend-params",
+        params.to_str().unwrap(),
+    ]);
+    let mut c = SitlClient::new(b.addr, 400.0);
+    run(&mut c, NEUTRAL, 1);
+    // rng_1 from the world's 8 m floor, not the vehicle file's 50 m: below the sensor
+    // (0.127 m under the body origin at about 3 m).
+    let rng = f64::from(c.fdm.rangefinder_m[0]);
+    assert!((rng - (8.0 - 3.0 - 0.127)).abs() < 0.05, "{rng}");
+    run(&mut c, [1100, 1100, 1900, 1900, 1500, 1500], 4000);
+    // The BlueROV2's hull radius: half the diagonal of 0.457 m × 0.338 m.
+    let radius = 0.5 * 0.457f64.hypot(0.338);
+    let x = c.fdm.position[0];
+    assert!((x - (2.0 - radius)).abs() < 1e-3, "stopped at {x}");
+    assert!(f64::from(c.fdm.velocity_ef[0]).abs() < 1e-3);
+    let (s, log) = stop(b);
+    assert_eq!(s["contacts"], 1, "{s}");
+    assert_eq!(s["contact_events"][0]["with"]["obstacle"], 0, "{s}");
+    let warned: Vec<_> = log
+        .iter()
+        .filter(|l| l.contains("SIM: contact with obstacle 0 at 2.0,"))
+        .collect();
+    assert_eq!(warned.len(), 1, "{log:?}");
+}

@@ -9,7 +9,7 @@
 //!             [--signing-key FILE | --signing-passphrase TEXT]
 //! vehicle-emu bench [--sim-seconds 120]
 //! vehicle-emu json [--port 9002] [--bind 127.0.0.1] [--params FILE] [--backend-params FILE]
-//!                  [--current N,E[,D]] [--seed S]
+//!                  [--current N,E[,D]] [--seed S] [--world params/worlds/quay-ahead.toml]
 //! ```
 
 use anyhow::Context;
@@ -70,6 +70,11 @@ struct JsonArgs {
     /// Seed of the current variation.
     #[arg(long)]
     seed: Option<u64>,
+    /// World file (TOML or GeoJSON, as `vehicle-emu --world`): obstacles the hull stops at
+    /// (a warning and a count in the summary per contact) and the floor (for the physics and
+    /// rng_1). GeoJSON is projected about the emulator's default origin.
+    #[arg(long)]
+    world: Option<PathBuf>,
 }
 
 fn json_config(a: &JsonArgs) -> anyhow::Result<server::sitl_json::JsonServerConfig> {
@@ -92,6 +97,21 @@ fn json_config(a: &JsonArgs) -> anyhow::Result<server::sitl_json::JsonServerConf
     }
     if let Some(p) = &a.backend_params {
         cfg.params = vehicle_emu::sitl_json::params::load(p)?;
+    }
+    if let Some(path) = &a.world {
+        let sim = vehicle_emu::sim::SimConfig::default();
+        let origin = geodesy::GeoOrigin {
+            lat_deg: sim.origin_lat_deg,
+            lon_deg: sim.origin_lon_deg,
+        };
+        let world = vehicle_emu::model::world::load(path, origin)?;
+        tracing::info!(
+            world = %world.name,
+            obstacles = world.obstacles.len(),
+            floor = ?world.floor,
+            "world loaded"
+        );
+        cfg.world = Some(world);
     }
     Ok(cfg)
 }

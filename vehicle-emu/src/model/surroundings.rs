@@ -105,6 +105,19 @@ impl Surroundings {
         after: &mut VehicleState,
         t_s: f64,
     ) -> Vec<ContactEvent> {
+        let events = self.contact(before, after, t_s);
+        self.ping(after, t_s);
+        events
+    }
+
+    /// The contact part of [`Self::step`] alone (no pings): constrains `after` against the
+    /// world and returns the contacts that began. Nothing without a world file.
+    pub fn contact(
+        &mut self,
+        before: &VehicleState,
+        after: &mut VehicleState,
+        t_s: f64,
+    ) -> Vec<ContactEvent> {
         let mut events = Vec::new();
         if self.watched {
             let touches =
@@ -122,6 +135,11 @@ impl Surroundings {
                 );
             }
         }
+        events
+    }
+
+    /// The sonar pings due by `t_s`, from the state `after` the step.
+    fn ping(&mut self, after: &VehicleState, t_s: f64) {
         let scene = Scene {
             world: &self.world,
             floor: self.floor,
@@ -135,6 +153,5 @@ impl Surroundings {
             let pose = SensorPose::of(after, e.params().mount_position_m);
             e.advance(t_s, &pose, &scene);
         }
-        events
     }
 }

@@ -17,6 +17,7 @@ use anyhow::Context;
 use serde::Serialize;
 
 use crate::model::params::VehicleParams;
+use crate::model::world::{ContactEvent, World};
 use crate::sitl_json::backend::{Backend, BackendCounters, Handled};
 use crate::sitl_json::frame::{self, FrameError};
 use crate::sitl_json::params::JsonBackendParams;
@@ -34,6 +35,8 @@ pub struct JsonServerConfig {
     pub bind: SocketAddr,
     pub vehicle: VehicleParams,
     pub params: JsonBackendParams,
+    /// The world file (`--world`): obstacles the hull stops at, the floor. None: open water.
+    pub world: Option<World>,
 }
 
 impl Default for JsonServerConfig {
@@ -42,6 +45,7 @@ impl Default for JsonServerConfig {
             bind: SocketAddr::from(([127, 0, 0, 1], DEFAULT_PORT)),
             vehicle: VehicleParams::default(),
             params: JsonBackendParams::default(),
+            world: None,
         }
     }
 }
@@ -64,6 +68,10 @@ pub struct JsonSummary {
     pub silences: u64,
     /// Answers the socket refused to send.
     pub send_errors: u64,
+    /// Contacts of the hull with the world's obstacles or floor (0 without `--world`; each
+    /// also logged as a "SIM: contact with …" warning), and the first of them.
+    pub contacts: u64,
+    pub contact_events: Vec<ContactEvent>,
 }
 
 /// The bound backend, before its loop runs.
@@ -86,7 +94,7 @@ impl JsonServer {
         let silence = Duration::from_secs_f64(cfg.params.silence_warning_s);
         Ok(JsonServer {
             socket,
-            backend: Backend::new(cfg.vehicle, cfg.params),
+            backend: Backend::with_world(cfg.vehicle, cfg.params, cfg.world)?,
             silence,
             sitl: None,
             summary: JsonSummary::default(),
@@ -189,6 +197,8 @@ impl JsonServer {
             0.0
         };
         s.sitl = self.sitl.map(|a| a.to_string());
+        s.contacts = self.backend.contacts();
+        s.contact_events = self.backend.contact_events().to_vec();
         self.summary
     }
 
@@ -227,7 +237,7 @@ fn is_power_of_ten(mut n: u64) -> bool {
     if n == 0 {
         return false;
     }
-    while n % 10 == 0 {
+    while n.is_multiple_of(10) {
         n /= 10;
     }
     n == 1

@@ -23,6 +23,14 @@
 //! = motor 1..6 by default, ArduSub's vectored-frame order), then the vehicle file's T200
 //! model (dead band, thrust curve, first-order lag) inside the physics step. A channel at 0
 //! (no pulse: SITL's outputs before they are set up) stops its thruster.
+//!
+//! With a world file ([`Backend::with_world`], `vehicle-emu json --world FILE`) each physics
+//! sub-step is followed by the emulator's contact constraint (`model::surroundings`, the
+//! same code as `Sim::step`): the hull stops at the obstacles and the floor, each contact
+//! is counted and logged as a warning with the emulator's "SIM: contact ..." text, and the
+//! world's floor (if it has one) is the floor of the physics and of `rng_1`. The answer's
+//! acceleration is taken after the constraint, so the IMU feels a stop at a wall. Without a
+//! world nothing of this runs.
 
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -30,6 +38,8 @@ use serde::Serialize;
 use crate::model::environment::Environment;
 use crate::model::params::VehicleParams;
 use crate::model::physics::{Model, VehicleState};
+use crate::model::surroundings::Surroundings;
+use crate::model::world::{ContactEvent, World};
 use crate::sitl_json::frame::{self, FrameError, ServoFrame};
 use crate::sitl_json::params::JsonBackendParams;
 use crate::sitl_json::state::{SensorAnswer, rangefinder_range_m};
@@ -113,6 +123,9 @@ pub struct Backend {
     answer: SensorAnswer,
     datagram: Vec<u8>,
     counters: BackendCounters,
+    /// The world file's obstacles and floor, with the contacts (None: open water, the
+    /// vehicle file's floor, no contact watched).
+    surroundings: Option<Surroundings>,
 }
 
 impl Backend {
@@ -139,9 +152,37 @@ impl Backend {
             answer: SensorAnswer::with_accel(0.0, &start, &Vector3::zeros(), 0.0, None),
             datagram: Vec::with_capacity(512),
             counters: BackendCounters::default(),
+            surroundings: None,
         };
         b.answer_start();
         b
+    }
+
+    /// A backend whose vehicle moves in `world` (None: as [`Self::new`]). Errors if the
+    /// start position lies inside one of its obstacles.
+    pub fn with_world(
+        vehicle: VehicleParams,
+        params: JsonBackendParams,
+        world: Option<World>,
+    ) -> anyhow::Result<Self> {
+        let mut b = Self::new(vehicle, params);
+        let Some(world) = world else {
+            return Ok(b);
+        };
+        let s = Surroundings::new(Some(world), &b.vehicle, 0.0);
+        let p = b.start.pos_ned_m;
+        if let Some(k) = s.inside_obstacle([p.x, p.y, p.z]) {
+            anyhow::bail!(
+                "world {}: the vehicle starts at ({:.2}, {:.2}, {:.2}) inside obstacle {k}; move the obstacle or the vehicle's start",
+                s.world().source,
+                p.x,
+                p.y,
+                p.z
+            );
+        }
+        b.surroundings = Some(s);
+        b.answer_start();
+        Ok(b)
     }
 
     /// Handles one datagram from SITL. On success the answer to send back is [`Self::answer`].
@@ -249,12 +290,16 @@ impl Backend {
 
     fn rangefinder(&self) -> Option<f64> {
         self.params.rangefinder.then(|| {
-            rangefinder_range_m(
-                &self.state,
-                &self.rangefinder_body_m,
-                self.env.sample().floor_depth_m,
-            )
+            rangefinder_range_m(&self.state, &self.rangefinder_body_m, self.floor_depth_m())
         })
+    }
+
+    /// Earth-frame z of the floor under the vehicle: the world's, else the vehicle file's.
+    fn floor_depth_m(&self) -> f64 {
+        match &self.surroundings {
+            Some(s) => s.floor_depth_under(&self.state),
+            None => self.env.sample().floor_depth_m,
+        }
     }
 
     /// One frame of `dt_s`; false if the state stopped being finite.
@@ -263,10 +308,26 @@ impl Backend {
         let max_h = self.model.dt_s();
         let n = ((dt_s / max_h) - 1e-9).ceil().max(1.0) as u32;
         let h = dt_s / f64::from(n);
-        for _ in 0..n {
-            let sample = self.env.sample();
-            self.state = self.model.step(&self.state, &self.pwm_us, &sample, h);
+        for i in 1..=n {
+            let mut sample = self.env.sample();
+            let Some(surroundings) = self.surroundings.as_mut() else {
+                self.state = self.model.step(&self.state, &self.pwm_us, &sample, h);
+                self.env.advance(h);
+                continue;
+            };
+            sample.floor_depth_m = surroundings.floor_depth_under(&self.state);
+            let sub_before = self.state;
+            self.state = self.model.step(&sub_before, &self.pwm_us, &sample, h);
             self.env.advance(h);
+            let t_s = self.time_s + h * f64::from(i);
+            for e in surroundings.contact(&sub_before, &mut self.state, t_s) {
+                tracing::warn!(
+                    time_s = e.time_s,
+                    speed_mps = e.speed_mps,
+                    "{}",
+                    e.statustext()
+                );
+            }
         }
         self.time_s += dt_s;
         let rng = self.rangefinder();
@@ -317,6 +378,20 @@ impl Backend {
 
     pub fn counters(&self) -> &BackendCounters {
         &self.counters
+    }
+
+    /// Contacts with the world since start (restarts included; 0 without a world).
+    pub fn contacts(&self) -> u64 {
+        self.surroundings
+            .as_ref()
+            .map_or(0, |s| s.contacts().count())
+    }
+
+    /// The first contact events (the summary's list).
+    pub fn contact_events(&self) -> &[ContactEvent] {
+        self.surroundings
+            .as_ref()
+            .map_or(&[], |s| s.contacts().events())
     }
 
     pub fn params(&self) -> &JsonBackendParams {

@@ -186,8 +186,10 @@ mod tests {
     fn gravity_moves_to_body_x_when_pitched_nose_up() {
         // Nose up 90°: body x points up, so the accelerometer's x reads +g (it is pushed up
         // along its own x axis, as a level one is pushed up along −z).
-        let mut s = VehicleState::default();
-        s.att = UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0);
+        let mut s = VehicleState {
+            att: UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.0),
+            ..Default::default()
+        };
         let f = specific_force_body(&s.att, &Vector3::zeros(), G);
         assert!(close(f.as_slice(), &[G, 0.0, 0.0], 1e-9), "{f}");
         // Rolled right 90°: body y points down, reads −g.

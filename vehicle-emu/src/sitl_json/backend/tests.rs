@@ -371,3 +371,85 @@ fn a_physics_blow_up_resets_the_vehicle_and_says_so_with_the_timestamp() {
     assert!(b.sensors().is_finite());
     assert_eq!(json(&b)["timestamp"].as_f64(), Some(0.0));
 }
+
+/// Full forward surge: the four horizontal thrusters at full throw.
+const FULL_FWD: [u16; 6] = [1100, 1100, 1900, 1900, 1500, 1500];
+
+/// A quay wall 3 m north of the start, through the surface, over a 12 m floor.
+fn quay_world() -> World {
+    crate::model::world::from_toml_str(
+        "name = \"quay\"\n\
+         obstacles = [{ name = \"quay\", ring = [[3.0, -10.0], [5.0, -10.0], [5.0, 10.0], [3.0, 10.0]] }]\n\
+         [floor]\nkind = \"flat\"\ndepth_m = 12.0\n",
+        "quay.toml",
+        "quay",
+    )
+    .unwrap()
+}
+
+#[test]
+fn full_surge_at_a_quay_wall_stops_at_the_hull_radius_and_counts_one_contact() {
+    let params = JsonBackendParams {
+        start_depth_m: 5.0,
+        ..Default::default()
+    };
+    let mut b = Backend::with_world(neutral_vehicle(), params, Some(quay_world())).unwrap();
+    let rb = &b.vehicle().rigid_body;
+    let radius = crate::model::world::Hull::of_frame(rb.length_m, rb.width_m, rb.height_m).radius_m;
+    // The world's floor, not the vehicle file's 50 m: 12 − 5 − 0.127 below the sensor.
+    let rng = b.sensors().rng_1_m.unwrap();
+    assert!((rng - (12.0 - 5.0 - 0.127)).abs() < 1e-9, "{rng}");
+    let mut min_ax = 0.0f64;
+    for k in 0..4000u32 {
+        b.handle_frame(&frame(k, 400, FULL_FWD));
+        min_ax = min_ax.min(b.sensors().imu.accel_body_mps2[0]);
+        assert!(b.state().pos_ned_m.x <= 3.0 - radius + 1e-9, "frame {k}");
+    }
+    let s = *b.state();
+    assert!(
+        (s.pos_ned_m.x - (3.0 - radius)).abs() < 1e-6,
+        "{}",
+        s.pos_ned_m
+    );
+    assert!(s.vel_ned_mps().x.abs() < 1e-9, "{}", s.vel_ned_mps());
+    assert_eq!(b.contacts(), 1);
+    let e = b.contact_events()[0];
+    assert_eq!(e.with, crate::model::world::ContactWith::Obstacle(0));
+    assert!(
+        e.statustext()
+            .starts_with("SIM: contact with obstacle 0 at 3.0,"),
+        "{}",
+        e.statustext()
+    );
+    // The stop is a deceleration the accelerometer feels (a full-speed stop in one frame).
+    assert!(min_ax < -50.0, "{min_ax}");
+    assert_eq!(b.counters().frames_stepped, 4000);
+}
+
+#[test]
+fn a_start_inside_an_obstacle_is_refused() {
+    let params = JsonBackendParams {
+        start_heading_deg: 0.0,
+        ..Default::default()
+    };
+    let mut w = quay_world();
+    w.obstacles[0].ring =
+        crate::model::world::Ring::new(vec![[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]);
+    let e = Backend::with_world(VehicleParams::default(), params, Some(w)).unwrap_err();
+    assert!(e.to_string().contains("inside obstacle 0"), "{e}");
+}
+
+#[test]
+fn without_a_world_the_backend_is_unchanged() {
+    let mut a = backend();
+    let mut b =
+        Backend::with_world(VehicleParams::default(), JsonBackendParams::default(), None).unwrap();
+    for k in 0..4000u32 {
+        a.handle_frame(&frame(k, 400, FULL_FWD));
+        b.handle_frame(&frame(k, 400, FULL_FWD));
+    }
+    assert_eq!(a.answer(), b.answer());
+    assert_eq!(a.state(), b.state());
+    assert_eq!(b.contacts(), 0);
+    assert!(a.state().pos_ned_m.x > 1.0, "{}", a.state().pos_ned_m);
+}
