@@ -219,8 +219,11 @@ struct Row {
     json: (f64, f64),
 }
 
+/// A step case: its name, the unit of its steady value, the sticks, and what it measures.
+type StepCase = (&'static str, &'static str, Sticks, fn(&Sample) -> f64);
+
 fn steps() -> Vec<Row> {
-    let cases: [(&str, &str, Sticks, fn(&Sample) -> f64); 4] = [
+    let cases: [StepCase; 4] = [
         ("surge x=500", "m/s", sticks(500, 0, 500, 0), |s| s.u),
         ("sway y=500", "m/s", sticks(0, 500, 500, 0), |s| s.v),
         ("heave z=250 (down)", "m/s", sticks(0, 0, 250, 0), |s| {

@@ -105,7 +105,11 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
         None => m.actuator_vehicle.clone(),
     };
     if let Some([p, v]) = a.odometry_noise {
-        if !(p.is_finite() && v.is_finite() && (0.0..=10.0).contains(&p) && (0.0..=10.0).contains(&v)) {
+        if !(p.is_finite()
+            && v.is_finite()
+            && (0.0..=10.0).contains(&p)
+            && (0.0..=10.0).contains(&v))
+        {
             return Err(anyhow!(
                 "--odometry-noise {p},{v}: position m and velocity m/s must be in [0, 10]"
             ));

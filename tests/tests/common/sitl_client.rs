@@ -175,8 +175,10 @@ impl SitlClient {
         let sock = UdpSocket::bind("127.0.0.1:0").expect("bind the SITL socket");
         sock.set_read_timeout(Some(Duration::from_millis(u64::from(UDP_TIMEOUT_MS))))
             .unwrap();
-        let mut fdm = Fdm::default();
-        fdm.rangefinder_m = [f32::NAN; 6];
+        let fdm = Fdm {
+            rangefinder_m: [f32::NAN; 6],
+            ..Default::default()
+        };
         SitlClient {
             sock,
             target,
