@@ -67,11 +67,6 @@ pub struct SimFlight {
     pub loop_delay_s: f64,
     /// The link between companion and vehicle (default: none, instant and lossless).
     pub link: LinkModel,
-    /// Send the Sim's truth as SIMSTATE beside each ATTITUDE (EXTRA1, as ArduPilot SITL
-    /// does), so that the flight records its true track through the same message and code
-    /// path as against SITL. Default true; to be dropped once the emulator streams SIMSTATE
-    /// itself (its navigation model, issue 16), which it does not yet.
-    pub compose_simstate: bool,
 }
 
 /// One direction of a simulated link.
@@ -229,7 +224,6 @@ impl SimFlight {
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
             link: LinkModel::default(),
-            compose_simstate: true,
         }
     }
 }
@@ -475,13 +469,10 @@ fn run_loop<T: Taps>(
             ));
         }
         inbox.clear();
-        let mut attitude = false;
+        // The emulator streams SIMSTATE (its truth) in EXTRA1 as ArduPilot SITL does: the
+        // true track reaches the companion through the same message as against SITL.
         for o in sim.drain_outbox() {
-            attitude |= matches!(o.msg, MavMessage::ATTITUDE(_));
             inbox.extend(down.send(now_us, o.msg));
-        }
-        if attitude && f.compose_simstate && sim.position_available() {
-            inbox.extend(down.send(now_us, simstate(&sim)));
         }
         while let Some(m) = down.arrived(now_us) {
             inbox.push(m);
@@ -554,22 +545,6 @@ fn run_loop<T: Taps>(
         messages: [received, sent],
         heartbeats_out,
         statustexts: vehicle.statustexts,
-    })
-}
-
-/// SIMSTATE of the Sim's truth, as ArduPilot SITL fills it (`SITL::simstate_send`: true
-/// attitude in radians, lat/lng in degE7).
-fn simstate(sim: &Sim) -> MavMessage {
-    let t = sim.telemetry();
-    let (lat, lng) =
-        vehicle_emu::protocol::streams::ned_to_latlon_e7(&t, t.pos_ned_m[0], t.pos_ned_m[1]);
-    MavMessage::SIMSTATE(SIMSTATE_DATA {
-        lat,
-        lng,
-        roll: t.estimate.roll_rad as f32,
-        pitch: t.estimate.pitch_rad as f32,
-        yaw: t.estimate.yaw_rad as f32,
-        ..Default::default()
     })
 }
 
