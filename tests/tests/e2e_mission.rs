@@ -430,14 +430,11 @@ fn box_mission_off_the_table_holds_its_funnels_and_thrust_limits_at_the_vehicle(
     assert!(f(&r, "coverage") >= 0.9, "{r}");
     assert_inside_funnels(&out);
     assert_tau_within_limits(&out, &r, OFF_TABLE);
-    // Our emulator as a process sends no SIMSTATE (yet): no coverage on the seafloor, and why.
-    assert!(r["coverage_true"].is_null(), "{r}");
-    assert!(
-        r["coverage_true_reason"]
-            .as_str()
-            .is_some_and(|s| s.contains("no SIMSTATE")),
-        "{r}"
-    );
+    // The emulator streams its truth as SIMSTATE (as ArduPilot SITL does): coverage on the
+    // seafloor beside the estimate's, and (navigation `perfect`) an estimate within a few mm.
+    assert!(f(&r, "coverage_true") >= 0.9, "{r}");
+    assert!(r["coverage_true_reason"].is_null(), "{r}");
+    assert!(f(&r, "max_estimate_error_m") < 0.05, "{r}");
 }
 
 #[test]

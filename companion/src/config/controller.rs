@@ -354,7 +354,7 @@ pub struct ControllerConfig {
     pub guidance: GuidanceParams,
     pub latency: LatencyParams,
     /// `[filter]`: the measurement filter (not in the paper; `control::filter`).
-    pub filter: crate::control::filter::FilterParams,
+    pub filter: crate::config::filter::FilterParams,
 }
 
 /// `[controller]` of a mission file: the controller file, and sections that replace its own.
@@ -373,7 +373,7 @@ pub struct ControllerSection {
     pub latency: Option<LatencyParams>,
     /// `[controller.filter]`: replaces the file's `[filter]` (the measurement filter,
     /// `control::filter`).
-    pub filter: Option<crate::control::filter::FilterParams>,
+    pub filter: Option<crate::config::filter::FilterParams>,
 }
 
 /// Why a controller parameter file could not be used.

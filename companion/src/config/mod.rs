@@ -16,6 +16,7 @@ pub mod controller;
 pub mod dive;
 pub mod emulator;
 pub mod failsafe;
+pub mod filter;
 pub mod mission;
 pub mod timeouts;
 pub mod vehicle;

@@ -94,7 +94,8 @@ fn compare(
                     if t.contains_key(k) || exempt.contains(&p.as_str()) {
                         continue;
                     }
-                    if v.is_null() {
+                    // Absent by default: none, or an empty table of overrides.
+                    if v.is_null() || v.as_object().is_some_and(|o| o.is_empty()) {
                         if !commented.contains(&p) {
                             errors.push(format!(
                                 "field {p} (absent by default) is not shown as `# {k} = …` in the file"
@@ -201,6 +202,38 @@ fn every_shipped_key_is_a_field_and_every_default_a_key() {
     assert_eq!(vehicle_emu::model::params::load(&f).unwrap(), v);
     check(&f, serde_json::to_value(&v).unwrap(), true, &[]);
     checked.insert(f);
+
+    // Other vehicle files (e.g. bluerov2-14v.toml, thrusters off the table): every key a field, read
+    // back as written.
+    for e in std::fs::read_dir(p.join("vehicle")).unwrap() {
+        let f = e.unwrap().path();
+        if checked.contains(&f) || f.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let v = vehicle_emu::model::params::load(&f).unwrap_or_else(|e| panic!("{e}"));
+        check(&f, serde_json::to_value(&v).unwrap(), false, &[]);
+        checked.insert(f);
+    }
+
+    // The SITL JSON backend's file is its compiled-in `[json]`.
+    let f = p.join("sitl/json.toml");
+    let json = vehicle_emu::sitl_json::params::JsonBackendFile::default();
+    assert_eq!(vehicle_emu::sitl_json::params::load(&f).unwrap(), json.json);
+    check(&f, serde_json::to_value(&json).unwrap(), true, &[]);
+    checked.insert(f);
+
+    // World files: the emulator's loader refuses unknown keys.
+    for e in std::fs::read_dir(p.join("worlds")).unwrap() {
+        let f = e.unwrap().path();
+        let sim = vehicle_emu::sim::SimConfig::default();
+        let origin = geodesy::GeoOrigin {
+            lat_deg: sim.origin_lat_deg,
+            lon_deg: sim.origin_lon_deg,
+        };
+        vehicle_emu::model::world::load(&f, origin)
+            .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+        checked.insert(f);
+    }
 
     // Mission files: every key a field, read back as written.
     for e in std::fs::read_dir(p.join("missions")).unwrap() {

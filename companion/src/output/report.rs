@@ -724,10 +724,12 @@ pub fn rebuild(
     // What only the flight knew, as it wrote it.
     let mut json = serde_json::to_value(&report).map_err(|e| invalid("report.json", &e))?;
     if let (Some(p), Some(j)) = (previous, json.as_object_mut()) {
+        // A field the flight's report left out was none (skipped when serialised).
         for k in FLIGHT_RECORD {
-            if let Some(v) = p.get(*k) {
-                j.insert(k.to_string(), v.clone());
-            }
+            match p.get(*k) {
+                Some(v) => j.insert(k.to_string(), v.clone()),
+                None => j.remove(*k),
+            };
         }
     }
     write_report_files(

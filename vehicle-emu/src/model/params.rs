@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
 use crate::model::navigation::params::NavigationSection;
-use crate::model::sonar::{EchosounderParams, ScanningSonarParams};
+use crate::model::sonar::params::{EchosounderParams, ScanningSonarParams};
 use crate::model::thrusters::T200Params;
 
 /// The fastest water current the model accepts, m/s: ten knots, far beyond what any ROV
