@@ -128,15 +128,19 @@ struct Row {
     time_s: f64,
 }
 
-/// `shared/gtsplib` in an ancestor of the repository (or of the working directory).
+/// `shared/gtsplib` in the working directory or one of its ancestors. Never the checkout the
+/// binary was built from: an installed binary looks only where it is run.
 fn default_dir() -> anyhow::Result<PathBuf> {
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let cwd = std::env::current_dir().unwrap_or_default();
-    repo.ancestors()
-        .chain(cwd.ancestors())
+    let cwd = std::env::current_dir().context("reading the working directory")?;
+    cwd.ancestors()
         .map(|a| a.join("shared/gtsplib"))
         .find(|p| p.join("optima.tsv").is_file())
-        .context("no shared/gtsplib/optima.tsv found next to the repository; give DIR")
+        .with_context(|| {
+            format!(
+                "no shared/gtsplib/optima.tsv in {} or above it; give DIR",
+                cwd.display()
+            )
+        })
 }
 
 /// `instance → optimum` from optima.tsv (header line first, tab-separated).
