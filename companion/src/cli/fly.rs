@@ -246,6 +246,7 @@ struct Flight {
     timeouts: Timeouts,
     dive: Dive,
     failsafe: Failsafe,
+    takeover: crate::config::takeover::Takeover,
     /// Take lockstep if the vehicle offers it.
     lockstep: bool,
     files: ParameterFiles,
@@ -295,6 +296,7 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
         timeouts: s.timeouts,
         dive: s.dive,
         failsafe: s.failsafe,
+        takeover: s.takeover,
         lockstep,
         files: ParameterFiles {
             plan: Some(absolute(plan)),
@@ -426,6 +428,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         timeouts: m.timeouts,
         dive: m.dive,
         failsafe: m.failsafe,
+        takeover: m.takeover,
         lockstep,
         files: m.files,
     };
@@ -486,6 +489,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     sp.timeouts = f.timeouts.clone();
     sp.dive = f.dive.clone();
     sp.failsafe = f.failsafe.clone();
+    sp.takeover = f.takeover.clone();
     sp.actuator = f.actuator.clone();
     sp.watchdog = f.watchdog.clone();
     sp.lockstep = f.lockstep;
@@ -541,6 +545,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         Vehicle::Link { endpoint, emu } => {
             let mut opts = RunOptions::new(endpoint, sp, out_dir.clone());
             opts.link.gcs_sysid = f.vehicle.gcs_sysid;
+            opts.supervisor.own_ids = (opts.link.gcs_sysid, opts.link.gcs_compid);
             opts.progress = !fly.quiet;
             opts.signing_key = fly.signing_key()?;
             opts.coverage_water = Some(water);

@@ -61,6 +61,8 @@ pub struct MissionFile {
     pub dive: Dive,
     #[serde(default)]
     pub failsafe: Failsafe,
+    #[serde(default)]
+    pub takeover: crate::config::takeover::Takeover,
 }
 
 /// Where a set of parameters came from: a file the user named, or the values compiled into the binary.
@@ -135,6 +137,7 @@ pub struct Mission {
     pub timeouts: Timeouts,
     pub dive: Dive,
     pub failsafe: Failsafe,
+    pub takeover: crate::config::takeover::Takeover,
     /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
     pub actuator_vehicle: VehicleParams,
     /// What was read.
@@ -197,7 +200,8 @@ impl MissionFile {
         self.watchdog.validate()?;
         self.timeouts.validate()?;
         self.dive.validate()?;
-        self.failsafe.validate()
+        self.failsafe.validate()?;
+        self.takeover.validate()
     }
 }
 
@@ -311,6 +315,7 @@ impl Mission {
             timeouts: file.timeouts,
             dive: file.dive,
             failsafe: file.failsafe,
+            takeover: file.takeover,
             actuator_vehicle,
         })
     }

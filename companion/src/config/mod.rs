@@ -18,6 +18,7 @@ pub mod emulator;
 pub mod failsafe;
 pub mod filter;
 pub mod mission;
+pub mod takeover;
 pub mod timeouts;
 pub mod vehicle;
 

@@ -29,6 +29,11 @@ pub struct FlightMetrics {
     /// Times the mission re-armed and went on after the vehicle's failsafe disarmed it
     /// (`after_failsafe_disarm = "resume"`).
     pub failsafe_resumes: u32,
+    /// Times someone else took control (another GCS's pilot input, a mode we did not ask
+    /// for): the mission paused silent.
+    pub takeovers: u32,
+    /// Pauses an operator asked for (COMMAND_LONG, the page).
+    pub pauses: u32,
     pub odometry_rate_hz: Option<f64>,
     pub pilot_gain: Option<f64>,
     /// τ_max that cannot be reached at the vehicle's pilot gain (MANUAL_CONTROL): [surge, sway].

@@ -37,6 +37,43 @@ use std::time::{Duration, SystemTime};
 use tokio::time::Instant;
 use tracing::{debug, error, info};
 
+/// A STATUSTEXT from us: what a router hands to every GCS (Cockpit and QGroundControl
+/// show it). MAVLink 2 carries 50 characters; longer text is cut there.
+pub fn statustext(level: tracing::Level, text: &str) -> MavMessage {
+    use mavlink::dialects::ardupilotmega::{MavSeverity, STATUSTEXT_DATA};
+    let severity = match level {
+        tracing::Level::ERROR => MavSeverity::MAV_SEVERITY_ERROR,
+        tracing::Level::WARN => MavSeverity::MAV_SEVERITY_WARNING,
+        tracing::Level::INFO => MavSeverity::MAV_SEVERITY_INFO,
+        _ => MavSeverity::MAV_SEVERITY_DEBUG,
+    };
+    let mut end = text.len().min(50);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: text[..end].into(),
+        ..Default::default()
+    })
+}
+
+/// Our COMMAND_ACK to `command` from (`sysid`, `compid`).
+pub fn command_ack(
+    command: MavCmd,
+    result: mavlink::dialects::ardupilotmega::MavResult,
+    sysid: u8,
+    compid: u8,
+) -> MavMessage {
+    MavMessage::COMMAND_ACK(mavlink::dialects::ardupilotmega::COMMAND_ACK_DATA {
+        command,
+        result,
+        target_system: sysid,
+        target_component: compid,
+        ..Default::default()
+    })
+}
+
 /// Message ids we request streams for.
 pub const MSG_ID_LOCAL_POSITION_NED: u32 = 32;
 pub const MSG_ID_ATTITUDE: u32 = 30;
@@ -51,7 +88,8 @@ pub use mavedge::{Endpoint, EndpointKind};
 pub struct LinkConfig {
     /// Our system id: ArduSub accepts pilot input only from `SYSID_MYGCS` (default 255).
     pub gcs_sysid: u8,
-    /// Our component id (190 = MAV_COMP_ID_MISSIONPLANNER, what QGroundControl uses).
+    /// Our component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER, a companion computer: a GCS
+    /// addresses pause / resume / abort to it; ArduSub ignores the component of pilot input).
     pub gcs_compid: u8,
     /// Talk only to this vehicle system id; `None` = the first vehicle heard.
     pub vehicle_sysid: Option<u8>,
@@ -69,7 +107,7 @@ impl Default for LinkConfig {
     fn default() -> Self {
         LinkConfig {
             gcs_sysid: 255,
-            gcs_compid: 190,
+            gcs_compid: 191,
             vehicle_sysid: None,
             heartbeat_period_s: 1.0,
             keepalive_period_s: 0.1,
@@ -140,6 +178,8 @@ pub struct Link<T: Transport = UdpTransport> {
     lockstep: Option<SetpointKind>,
     /// `vehicle.odometry_count` when the last setpoint was sent.
     answered_odometry: u64,
+    /// Someone else flies (a takeover): no pilot input of ours at all.
+    silent: bool,
     /// When the datagram of the latest odometry sample arrived: the kernel's receive time
     /// of a UDP socket, else when it was read.
     odometry_rx: Option<SystemTime>,
@@ -201,6 +241,7 @@ impl<T: Transport> Link<T> {
             buf: vec![0u8; mavedge::MAX_DATAGRAM_LEN + 1],
             lockstep: None,
             answered_odometry: 0,
+            silent: false,
             odometry_rx: None,
             rx_fd: None,
             timesync: Default::default(),
@@ -314,6 +355,9 @@ impl<T: Transport> Link<T> {
         demand: AxisDemand,
         kind: SetpointKind,
     ) -> Result<bool, LinkError> {
+        if self.silent {
+            return Ok(false);
+        }
         let gain = self.pilot_gain();
         let (sys, comp) = self.target();
         let (msg, clipped) = encode_setpoint(demand, kind, gain, sys, comp);
@@ -337,6 +381,14 @@ impl<T: Transport> Link<T> {
 
     /// Stream this demand as a setpoint of this kind on the keep-alive period (neutral
     /// while armed but not flying, the dive's during the dive), or stop with `None`.
+    /// `true`: send no pilot input at all (setpoints and the keep-alive are dropped; GCS
+    /// heartbeats and requests continue). In lockstep each sample is then answered with an
+    /// RC_CHANNELS_OVERRIDE that leaves every channel as it is (UINT16_MAX), which moves
+    /// the emulator's clock and takes no channel from whoever flies.
+    pub fn set_silent(&mut self, silent: bool) {
+        self.silent = silent;
+    }
+
     pub fn set_keepalive(&mut self, keepalive: Option<(SetpointKind, AxisDemand)>) {
         self.keepalive = keepalive;
     }
@@ -395,7 +447,26 @@ impl<T: Transport> Link<T> {
             self.ts_last = Some(Instant::now());
         }
         if let Some(kind) = self.lockstep {
-            if self.vehicle.odometry_count > self.answered_odometry {
+            if self.silent && self.vehicle.odometry_count > self.answered_odometry {
+                let (sys, comp) = self.target();
+                let msg = MavMessage::RC_CHANNELS_OVERRIDE(
+                    mavlink::dialects::ardupilotmega::RC_CHANNELS_OVERRIDE_DATA {
+                        target_system: sys,
+                        target_component: comp,
+                        chan1_raw: u16::MAX,
+                        chan2_raw: u16::MAX,
+                        chan3_raw: u16::MAX,
+                        chan4_raw: u16::MAX,
+                        chan5_raw: u16::MAX,
+                        chan6_raw: u16::MAX,
+                        chan7_raw: u16::MAX,
+                        chan8_raw: u16::MAX,
+                        ..Default::default()
+                    },
+                );
+                self.send(&msg).await?;
+                self.answered_odometry = self.vehicle.odometry_count;
+            } else if self.vehicle.odometry_count > self.answered_odometry {
                 let (kind, d) = self.keepalive.unwrap_or((kind, AxisDemand::NEUTRAL));
                 self.send_setpoint(d, kind).await?;
             }

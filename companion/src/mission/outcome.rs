@@ -50,6 +50,10 @@ pub enum AbortReason {
     LinkError { error: String },
     /// Something inside the supervisor or the control step panicked; the wind-down still ran.
     Panic { message: String },
+    /// An operator asked to abort (COMMAND_LONG to the companion, the mission page).
+    Operator { by: String },
+    /// A resume after a pause or a takeover failed (ALT_HOLD, the dive).
+    ResumeFailed { error: String },
     /// The run stopped without writing its report (a crash, a kill): what `companion report`
     /// concludes from control.csv alone.
     Unreported {
@@ -114,6 +118,10 @@ impl std::fmt::Display for AbortReason {
                 write!(f, "mission took longer than {limit_s:.0} s (wall clock)")
             }
             AbortReason::Dive { error } => write!(f, "dive: {error}"),
+            AbortReason::Operator { by } => write!(f, "aborted by the operator ({by})"),
+            AbortReason::ResumeFailed { error } => {
+                write!(f, "resuming after a pause or takeover failed: {error}")
+            }
             AbortReason::LinkError { error } => write!(f, "link error: {error}"),
             AbortReason::Panic { message } => {
                 write!(f, "internal error in the control loop: {message}")
@@ -369,6 +377,42 @@ pub struct FlightOutcome {
     pub statustexts: Vec<StatusText>,
     pub tlog_path: PathBuf,
     pub csv_path: PathBuf,
+    /// Control taken by someone else (report.json `takeovers`).
+    pub takeovers: Vec<TakeoverRecord>,
+    /// Pauses an operator asked for (report.json `pauses`).
+    pub pauses: Vec<PauseRecord>,
+}
+
+/// Someone else took control in flight: report.json's `takeovers`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TakeoverRecord {
+    /// Vehicle time when the companion saw it and went silent, s.
+    pub at_vehicle_s: Option<f64>,
+    /// What showed it, in words (the message and its sender, or the mode).
+    pub by: String,
+    /// The other source's system and component id, where a message showed them (a mode
+    /// change alone does not say who: ArduSub's HEARTBEAT carries no author).
+    pub by_sysid: Option<u8>,
+    pub by_compid: Option<u8>,
+    /// The supervisor's phase when it happened.
+    pub phase: String,
+    /// Vehicle time of the other source's latest pilot input, s.
+    pub last_input_vehicle_s: Option<f64>,
+    /// How long the other source sent pilot input: latest input − detection, s (vehicle time).
+    pub duration_s: Option<f64>,
+    /// Vehicle time the mission resumed (or was aborted), s; `None`: it ended paused.
+    pub resumed_at_vehicle_s: Option<f64>,
+}
+
+/// An operator's pause: report.json's `pauses`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PauseRecord {
+    /// Vehicle time of the pause, s.
+    pub at_vehicle_s: Option<f64>,
+    /// Who asked.
+    pub by: String,
+    /// Vehicle time the mission resumed (or was aborted), s.
+    pub resumed_at_vehicle_s: Option<f64>,
 }
 
 impl FlightOutcome {

@@ -15,7 +15,7 @@ use crate::mission::latency::LatencyHistogram;
 pub use crate::mission::outcome::RunError;
 use crate::mission::outcome::{Ending, FlightOutcome, LogStats, StartFailure};
 use crate::mission::supervisor::{
-    Command, Event, OperatorRequest, Supervisor, SupervisorParams, View, log,
+    Command, Event, OperatorRequest, Requester, Supervisor, SupervisorParams, View, log,
 };
 use crate::output::recorder::{DEFAULT_CAPACITY, ProgressSetup, Recorder};
 use crate::tlog::Tlog;
@@ -127,6 +127,16 @@ pub async fn fly(
             (Ok(Some((h, msg))), None) if link.vehicle.is_vehicle(h) => {
                 sup.handle(&view, Event::Heard(msg), &mut cmds)
             }
+            // Another GCS's traffic, as a router delivers it.
+            (Ok(Some((h, msg))), None) if link.vehicle.sysid.is_some() => sup.handle(
+                &view,
+                Event::Other {
+                    sysid: h.system_id as u8,
+                    compid: h.component_id,
+                    msg,
+                },
+                &mut cmds,
+            ),
             (Err(e), None) => sup.handle(&view, Event::LinkFailed(&e.to_string()), &mut cmds),
             (Ok(_), None) => sup.handle(&view, Event::Tick, &mut cmds),
         }
@@ -168,6 +178,8 @@ pub async fn fly(
         statustexts: link.vehicle.statustexts.clone(),
         tlog_path,
         csv_path,
+        takeovers: flown.takeovers,
+        pauses: flown.pauses,
     })
 }
 
@@ -230,6 +242,30 @@ impl Driver {
                     self.ending = Some(e);
                     Ok(())
                 }
+                Command::Silence(on) => {
+                    link.set_silent(on);
+                    Ok(())
+                }
+                Command::StatusText { level, text } => link
+                    .send(&crate::link::statustext(level, &text))
+                    .await
+                    .map(|_| ()),
+                Command::Answer { to, result, text } => match to {
+                    Requester::Mavlink {
+                        sysid,
+                        compid,
+                        command,
+                    } => {
+                        info!(%to, ?result, "{text}");
+                        link.send(&crate::link::command_ack(command, result, sysid, compid))
+                            .await
+                            .map(|_| ())
+                    }
+                    Requester::Page { .. } => {
+                        info!(%to, ?result, "{text}");
+                        Ok(())
+                    }
+                },
             };
             if let Err(e) = sent {
                 self.failure.get_or_insert_with(|| e.to_string());

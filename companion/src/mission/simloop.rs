@@ -306,6 +306,8 @@ struct Companion<'t, T: Taps> {
     kind: SetpointKind,
     target: (u8, u8),
     keepalive: Option<AxisDemand>,
+    /// Someone else flies (a takeover): no setpoint of ours reaches the vehicle.
+    silent: bool,
     /// The vehicle's odometry count when we last sent a setpoint.
     answered: u64,
     seq: u8,
@@ -329,6 +331,9 @@ impl<T: Taps> Companion<'_, T> {
     }
 
     fn setpoint(&mut self, sim: &mut Sim, d: AxisDemand, vehicle: &VehicleState, gain: f64) {
+        if self.silent {
+            return;
+        }
         let (msg, _) = encode_setpoint(d, self.kind, gain, self.target.0, self.target.1);
         self.send(sim, msg);
         self.answered = vehicle.odometry_count;
@@ -356,6 +361,12 @@ impl<T: Taps> Companion<'_, T> {
                 Command::Flush => self.taps.flush(),
                 Command::Record(s) => self.taps.step(s),
                 Command::Say { level, text } => log(level, &text),
+                Command::Answer { to, result, text } => {
+                    tracing::info!(%to, ?result, "{text}")
+                }
+                Command::Silence(on) => self.silent = on,
+                // The in-process vehicle has no GCS to tell: the Say beside it logs it.
+                Command::StatusText { .. } => {}
             }
         }
     }
@@ -417,6 +428,7 @@ fn run_loop<T: Taps>(
         kind: f.supervisor.setpoint,
         target: (sim.header().system_id as u8, sim.cfg.compid),
         keepalive: None,
+        silent: false,
         answered: 0,
         seq: 0,
         sent: 0,
@@ -654,6 +666,8 @@ pub fn fly_recorded(
         statustexts: l.statustexts,
         tlog_path,
         csv_path,
+        takeovers: l.flown.takeovers,
+        pauses: l.flown.pauses,
     })
 }
 

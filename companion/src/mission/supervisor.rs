@@ -60,6 +60,7 @@
 use crate::config::controller::ControllerConfig;
 use crate::config::dive::Dive;
 use crate::config::failsafe::{AfterFailsafeDisarm, Failsafe, is_failsafe_text};
+use crate::config::takeover::Takeover;
 use crate::config::timeouts::Timeouts;
 use crate::control::actuator::{
     ActuatorModel, ActuatorParams, Compensation, FIRMWARE_DEAD_BAND_PARAM,
@@ -70,10 +71,12 @@ use crate::link::command::{Answer, Exchange, Poll, Request};
 use crate::link::setpoint::{SetpointKind, reach, wire_values};
 use crate::link::vehicle::{VehicleState, mode};
 use crate::link::{MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED, lockstep};
-use crate::mission::outcome::{AbortReason, Ending, LockstepUse, StartFailure};
+use crate::mission::outcome::{
+    AbortReason, Ending, LockstepUse, PauseRecord, StartFailure, TakeoverRecord,
+};
 use crate::mission::tune::{self, FunnelCheck, TuneInputs};
 use crate::output::recorder::StepLog;
-use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
+use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
 use planner::types::Leg;
 use std::panic::AssertUnwindSafe;
 use tracing::Level;
@@ -111,7 +114,16 @@ pub struct SupervisorParams {
     /// The pilot gain assumed when the vehicle reports none (ArduSub's JS_GAIN_DEFAULT);
     /// the link encodes with the same (`LinkConfig::assumed_pilot_gain`).
     pub assumed_pilot_gain: f64,
+    /// `[takeover]`: when a paused mission holds the vehicle again, and may resume.
+    pub takeover: Takeover,
+    /// Our own (system id, component id) on the link: COMMAND_LONGs addressed to them are
+    /// ours to answer; pilot input from any other pair is someone else's (a takeover).
+    pub own_ids: (u8, u8),
 }
+
+/// MAV_COMP_ID_ONBOARD_COMPUTER: the companion's component id (a GCS's commands to the
+/// mission are addressed to it).
+pub const COMPANION_COMPID: u8 = 191;
 
 impl SupervisorParams {
     pub fn new(controller: ControllerConfig) -> Self {
@@ -129,6 +141,8 @@ impl SupervisorParams {
             auto_tune: false,
             current_mps: 0.0,
             assumed_pilot_gain: 0.5,
+            takeover: Takeover::default(),
+            own_ids: (255, COMPANION_COMPID),
         }
     }
 
@@ -138,6 +152,7 @@ impl SupervisorParams {
         self.dive.validate()?;
         self.failsafe.validate()?;
         self.watchdog.validate()?;
+        self.takeover.validate()?;
         if !(self.control_rate_hz.is_finite() && self.control_rate_hz > 0.0) {
             return Err(format!(
                 "control rate {} Hz: must be > 0",
@@ -182,13 +197,54 @@ pub enum Event<'a> {
     Operator(OperatorRequest),
     /// Sending or receiving failed for good.
     LinkFailed(&'a str),
+    /// A message from another system or component than the vehicle and us, as a router
+    /// (BlueOS's) delivers every GCS's traffic: another GCS's pilot input (a takeover) or a
+    /// COMMAND_LONG addressed to us (pause, resume, abort).
+    Other {
+        sysid: u8,
+        compid: u8,
+        msg: &'a MavMessage,
+    },
+}
+
+/// Who asked for a pause, a resume or an abort: where the answer goes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Requester {
+    /// A COMMAND_LONG from this system and component: answered with COMMAND_ACK.
+    Mavlink {
+        sysid: u8,
+        compid: u8,
+        command: MavCmd,
+    },
+    /// The mission page's request number `id`.
+    Page { id: u64 },
+}
+
+impl std::fmt::Display for Requester {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Requester::Mavlink {
+                sysid,
+                compid,
+                command,
+            } => write!(f, "{command:?} from system {sysid} component {compid}"),
+            Requester::Page { .. } => write!(f, "the mission page"),
+        }
+    }
 }
 
 /// What the operator can ask of a running mission.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum OperatorRequest {
     /// Ctrl-C, SIGTERM, SIGHUP: neutral, disarm, every output written (exit 130).
     Interrupt,
+    /// Hold the mission: neutral input, the vehicle holds in ALT_HOLD (in flight only).
+    Pause(Requester),
+    /// Fly on from a pause or a takeover (after `[takeover] quiet_s` of quiet): fresh
+    /// funnels at the current position, as at a waypoint.
+    Resume(Requester),
+    /// End the mission: neutral, disarm, an aborted verdict (exit 2).
+    Abort(Requester),
 }
 
 /// What the supervisor wants done, in order.
@@ -213,6 +269,17 @@ pub enum Command {
     Flush,
     /// The mission is over; nothing follows.
     End(Ending),
+    /// Answer an operator's request (a COMMAND_ACK for a MAVLink one).
+    Answer {
+        to: Requester,
+        result: MavResult,
+        text: String,
+    },
+    /// `true`: send no pilot input at all from now on (someone else flies; GCS heartbeats
+    /// continue); `false`: the keep-alive and setpoints may flow again.
+    Silence(bool),
+    /// Tell the GCSs (a STATUSTEXT from us, which a router hands to every GCS).
+    StatusText { level: Level, text: String },
 }
 
 /// What a finished supervisor hands back.
@@ -225,8 +292,14 @@ pub struct Flown {
     /// The controller parameters flown (the proposal, with auto-tune).
     pub controller: ControllerConfig,
     pub lockstep: LockstepUse,
+    /// Control taken by someone else, in order.
+    pub takeovers: Vec<TakeoverRecord>,
+    /// Pauses asked for by an operator, in order.
+    pub pauses: Vec<PauseRecord>,
 }
 
+/// A mode change this soon after another GCS's mode request is theirs, s.
+const MODE_BLAME_S: f64 = 2.0;
 /// Transitions followed within one event at most (each phase moves on at most once per
 /// event; the bound only guards against a cycle).
 const MAX_TRANSITIONS: usize = 32;
@@ -300,6 +373,25 @@ struct Fly {
     failsafe_text: Option<(String, u32)>,
 }
 
+/// Why the mission is paused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum PauseCause {
+    /// An operator asked (COMMAND_LONG, the page): neutral input holds the vehicle.
+    Operator,
+    /// Someone else took control: silent while they send, neutral once they are quiet.
+    Takeover,
+}
+
+/// Paused in flight.
+#[derive(Debug, Clone)]
+struct Paused {
+    cause: PauseCause,
+    /// When the pause began (the supervisor's clock).
+    since: f64,
+    /// Neutral input holds the vehicle (else we are silent).
+    holding: bool,
+}
+
 #[derive(Debug, Clone)]
 enum WindStage {
     Disarming(Exchange),
@@ -344,6 +436,8 @@ enum Phase {
         until: f64,
     },
     Fly(Box<Fly>),
+    /// Paused by an operator or a takeover; left by a resume (through Mode) or an ending.
+    Paused(Box<Paused>),
     WindDown {
         ending: Ending,
         stage: WindStage,
@@ -358,6 +452,8 @@ enum Phase {
 #[derive(Debug, Clone)]
 struct Resume {
     failsafe_text: Option<String>,
+    /// A resume after a pause or a takeover (not a failsafe's).
+    after_pause: bool,
 }
 
 /// The mission supervisor; see the module doc.
@@ -384,6 +480,15 @@ pub struct Supervisor {
     warned_gain: bool,
     winding_down: bool,
     ending: Option<Ending>,
+    takeovers: Vec<TakeoverRecord>,
+    pauses: Vec<PauseRecord>,
+    /// Someone else's latest pilot input: (supervisor clock, sysid, compid).
+    other_input: Option<(f64, u8, u8)>,
+    /// Someone else's latest mode request (SET_MODE, DO_SET_MODE): (clock, sysid, compid).
+    other_mode_request: Option<(f64, u8, u8)>,
+    /// We send no pilot input (a takeover).
+    silenced: bool,
+    warned_other: bool,
     #[cfg(test)]
     fail_next_step: bool,
 }
@@ -431,6 +536,12 @@ impl Supervisor {
             warned_gain: false,
             winding_down: false,
             ending: None,
+            takeovers: Vec::new(),
+            pauses: Vec::new(),
+            other_input: None,
+            other_mode_request: None,
+            silenced: false,
+            warned_other: false,
             #[cfg(test)]
             fail_next_step: false,
         })
@@ -470,6 +581,7 @@ impl Supervisor {
             Phase::Dive { .. } => "dive",
             Phase::Settle { .. } => "settle",
             Phase::Fly(_) => "fly",
+            Phase::Paused(_) => "paused",
             Phase::WindDown { .. } => "wind-down",
             Phase::Done | Phase::Stepping => "done",
         }
@@ -488,7 +600,14 @@ impl Supervisor {
             funnel: self.funnel,
             controller: self.flown,
             lockstep: self.lockstep,
+            takeovers: self.takeovers,
+            pauses: self.pauses,
         }
+    }
+
+    /// Control taken by someone else so far.
+    pub fn takeovers(&self) -> &[TakeoverRecord] {
+        &self.takeovers
     }
 
     /// Makes the next control step panic (the wind-down test).
@@ -532,6 +651,7 @@ impl Supervisor {
             }
             Event::Tick => {}
             Event::Operator(r) => return self.operator(v, r, out),
+            Event::Other { sysid, compid, msg } => return self.other(v, sysid, compid, msg, out),
             Event::LinkFailed(e) => {
                 let error = e.to_string();
                 return if self.flying() {
@@ -570,6 +690,393 @@ impl Supervisor {
                     self.finish_now(Ending::Interrupted, out)
                 }
             }
+            OperatorRequest::Pause(by) => self.pause(v, by, out),
+            OperatorRequest::Resume(by) => self.resume_request(v, by, out),
+            OperatorRequest::Abort(by) => {
+                if self.winding_down {
+                    return self.answer(out, by, MavResult::MAV_RESULT_DENIED, "already ending");
+                }
+                self.answer(
+                    out,
+                    by,
+                    MavResult::MAV_RESULT_ACCEPTED,
+                    "aborting the mission",
+                );
+                self.announce(out, Level::WARN, format!("abort asked by {by}"));
+                self.close_pause(v);
+                let ending = Ending::Aborted(AbortReason::Operator { by: by.to_string() });
+                if self.flying() {
+                    self.wind_down(v, ending, out)
+                } else {
+                    self.finish_now(ending, out)
+                }
+            }
+        }
+    }
+
+    fn answer(&self, out: &mut Vec<Command>, to: Requester, result: MavResult, text: &str) {
+        out.push(Command::Answer {
+            to,
+            result,
+            text: text.to_string(),
+        });
+    }
+
+    /// Says it on the log and to the GCSs.
+    fn announce(&self, out: &mut Vec<Command>, level: Level, text: String) {
+        out.push(Command::StatusText {
+            level,
+            text: text.clone(),
+        });
+        self.say(out, level, text);
+    }
+
+    /// A message from someone else: their pilot input, their mode request, or a command to us.
+    /// (SET_MODE is deprecated for DO_SET_MODE, but GCSs and ArduSub still use it.)
+    #[allow(deprecated)]
+    fn other(
+        &mut self,
+        v: &View<'_>,
+        sysid: u8,
+        compid: u8,
+        msg: &MavMessage,
+        out: &mut Vec<Command>,
+    ) {
+        if (sysid, compid) == self.params.own_ids || self.winding_down {
+            return;
+        }
+        let vehicle = v.vehicle.sysid;
+        let now = self.clock(v);
+        let what = match msg {
+            MavMessage::MANUAL_CONTROL(m) if vehicle.is_none_or(|s| s == m.target) => {
+                "MANUAL_CONTROL"
+            }
+            MavMessage::RC_CHANNELS_OVERRIDE(m)
+                if vehicle.is_none_or(|s| s == m.target_system)
+                    && [
+                        m.chan1_raw,
+                        m.chan2_raw,
+                        m.chan3_raw,
+                        m.chan4_raw,
+                        m.chan5_raw,
+                        m.chan6_raw,
+                    ]
+                    .iter()
+                    .any(|&c| c != 0 && c != u16::MAX) =>
+            {
+                "RC_CHANNELS_OVERRIDE"
+            }
+            MavMessage::SET_MODE(_) => {
+                self.other_mode_request = Some((now, sysid, compid));
+                return;
+            }
+            MavMessage::COMMAND_LONG(c)
+                if c.command == MavCmd::MAV_CMD_DO_SET_MODE
+                    && vehicle.is_some_and(|s| s == c.target_system) =>
+            {
+                self.other_mode_request = Some((now, sysid, compid));
+                return;
+            }
+            MavMessage::COMMAND_LONG(c)
+                if (c.target_system, c.target_component) == self.params.own_ids =>
+            {
+                return self.command(v, sysid, compid, c, out);
+            }
+            _ => return,
+        };
+        self.other_input = Some((now, sysid, compid));
+        let vehicle_s = v.vehicle_s();
+        if let Some(t) = self.takeovers.last_mut()
+            && t.resumed_at_vehicle_s.is_none()
+            && matches!(self.phase, Phase::Paused(_))
+        {
+            t.last_input_vehicle_s = vehicle_s;
+            t.duration_s = vehicle_s.zip(t.at_vehicle_s).map(|(a, b)| a - b);
+            if t.by_sysid.is_none() {
+                (t.by_sysid, t.by_compid) = (Some(sysid), Some(compid));
+            }
+        }
+        let by = format!("{what} from system {sysid} component {compid}");
+        match &mut self.phase {
+            Phase::Dive { .. } | Phase::Settle { .. } | Phase::Fly(_) => {
+                self.take_over(v, Some((sysid, compid)), by, out)
+            }
+            Phase::Paused(p) if p.cause == PauseCause::Operator => {
+                self.close_pause(v);
+                self.take_over(v, Some((sysid, compid)), by, out)
+            }
+            Phase::Paused(p) => {
+                if p.holding {
+                    p.holding = false;
+                    out.push(Command::KeepAlive(None));
+                    out.push(Command::Silence(true));
+                    self.silenced = true;
+                    self.announce(
+                        out,
+                        Level::WARN,
+                        format!("{by} again: the companion is silent"),
+                    );
+                }
+            }
+            _ => {
+                if !self.warned_other {
+                    self.warned_other = true;
+                    let phase = self.phase_name();
+                    self.say(
+                        out,
+                        Level::WARN,
+                        format!(
+                            "{by} while the mission is not flying (phase {phase}): not a \
+                             takeover yet; two GCSs feed the vehicle"
+                        ),
+                    );
+                }
+            }
+        }
+    }
+
+    /// Someone else has control: silent at once, the mission paused.
+    fn take_over(
+        &mut self,
+        v: &View<'_>,
+        ids: Option<(u8, u8)>,
+        by: String,
+        out: &mut Vec<Command>,
+    ) {
+        let now = self.clock(v);
+        out.push(Command::KeepAlive(None));
+        out.push(Command::Silence(true));
+        self.silenced = true;
+        let vehicle_s = v.vehicle_s();
+        self.takeovers.push(TakeoverRecord {
+            at_vehicle_s: vehicle_s,
+            by: by.clone(),
+            by_sysid: ids.map(|i| i.0),
+            by_compid: ids.map(|i| i.1),
+            phase: self.phase_name().to_string(),
+            last_input_vehicle_s: ids.and(vehicle_s),
+            duration_s: ids.map(|_| 0.0),
+            resumed_at_vehicle_s: None,
+        });
+        if let Some(c) = self.controller.as_mut() {
+            c.metrics.takeovers += 1;
+        }
+        let (s, c) = self.params.own_ids;
+        self.announce(
+            out,
+            Level::WARN,
+            format!(
+                "takeover: {by}; the companion stops sending, the mission is paused \
+                 (resume: MAV_CMD_DO_PAUSE_CONTINUE 1 or MAV_CMD_MISSION_START to {s}/{c}, \
+                 after {:.0} s of quiet)",
+                self.params.takeover.quiet_s
+            ),
+        );
+        self.phase = Phase::Paused(Box::new(Paused {
+            cause: PauseCause::Takeover,
+            since: now,
+            holding: false,
+        }));
+    }
+
+    /// A COMMAND_LONG addressed to us.
+    fn command(
+        &mut self,
+        v: &View<'_>,
+        sysid: u8,
+        compid: u8,
+        c: &COMMAND_LONG_DATA,
+        out: &mut Vec<Command>,
+    ) {
+        let by = Requester::Mavlink {
+            sysid,
+            compid,
+            command: c.command,
+        };
+        let r = match c.command {
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 0.0 => OperatorRequest::Pause(by),
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE if c.param1 == 1.0 => OperatorRequest::Resume(by),
+            MavCmd::MAV_CMD_MISSION_START => OperatorRequest::Resume(by),
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 0.0 => OperatorRequest::Abort(by),
+            MavCmd::MAV_CMD_DO_FLIGHTTERMINATION if c.param1 >= 0.5 => OperatorRequest::Abort(by),
+            MavCmd::MAV_CMD_DO_PAUSE_CONTINUE => {
+                return self.answer(
+                    out,
+                    by,
+                    MavResult::MAV_RESULT_DENIED,
+                    "param1 must be 0 or 1",
+                );
+            }
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                return self.answer(
+                    out,
+                    by,
+                    MavResult::MAV_RESULT_DENIED,
+                    "the mission arms the vehicle itself; param1 0 aborts",
+                );
+            }
+            _ => {
+                return self.answer(out, by, MavResult::MAV_RESULT_UNSUPPORTED, "unsupported");
+            }
+        };
+        self.operator(v, r, out)
+    }
+
+    fn pause(&mut self, v: &View<'_>, by: Requester, out: &mut Vec<Command>) {
+        match &self.phase {
+            Phase::Fly(_) => {}
+            Phase::Paused(_) => {
+                return self.answer(out, by, MavResult::MAV_RESULT_ACCEPTED, "already paused");
+            }
+            _ => {
+                let text = format!("not flying the survey (phase {})", self.phase_name());
+                return self.answer(out, by, MavResult::MAV_RESULT_TEMPORARILY_REJECTED, &text);
+            }
+        }
+        self.answer(out, by, MavResult::MAV_RESULT_ACCEPTED, "paused");
+        out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+        self.announce(
+            out,
+            Level::INFO,
+            format!("paused by {by}: neutral input, the vehicle holds"),
+        );
+        self.pauses.push(PauseRecord {
+            at_vehicle_s: v.vehicle_s(),
+            by: by.to_string(),
+            resumed_at_vehicle_s: None,
+        });
+        if let Some(c) = self.controller.as_mut() {
+            c.metrics.pauses += 1;
+        }
+        self.phase = Phase::Paused(Box::new(Paused {
+            cause: PauseCause::Operator,
+            since: self.clock(v),
+            holding: true,
+        }));
+    }
+
+    /// The open pause and takeover records end now.
+    fn close_pause(&mut self, v: &View<'_>) {
+        let t = v.vehicle_s();
+        if let Some(p) = self.pauses.last_mut()
+            && p.resumed_at_vehicle_s.is_none()
+        {
+            p.resumed_at_vehicle_s = t;
+        }
+        if let Some(p) = self.takeovers.last_mut()
+            && p.resumed_at_vehicle_s.is_none()
+        {
+            p.resumed_at_vehicle_s = t;
+        }
+    }
+
+    fn resume_request(&mut self, v: &View<'_>, by: Requester, out: &mut Vec<Command>) {
+        let now = self.clock(v);
+        let (cause, since) = match &self.phase {
+            Phase::Paused(p) => (p.cause, p.since),
+            Phase::Fly(_) => {
+                return self.answer(out, by, MavResult::MAV_RESULT_DENIED, "not paused: flying");
+            }
+            _ => {
+                let text = format!("not paused (phase {})", self.phase_name());
+                return self.answer(out, by, MavResult::MAV_RESULT_DENIED, &text);
+            }
+        };
+        if cause == PauseCause::Takeover {
+            let last = self.other_input.map(|o| o.0).unwrap_or(since).max(since);
+            let quiet_s = now - last;
+            let need_s = self.params.takeover.quiet_s;
+            if quiet_s < need_s {
+                let text = format!(
+                    "the other source was heard {quiet_s:.1} s ago; resuming needs {need_s:.0} s of quiet"
+                );
+                self.say(out, Level::WARN, format!("resume by {by} refused: {text}"));
+                return self.answer(out, by, MavResult::MAV_RESULT_TEMPORARILY_REJECTED, &text);
+            }
+        }
+        if !v.vehicle.armed {
+            return self.answer(
+                out,
+                by,
+                MavResult::MAV_RESULT_DENIED,
+                "the vehicle is disarmed",
+            );
+        }
+        self.answer(out, by, MavResult::MAV_RESULT_ACCEPTED, "resuming");
+        self.close_pause(v);
+        if self.silenced {
+            self.silenced = false;
+            out.push(Command::Silence(false));
+        }
+        out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+        self.announce(
+            out,
+            Level::INFO,
+            format!("resume asked by {by}: ALT_HOLD, back at depth, then fresh funnels from here"),
+        );
+        self.resume = Some(Resume {
+            failsafe_text: None,
+            after_pause: true,
+        });
+        self.phase = Phase::Mode(Attempts::new(now));
+    }
+
+    /// Paused: the vehicle must stay armed; after a takeover, neutral input once the other
+    /// source is quiet (else ArduSub's pilot-input failsafe would disarm it).
+    fn paused(
+        &mut self,
+        v: &View<'_>,
+        now: f64,
+        mut p: Paused,
+        out: &mut Vec<Command>,
+    ) -> (Phase, bool) {
+        if !v.vehicle.armed {
+            self.close_pause(v);
+            let last_text = v.vehicle.statustexts.last().map(|s| s.text.clone());
+            self.wind_down(v, Ending::Aborted(AbortReason::Disarmed { last_text }), out);
+            return (Phase::Done, false);
+        }
+        if p.cause == PauseCause::Operator && v.vehicle.custom_mode != Some(mode::ALT_HOLD) {
+            self.close_pause(v);
+            let by = self.mode_changer(now, v);
+            let ids = self
+                .other_mode_request
+                .filter(|m| now - m.0 < MODE_BLAME_S)
+                .map(|m| (m.1, m.2));
+            self.take_over(v, ids, by, out);
+            return (Phase::Done, false);
+        }
+        if p.cause == PauseCause::Takeover && !p.holding {
+            let last = self
+                .other_input
+                .map(|o| o.0)
+                .unwrap_or(p.since)
+                .max(p.since);
+            let quiet_s = now - last;
+            if quiet_s >= self.params.takeover.hold_after_s {
+                p.holding = true;
+                self.silenced = false;
+                out.push(Command::Silence(false));
+                out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
+                self.announce(
+                    out,
+                    Level::INFO,
+                    format!(
+                        "no pilot input from the other source for {quiet_s:.1} s: neutral input \
+                         holds the vehicle; the mission stays paused"
+                    ),
+                );
+            }
+        }
+        (Phase::Paused(Box::new(p)), false)
+    }
+
+    /// Who changed the mode, as far as we saw: a mode request from another GCS shortly before.
+    fn mode_changer(&self, now: f64, v: &View<'_>) -> String {
+        let mode = v.vehicle.mode_name();
+        match self.other_mode_request.filter(|m| now - m.0 < MODE_BLAME_S) {
+            Some((_, s, c)) => format!("mode {mode} asked by system {s} component {c}"),
+            None => format!("mode {mode} (set by someone else: the pilot, another GCS)"),
         }
     }
 
@@ -643,6 +1150,7 @@ impl Supervisor {
             Phase::Dive { since } => self.dive(v, now, since, out),
             Phase::Settle { until } => self.settle(v, now, until, out),
             Phase::Fly(f) => self.fly(v, *f, heard, out),
+            Phase::Paused(p) => self.paused(v, now, *p, out),
             Phase::WindDown { ending, stage } => {
                 self.wind_down_step(v, now, ending, stage, heard, out)
             }
@@ -1083,6 +1591,9 @@ impl Supervisor {
     }
 
     fn resume_failed(&self, r: Resume, error: String) -> Ending {
+        if r.after_pause {
+            return Ending::Aborted(AbortReason::ResumeFailed { error });
+        }
         Ending::Aborted(AbortReason::FailsafeDisarm {
             failsafe_text: r.failsafe_text,
             resumes: self.resumes,
@@ -1232,8 +1743,14 @@ impl Supervisor {
             return true;
         }
         if v.vehicle.custom_mode != Some(mode::ALT_HOLD) {
-            let mode = v.vehicle.mode_name();
-            self.wind_down(v, Ending::Aborted(AbortReason::ModeChanged { mode }), out);
+            let now = self.clock(v);
+            let by = self.mode_changer(now, v);
+            let ids = self
+                .other_mode_request
+                .filter(|m| now - m.0 < MODE_BLAME_S)
+                .map(|m| (m.1, m.2));
+            self.resume = None;
+            self.take_over(v, ids, by, out);
             return true;
         }
         false
@@ -1296,8 +1813,15 @@ impl Supervisor {
     /// From here on our own setpoints feed the vehicle: one per odometry sample.
     fn enter_fly(&mut self, v: &View<'_>, out: &mut Vec<Command>) -> Phase {
         out.push(Command::KeepAlive(None));
-        let fresh = self.resume.take().is_some();
-        if fresh {
+        let resume = self.resume.take();
+        let fresh = resume.is_some();
+        if resume.as_ref().is_some_and(|r| r.after_pause) {
+            self.announce(
+                out,
+                Level::INFO,
+                "resuming the mission: fresh funnels from the current position".into(),
+            );
+        } else if fresh {
             self.resumes += 1;
             if let Some(c) = self.controller.as_mut() {
                 c.metrics.failsafe_resumes = self.resumes;
@@ -1364,8 +1888,14 @@ impl Supervisor {
             return self.disarmed(v, f, out);
         }
         if v.vehicle.custom_mode != Some(mode::ALT_HOLD) {
-            let mode = v.vehicle.mode_name();
-            self.wind_down(v, Ending::Aborted(AbortReason::ModeChanged { mode }), out);
+            // The pilot always wins: a mode we did not ask for is a takeover.
+            let now = self.clock(v);
+            let by = self.mode_changer(now, v);
+            let ids = self
+                .other_mode_request
+                .filter(|m| now - m.0 < MODE_BLAME_S)
+                .map(|m| (m.1, m.2));
+            self.take_over(v, ids, by, out);
             return (Phase::Done, false);
         }
         if let Some(limit_s) = self.params.timeouts.mission_s
@@ -1562,7 +2092,10 @@ impl Supervisor {
             );
             return (Phase::Done, false);
         }
-        self.resume = Some(Resume { failsafe_text });
+        self.resume = Some(Resume {
+            failsafe_text,
+            after_pause: false,
+        });
         out.push(Command::KeepAlive(Some(AxisDemand::NEUTRAL)));
         (Phase::Mode(Attempts::new(self.clock(v))), true)
     }
@@ -1570,6 +2103,20 @@ impl Supervisor {
     /// Neutral, disarm unless the link is dead, flush, end; from any phase.
     fn wind_down(&mut self, v: &View<'_>, ending: Ending, out: &mut Vec<Command>) {
         self.winding_down = true;
+        if self.silenced {
+            // Someone else flies: no neutral of ours, no disarm against them.
+            self.say(
+                out,
+                Level::WARN,
+                format!(
+                    "ending during a takeover: the vehicle stays with the other GCS (no neutral \
+                     input, no disarm): {}",
+                    ending.reason().unwrap_or_default()
+                ),
+            );
+            self.finish_now(ending, out);
+            return;
+        }
         match &ending {
             Ending::Completed => {
                 let t = self.metrics().map(|m| m.mission_time_s).unwrap_or(0.0);
@@ -1697,7 +2244,7 @@ mod tests {
     use crate::testkit::msg::{ack, heartbeat, param, statustext as text};
     use mavlink::MavHeader;
     use mavlink::dialects::ardupilotmega::{
-        ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, MavCmd, NAMED_VALUE_FLOAT_DATA,
+        ATTITUDE_DATA, LOCAL_POSITION_NED_DATA, MANUAL_CONTROL_DATA, NAMED_VALUE_FLOAT_DATA,
     };
 
     const HDR: MavHeader = MavHeader {
@@ -1808,6 +2355,25 @@ mod tests {
                 rtt_s: None,
             };
             self.sup.handle(&view, Event::Operator(r), &mut out);
+            for c in &out {
+                if let Command::Request { request, .. } = c {
+                    self.answer(request);
+                }
+            }
+            self.log.extend(out.iter().cloned());
+            out
+        }
+
+        /// Another GCS's message, through the router.
+        fn other(&mut self, sysid: u8, compid: u8, msg: &MavMessage) -> Vec<Command> {
+            let mut out = Vec::new();
+            let view = View {
+                wall_s: self.wall_s,
+                vehicle: &self.v,
+                rtt_s: None,
+            };
+            self.sup
+                .handle(&view, Event::Other { sysid, compid, msg }, &mut out);
             for c in &out {
                 if let Command::Request { request, .. } = c {
                     self.answer(request);
@@ -2346,23 +2912,230 @@ mod tests {
         assert_wound_down(&b, false);
     }
 
+    /// Cockpit's joystick through BlueOS's router: system 255, MAV_COMP_ID_UDP_BRIDGE.
+    const PILOT: (u8, u8) = (255, 240);
+
+    fn sticks(x: i16) -> MavMessage {
+        MavMessage::MANUAL_CONTROL(MANUAL_CONTROL_DATA {
+            target: 1,
+            x,
+            z: 500,
+            ..Default::default()
+        })
+    }
+
+    fn command_to(target: (u8, u8), command: MavCmd, param1: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: target.0,
+            target_component: target.1,
+            command,
+            param1,
+            ..Default::default()
+        })
+    }
+
+    /// The answer to a request, if `out` has one.
+    fn answer_of(out: &[Command]) -> Option<MavResult> {
+        out.iter().find_map(|c| match c {
+            Command::Answer { result, .. } => Some(*result),
+            _ => None,
+        })
+    }
+
+    fn setpoints(out: &[Command]) -> usize {
+        out.iter()
+            .filter(|c| matches!(c, Command::Setpoint(_)))
+            .count()
+    }
+
     #[test]
-    fn a_mode_changed_by_someone_else_aborts_and_disarms() {
+    fn another_gcss_pilot_input_silences_at_once_and_resume_waits_for_quiet() {
         let mut b = Bench::new(params(), Script::default());
+        let us = b.sup.params.own_ids;
+        b.reach_flight();
+        for _ in 0..20 {
+            b.period(true);
+        }
+        let flown_before = b.sup.metrics().unwrap().steps;
+        // Our own echo is not a takeover.
+        assert_eq!(b.other(us.0, us.1, &sticks(300)), vec![]);
+        let out = b.other(PILOT.0, PILOT.1, &sticks(300));
+        assert!(out.contains(&Command::Silence(true)), "{out:?}");
+        assert!(out.contains(&Command::KeepAlive(None)), "{out:?}");
+        assert!(
+            out.iter().any(
+                |c| matches!(c, Command::StatusText { text, .. } if text.contains("takeover"))
+            ),
+            "{out:?}"
+        );
+        assert_eq!(setpoints(&out), 0);
+        assert_eq!(b.sup.phase_name(), "paused");
+        // The pilot flies for 2 s: not one setpoint of ours, nothing recorded.
+        for _ in 0..40 {
+            let mut out = b.period(true);
+            out.extend(b.other(PILOT.0, PILOT.1, &sticks(200)));
+            assert_eq!(setpoints(&out), 0, "{out:?}");
+            assert!(!out.iter().any(|c| matches!(c, Command::KeepAlive(Some(_)))));
+        }
+        assert_eq!(b.sup.metrics().unwrap().steps, flown_before);
+        // Too soon: refused, and it says why.
+        let resume = command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0);
+        let out = b.other(PILOT.0, PILOT.1, &resume);
+        assert_eq!(
+            answer_of(&out),
+            Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+        );
+        // Quiet: after hold_after_s neutral holds the vehicle (ArduSub's pilot failsafe).
+        let mut held_at = None;
+        for i in 0..200 {
+            let out = b.period(true);
+            if out.contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))) {
+                assert!(out.contains(&Command::Silence(false)));
+                held_at.get_or_insert(i);
+            }
+            assert_eq!(setpoints(&out), 0);
+        }
+        let held_at = held_at.expect("neutral hold once the pilot is quiet") as f64 * 0.05;
+        assert!((0.9..=1.2).contains(&held_at), "{held_at}");
+        // Resume: ALT_HOLD (it is), the depth (it is), fresh funnels, completion.
+        let start = command_to(us, MavCmd::MAV_CMD_MISSION_START, 0.0);
+        let out = b.other(PILOT.0, PILOT.1, &start);
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let e = b.until_end(true, 300.0);
+        assert_eq!(e, Ending::Completed);
+        let t = b.sup.takeovers().to_vec();
+        assert_eq!(t.len(), 1);
+        assert_eq!((t[0].by_sysid, t[0].by_compid), (Some(255), Some(240)));
+        let d = t[0].duration_s.unwrap();
+        assert!((1.9..=2.1).contains(&d), "{t:?}");
+        assert!(t[0].resumed_at_vehicle_s.unwrap() > t[0].at_vehicle_s.unwrap() + 10.0);
+        let m = b.sup.metrics().unwrap();
+        assert_eq!(m.takeovers, 1);
+        assert!(
+            m.max_error_ratio < 1.0,
+            "the funnels held: {}",
+            m.max_error_ratio
+        );
+    }
+
+    #[test]
+    fn a_mode_changed_by_someone_else_is_a_takeover_and_resume_restores_alt_hold() {
+        let mut b = Bench::new(params(), Script::default());
+        let us = b.sup.params.own_ids;
         b.reach_flight();
         for _ in 0..10 {
             b.period(true);
         }
         b.mode = mode::MANUAL;
-        b.hear(heartbeat(true, mode::MANUAL));
-        let e = b.until_end(true, 10.0);
-        assert_eq!(
-            e,
-            Ending::Aborted(AbortReason::ModeChanged {
-                mode: "MANUAL".into()
-            })
+        let out = b.hear(heartbeat(true, mode::MANUAL));
+        assert!(out.contains(&Command::Silence(true)), "{out:?}");
+        assert_eq!(b.sup.phase_name(), "paused");
+        for _ in 0..200 {
+            assert_eq!(setpoints(&b.period(true)), 0);
+        }
+        let out = b.other(
+            PILOT.0,
+            PILOT.1,
+            &command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0),
         );
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let e = b.until_end(true, 300.0);
+        assert_eq!(e, Ending::Completed);
+        // ALT_HOLD was asked for again.
+        assert!(
+            b.requests(|r| matches!(
+                r,
+                Request::Command {
+                    command: MavCmd::MAV_CMD_DO_SET_MODE,
+                    ..
+                }
+            )) >= 2
+        );
+        let t = &b.sup.takeovers()[0];
+        assert!(t.by.contains("mode MANUAL"), "{t:?}");
+        assert_eq!(t.by_sysid, None);
+    }
+
+    #[test]
+    fn pause_resume_and_abort_over_command_long() {
+        let mut b = Bench::new(params(), Script::default());
+        let us = b.sup.params.own_ids;
+        let gcs = (255, 190);
+        // Before flying: a pause is refused, a resume denied.
+        b.hear(heartbeat(false, b.mode));
+        let out = b.other(
+            gcs.0,
+            gcs.1,
+            &command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0),
+        );
+        assert_eq!(
+            answer_of(&out),
+            Some(MavResult::MAV_RESULT_TEMPORARILY_REJECTED)
+        );
+        b.until_phase("fly", 200.0);
+        for _ in 0..20 {
+            b.period(true);
+        }
+        // Addressed to the vehicle, not to us: not ours.
+        assert_eq!(
+            b.other(
+                gcs.0,
+                gcs.1,
+                &command_to((1, 1), MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0)
+            ),
+            vec![]
+        );
+        let out = b.other(
+            gcs.0,
+            gcs.1,
+            &command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 0.0),
+        );
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert!(out.contains(&Command::KeepAlive(Some(AxisDemand::NEUTRAL))));
+        let steps = b.sup.metrics().unwrap().steps;
+        for _ in 0..40 {
+            assert_eq!(setpoints(&b.period(true)), 0);
+        }
+        assert_eq!(b.sup.metrics().unwrap().steps, steps);
+        // An operator's pause needs no quiet: resumed at once.
+        let out = b.other(
+            gcs.0,
+            gcs.1,
+            &command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 1.0),
+        );
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_ACCEPTED));
+        b.until_phase("fly", 10.0);
+        for _ in 0..20 {
+            b.period(true);
+        }
+        assert!(b.sup.metrics().unwrap().steps > steps + 10);
+        let out = b.other(
+            gcs.0,
+            gcs.1,
+            &command_to(us, MavCmd::MAV_CMD_DO_PAUSE_CONTINUE, 7.0),
+        );
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_DENIED));
+        let out = b.other(
+            gcs.0,
+            gcs.1,
+            &command_to(us, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0.0),
+        );
+        assert_eq!(answer_of(&out), Some(MavResult::MAV_RESULT_ACCEPTED));
+        let e = b.until_end(true, 10.0);
+        match &e {
+            Ending::Aborted(AbortReason::Operator { by }) => {
+                assert!(
+                    by.contains("MAV_CMD_COMPONENT_ARM_DISARM from system 255"),
+                    "{by}"
+                )
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(e.exit_code(true), 2);
         assert_wound_down(&b, true);
+        let p = &b.sup.pauses;
+        assert_eq!(p.len(), 1);
+        assert!(p[0].resumed_at_vehicle_s.unwrap() >= p[0].at_vehicle_s.unwrap() + 1.9);
     }
 
     #[test]

@@ -123,6 +123,12 @@ pub struct Report {
     pub funnel_resets: u64,
     pub odometry_losses: u64,
     pub failsafe_resumes: u32,
+    /// Control taken by someone else in flight (another GCS, a mode we did not ask for).
+    #[serde(default)]
+    pub takeovers: Vec<crate::mission::outcome::TakeoverRecord>,
+    /// Pauses an operator asked for.
+    #[serde(default)]
+    pub pauses: Vec<crate::mission::outcome::PauseRecord>,
     pub clipped_setpoints: u64,
     pub workspace: String,
     pub footprint_m: f64,
@@ -226,6 +232,8 @@ pub const FLIGHT_RECORD: &[&str] = &[
     "odometry_rate_hz",
     "odometry_losses",
     "failsafe_resumes",
+    "takeovers",
+    "pauses",
     "link",
     "latency",
     "control_latency_ms",
@@ -492,6 +500,8 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         funnel_resets: m.funnel_resets,
         odometry_losses: m.odometry_losses,
         failsafe_resumes: m.failsafe_resumes,
+        takeovers: outcome.takeovers.clone(),
+        pauses: outcome.pauses.clone(),
         clipped_setpoints: m.clipped_setpoints,
         workspace: plan.workspace.name.clone(),
         footprint_m: plan.workspace.footprint_m,
@@ -712,6 +722,8 @@ pub fn rebuild(
         statustexts: Vec::new(),
         tlog_path: run_dir.join("telemetry.tlog"),
         csv_path,
+        takeovers: recorded(previous, "takeovers").unwrap_or_default(),
+        pauses: recorded(previous, "pauses").unwrap_or_default(),
     };
     let mut report = build(&plan, &outcome, &run_ctx.report_context(), run_dir);
     report.coverage_true_reason =

@@ -76,6 +76,8 @@ params! {
     JsGainSteps = "JS_GAIN_STEPS", 4.0, 1.0, 10.0, Int8, false,
         "number of gain steps between JS_GAIN_MIN and JS_GAIN_MAX";
     JsThrGain = "JS_THR_GAIN", 1.0, 0.5, 4.0, Real32, false, "extra gain on the throttle stick";
+    MavGcsSysidHi = "MAV_GCS_SYSID_HI", 0.0, 0.0, 255.0, Int16, false,
+        "highest GCS system id (ArduPilot 4.7): above SYSID_MYGCS, every id in SYSID_MYGCS..=MAV_GCS_SYSID_HI is a GCS whose heartbeats and pilot input are accepted; at or below it, SYSID_MYGCS alone";
     PilotAccelZ = "PILOT_ACCEL_Z", 100.0, 50.0, 500.0, Int16, false,
         "cm/s/s vertical acceleration in depth hold";
     PilotSpeedDn = "PILOT_SPEED_DN", 0.0, 0.0, 500.0, Int16, false,
@@ -98,7 +100,7 @@ params! {
     SimSpeedup = "SIM_SPEEDUP", 1.0, 0.0, 1.0e6, Real32, true,
         "simulated seconds per wall second (0 = as fast as possible); read only";
     SysidMygcs = "SYSID_MYGCS", 255.0, 1.0, 255.0, Int16, false,
-        "system id of the GCS whose heartbeats and pilot input are accepted";
+        "system id of the GCS whose heartbeats and pilot input are accepted (the low end of the GCS range with MAV_GCS_SYSID_HI)";
     SysidThismav = "SYSID_THISMAV", 1.0, 1.0, 255.0, Int16, false, "this vehicle's system id";
     ThrDz = "THR_DZ", 100.0, 0.0, 400.0, Int16, false,
         "PWM dead zone around mid throttle in depth hold (scaled by the pilot gain)";
@@ -188,6 +190,20 @@ pub struct ParamTable {
 }
 
 impl ParamTable {
+    /// Whether `sysid` is a GCS of this vehicle, as ArduPilot's `GCS::sysid_is_gcs`: the range
+    /// SYSID_MYGCS..=MAV_GCS_SYSID_HI when the high end is above the low, else SYSID_MYGCS alone.
+    /// Every GCS's heartbeats and pilot input are accepted; with two of them sending, the last
+    /// writer wins (MANUAL_CONTROL sets every channel, an override the channels it names).
+    pub fn sysid_is_gcs(&self, sysid: u32) -> bool {
+        let lo = self.get(P::SysidMygcs) as u32;
+        let hi = self.get(P::MavGcsSysidHi) as u32;
+        if hi <= lo {
+            sysid == lo
+        } else {
+            (lo..=hi).contains(&sysid)
+        }
+    }
+
     /// ArduSub's defaults, with stream-rate parameters for `n_links` links (at least one).
     pub fn new(n_links: usize) -> Self {
         let n_links = n_links.max(1);
@@ -341,6 +357,7 @@ mod tests {
         assert_eq!(t.get(P::FsGcsTimeout), 5.0);
         assert_eq!(t.get(P::FsGcsEnable), 2.0);
         assert_eq!(t.get(P::SysidMygcs), 255.0);
+        assert!(t.sysid_is_gcs(255) && !t.sysid_is_gcs(254));
         assert_eq!(t.get(P::SysidThismav), 1.0);
         assert_eq!(t.stream_hz(0, Stream::Position), 3.0);
         assert_eq!(t.stream_hz(0, Stream::Extra1), 10.0);

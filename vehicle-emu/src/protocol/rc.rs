@@ -1,11 +1,13 @@
 //! Pilot input from the GCS, as ArduSub takes it: MANUAL_CONTROL (the joystick), RC_CHANNELS_OVERRIDE (per
-//! channel, each valid for RC_OVERRIDE_TIME) and the GCS's HEARTBEAT, all only from the system SYSID_MYGCS
-//! names (`GCS_MAVLINK::accept_packet` / `sysid_my_gcs`), and addressed to this vehicle.
+//! channel, each valid for RC_OVERRIDE_TIME) and the GCS's HEARTBEAT, all only from a GCS system id
+//! (`GCS::sysid_is_gcs`: SYSID_MYGCS, or the range SYSID_MYGCS..=MAV_GCS_SYSID_HI of ArduPilot 4.7), and
+//! addressed to this vehicle. Two GCSs are both accepted, whatever their component: the last writer wins
+//! (a MANUAL_CONTROL sets every channel, an RC_CHANNELS_OVERRIDE the channels it names), as in ArduSub.
 //!
 //! [`RcOverrides::handle`] keeps the override channels and hands what the autopilot acts on back as
 //! [`FromGcs`]: the joystick's transform, the failsafe timers and the buttons are the autopilot's.
 
-use crate::autopilot::param_table::{P, ParamTable};
+use crate::autopilot::param_table::ParamTable;
 use crate::autopilot::{N_CHANNELS, NEUTRAL_CHANNELS, Sticks};
 use crate::protocol::outbox::{Addressee, Sender};
 use mavedge::TrafficCounters;
@@ -77,7 +79,7 @@ impl RcOverrides {
         params: &ParamTable,
         counters: &mut TrafficCounters,
     ) -> Option<FromGcs> {
-        let from_mygcs = from.system_id == params.get(P::SysidMygcs) as u32;
+        let from_mygcs = params.sysid_is_gcs(from.system_id);
         match msg {
             MavMessage::HEARTBEAT(_) => from_mygcs.then_some(FromGcs::Heartbeat),
             MavMessage::MANUAL_CONTROL(m) => {
@@ -211,6 +213,39 @@ mod tests {
             NEUTRAL_CHANNELS,
             "nothing from strangers"
         );
+    }
+
+    #[test]
+    fn a_gcs_range_accepts_two_gcss_and_the_last_writer_wins() {
+        let mut params = ParamTable::new(1);
+        let mut rc = RcOverrides::default();
+        let mut c = TrafficCounters::default();
+        // Default (MAV_GCS_SYSID_HI 0): 250 is no GCS.
+        let ov = |v| overrides([v; 6]);
+        assert_eq!(
+            rc.handle(from(250), &ov(1600), 0, US, &params, &mut c),
+            None
+        );
+        params.set_by_name("MAV_GCS_SYSID", 0.0).unwrap_err();
+        params.set_by_name("SYSID_MYGCS", 245.0).unwrap();
+        params.set_by_name("MAV_GCS_SYSID_HI", 255.0).unwrap();
+        // Both are heard; each writes the channels, the later wins.
+        assert_eq!(
+            rc.handle(from(250), &ov(1600), 0, US, &params, &mut c),
+            Some(FromGcs::Override)
+        );
+        assert_eq!(
+            rc.handle(from(255), &ov(1400), 10, US, &params, &mut c),
+            Some(FromGcs::Override)
+        );
+        assert_eq!(rc.channels(20, 3.0), [1400; 6]);
+        rc.handle(from(250), &ov(1700), 30, US, &params, &mut c);
+        assert_eq!(rc.channels(40, 3.0), [1700; 6]);
+        assert_eq!(
+            rc.handle(from(244), &ov(1600), 50, US, &params, &mut c),
+            None
+        );
+        assert_eq!(c.wrong_sender, 2);
     }
 
     #[test]
