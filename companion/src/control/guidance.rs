@@ -112,6 +112,8 @@ struct Track {
     s: f64,
     speed_mps: f64,
     holding: bool,
+    /// Rejoins inserted after a takeover: (first inserted vertex, count), in order.
+    inserted: Vec<(usize, usize)>,
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -292,7 +294,63 @@ impl Guidance {
             s: 0.0,
             speed_mps: 0.0,
             holding: false,
+            inserted: Vec::new(),
         }
+    }
+
+    /// Flies on from `pos` after someone else moved the vehicle (a takeover; cruise mode):
+    /// the target restarts where the vehicle is and goes straight back to where it left off
+    /// on the path, stops there (a corner: fresh funnels when `reset_at_corners`), and
+    /// continues along the rest of the path. So the first funnel after the resume starts
+    /// around the vehicle, as at a waypoint, wherever the pilot left it; nothing of the path
+    /// is skipped. Within the acceptance radius of the target, or in waypoint mode (each
+    /// waypoint already starts a funnel where the vehicle is), nothing changes.
+    pub fn rejoin(&mut self, pos: [f64; 2]) {
+        if self.params.mode != GuidanceMode::Cruise || !pos.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let Some(track) = self.track.as_mut() else {
+            return;
+        };
+        let (here, _, k) = Self::point_at(track, track.s);
+        if dist(pos, here) <= self.acceptance_m || track.pts.len() < 2 {
+            return;
+        }
+        let mut pts = track.pts[..=k].to_vec();
+        let at = pts.len();
+        if dist(here, track.pts[k]) > 1e-9 {
+            pts.push(here);
+        }
+        let from = pts.len();
+        pts.push(pos);
+        pts.push(here);
+        let rejoin_at = pts.len() - 1;
+        let n_inserted = pts.len() - at;
+        // Where the target left off coincides with the next vertex: that vertex is the
+        // rejoin point itself.
+        let at_vertex = dist(here, track.pts[k + 1]) <= 1e-9;
+        let rest = &track.pts[k + 1 + at_vertex as usize..];
+        let dropped = at_vertex as usize;
+        pts.extend_from_slice(rest);
+        let mut s_at = vec![0.0];
+        for w in pts.windows(2) {
+            s_at.push(s_at.last().unwrap() + dist(w[0], w[1]));
+        }
+        let mut stops = corner_stops(&pts, self.params.corner_angle_deg);
+        stops.push(rejoin_at);
+        stops.sort_unstable();
+        stops.dedup();
+        track.next_stop = stops
+            .iter()
+            .position(|&i| i > from)
+            .unwrap_or(stops.len() - 1);
+        track.s = s_at[from];
+        track.pts = pts;
+        track.s_at = s_at;
+        track.stops = stops;
+        track.speed_mps = 0.0;
+        track.holding = false;
+        track.inserted.push((at, n_inserted - dropped));
     }
 
     fn rho_p(&self, t_s: f64) -> [f64; 2] {
@@ -384,6 +442,15 @@ impl Guidance {
     }
 
     fn leg_at(&self, track: &Track, vertex: usize) -> Option<usize> {
+        let mut vertex = vertex;
+        // Undo the rejoins, latest first: their own vertices are transit.
+        for &(at, n) in track.inserted.iter().rev() {
+            if vertex >= at + n {
+                vertex -= n;
+            } else if vertex >= at {
+                return None;
+            }
+        }
         vertex
             .checked_sub(track.plan_offset)
             .and_then(|k| self.vertex_leg.get(k).copied().flatten())

@@ -225,6 +225,12 @@ impl Controller {
         self.watchdog.restart(t_s);
     }
 
+    /// After a takeover moved the vehicle: the path resumes from `pos_ned_m` back to where
+    /// the target left off (`Guidance::rejoin`).
+    pub fn rejoin(&mut self, pos_ned_m: [f64; 2]) {
+        self.guidance.rejoin(pos_ned_m);
+    }
+
     /// One step on one odometry sample. `reach` is the largest axis demand the setpoint
     /// message carries now (the pilot gain for MANUAL_CONTROL, 1 for RC override).
     pub fn step(

@@ -367,6 +367,8 @@ struct Fly {
     odometry_lost: bool,
     /// Start fresh funnels at the next sample (after a resume).
     fresh: bool,
+    /// ... and rejoin the path from where the vehicle is (after a pause or takeover).
+    rejoin: bool,
     /// Odometry was lost since the last HEARTBEAT that showed the vehicle armed.
     gap_since_armed: bool,
     /// The vehicle's failsafe text, and the armed HEARTBEATs seen since it.
@@ -1815,7 +1817,8 @@ impl Supervisor {
         out.push(Command::KeepAlive(None));
         let resume = self.resume.take();
         let fresh = resume.is_some();
-        if resume.as_ref().is_some_and(|r| r.after_pause) {
+        let rejoin = resume.as_ref().is_some_and(|r| r.after_pause);
+        if rejoin {
             self.announce(
                 out,
                 Level::INFO,
@@ -1853,6 +1856,7 @@ impl Supervisor {
             last_sample_wall: v.wall_s,
             odometry_lost: false,
             fresh,
+            rejoin,
             gap_since_armed: false,
             failsafe_text: None,
         }))
@@ -1967,6 +1971,9 @@ impl Supervisor {
                     // The error may have left the funnel meanwhile: start a fresh one.
                     if resumed {
                         c.resume(t_s);
+                        if std::mem::take(&mut f.rejoin) {
+                            c.rejoin([o.pos_ned_m[0], o.pos_ned_m[1]]);
+                        }
                     } else {
                         c.reset_funnel(t_s);
                     }
