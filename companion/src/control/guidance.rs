@@ -790,6 +790,42 @@ mod tests {
     }
 
     #[test]
+    fn a_rejoin_after_a_takeover_starts_at_the_vehicle_and_skips_nothing() {
+        let ppc = PpcParams::default();
+        let params = GuidanceParams::default();
+        let path = lawnmower();
+        let mut g = Guidance::new(&path, &[], &ppc, &params).unwrap();
+        let mut plant = Plant::realistic(0.3);
+        let before = fly(&mut plant, &ppc, &mut g, 40.0, 0.05);
+        assert!(before.t_end_s.is_nan(), "finished before the takeover");
+        let left_off = before.guid.last().unwrap().target.pos_ned_m;
+        let progress = before.guid.last().unwrap().progress;
+        // The pilot moves the vehicle 1.8 m off the path and lets go.
+        plant.pos_ned_m[1] += 1.8;
+        plant.pos_ned_m[0] -= 0.5;
+        let at = plant.pos_ned_m;
+        g.rejoin(at);
+        // Fresh funnels at the resume (fly starts a new state).
+        let after = fly(&mut plant, &ppc, &mut g, 2000.0, 0.05);
+        assert!(after.t_end_s.is_finite(), "did not finish after the rejoin");
+        check_funnels(&after, &ppc);
+        let first = after.guid[0].target.pos_ned_m;
+        assert!(
+            dist(first, at) < 0.05,
+            "the target restarts at the vehicle: {first:?}"
+        );
+        // It goes back to where it left off before going on.
+        let back = after
+            .guid
+            .iter()
+            .map(|o| dist(o.target.pos_ned_m, left_off))
+            .fold(f64::INFINITY, f64::min);
+        assert!(back < 1e-6, "never back where it left off ({back} m)");
+        assert!(after.guid[0].progress <= progress + 0.2);
+        assert!(after.guid.last().unwrap().done);
+    }
+
+    #[test]
     fn cruise_waits_when_the_vehicle_lags() {
         // A current pushing against the path: the target slows so the funnel holds.
         let ppc = PpcParams::default();
