@@ -125,6 +125,12 @@ pub struct EmulatorArgs {
     /// (`[vehicle.actuator]`). Its `[environment]` current is replaced by --current / `[emulator]`.
     #[arg(long, value_name = "FILE")]
     pub vehicle_params: Option<PathBuf>,
+    /// Embedded emulator: a world file (TOML or GeoJSON, as `vehicle-emu --world`) of
+    /// obstacles the plan does not know. The hull stops at them (a contact fails the
+    /// mission), the emulator's sonar sees them, and the companion replans the rest of
+    /// the survey around what the sonar finds (`[replan]`).
+    #[arg(long, value_name = "FILE")]
+    pub world: Option<PathBuf>,
 }
 
 impl FlyArgs {
@@ -249,6 +255,8 @@ struct Flight {
     /// Take lockstep if the vehicle offers it.
     lockstep: bool,
     files: ParameterFiles,
+    /// Replanning around what the sonar finds (`--world`).
+    replan: Option<crate::mission::replanning::ReplanSetup>,
 }
 
 /// `companion run --plan FILE`: the compiled-in mission sections, the flags over them.
@@ -302,6 +310,7 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
             vehicle: vehicle_source,
             ..ParameterFiles::default()
         },
+        replan: None,
     };
     execute(flight, fly).await
 }
@@ -352,6 +361,34 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
              --connect (or [vehicle] connect)"
         ));
     }
+    if m.vehicle.connect.is_some() && emu.world.is_some() {
+        return Err(anyhow!(
+            "--world sets the embedded emulator's world: it has no meaning with --connect \
+             (or [vehicle] connect); run `vehicle-emu --world FILE` and --connect to it"
+        ));
+    }
+    let world = match &emu.world {
+        Some(p) => {
+            let d = vehicle_emu::sim::SimConfig::default();
+            let origin = plan.origin.unwrap_or(geodesy::GeoOrigin {
+                lat_deg: d.origin_lat_deg,
+                lon_deg: d.origin_lon_deg,
+            });
+            let w = vehicle_emu::model::world::load(p, origin)
+                .map_err(|e| anyhow!("--world {}: {e}", p.display()))?;
+            info!(world = %w.name, obstacles = w.obstacles.len(), "world loaded (unknown to the plan)");
+            Some(w)
+        }
+        None => None,
+    };
+    let replan = match &world {
+        Some(_) => Some(crate::mission::replanning::ReplanSetup {
+            params: m.replan.clone(),
+            survey: planner::replan::Survey::from_plan(&plan, &m.planner)
+                .map_err(|e| anyhow!("replanning: {e}"))?,
+        }),
+        None => None,
+    };
     let (at, speedup_r, current_r) = match &m.vehicle.connect {
         Some(c) => (
             Vehicle::Link {
@@ -371,6 +408,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
                 sim.origin_lat_deg = o.lat_deg;
                 sim.origin_lon_deg = o.lon_deg;
             }
+            sim.world = world.clone();
             let mut vehicle = match &emu.vehicle_params {
                 Some(p) => vehicle_emu::model::params::load(p)?,
                 None => vehicle_emu::model::params::VehicleParams::default(),
@@ -397,6 +435,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
                 extra_out: extra,
                 origin: plan.origin,
                 signing,
+                world: world.clone(),
             };
             let (endpoint, handle) = start_emulator(&embedded)
                 .await
@@ -428,6 +467,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         failsafe: m.failsafe,
         lockstep,
         files: m.files,
+        replan,
     };
     execute(flight, fly).await
 }
@@ -491,6 +531,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     sp.lockstep = f.lockstep;
     sp.auto_tune = fly.auto_tune;
     sp.current_mps = f.current.map(|c| c[0].hypot(c[1])).unwrap_or(0.0);
+    sp.replan_sonar_hz = f.replan.as_ref().map(|r| r.params.sonar_rate_hz);
     sp.validate().map_err(|e| anyhow!("{e}"))?;
     let water = (
         report::water_polygon(&f.plan),
@@ -544,6 +585,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             opts.progress = !fly.quiet;
             opts.signing_key = fly.signing_key()?;
             opts.coverage_water = Some(water);
+            opts.replan = f.replan.clone();
             let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
             if let Some(h) = emu {
                 stop_emulator(h).await;
@@ -554,6 +596,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             let mut sf = crate::mission::simloop::SimFlight::new(f.controller.clone(), vehicle);
             sf.supervisor = sp;
             sf.sim = sim;
+            sf.replan = f.replan.clone();
             let rec = crate::mission::simloop::Recording {
                 out_dir: out_dir.clone(),
                 progress: crate::output::recorder::ProgressSetup {
@@ -596,7 +639,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     let funnel_held = rep.funnel_violations == 0;
-    let verdict = match &rep.ending {
+    let mut verdict = match &rep.ending {
         Ending::Completed if funnel_held => "completed, funnel held".to_string(),
         Ending::Completed => format!(
             "completed, FUNNEL BROKEN ({} of {} steps outside rho_p, max |e|/rho {:.2})",
@@ -606,6 +649,22 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         Ending::Aborted(r) => format!("ABORTED: {r}"),
         Ending::NotStarted(f) => format!("NOT STARTED: {f}"),
     };
+    // A contact is a failed survey, whatever else happened.
+    let contact_failed = rep.contacts > 0 && !matches!(rep.ending, Ending::Aborted(_));
+    if contact_failed {
+        verdict = format!(
+            "FAILED: {} CONTACT(S) with the world; {verdict}",
+            rep.contacts
+        );
+    }
+    if rep.contacts > 0 || !rep.replans.is_empty() || f.replan.is_some() {
+        verdict.push_str(&format!(
+            "; {} replans, contacts {}, reachable coverage {:.3}",
+            rep.replans.len(),
+            rep.contacts,
+            rep.coverage_reachable
+        ));
+    }
     // The last line says how it ended; a closed stdout must not turn the exit status into
     // a panic's.
     let _ = writeln!(
@@ -619,7 +678,11 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         rep.max_error_ratio,
         out_dir.join("report.svg").display()
     );
-    Ok(outcome.ending.exit_code(funnel_held))
+    Ok(if contact_failed {
+        2
+    } else {
+        outcome.ending.exit_code(funnel_held)
+    })
 }
 
 fn write_plan(out_dir: &Path, plan: &Plan) -> Result<()> {
@@ -657,6 +720,8 @@ struct EmbeddedEmulator {
     origin: Option<geodesy::GeoOrigin>,
     /// MAVLink 2 signing: the emulator requires it with the companion's key.
     signing: Option<mavedge::SigningKey>,
+    /// The world (`--world`).
+    world: Option<vehicle_emu::model::world::World>,
 }
 
 /// Starts our emulator in-process, listening on a free loopback port; we connect to it.
@@ -675,6 +740,7 @@ async fn start_emulator(
         cfg.sim.origin_lat_deg = o.lat_deg;
         cfg.sim.origin_lon_deg = o.lon_deg;
     }
+    cfg.sim.world = e.world.clone();
     if let Some(x) = &e.extra_out {
         cfg.endpoints
             .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);

@@ -61,6 +61,10 @@ pub struct MissionFile {
     pub dive: Dive,
     #[serde(default)]
     pub failsafe: Failsafe,
+    /// `[replan]`: replanning around what the sonar finds, with `--world` on the embedded
+    /// emulator (`crate::mission::replanning::ReplanParams`).
+    #[serde(default)]
+    pub replan: crate::mission::replanning::ReplanParams,
 }
 
 /// Where a set of parameters came from: a file the user named, or the values compiled into the binary.
@@ -135,6 +139,7 @@ pub struct Mission {
     pub timeouts: Timeouts,
     pub dive: Dive,
     pub failsafe: Failsafe,
+    pub replan: crate::mission::replanning::ReplanParams,
     /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
     pub actuator_vehicle: VehicleParams,
     /// What was read.
@@ -197,7 +202,8 @@ impl MissionFile {
         self.watchdog.validate()?;
         self.timeouts.validate()?;
         self.dive.validate()?;
-        self.failsafe.validate()
+        self.failsafe.validate()?;
+        self.replan.validate()
     }
 }
 
@@ -311,6 +317,7 @@ impl Mission {
             timeouts: file.timeouts,
             dive: file.dive,
             failsafe: file.failsafe,
+            replan: file.replan,
             actuator_vehicle,
         })
     }

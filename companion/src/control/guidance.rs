@@ -249,6 +249,24 @@ impl Guidance {
             .map_or(0.0, |t| *t.s_at.last().unwrap_or(&0.0))
     }
 
+    /// What is left of the path ahead of the target, from the target's position to the
+    /// end (the plan's path before the first sample), metres in NED. What a replanner
+    /// compares a new obstacle with.
+    pub fn remaining_path(&self) -> Vec<[f64; 2]> {
+        let Some(t) = &self.track else {
+            return self.plan_path.clone();
+        };
+        match self.params.mode {
+            GuidanceMode::Waypoint => t.waypoints[t.wp.min(t.waypoints.len() - 1)..].to_vec(),
+            GuidanceMode::Cruise => {
+                let (here, _, seg) = Self::point_at(t, t.s);
+                let mut out = vec![here];
+                out.extend(t.pts.iter().skip(seg + 1).copied());
+                out
+            }
+        }
+    }
+
     fn build_track(&self, start: [f64; 2]) -> Track {
         let plan = dedup(&self.plan_path);
         let approach = dist(start, plan[0]) > self.acceptance_m;

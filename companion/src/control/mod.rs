@@ -127,6 +127,9 @@ pub struct Controller {
     t_start_s: Option<f64>,
     /// A reset by [`Controller::reset_funnel`] not yet in a control.csv row.
     reset_pending: bool,
+    /// Holding station on this point (while the rest of the survey is replanned).
+    hold_ned_m: Option<[f64; 2]>,
+    controller_config: ControllerConfig,
     pub metrics: FlightMetrics,
 }
 
@@ -155,6 +158,8 @@ impl Controller {
             true_pos_ned_m: None,
             t_start_s: None,
             reset_pending: false,
+            hold_ned_m: None,
+            controller_config: controller.clone(),
             metrics: FlightMetrics {
                 latency: LatencyMetrics::new(controller.latency.compensate),
                 ..FlightMetrics::default()
@@ -225,6 +230,70 @@ impl Controller {
         self.watchdog.restart(t_s);
     }
 
+    /// Holds station on `point_ned_m` from `t_s` on: the target is the point at rest, with
+    /// fresh funnels at it (as at a waypoint), and the stall watchdog does not count the
+    /// hold as a stall. Ends with [`Controller::replace_path`].
+    pub fn hold(&mut self, point_ned_m: [f64; 2], t_s: f64) {
+        self.hold_ned_m = Some(point_ned_m);
+        self.reset_funnel(t_s);
+    }
+
+    /// Whether the controller is holding station.
+    pub fn holding(&self) -> Option<[f64; 2]> {
+        self.hold_ned_m
+    }
+
+    /// What is left of the path ahead of the target (see `Guidance::remaining_path`).
+    pub fn remaining_path(&self) -> Vec<[f64; 2]> {
+        self.guidance.remaining_path()
+    }
+
+    /// Flies `path` from here on (a replanned rest of the survey): guidance starts on it
+    /// as on a new plan (its first sample restarts the funnels, as at a waypoint), the
+    /// hold ends, the stall watchdog counts from `t_s` and the time limit becomes the
+    /// time flown so far plus the new path's own limit.
+    pub fn replace_path(
+        &mut self,
+        path: &[[f64; 2]],
+        legs: &[Leg],
+        t_s: f64,
+    ) -> Result<(), GuidanceError> {
+        let c = &self.controller_config;
+        let g = Guidance::new(path, legs, &c.ppc, &c.guidance)?;
+        self.guidance = g;
+        self.hold_ned_m = None;
+        // Progress is measured along the new path from here.
+        self.watchdog = Watchdog::new(self.watchdog_params.clone());
+        self.watchdog.restart(t_s);
+        let new_len: f64 = path
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .sum();
+        let t_start = self.t_start_s.unwrap_or(t_s);
+        self.metrics.time_limit_s = (t_s - t_start)
+            + self
+                .watchdog_params
+                .time_limit_for(new_len, self.cruise_speed_mps);
+        Ok(())
+    }
+
+    /// Guidance's output while holding station on `p`: the point at rest, the progress
+    /// where it was.
+    fn hold_output(&self, p: [f64; 2]) -> crate::control::guidance::GuidanceOutput {
+        let m = &self.metrics;
+        crate::control::guidance::GuidanceOutput {
+            target: crate::control::ppc::Target::waypoint(p),
+            reset_funnel: false,
+            waypoint_index: m.waypoints_done,
+            waypoints_total: m.waypoints_total,
+            progress: 0.0,
+            leg: None,
+            error_ratio: 0.0,
+            speed_factor: 0.0,
+            done: false,
+        }
+    }
+
     /// One step on one odometry sample. `reach` is the largest axis demand the setpoint
     /// message carries now (the pilot gain for MANUAL_CONTROL, 1 for RC override).
     pub fn step(
@@ -253,7 +322,10 @@ impl Controller {
                 t_s
             }
         };
-        let g = self.guidance.update(meas);
+        let g = match self.hold_ned_m {
+            Some(p) => self.hold_output(p),
+            None => self.guidance.update(meas),
+        };
         let m = &mut self.metrics;
         m.waypoints_total = g.waypoints_total;
         m.waypoints_done = g.waypoint_index;
@@ -277,14 +349,25 @@ impl Controller {
             return idle(Verdict::Completed);
         }
         let progress_m = g.progress * self.guidance.track_length_m();
-        let verdict = self.watchdog.check(
-            t_s,
-            progress_m,
-            m.mission_time_s,
-            m.time_limit_s,
-            g.waypoint_index,
-            g.waypoints_total,
-        );
+        // Holding station is no stall: the watchdog restarts when the new path comes.
+        let verdict = if self.hold_ned_m.is_some() {
+            if m.mission_time_s > m.time_limit_s {
+                Verdict::TimeLimit {
+                    limit_s: m.time_limit_s,
+                }
+            } else {
+                Verdict::Fly
+            }
+        } else {
+            self.watchdog.check(
+                t_s,
+                progress_m,
+                m.mission_time_s,
+                m.time_limit_s,
+                g.waypoint_index,
+                g.waypoints_total,
+            )
+        };
         if verdict != Verdict::Fly {
             return idle(verdict);
         }

@@ -5,6 +5,7 @@
 
 pub mod latency;
 pub mod outcome;
+pub mod replanning;
 pub mod run;
 pub mod simloop;
 pub mod supervisor;

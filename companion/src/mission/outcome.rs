@@ -50,6 +50,11 @@ pub enum AbortReason {
     LinkError { error: String },
     /// Something inside the supervisor or the control step panicked; the wind-down still ran.
     Panic { message: String },
+    /// The hull touched something: the emulator's "SIM: contact …" STATUSTEXT (a real
+    /// ArduSub says nothing). A contact is a failed survey.
+    Contact { text: String },
+    /// The rest of the survey could not be replanned around a discovered obstacle.
+    ReplanFailed { error: String },
     /// The run stopped without writing its report (a crash, a kill): what `companion report`
     /// concludes from control.csv alone.
     Unreported {
@@ -117,6 +122,12 @@ impl std::fmt::Display for AbortReason {
             AbortReason::LinkError { error } => write!(f, "link error: {error}"),
             AbortReason::Panic { message } => {
                 write!(f, "internal error in the control loop: {message}")
+            }
+            AbortReason::Contact { text } => {
+                write!(f, "CONTACT: the vehicle hit something (\"{text}\")")
+            }
+            AbortReason::ReplanFailed { error } => {
+                write!(f, "replanning around a discovered obstacle failed: {error}")
             }
             AbortReason::Unreported {
                 last_step_s,
@@ -367,6 +378,8 @@ pub struct FlightOutcome {
     pub control_latency: Option<LatencySummary>,
     pub log: LogStats,
     pub statustexts: Vec<StatusText>,
+    /// The replans flown around discovered obstacles (issue 18).
+    pub replans: crate::mission::replanning::ReplanLog,
     pub tlog_path: PathBuf,
     pub csv_path: PathBuf,
 }

@@ -49,6 +49,10 @@ pub struct RunOptions {
     pub coverage_water: Option<(geo::Polygon<f64>, f64)>,
     /// MAVLink 2 signing: sign what we send, accept only validly signed frames.
     pub signing_key: Option<mavedge::SigningKey>,
+    /// Replanning around what the sonar finds (with `supervisor.replan_sonar_hz`): the
+    /// obstacle map and the replanner run here, the replans on a thread of their own
+    /// and delivered when ready while the vehicle holds station.
+    pub replan: Option<crate::mission::replanning::ReplanSetup>,
 }
 
 impl RunOptions {
@@ -64,6 +68,7 @@ impl RunOptions {
             progress: true,
             coverage_water: None,
             signing_key: None,
+            replan: None,
         }
     }
 }
@@ -110,7 +115,16 @@ pub async fn fly(
         answered_rx: None,
         failure: None,
         ending: None,
+        asks: Vec::new(),
     };
+    let mut watch = opts
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ObstacleWatch::new);
+    let mut worker = opts
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ReplanWorker::start);
     let start = Instant::now();
     sup.start(0.0);
     let mut cmds = Vec::new();
@@ -130,6 +144,21 @@ pub async fn fly(
             (Err(e), None) => sup.handle(&view, Event::LinkFailed(&e.to_string()), &mut cmds),
             (Ok(_), None) => sup.handle(&view, Event::Tick, &mut cmds),
         }
+        // The sonar into the obstacle map; its news to the supervisor.
+        if let (
+            Ok(Some((h, mavlink::dialects::ardupilotmega::MavMessage::OBSTACLE_DISTANCE(m)))),
+            Some(w),
+        ) = (&got, watch.as_mut())
+            && link.vehicle.is_vehicle(h)
+            && let Some(obs) = w.scan(m, &link.vehicle)
+        {
+            sup.handle(&view, Event::Obstacles(&obs), &mut cmds);
+        }
+        if let Some(w) = worker.as_mut()
+            && let Some(r) = w.try_answer()
+        {
+            sup.handle(&view, Event::Replanned(&r), &mut cmds);
+        }
         if !interrupt_sent && interrupted.load(Ordering::SeqCst) {
             interrupt_sent = true;
             sup.handle(
@@ -139,6 +168,12 @@ pub async fn fly(
             );
         }
         driver.execute(&mut cmds, &mut link, &mut recorder).await;
+        for ask in driver.asks.drain(..) {
+            match worker.as_mut() {
+                Some(w) => w.submit(ask),
+                None => tracing::error!("a replan was asked for without a replanner"),
+            }
+        }
     }
     link.set_keepalive(None);
     link.flush();
@@ -166,6 +201,7 @@ pub async fn fly(
         control_latency: driver.latency.summary(),
         log: LogStats { rows, dropped },
         statustexts: link.vehicle.statustexts.clone(),
+        replans: flown.replans,
         tlog_path,
         csv_path,
     })
@@ -180,6 +216,8 @@ struct Driver {
     /// A send that failed, for the supervisor's next event.
     failure: Option<String>,
     ending: Option<Ending>,
+    /// Replans the supervisor asked for, for the worker.
+    asks: Vec<crate::mission::replanning::ReplanAsk>,
 }
 
 impl Driver {
@@ -228,6 +266,10 @@ impl Driver {
                 }
                 Command::End(e) => {
                     self.ending = Some(e);
+                    Ok(())
+                }
+                Command::Replan(ask) => {
+                    self.asks.push(*ask);
                     Ok(())
                 }
             };

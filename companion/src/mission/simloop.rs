@@ -67,6 +67,11 @@ pub struct SimFlight {
     pub loop_delay_s: f64,
     /// The link between companion and vehicle (default: none, instant and lossless).
     pub link: LinkModel,
+    /// Replanning around what the sonar finds (with `supervisor.replan_sonar_hz`): the
+    /// obstacle map runs in the loop, each replan on a worker thread, its answer
+    /// delivered `hold_s` of vehicle time after the ask (the loop waits for the worker if
+    /// it is slower), so a flight stays a function of its seed.
+    pub replan: Option<crate::mission::replanning::ReplanSetup>,
 }
 
 /// One direction of a simulated link.
@@ -224,6 +229,7 @@ impl SimFlight {
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
             link: LinkModel::default(),
+            replan: None,
         }
     }
 }
@@ -246,6 +252,10 @@ pub struct SimOutcome {
     /// The thrust that reached the vehicle: every setpoint as the vehicle read it, every
     /// SERVO_OUTPUT_RAW through the vehicle's own thrusters.
     pub delivered: DeliveredThrust,
+    /// Contacts of the hull with the world, as the Sim counted them.
+    pub contacts: u64,
+    /// The replans flown around discovered obstacles.
+    pub replans: crate::mission::replanning::ReplanLog,
 }
 
 /// Our header on the emulator's link 0 (the companion's GCS identity).
@@ -311,6 +321,8 @@ struct Companion<'t, T: Taps> {
     seq: u8,
     /// Messages sent, for the link counters.
     sent: u64,
+    /// Replans the supervisor asked for, for the worker.
+    asks: Vec<crate::mission::replanning::ReplanAsk>,
     taps: &'t mut T,
 }
 
@@ -356,6 +368,7 @@ impl<T: Taps> Companion<'_, T> {
                 Command::Flush => self.taps.flush(),
                 Command::Record(s) => self.taps.step(s),
                 Command::Say { level, text } => log(level, &text),
+                Command::Replan(ask) => self.asks.push(*ask),
             }
         }
     }
@@ -370,6 +383,7 @@ struct Loop {
     messages: [u64; 2],
     heartbeats_out: u64,
     statustexts: Vec<crate::link::StatusText>,
+    contacts: u64,
 }
 
 /// Flies `path` in-process; see the module doc. An error is a harness failure (bad
@@ -391,6 +405,8 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         sim_time_s: l.sim_time_s,
         link_lost: l.link_lost,
         delivered: taps.delivered,
+        contacts: l.contacts,
+        replans: l.flown.replans,
     })
 }
 
@@ -420,8 +436,23 @@ fn run_loop<T: Taps>(
         answered: 0,
         seq: 0,
         sent: 0,
+        asks: Vec::new(),
         taps,
     };
+    let mut watch = f
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ObstacleWatch::new);
+    let mut worker = f
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ReplanWorker::start);
+    let hold_us = f
+        .replan
+        .as_ref()
+        .map_or(0, |r| (r.params.hold_s * 1e6) as u64);
+    // The replan in progress: when its answer is due (vehicle time, µs).
+    let mut replan_due_us: Option<u64> = None;
     let mut down = Channel::new(f.link.down, f.link.seed ^ 0x444f_574e);
     let assumed_gain = f.supervisor.assumed_pilot_gain;
     let mut vehicle_header = sim.header();
@@ -502,8 +533,20 @@ fn run_loop<T: Taps>(
                 rtt_s: timesync.rtt_s(),
             };
             sup.handle(&view, Event::Heard(msg), &mut cmds);
+            // The sonar into the obstacle map; its news to the supervisor.
+            if let (MavMessage::OBSTACLE_DISTANCE(m), Some(w)) = (msg, watch.as_mut())
+                && let Some(obs) = w.scan(m, &vehicle)
+            {
+                sup.handle(&view, Event::Obstacles(&obs), &mut cmds);
+            }
             let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
             c.execute(&mut cmds, &mut sim, &vehicle, gain);
+            for ask in c.asks.drain(..) {
+                if let Some(w) = worker.as_mut() {
+                    w.submit(ask);
+                    replan_due_us = Some(now_us + hold_us);
+                }
+            }
             // The keep-alive answers each sample nobody answered.
             if vehicle.odometry_count > c.answered
                 && let Some(d) = c.keepalive
@@ -516,6 +559,24 @@ fn run_loop<T: Taps>(
         }
         if sup.is_done() {
             break;
+        }
+        if let (Some(due), Some(w)) = (replan_due_us, worker.as_mut())
+            && now_us >= due
+        {
+            replan_due_us = None;
+            let r = w.wait();
+            let view = View {
+                wall_s,
+                vehicle: &vehicle,
+                rtt_s: timesync.rtt_s(),
+            };
+            sup.handle(&view, Event::Replanned(&r), &mut cmds);
+            let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
+            c.execute(&mut cmds, &mut sim, &vehicle, gain);
+            for ask in c.asks.drain(..) {
+                w.submit(ask);
+                replan_due_us = Some(now_us + hold_us);
+            }
         }
         let interrupt = !interrupt_sent && now_us.is_multiple_of(1000) && c.taps.interrupted();
         if !heard_any || interrupt {
@@ -545,6 +606,7 @@ fn run_loop<T: Taps>(
         messages: [received, sent],
         heartbeats_out,
         statustexts: vehicle.statustexts,
+        contacts: sim.surroundings.contacts().count(),
     })
 }
 
@@ -652,6 +714,7 @@ pub fn fly_recorded(
         control_latency: None,
         log: LogStats { rows, dropped },
         statustexts: l.statustexts,
+        replans: l.flown.replans,
         tlog_path,
         csv_path,
     })

@@ -71,9 +71,13 @@ use crate::link::setpoint::{SetpointKind, reach, wire_values};
 use crate::link::vehicle::{VehicleState, mode};
 use crate::link::{MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED, lockstep};
 use crate::mission::outcome::{AbortReason, Ending, LockstepUse, StartFailure};
+use crate::mission::replanning::{
+    ReplanAsk, ReplanDone, ReplanLog, ReplanRecord, cuts_path, length_m,
+};
 use crate::mission::tune::{self, FunnelCheck, TuneInputs};
 use crate::output::recorder::StepLog;
 use mavlink::dialects::ardupilotmega::{MavMessage, MavResult};
+use planner::replan::DiscoveredObstacle;
 use planner::types::Leg;
 use std::panic::AssertUnwindSafe;
 use tracing::Level;
@@ -111,6 +115,12 @@ pub struct SupervisorParams {
     /// The pilot gain assumed when the vehicle reports none (ArduSub's JS_GAIN_DEFAULT);
     /// the link encodes with the same (`LinkConfig::assumed_pilot_gain`).
     pub assumed_pilot_gain: f64,
+    /// Replanning around obstacles the sonar finds (issue 18): `Some` requests
+    /// OBSTACLE_DISTANCE at this rate (Hz), and [`Event::Obstacles`] that cut the path
+    /// ahead make the supervisor hold station and ask for a replan
+    /// ([`Command::Replan`]); the driver runs the obstacle map and the replanner
+    /// (`crate::mission::replanning`). `None`: no sonar, no replans.
+    pub replan_sonar_hz: Option<f64>,
 }
 
 impl SupervisorParams {
@@ -129,6 +139,7 @@ impl SupervisorParams {
             auto_tune: false,
             current_mps: 0.0,
             assumed_pilot_gain: 0.5,
+            replan_sonar_hz: None,
         }
     }
 
@@ -182,6 +193,10 @@ pub enum Event<'a> {
     Operator(OperatorRequest),
     /// Sending or receiving failed for good.
     LinkFailed(&'a str),
+    /// The obstacle map's obstacles changed (all of them, in the estimate's frame).
+    Obstacles(&'a [DiscoveredObstacle]),
+    /// The replan asked for with [`Command::Replan`] is ready (or failed).
+    Replanned(&'a Result<ReplanDone, String>),
 }
 
 /// What the operator can ask of a running mission.
@@ -211,6 +226,9 @@ pub enum Command {
     Say { level: Level, text: String },
     /// Flush the logs.
     Flush,
+    /// Replan the rest of the survey (on a worker: the vehicle holds station meanwhile)
+    /// and answer with [`Event::Replanned`].
+    Replan(Box<ReplanAsk>),
     /// The mission is over; nothing follows.
     End(Ending),
 }
@@ -225,6 +243,8 @@ pub struct Flown {
     /// The controller parameters flown (the proposal, with auto-tune).
     pub controller: ControllerConfig,
     pub lockstep: LockstepUse,
+    /// The replans flown, and the water still reachable after the last.
+    pub replans: ReplanLog,
 }
 
 /// Transitions followed within one event at most (each phase moves on at most once per
@@ -255,6 +275,12 @@ const SLOW_RATE_FRACTION: f64 = 0.7;
 /// Armed HEARTBEATs after a failsafe text that show the failsafe did not disarm (ArduSub
 /// disarms in the step that sends its text).
 const FAILSAFE_TEXT_HEARTBEATS: u32 = 2;
+/// OBSTACLE_DISTANCE's message id (the sonar, for replanning).
+const MSG_ID_OBSTACLE_DISTANCE: u32 = 330;
+/// The start of the emulator's contact STATUSTEXT (`vehicle_emu`'s `ContactEvent`).
+const CONTACT_TEXT: &str = "SIM: contact";
+/// The path ahead is checked against obstacles at this spacing, m.
+const CUT_STEP_M: f64 = 0.1;
 
 /// A mode change or arming, retried until its deadline.
 #[derive(Debug, Clone)]
@@ -298,6 +324,15 @@ struct Fly {
     gap_since_armed: bool,
     /// The vehicle's failsafe text, and the armed HEARTBEATs seen since it.
     failsafe_text: Option<(String, u32)>,
+    /// Holding station while the rest of the survey is replanned.
+    hold: Option<Hold>,
+}
+
+/// Holding station for a replan: what was asked, and when (vehicle time).
+#[derive(Debug, Clone)]
+struct Hold {
+    ask: ReplanAsk,
+    since_s: f64,
 }
 
 #[derive(Debug, Clone)]
@@ -382,6 +417,9 @@ pub struct Supervisor {
     /// STATUSTEXTs of the vehicle looked at so far.
     texts_seen: u64,
     warned_gain: bool,
+    /// Every obstacle the map holds now, and how many replans there were.
+    obstacles: Vec<DiscoveredObstacle>,
+    replans: ReplanLog,
     winding_down: bool,
     ending: Option<Ending>,
     #[cfg(test)]
@@ -429,6 +467,8 @@ impl Supervisor {
             resumes: 0,
             texts_seen: 0,
             warned_gain: false,
+            obstacles: Vec::new(),
+            replans: ReplanLog::default(),
             winding_down: false,
             ending: None,
             #[cfg(test)]
@@ -469,6 +509,7 @@ impl Supervisor {
             Phase::Arm(_) => "arm",
             Phase::Dive { .. } => "dive",
             Phase::Settle { .. } => "settle",
+            Phase::Fly(ref f) if f.hold.is_some() => "hold-replan",
             Phase::Fly(_) => "fly",
             Phase::WindDown { .. } => "wind-down",
             Phase::Done | Phase::Stepping => "done",
@@ -488,6 +529,7 @@ impl Supervisor {
             funnel: self.funnel,
             controller: self.flown,
             lockstep: self.lockstep,
+            replans: self.replans,
         }
     }
 
@@ -532,6 +574,11 @@ impl Supervisor {
             }
             Event::Tick => {}
             Event::Operator(r) => return self.operator(v, r, out),
+            Event::Obstacles(obs) => {
+                self.obstacles = obs.to_vec();
+                return self.obstacles_changed(v, out);
+            }
+            Event::Replanned(r) => return self.replanned(v, r, out),
             Event::LinkFailed(e) => {
                 let error = e.to_string();
                 return if self.flying() {
@@ -814,10 +861,15 @@ impl Supervisor {
         heard: Option<&MavMessage>,
         out: &mut Vec<Command>,
     ) -> (Phase, bool) {
-        const IDS: [u32; 2] = [MSG_ID_LOCAL_POSITION_NED, MSG_ID_ATTITUDE];
+        let mut ids = vec![
+            (MSG_ID_LOCAL_POSITION_NED, self.params.control_rate_hz),
+            (MSG_ID_ATTITUDE, self.params.control_rate_hz),
+        ];
+        if let Some(hz) = self.params.replan_sonar_hz {
+            ids.push((MSG_ID_OBSTACLE_DISTANCE, hz));
+        }
         let now = self.clock(v);
-        let hz = self.params.control_rate_hz;
-        let Some(&id) = IDS.get(next) else {
+        let Some(&(id, hz)) = ids.get(next) else {
             return (
                 Phase::Position {
                     since: now,
@@ -1331,6 +1383,7 @@ impl Supervisor {
             fresh,
             gap_since_armed: false,
             failsafe_text: None,
+            hold: None,
         }))
     }
 
@@ -1342,10 +1395,19 @@ impl Supervisor {
         out: &mut Vec<Command>,
     ) -> (Phase, bool) {
         // The vehicle's failsafe texts since we last looked.
+        let mut contact = None;
         for t in v.vehicle.statustexts_since(self.texts_seen) {
             if is_failsafe_text(&t.text) {
                 f.failsafe_text = Some((t.text.clone(), 0));
             }
+            if t.text.starts_with(CONTACT_TEXT) && contact.is_none() {
+                contact = Some(t.text.clone());
+            }
+        }
+        if let Some(text) = contact {
+            self.texts_seen = v.vehicle.statustexts_total();
+            self.wind_down(v, Ending::Aborted(AbortReason::Contact { text }), out);
+            return (Phase::Done, false);
         }
         self.texts_seen = v.vehicle.statustexts_total();
         if let Some(MavMessage::HEARTBEAT(_)) = heard
@@ -1505,6 +1567,122 @@ impl Supervisor {
             }
         }
         (Phase::Fly(Box::new(f)), false)
+    }
+
+    /// The obstacles changed: in flight, one that comes onto the path ahead (within its
+    /// clearance) starts a hold and a replan.
+    fn obstacles_changed(&mut self, v: &View<'_>, out: &mut Vec<Command>) {
+        let Phase::Fly(f) = &mut self.phase else {
+            return;
+        };
+        let (Some(c), Some(o)) = (self.controller.as_mut(), v.vehicle.odometry) else {
+            return;
+        };
+        if f.hold.is_some() || f.odometry_lost || c.metrics.steps == 0 {
+            return;
+        }
+        let ahead = c.remaining_path();
+        let Some((trigger, at_m)) = self
+            .obstacles
+            .iter()
+            .enumerate()
+            .find_map(|(i, ob)| cuts_path(&ahead, ob, CUT_STEP_M).map(|s| (i, s)))
+        else {
+            return;
+        };
+        let t_s = o.time_boot_ms as f64 / 1000.0;
+        let here = [o.pos_ned_m[0], o.pos_ned_m[1]];
+        c.hold(here, t_s);
+        let ask = ReplanAsk {
+            time_s: c.metrics.mission_time_s,
+            position_ned_m: here,
+            heading_rad: v.vehicle.yaw_rad.unwrap_or(0.0),
+            track: c.metrics.trajectory.clone(),
+            obstacles: self.obstacles.clone(),
+            trigger,
+            abandoned: ahead,
+        };
+        out.push(Command::Say {
+            level: Level::WARN,
+            text: format!(
+                "obstacle {trigger} ({} known) on the path {at_m:.1} m ahead: holding station at                  ({:.1}, {:.1}), replanning the rest of the survey",
+                self.obstacles.len(),
+                here[0],
+                here[1]
+            ),
+        });
+        f.hold = Some(Hold {
+            ask: ask.clone(),
+            since_s: t_s,
+        });
+        out.push(Command::Replan(Box::new(ask)));
+    }
+
+    /// The replan's answer: fly the new path (fresh funnels, as at a waypoint), or end.
+    fn replanned(&mut self, v: &View<'_>, r: &Result<ReplanDone, String>, out: &mut Vec<Command>) {
+        let Phase::Fly(f) = &mut self.phase else {
+            return;
+        };
+        let Some(hold) = f.hold.take() else {
+            return;
+        };
+        let done = match r {
+            Ok(d) => d,
+            Err(error) => {
+                let error = error.clone();
+                return self.wind_down(
+                    v,
+                    Ending::Aborted(AbortReason::ReplanFailed { error }),
+                    out,
+                );
+            }
+        };
+        let t_s = v
+            .vehicle
+            .odometry
+            .map(|o| o.time_boot_ms as f64 / 1000.0)
+            .unwrap_or(hold.since_s);
+        let c = self
+            .controller
+            .as_mut()
+            .expect("the controller is built before flying");
+        if let Err(e) = c.replace_path(&done.path, &done.legs, t_s) {
+            let error = format!("guidance refused the new path: {e}");
+            return self.wind_down(v, Ending::Aborted(AbortReason::ReplanFailed { error }), out);
+        }
+        let rep = &done.report;
+        let record = ReplanRecord {
+            time_s: hold.ask.time_s,
+            obstacle: hold.ask.obstacles[hold.ask.trigger].clone(),
+            obstacles_known: hold.ask.obstacles.len(),
+            remaining_old_m: length_m(&hold.ask.abandoned),
+            remaining_new_m: rep.remaining_new_m,
+            planning_time_ms: rep.planning_time_ms,
+            hold_s: t_s - hold.since_s,
+            unreachable_m2: rep.areas.unreachable_m2,
+            cut_off_m2: rep.areas.cut_off_m2,
+            coverage_reachable_planned: rep.coverage_reachable_planned,
+            abandoned_path: hold.ask.abandoned.clone(),
+            new_path: done.path.clone(),
+            notes: rep.notes.clone(),
+        };
+        out.push(Command::Say {
+            level: Level::INFO,
+            text: format!(
+                "replan {}: {:.0} m left instead of {:.0} m ({:.0} ms of planning, {:.1} s held);                  flying on",
+                self.replans.records.len() + 1,
+                record.remaining_new_m,
+                record.remaining_old_m,
+                record.planning_time_ms,
+                record.hold_s
+            ),
+        });
+        self.replans.records.push(record);
+        self.replans.reachable_water = Some(done.reachable_water.clone());
+        self.path = done.path.clone();
+        self.legs = done.legs.clone();
+        // What the map learnt while we held may already cut the new path.
+        self.obstacles_changed(v, out);
     }
 
     /// The controller's step, guarded: a panic in it becomes the supervisor's (wind-down).

@@ -145,6 +145,20 @@ pub struct Report {
     /// The true track, for report.svg.
     #[serde(skip)]
     pub true_trajectory: Vec<[f64; 2]>,
+    /// Contacts of the hull with something (the emulator's "SIM: contact" STATUSTEXTs; a
+    /// real ArduSub reports none). Any contact fails the mission.
+    pub contacts: usize,
+    /// Each replan around an obstacle the sonar found (issue 18): time, obstacle, old and
+    /// new remaining length, planning time, the paths.
+    pub replans: Vec<crate::mission::replanning::ReplanRecord>,
+    /// Coverage of the water the vehicle could still reach: the flown footprint over the
+    /// charted water minus the discovered obstacles (grown by their clearance) minus what
+    /// they cut off. Equal to `coverage` without replans.
+    pub coverage_reachable: f64,
+    /// Charted water the discovered obstacles took or cut off (not missed coverage), m².
+    pub unreachable_m2: f64,
+    /// Replanning time over the flight's replans, ms: p50 and max (null without replans).
+    pub replan_time_ms: Option<[f64; 2]>,
 }
 
 /// Why there is no `coverage_true` when the vehicle sent no ground truth (also said at the
@@ -243,6 +257,13 @@ pub const FLIGHT_RECORD: &[&str] = &[
     "max_raw_error_ratio",
     "measurement_noise",
     "filtered_steps",
+    // The replans and contacts: what the sonar and the world did is in the tlog, not in
+    // control.csv.
+    "contacts",
+    "replans",
+    "coverage_reachable",
+    "unreachable_m2",
+    "replan_time_ms",
 ];
 
 /// The geographic side of a report (WGS84 degrees, through the shared tangent plane).
@@ -511,7 +532,48 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         },
         rebuilt: None,
         true_trajectory: m.true_trajectory.clone(),
+        contacts: count_contacts(&outcome.statustexts),
+        replans: outcome.replans.records.clone(),
+        coverage_reachable: match &outcome.replans.reachable_water {
+            Some(w) => reachable_coverage(w, &m.trajectory, plan.workspace.footprint_m / 2.0),
+            None => cov.coverage,
+        },
+        unreachable_m2: match &outcome.replans.reachable_water {
+            Some(w) => (cov.free_area_m2 - geo::Area::unsigned_area(w)).max(0.0),
+            None => 0.0,
+        },
+        replan_time_ms: replan_time_ms(&outcome.replans.records),
     }
+}
+
+/// The emulator's contact STATUSTEXTs among the vehicle's messages.
+pub fn count_contacts(texts: &[StatusText]) -> usize {
+    texts
+        .iter()
+        .filter(|t| t.text.starts_with("SIM: contact"))
+        .count()
+}
+
+/// p50 and max of the replans' planning times, ms.
+pub fn replan_time_ms(r: &[crate::mission::replanning::ReplanRecord]) -> Option<[f64; 2]> {
+    if r.is_empty() {
+        return None;
+    }
+    let mut t: Vec<f64> = r.iter().map(|x| x.planning_time_ms).collect();
+    t.sort_by(f64::total_cmp);
+    Some([t[(t.len() - 1) / 2], t[t.len() - 1]])
+}
+
+/// Coverage of `water` (every part) by the footprint along `traj`, area-weighted.
+pub fn reachable_coverage(water: &geo::MultiPolygon<f64>, traj: &[[f64; 2]], r: f64) -> f64 {
+    let pts = decimate(traj, r / 10.0);
+    let (mut covered, mut total) = (0.0, 0.0);
+    for part in &water.0 {
+        let c = planner::coverage::coverage(part, &pts, r);
+        covered += c.covered_area_m2;
+        total += c.free_area_m2;
+    }
+    if total > 0.0 { covered / total } else { 0.0 }
 }
 
 /// plan.json as a run folder keeps it: without the planning wall times (they vary from
@@ -710,6 +772,7 @@ pub fn rebuild(
             dropped: 0,
         },
         statustexts: Vec::new(),
+        replans: Default::default(),
         tlog_path: run_dir.join("telemetry.tlog"),
         csv_path,
     };
@@ -836,8 +899,18 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
         ),
         None => String::new(),
     };
+    let replans = if report.replans.is_empty() && report.contacts == 0 {
+        String::new()
+    } else {
+        format!(
+            ", {} replans, reachable coverage {:.3}, contacts {}",
+            report.replans.len(),
+            report.coverage_reachable,
+            report.contacts
+        )
+    };
     let mut title = format!(
-        "{}: coverage {:.3}{true_cov} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
+        "{}: coverage {:.3}{true_cov}{replans} (planned {:.3}), redundant {:.3}, mission {:.0} s, max |e|/ρ {:.2}, funnel violations {}",
         ws.name,
         report.coverage,
         report.planned_coverage,
@@ -883,6 +956,34 @@ pub fn svg(plan: &Plan, report: &Report, trajectory: &[[f64; 2]]) -> String {
                 .dashed("4 3")
                 .label("planned path"),
         );
+        // Replans: the obstacle that cut the path, the path abandoned, the new one.
+        let coords = |v: &[[f64; 2]]| -> Vec<Coord<f64>> {
+            v.iter().map(|p| Coord { x: p[0], y: p[1] }).collect()
+        };
+        if !report.replans.is_empty() {
+            let found: Vec<Polygon<f64>> = report
+                .replans
+                .iter()
+                .map(|r| {
+                    let mut ring = coords(&r.obstacle.ring);
+                    if let Some(f) = ring.first().copied() {
+                        ring.push(f);
+                    }
+                    Polygon::new(LineString::from(ring), vec![])
+                })
+                .collect();
+            c = c.areas(&found, "#dc2626", 0.6, "discovered obstacles (sonar)");
+        }
+        for (i, r) in report.replans.iter().enumerate() {
+            let mut a = Style::new("#dc2626", 1.0).dashed("2 3");
+            let mut b = Style::new("#7c3aed", 1.2);
+            if i == 0 {
+                a = a.label("abandoned path");
+                b = b.label("replanned path");
+            }
+            c = c.polyline(&coords(&r.abandoned_path), a);
+            c = c.polyline(&coords(&r.new_path), b);
+        }
         if flown.len() >= 2 {
             c = c.polyline(&flown, Style::trajectory());
         }
