@@ -604,4 +604,137 @@ pub(crate) mod flights {
             w.coverage_reachable
         );
     }
+
+    /// The seeded world `seed` of a mission: 3 obstacles 0.5–3 m across on its planned
+    /// path (`planner::replan::offline::hidden_obstacles`, the planner's trials' worlds).
+    pub fn seeded_world(plan: &Plan, m: &Mission, seed: u64) -> Vec<Vec<[f64; 2]>> {
+        let survey = Survey::from_plan(plan, &m.planner).unwrap();
+        let wo = planner::replan::offline::WorldOptions::default();
+        planner::replan::offline::hidden_obstacles(&survey, plan, &wo, seed)
+            .unwrap()
+            .iter()
+            .map(|p| {
+                let e = &p.exterior().0;
+                e[..e.len() - 1].iter().map(|c| [c.x, c.y]).collect()
+            })
+            .collect()
+    }
+
+    fn mission(rel: &str) -> (Plan, Mission) {
+        let root = crate::config::mission::repo_root();
+        let m = Mission::load(&root.join(rel)).unwrap();
+        let plan = crate::cli::fly::plan_mission(&m, None).unwrap();
+        (plan, m)
+    }
+
+    /// Flies `rel` through the seeded worlds `seeds`; asserts each is contact-free,
+    /// completed with its funnels held and ≥ 0.97 of the reachable water covered; returns
+    /// (seed, replans, flown / oracle, coverage_reachable, replan times ms).
+    fn seeded_flights(
+        rel: &str,
+        seeds: std::ops::RangeInclusive<u64>,
+    ) -> Vec<(u64, usize, f64, f64, Vec<f64>)> {
+        let (plan, m) = mission(rel);
+        let mut rows = Vec::new();
+        for seed in seeds {
+            let rings = seeded_world(&plan, &m, seed);
+            let w = fly_world(&plan, &m, &rings, |_| {});
+            let o = &w.outcome;
+            let ratio = o.metrics.distance_travelled_m / w.oracle_m;
+            let times: Vec<f64> = o
+                .replans
+                .records
+                .iter()
+                .map(|r| r.planning_time_ms)
+                .collect();
+            eprintln!(
+                "{rel} seed {seed}: {:?}, contacts {}, replans {}, flown/oracle {ratio:.3}, \
+                 coverage_reachable {:.3}, funnel violations {}, replan ms {times:.0?}",
+                o.ending,
+                o.contacts,
+                o.replans.records.len(),
+                w.coverage_reachable,
+                o.metrics.funnel_violations
+            );
+            rows.push((
+                seed,
+                o.replans.records.len(),
+                ratio,
+                w.coverage_reachable,
+                times,
+            ));
+            assert_eq!(o.contacts, 0, "seed {seed}: contact");
+            assert_eq!(o.ending, Ending::Completed, "seed {seed}");
+            assert_eq!(o.metrics.funnel_violations, 0, "seed {seed}: funnel broken");
+            assert!(
+                w.coverage_reachable >= 0.97,
+                "seed {seed}: reachable coverage {}",
+                w.coverage_reachable
+            );
+        }
+        rows
+    }
+
+    fn summary(rows: &[(u64, usize, f64, f64, Vec<f64>)]) {
+        let mut r: Vec<f64> = rows.iter().map(|x| x.2).collect();
+        r.sort_by(f64::total_cmp);
+        let mut t: Vec<f64> = rows.iter().flat_map(|x| x.4.iter().copied()).collect();
+        t.sort_by(f64::total_cmp);
+        let cov = rows.iter().map(|x| x.3).fold(f64::INFINITY, f64::min);
+        let n: usize = rows.iter().map(|x| x.1).sum();
+        eprintln!(
+            "flown/oracle min {:.3} median {:.3} max {:.3}; coverage_reachable min {cov:.3}; {n} replans, \
+             planning ms p50 {:.0} max {:.0}",
+            r[0],
+            r[r.len() / 2],
+            r[r.len() - 1],
+            t.get(t.len() / 2).copied().unwrap_or(0.0),
+            t.last().copied().unwrap_or(0.0)
+        );
+    }
+
+    /// The CI version of the held-out test: three seeded worlds on the left mission.
+    #[test]
+    fn three_seeded_worlds_on_the_left_mission_are_flown_contact_free() {
+        let rows = seeded_flights("params/missions/left.toml", 1..=3);
+        summary(&rows);
+    }
+
+    /// The held-out test: 20 seeded worlds on left and on right (release, about a minute
+    /// each): `cargo test --release -p companion --lib twenty_seeded -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn twenty_seeded_worlds_on_left_and_right_are_flown_contact_free() {
+        for rel in ["params/missions/left.toml", "params/missions/right.toml"] {
+            let rows = seeded_flights(rel, 1..=20);
+            summary(&rows);
+        }
+    }
+
+    /// Writes the acceptance worlds params/worlds/{left,right}-3.toml (seed 1 of the
+    /// seeded worlds): `SUBSWEEP_WRITE_WORLDS=1 cargo test -p companion --lib
+    /// write_acceptance_worlds -- --ignored`.
+    #[test]
+    #[ignore]
+    fn write_acceptance_worlds() {
+        if std::env::var_os("SUBSWEEP_WRITE_WORLDS").is_none() {
+            return;
+        }
+        let root = crate::config::mission::repo_root();
+        for (name, ws) in [("left", "fig8-left"), ("right", "fig8-right")] {
+            let (plan, m) = mission(&format!("params/missions/{name}.toml"));
+            let rings = seeded_world(&plan, &m, 1);
+            let text = world_toml(
+                &format!("{name}-3"),
+                &format!(
+                    "Three obstacles (0.5-3 m across) on the planned path of params/missions/{name}.toml\n\
+                     ({ws}), unknown to the plan: seed 1 of planner::replan::offline::hidden_obstacles.\n\
+                     companion mission params/missions/{name}.toml --world params/worlds/{name}-3.toml\n\
+                     Coordinates: metres, x north, y east; each obstacle reaches the surface."
+                ),
+                &rings,
+            );
+            std::fs::write(root.join(format!("params/worlds/{name}-3.toml")), text).unwrap();
+        }
+    }
 }
