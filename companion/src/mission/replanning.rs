@@ -174,12 +174,57 @@ impl ObstacleWatch {
                 clearance_m: o.clearance_m,
             })
             .collect();
-        if now == self.last {
+        let merged = never_shrink(now, &self.last);
+        if merged == self.last {
             return None;
         }
-        self.last = now.clone();
-        Some(now)
+        self.last = merged.clone();
+        Some(merged)
     }
+}
+
+/// What the map holds now, merged with what it held before so that no obstacle ever
+/// shrinks or vanishes: each earlier outline is merged (convex hull, largest clearance)
+/// into the current obstacles it overlaps, or kept as it was. A scanning sonar's bins are
+/// placed with the pose at the message's time while the head swept them over the last
+/// interval, so in a turn later scans can paint free water across cells an obstacle
+/// holds (a flight through params/worlds/left-3.toml touched an obstacle whose outline
+/// had shrunk so); forgetting is the unsafe direction, so the companion does not forget.
+fn never_shrink(
+    now: Vec<DiscoveredObstacle>,
+    before: &[DiscoveredObstacle],
+) -> Vec<DiscoveredObstacle> {
+    use geo::{ConvexHull, Intersects};
+    let poly = |o: &DiscoveredObstacle| {
+        geo::Polygon::new(
+            geo::LineString::from(o.ring.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>()),
+            vec![],
+        )
+    };
+    let mut out = now;
+    for old in before {
+        let po = poly(old);
+        match out.iter_mut().find(|o| poly(o).intersects(&po)) {
+            Some(o) => {
+                let mut pts: Vec<geo::Point<f64>> = o
+                    .ring
+                    .iter()
+                    .chain(&old.ring)
+                    .map(|p| geo::Point::new(p[0], p[1]))
+                    .collect();
+                pts.dedup();
+                let hull = geo::MultiPoint::from(pts).convex_hull();
+                let e = &hull.exterior().0;
+                o.ring = e[..e.len().saturating_sub(1)]
+                    .iter()
+                    .map(|c| [c.x, c.y])
+                    .collect();
+                o.clearance_m = o.clearance_m.max(old.clearance_m);
+            }
+            None => out.push(old.clone()),
+        }
+    }
+    out
 }
 
 /// Distance from `p` to a convex or simple ring (0 inside), m.
@@ -465,6 +510,24 @@ mod tests {
     }
 
     #[test]
+    fn an_obstacle_the_map_forgets_is_kept_and_outlines_only_grow() {
+        let sq = |x0: f64, y0: f64, a: f64| DiscoveredObstacle {
+            ring: vec![[x0, y0], [x0 + a, y0], [x0 + a, y0 + a], [x0, y0 + a]],
+            clearance_m: 0.4,
+        };
+        // The map now sees a smaller part of the first, and nothing of the second.
+        let before = vec![sq(0.0, 0.0, 2.0), sq(10.0, 10.0, 1.0)];
+        let now = vec![sq(1.0, 1.0, 0.5)];
+        let m = never_shrink(now, &before);
+        assert_eq!(m.len(), 2);
+        let xs: Vec<f64> = m[0].ring.iter().map(|p| p[0]).collect();
+        let lo = xs.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = xs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!((lo, hi), (0.0, 2.0), "{:?}", m[0].ring);
+        assert_eq!(m[1], before[1]);
+    }
+
+    #[test]
     fn bad_replan_parameters_name_their_key() {
         let p = ReplanParams {
             hold_s: 0.0,
@@ -490,6 +553,9 @@ pub(crate) mod flights {
         /// The oracle's path length (the obstacles charted from the start), m.
         pub oracle_m: f64,
         pub coverage_reachable: f64,
+        /// Coverage of the true water: the charted water minus the world's obstacles
+        /// grown by the clearance (what the oracle plans), by the flown track.
+        pub coverage_true_water: f64,
     }
 
     /// Flies `mission` (a repository path) through a world of `rings`, replanning.
@@ -532,8 +598,26 @@ pub(crate) mod flights {
                 crate::output::report::flown_coverage(plan, &outcome.metrics.trajectory).coverage
             }
         };
+        let hidden: Vec<geo::Polygon<f64>> = rings
+            .iter()
+            .map(|r| {
+                geo::Polygon::new(
+                    geo::LineString::from(r.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>()),
+                    vec![],
+                )
+            })
+            .collect();
+        // The world's obstacles grown by the clearance, as the oracle keeps off them.
+        let grown: Vec<geo::Polygon<f64>> = hidden
+            .iter()
+            .flat_map(|p| geo::Buffer::buffer(p, clearance).0)
+            .collect();
+        let true_water = planner::replan::offline::true_water(&survey, &grown);
+        let coverage_true_water =
+            crate::output::report::reachable_coverage(&true_water, &outcome.metrics.trajectory, r);
         WorldFlight {
             outcome,
+            coverage_true_water,
             oracle_m,
             coverage_reachable,
         }
@@ -649,11 +733,14 @@ pub(crate) mod flights {
                 .collect();
             eprintln!(
                 "{rel} seed {seed}: {:?}, contacts {}, replans {}, flown/oracle {ratio:.3}, \
-                 coverage_reachable {:.3}, funnel violations {}, replan ms {times:.0?}",
+                 coverage_reachable {:.3}, coverage of the true water {:.3}, oracle {:.1} m, \
+                 funnel violations {}, replan ms {times:.0?}",
                 o.ending,
                 o.contacts,
                 o.replans.records.len(),
                 w.coverage_reachable,
+                w.coverage_true_water,
+                w.oracle_m,
                 o.metrics.funnel_violations
             );
             rows.push((

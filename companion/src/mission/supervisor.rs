@@ -1605,7 +1605,7 @@ impl Supervisor {
         out.push(Command::Say {
             level: Level::WARN,
             text: format!(
-                "obstacle {trigger} ({} known) on the path {at_m:.1} m ahead: holding station at                  ({:.1}, {:.1}), replanning the rest of the survey",
+                "obstacle {trigger} ({} known) on the path {at_m:.1} m ahead: holding station at ({:.1}, {:.1}), replanning the rest of the survey",
                 self.obstacles.len(),
                 here[0],
                 here[1]
@@ -1669,7 +1669,7 @@ impl Supervisor {
         out.push(Command::Say {
             level: Level::INFO,
             text: format!(
-                "replan {}: {:.0} m left instead of {:.0} m ({:.0} ms of planning, {:.1} s held);                  flying on",
+                "replan {}: {:.0} m left instead of {:.0} m ({:.0} ms of planning, {:.1} s held); flying on",
                 self.replans.records.len() + 1,
                 record.remaining_new_m,
                 record.remaining_old_m,
