@@ -131,6 +131,10 @@ pub struct EmulatorArgs {
     /// the survey around what the sonar finds (`[replan]`).
     #[arg(long, value_name = "FILE")]
     pub world: Option<PathBuf>,
+    /// Replan around what the vehicle's sonar (OBSTACLE_DISTANCE) finds, without a world
+    /// file too: a real vehicle over --connect (`[replan]`). On with --world.
+    #[arg(long)]
+    pub replan: bool,
 }
 
 impl FlyArgs {
@@ -381,13 +385,14 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         }
         None => None,
     };
-    let replan = match &world {
-        Some(_) => Some(crate::mission::replanning::ReplanSetup {
+    let replan = if world.is_some() || emu.replan {
+        Some(crate::mission::replanning::ReplanSetup {
             params: m.replan.clone(),
             survey: planner::replan::Survey::from_plan(&plan, &m.planner)
                 .map_err(|e| anyhow!("replanning: {e}"))?,
-        }),
-        None => None,
+        })
+    } else {
+        None
     };
     let (at, speedup_r, current_r) = match &m.vehicle.connect {
         Some(c) => (
