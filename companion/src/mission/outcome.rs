@@ -54,6 +54,11 @@ pub enum AbortReason {
     Operator { by: String },
     /// A resume after a pause or a takeover failed (ALT_HOLD, the dive).
     ResumeFailed { error: String },
+    /// The hull touched something: the emulator's "SIM: contact …" STATUSTEXT (a real
+    /// ArduSub says nothing). A contact is a failed survey.
+    Contact { text: String },
+    /// The rest of the survey could not be replanned around a discovered obstacle.
+    ReplanFailed { error: String },
     /// The run stopped without writing its report (a crash, a kill): what `companion report`
     /// concludes from control.csv alone.
     Unreported {
@@ -125,6 +130,12 @@ impl std::fmt::Display for AbortReason {
             AbortReason::LinkError { error } => write!(f, "link error: {error}"),
             AbortReason::Panic { message } => {
                 write!(f, "internal error in the control loop: {message}")
+            }
+            AbortReason::Contact { text } => {
+                write!(f, "CONTACT: the vehicle hit something (\"{text}\")")
+            }
+            AbortReason::ReplanFailed { error } => {
+                write!(f, "replanning around a discovered obstacle failed: {error}")
             }
             AbortReason::Unreported {
                 last_step_s,
@@ -375,6 +386,8 @@ pub struct FlightOutcome {
     pub control_latency: Option<LatencySummary>,
     pub log: LogStats,
     pub statustexts: Vec<StatusText>,
+    /// The replans flown around discovered obstacles (issue 18).
+    pub replans: crate::mission::replanning::ReplanLog,
     pub tlog_path: PathBuf,
     pub csv_path: PathBuf,
     /// Control taken by someone else (report.json `takeovers`).
