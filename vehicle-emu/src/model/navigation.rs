@@ -18,11 +18,18 @@
 //! - **Fixes** ([`FixParams`]): optional UGPS-like position fixes with white noise.
 //! - **Filter** ([`filter::Kf`], [`FilterParams`]): a Kalman filter on horizontal position and
 //!   velocity with EKF3's noise parameters; after EKF3's 15 s without any aiding it stops dead
-//!   reckoning and holds its position ([`Aiding::Lost`]) until a measurement returns.
+//!   reckoning and holds its position ([`Aiding::Lost`]) until a measurement returns. A fix is
+//!   fused only inside EKF3's innovation gate (EK3_POS_I_GATE, 5σ).
+//! - **Output** ([`OutputPredictor`]): what is reported is not the filter's state but EKF3's
+//!   output predictor (`NavEKF3_core::calcOutputStates`): the IMU integrated at the current
+//!   time and pulled towards the filter's state by a PI feedback with EK3_TAU_OUTPUT's time
+//!   constant (0.25 s), so a fix's correction reaches LOCAL_POSITION_NED spread over about
+//!   half a second instead of as a step.
 //!
 //! What it leaves out: the DVL's lever arm and its latency (4 ms mean), its periodic bottom-lock
 //! re-checks, water tracking, sound-speed errors beyond the scale factor, roll and pitch errors,
-//! fix latency and the topside GPS's own error, and EKF3's innovation gates.
+//! fix latency and the topside GPS's own error, EKF3's delayed fusion horizon, and its position
+//! reset after a gate has rejected fixes for its timeout.
 //!
 //! With [`NavigationModel::Perfect`] the estimate is the truth exactly and nothing is drawn.
 //! Sources of every figure are in [`params`]; [`budget`] turns a model into the cross-track
@@ -152,6 +159,8 @@ pub struct NavCounters {
     pub dvl_invalid: u64,
     /// Acoustic fixes fused.
     pub fixes: u64,
+    /// Acoustic fixes rejected by the innovation gate.
+    pub fixes_rejected: u64,
     /// Range mode of the last ping with bottom lock (`None` before, or without lock).
     pub range_mode: Option<u8>,
 }
@@ -170,6 +179,8 @@ struct Estimator {
     last_aid_s: f64,
     /// Position held while [`Aiding::Lost`].
     held: Option<Vector2<f64>>,
+    /// What is reported: EKF3's output predictor.
+    output: OutputPredictor,
     counters: NavCounters,
 }
 
@@ -210,6 +221,7 @@ impl Navigation {
                 },
                 last_aid_s: 0.0,
                 held: None,
+                output: OutputPredictor::new(Vector2::new(p.x, p.y), Vector2::new(v.x, v.y)),
                 counters: NavCounters::default(),
             })),
         }
@@ -288,7 +300,8 @@ impl Estimator {
             dv_true.y + bias_ned.y * dt_s + sigma_dv * n2,
         );
         let q = Kf::process_density(m.filter.accel_process_noise_mps2);
-        self.kf.predict(rot * dv, dt_s, q);
+        let dv_ned = rot * dv;
+        self.kf.predict(dv_ned, dt_s, q);
 
         if self.time_s + 1e-9 >= self.next_ping_s {
             self.ping(t, &rot);
@@ -301,17 +314,35 @@ impl Estimator {
             let s = m.fixes.noise_std_m;
             let (n1, n2) = (normal(&mut self.rng), normal(&mut self.rng));
             let z = Vector2::new(t.pos_ned_m.x + s * n1, t.pos_ned_m.y + s * n2);
-            // EKF3: the reported accuracy, floored at EK3_POSNE_M_NSE.
-            self.kf
-                .update_position(z, s.max(m.filter.fix_noise_floor_m));
-            self.counters.fixes += 1;
-            self.aided();
+            // EKF3: the reported accuracy, floored at EK3_POSNE_M_NSE, inside its gate.
+            let fused = self.kf.update_position_gated(
+                z,
+                s.max(m.filter.fix_noise_floor_m),
+                m.filter.position_innovation_gate_sd,
+            );
+            if fused.is_some() {
+                self.counters.fixes += 1;
+                self.aided();
+            } else {
+                self.counters.fixes_rejected += 1;
+            }
         }
 
         if self.time_s - self.last_aid_s > m.filter.aiding_timeout_s {
             let held = *self.held.get_or_insert_with(|| self.kf.pos());
             self.kf.x = nalgebra::Vector4::new(held.x, held.y, 0.0, 0.0);
+            // Giving up aiding resets the states, and EKF3's resets move the output predictor
+            // with them (`ResetPositionNE`, `ResetVelocity` shift `storedOutput`).
+            self.output = OutputPredictor::new(held, Vector2::zeros());
+            return;
         }
+        self.output.step(
+            dv_ned,
+            dt_s,
+            self.kf.pos(),
+            self.kf.vel(),
+            m.filter.output_time_constant_s,
+        );
     }
 
     /// A measurement was fused: the filter is aided again (a held position is let go).
@@ -369,7 +400,7 @@ impl Estimator {
         } else {
             Aiding::Aided
         };
-        let (p, v) = (self.kf.pos(), self.kf.vel());
+        let (p, v) = (self.output.pos_m, self.output.vel_mps);
         NavEstimate {
             pos_ned_m: Vector3::new(p.x, p.y, t.pos_ned_m.z),
             vel_ned_mps: Vector3::new(v.x, v.y, t.vel_ned_mps.z),
@@ -380,6 +411,56 @@ impl Estimator {
             pos_std_m: self.kf.pos_std_m(),
             aiding,
         }
+    }
+}
+
+/// EKF3's output predictor on the horizontal axes (`NavEKF3_core::calcOutputStates`): it
+/// integrates the IMU's change of velocity (trapezoidal position) and is pulled towards the
+/// filter's state by EKF3's PI feedback. Per EKF update of period h EKF3 adds
+/// `e·h/τ + Σe·(h/τ)²·0.1` (e the tracking error, Σe its running sum over updates); as a rate
+/// that is `e/τ + 0.1·∫e dt/τ²`, which this applies over whatever step it is given. EKF3
+/// compares at its delayed fusion horizon; this filter fuses without delay, so it compares
+/// at the current time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OutputPredictor {
+    pub pos_m: Vector2<f64>,
+    pub vel_mps: Vector2<f64>,
+    pos_err_integral_ms: Vector2<f64>,
+    vel_err_integral_m: Vector2<f64>,
+}
+
+impl OutputPredictor {
+    /// Both of EKF3's integral gains, relative to (1/τ)².
+    const INTEGRAL_GAIN: f64 = 0.1;
+
+    pub fn new(pos_m: Vector2<f64>, vel_mps: Vector2<f64>) -> OutputPredictor {
+        OutputPredictor {
+            pos_m,
+            vel_mps,
+            pos_err_integral_ms: Vector2::zeros(),
+            vel_err_integral_m: Vector2::zeros(),
+        }
+    }
+
+    /// Integrates `dv` (NED, m/s, the change of velocity the filter predicted with) over
+    /// `dt_s`, then corrects towards the filter's `pos`/`vel` with time constant `tau_s`.
+    pub fn step(
+        &mut self,
+        dv: Vector2<f64>,
+        dt_s: f64,
+        pos: Vector2<f64>,
+        vel: Vector2<f64>,
+        tau_s: f64,
+    ) {
+        let last = self.vel_mps;
+        self.vel_mps += dv;
+        self.pos_m += (self.vel_mps + last) * (0.5 * dt_s);
+        let (ep, ev) = (pos - self.pos_m, vel - self.vel_mps);
+        self.pos_err_integral_ms += ep * dt_s;
+        self.vel_err_integral_m += ev * dt_s;
+        let (g, gi) = (dt_s / tau_s, Self::INTEGRAL_GAIN * dt_s / (tau_s * tau_s));
+        self.pos_m += ep * g + self.pos_err_integral_ms * gi;
+        self.vel_mps += ev * g + self.vel_err_integral_m * gi;
     }
 }
 

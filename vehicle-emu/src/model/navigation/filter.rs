@@ -109,6 +109,22 @@ impl Kf {
         self.update(0, z, r_std_m)
     }
 
+    /// Fuses a NE position fix only if it passes EKF3's innovation consistency test: the
+    /// squared innovation below `gate_sd²` times the summed innovation variances of the two
+    /// axes (`FuseVelPosNED`: `posTestRatio = (innovN² + innovE²) / (gate² (varN + varE))`).
+    /// Returns the gain as [`Kf::update_position`] does, or `None` for a rejected fix.
+    pub fn update_position_gated(
+        &mut self,
+        z: Vector2<f64>,
+        r_std_m: f64,
+        gate_sd: f64,
+    ) -> Option<f64> {
+        let innovation = z - self.pos();
+        let var = self.p[(0, 0)] + self.p[(1, 1)] + 2.0 * r_std_m * r_std_m;
+        let ratio = innovation.norm_squared() / (gate_sd.max(1.0).powi(2) * var);
+        (ratio < 1.0).then(|| self.update_position(z, r_std_m))
+    }
+
     /// Standard deviation of the horizontal position, m (root of the mean of the two variances).
     pub fn pos_std_m(&self) -> f64 {
         (0.5 * (self.p[(0, 0)] + self.p[(1, 1)])).max(0.0).sqrt()
@@ -143,6 +159,18 @@ mod tests {
         assert!((a - b).norm() < 1e-9 * a.norm(), "{a}\n{b}");
         // Velocity variance grows by q per second: 0.25 + 10 q.
         assert!((a[(2, 2)] - (0.25 + 10.0 * q)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_fix_beyond_the_gate_is_not_fused() {
+        // Prior 1 m per axis, fix 1 m: innovation variance 4 m² over both axes, a 5σ gate
+        // passes |innovation|² < 100 m².
+        let mut kf = Kf::new(Vector2::zeros(), Vector2::zeros(), 1.0, 1.0);
+        assert!(kf.update_position_gated(Vector2::new(9.9, 0.0), 1.0, 5.0).is_some());
+        let mut kf = Kf::new(Vector2::zeros(), Vector2::zeros(), 1.0, 1.0);
+        let before = kf;
+        assert!(kf.update_position_gated(Vector2::new(10.1, 0.0), 1.0, 5.0).is_none());
+        assert_eq!(kf, before);
     }
 
     #[test]

@@ -320,6 +320,15 @@ overridable! {
         /// from EK3_POSNE_M_NSE 0.5 m and EK3_VELNE_M_NSE 0.5 m/s).
         pub initial_position_std_m: f64,
         pub initial_velocity_std_mps: f64,
+        /// Time constant of the output complementary filter, s (EK3_TAU_OUTPUT, 25 cs; EKF3
+        /// constrains it to 0.1–0.5 s). What LOCAL_POSITION_NED reports is EKF3's output
+        /// predictor, which integrates the IMU and is pulled towards the filter's state by a PI
+        /// feedback with this time constant, so a fix's correction is spread over it rather
+        /// than stepped (`NavEKF3_core::calcOutputStates`).
+        pub output_time_constant_s: f64,
+        /// Innovation gate of a position fix, standard deviations (EK3_POS_I_GATE, 500 = 5σ):
+        /// a fix whose innovation exceeds it is not fused (`FuseVelPosNED`'s `posTestRatio`).
+        pub position_innovation_gate_sd: f64,
     }
 }
 
@@ -385,6 +394,8 @@ impl FilterParams {
         aiding_timeout_s: 15.0,
         initial_position_std_m: 0.5,
         initial_velocity_std_mps: 0.5,
+        output_time_constant_s: 0.25,
+        position_innovation_gate_sd: 5.0,
     };
 }
 
@@ -567,6 +578,18 @@ impl EstimatedModel {
             "filter.initial_velocity_std_mps",
             "> 0",
             f.initial_velocity_std_mps,
+        )?;
+        check(
+            (0.1..=0.5).contains(&f.output_time_constant_s),
+            "filter.output_time_constant_s",
+            "in 0.1–0.5 s (EK3_TAU_OUTPUT's range)",
+            f.output_time_constant_s,
+        )?;
+        check(
+            f.position_innovation_gate_sd.is_finite() && f.position_innovation_gate_sd >= 1.0,
+            "filter.position_innovation_gate_sd",
+            "≥ 1 (EKF3 floors EK3_POS_I_GATE at 100)",
+            f.position_innovation_gate_sd,
         )?;
         Ok(())
     }

@@ -536,3 +536,77 @@ fn range_specifiers_parse_as_water_linked_writes_them() {
         assert_eq!(s.to_string().parse(), Ok(s));
     }
 }
+
+#[test]
+fn the_output_predictor_spreads_a_correction_over_ekf3s_time_constant() {
+    // The filter's state steps 0.3 m north while the vehicle is still: the output follows as a
+    // first-order lag of 0.25 s (EK3_TAU_OUTPUT) with a small integral, never as a step.
+    let tau = FilterParams::EKF3.output_time_constant_s;
+    let dt = 0.0025;
+    let mut out = OutputPredictor::new(Vector2::zeros(), Vector2::zeros());
+    let target = Vector2::new(0.3, 0.0);
+    let mut t = 0.0;
+    let mut at_50ms = None;
+    let mut peak: f64 = 0.0;
+    while t < 3.0 - 1e-9 {
+        out.step(Vector2::zeros(), dt, target, Vector2::zeros(), tau);
+        t += dt;
+        if at_50ms.is_none() && t >= 0.05 - 1e-9 {
+            at_50ms = Some(out.pos_m.x);
+        }
+        peak = peak.max(out.pos_m.x);
+    }
+    let first = at_50ms.unwrap();
+    let lag = 0.3 * (1.0 - (-0.05f64 / tau).exp());
+    assert!(first < 1.2 * lag && first > 0.8 * lag, "{first} after 50 ms vs {lag}");
+    // The integral leaves a small overshoot that decays with the PI's slow pole (≈ 2.2 s).
+    assert!((out.pos_m.x - 0.3).abs() < 0.015, "{} after 3 s", out.pos_m.x);
+    assert!(peak < 0.33, "overshoot to {peak}");
+    // It integrates the IMU between corrections: steady motion is reported unchanged.
+    let mut moving = OutputPredictor::new(Vector2::zeros(), Vector2::new(0.5, 0.0));
+    for i in 1..=400 {
+        let p = Vector2::new(0.5 * i as f64 * dt, 0.0);
+        moving.step(Vector2::zeros(), dt, p, Vector2::new(0.5, 0.0), tau);
+    }
+    assert!((moving.pos_m.x - 0.5).abs() < 1e-9, "{}", moving.pos_m);
+}
+
+#[test]
+fn with_fixes_the_reported_position_moves_with_the_reported_velocity() {
+    // dvl-a50+ugps, 1 Hz fixes: the reported position's change over a 50 ms sample differs
+    // from the reported velocity's integral by a fraction of a fix's correction, and no fix of
+    // a steady flight is rejected by the gate.
+    let m = NavigationModel::Estimated(model(Preset::DvlA50Ugps));
+    let dt = 0.0025;
+    let vel = Vector3::new(0.5, 0.0, 0.0);
+    let t0 = truth(Vector3::zeros(), vel, 0.0, 2.0);
+    let mut nav = Navigation::new(&m, 5, &t0);
+    let (mut last_p, mut last_v) = (Vector2::zeros(), Vector2::new(0.5, 0.0));
+    let (mut last_kf, mut worst_kf) = (nav.estimator.as_ref().unwrap().kf, 0.0f64);
+    let mut worst: f64 = 0.0;
+    for i in 1..=(120.0 / dt) as usize {
+        let t = truth(vel * (i as f64 * dt), vel, 0.0, 2.0);
+        nav.step(&t, dt);
+        if i % 20 == 0 {
+            let e = nav.estimate(&t);
+            let (p, v) = (e.pos_ned_m.xy(), e.vel_ned_mps.xy());
+            let step = (p - last_p - (v + last_v) * 0.025).norm();
+            let kf = nav.estimator.as_ref().unwrap().kf;
+            let kf_step = (kf.pos() - last_kf.pos() - (kf.vel() + last_kf.vel()) * 0.025).norm();
+            if i > 20 * 20 {
+                worst = worst.max(step);
+                worst_kf = worst_kf.max(kf_step);
+            }
+            (last_p, last_v, last_kf) = (p, v, kf);
+        }
+    }
+    let c = nav.counters();
+    assert!(c.fixes >= 115 && c.fixes_rejected == 0, "{c:?}");
+    // A fix steps the filter's state by up to a few decimetres; over 50 ms the output passes
+    // about 1 − e^(−0.2) ≈ 18 % of such a step, plus what the velocity it corrects adds.
+    assert!(worst_kf > 0.1, "the filter's largest step {worst_kf} m");
+    assert!(
+        worst < 0.5 * worst_kf,
+        "largest inconsistency over 50 ms {worst} m against the filter's {worst_kf} m"
+    );
+}
