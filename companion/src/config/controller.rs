@@ -355,6 +355,8 @@ pub struct ControllerConfig {
     pub latency: LatencyParams,
     /// `[filter]`: the measurement filter (not in the paper; `control::filter`).
     pub filter: crate::config::filter::FilterParams,
+    /// `[jumps]`: how an estimate jump is absorbed (not in the paper; `control::jumps`).
+    pub jumps: crate::config::jumps::JumpParams,
 }
 
 /// `[controller]` of a mission file: the controller file, and sections that replace its own.
@@ -374,6 +376,8 @@ pub struct ControllerSection {
     /// `[controller.filter]`: replaces the file's `[filter]` (the measurement filter,
     /// `control::filter`).
     pub filter: Option<crate::config::filter::FilterParams>,
+    /// `[controller.jumps]`: replaces the file's `[jumps]` (estimate jumps, `control::jumps`).
+    pub jumps: Option<crate::config::jumps::JumpParams>,
 }
 
 /// Why a controller parameter file could not be used.
@@ -412,7 +416,8 @@ impl ControllerConfig {
         self.ppc.validate()?;
         self.guidance.validate()?;
         self.latency.validate()?;
-        self.filter.validate()
+        self.filter.validate()?;
+        self.jumps.validate()
     }
 }
 

@@ -226,6 +226,9 @@ pub fn load_controller(
     if let Some(f) = &section.filter {
         c.filter = f.clone();
     }
+    if let Some(j) = &section.jumps {
+        c.jumps = j.clone();
+    }
     Ok((c, source))
 }
 

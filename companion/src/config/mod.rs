@@ -17,6 +17,7 @@ pub mod dive;
 pub mod emulator;
 pub mod failsafe;
 pub mod filter;
+pub mod jumps;
 pub mod mission;
 pub mod timeouts;
 pub mod vehicle;

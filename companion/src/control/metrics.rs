@@ -50,6 +50,8 @@ pub struct FlightMetrics {
     pub max_raw_error_ratio: f64,
     /// Control steps in which the unfiltered estimate was outside ρ_p on some axis.
     pub raw_funnel_violations: u64,
+    /// Estimate jumps taken into the reference (`control::jumps`).
+    pub estimate_jumps: crate::control::jumps::JumpFigures,
     /// Flown trajectory (x, y) in local NED, one point per control step.
     #[serde(skip)]
     pub trajectory: Vec<[f64; 2]>,

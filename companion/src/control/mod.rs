@@ -12,6 +12,7 @@ pub mod actuator;
 pub mod filter;
 pub mod guidance;
 pub mod invariants;
+pub mod jumps;
 pub mod metrics;
 pub mod ppc;
 pub mod watchdog;
@@ -23,6 +24,7 @@ use crate::config::controller::{ControllerConfig, LatencyParams, PpcParams};
 use crate::control::actuator::ActuatorModel;
 use crate::control::filter::MeasurementFilter;
 use crate::control::guidance::{Guidance, GuidanceError};
+use crate::control::jumps::JumpAbsorber;
 use crate::control::ppc::{Measurement, PpcOutput, PpcState};
 use crate::control::watchdog::Watchdog;
 use crate::output::csvlog::ControlRecord;
@@ -119,6 +121,8 @@ pub struct Controller {
     state: PpcState,
     /// The odometry as guidance and the law see it.
     filter: MeasurementFilter,
+    /// Estimate jumps taken into the reference, before the filter.
+    jumps: JumpAbsorber,
     latency: LatencyParams,
     /// The link's filtered round trip, as the caller last set it.
     rtt_s: Option<f64>,
@@ -150,6 +154,7 @@ impl Controller {
             cruise_speed_mps: controller.guidance.cruise_speed_mps,
             state: PpcState::new(0.0),
             filter: MeasurementFilter::new(controller.filter.clone()),
+            jumps: JumpAbsorber::new(controller.jumps.clone()),
             latency: controller.latency.clone(),
             rtt_s: None,
             true_pos_ned_m: None,
@@ -238,7 +243,12 @@ impl Controller {
         // Guidance, law and watchdogs judge the filtered sample; the flown track (coverage,
         // distance) and control.csv's x/y stay the vehicle's own estimate.
         let raw = *meas;
-        let meas = &self.filter.update(&raw);
+        // An estimate jump is taken into the reference (`control::jumps`) before the filter
+        // measures the noise; guidance and the law fly on the estimate minus that shift.
+        let rho_v_inf = self.ppc.rho_v_inf[0].min(self.ppc.rho_v_inf[1]);
+        let absorbed = self.jumps.update(&raw, self.filter.noise(), rho_v_inf);
+        self.metrics.estimate_jumps = self.jumps.figures;
+        let meas = &self.filter.update(&absorbed);
         self.metrics.measurement_noise = self.filter.noise();
         self.metrics.filtered_steps = self.filter.filtered_samples;
         let t_s = meas.t_s;
@@ -372,6 +382,81 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A planar point mass at heading north (body = NED) under the actuator's force, with
+    /// linear and quadratic drag (about a BlueROV2's in surge), and an estimate that is the
+    /// truth plus `offset(t)`. Flies a 30 m sweep north at section 4.3's parameters; returns
+    /// the controller and the true east position at the end.
+    fn fly_with_estimate_offset(
+        jumps: bool,
+        offset: impl Fn(f64) -> [f64; 2],
+    ) -> (Controller, f64, Verdict) {
+        let mut cfg = ControllerConfig::default();
+        cfg.jumps.enabled = jumps;
+        let vehicle = vehicle_emu::model::params::VehicleParams::default();
+        let actuator = ActuatorModel::new(&vehicle, true, 0.0);
+        let path = [[0.0, 0.0], [30.0, 0.0]];
+        let mut c = Controller::new(&path, &[], &cfg, actuator, WatchdogParams::default())
+            .expect("a controller");
+        let (mass_kg, lin, quad) = (19.9, 5.0, 20.0);
+        let (mut p, mut v) = ([0.0f64, -offset(0.0)[1]], [0.0f64; 2]);
+        let dt = 0.05;
+        let mut verdict = Verdict::Fly;
+        for k in 0..4000u32 {
+            let t = k as f64 * dt;
+            let o = offset(t);
+            let meas = Measurement {
+                t_s: t,
+                pos_ned_m: [p[0] + o[0], p[1] + o[1]],
+                vel_ned_mps: v,
+                yaw_rad: 0.0,
+            };
+            let out = c.step((t * 1000.0) as u32, &meas, 2.0, 1.0);
+            verdict = out.verdict;
+            if verdict != Verdict::Fly {
+                break;
+            }
+            let u = [out.demand.forward, out.demand.lateral];
+            for _ in 0..10 {
+                let f = c.actuator().force_n(u);
+                for i in 0..2 {
+                    let a = (f[i] - lin * v[i] - quad * v[i] * v[i].abs()) / mass_kg;
+                    v[i] += a * dt / 10.0;
+                    p[i] += v[i] * dt / 10.0;
+                }
+            }
+        }
+        (c, p[1], verdict)
+    }
+
+    /// Issue 16: an aiding correction (a fix, an EKF position reset) steps the estimate by
+    /// 0.3 m across the sweep mid-way: before it the estimate was 0.3 m off, so the true
+    /// track was. Taken into the reference, the step breaks no funnel and the vehicle then
+    /// converges onto the path; given to the law as error it breaks section 4.3's 0.1 m
+    /// funnel.
+    #[test]
+    fn a_step_in_the_estimate_mid_sweep_breaks_no_funnel_and_the_vehicle_converges_to_the_path() {
+        let offset = |t: f64| if t < 40.0 { [0.0, -0.3] } else { [0.0, 0.0] };
+        let (c, east_m, verdict) = fly_with_estimate_offset(true, offset);
+        assert_eq!(verdict, Verdict::Completed);
+        let m = &c.metrics;
+        assert_eq!(m.funnel_violations, 0, "max |e|/ρ {}", m.max_error_ratio);
+        assert_eq!(m.estimate_jumps.count, 1, "{:?}", m.estimate_jumps);
+        assert!(
+            (m.estimate_jumps.max_m - 0.3).abs() < 0.01,
+            "{:?}",
+            m.estimate_jumps
+        );
+        // The true track is on the path at the end of the sweep (the shift returned).
+        assert!(east_m.abs() < 0.05, "{east_m} m off the path");
+        assert_eq!(c.jumps.shift_m(), [0.0, 0.0]);
+
+        let (c, _, _) = fly_with_estimate_offset(false, offset);
+        assert!(
+            c.metrics.funnel_violations > 0,
+            "the law took the step as error"
+        );
+    }
 
     #[test]
     fn a_demand_is_clipped_to_the_reach_and_says_so() {

@@ -842,6 +842,35 @@ mod tests {
         (fly(&plan.path, &plan.legs, &f).unwrap(), plan)
     }
 
+    /// The box on `dvl-a50+ugps` 2 m above a 4 m floor: 1 Hz acoustic fixes move the
+    /// estimate by decimetres the vehicle never flew.
+    fn on_acoustic_fixes(f: &mut SimFlight) {
+        f.vehicle.navigation.preset = vehicle_emu::model::navigation::Preset::DvlA50Ugps;
+        f.vehicle.environment.floor_depth_m = 4.0;
+    }
+
+    /// Issue 16: each fix moves the estimate (EKF3's output predictor spreads it over about
+    /// half a second, not more). Taken into the reference in pieces (`control::jumps`), the
+    /// fixes break no funnel and the true track stays on the path, on time. (On this short
+    /// box the spread corrections alone reach |e|/ρ = 0.75 without the absorber; the step
+    /// that breaks the funnel without it is `control::tests`' mid-sweep step.)
+    #[test]
+    fn the_box_holds_its_funnels_through_acoustic_fixes_taken_into_the_reference() {
+        let (o, plan) = fly_box(on_acoustic_fixes);
+        let m = &o.metrics;
+        assert_eq!(o.ending, Ending::Completed);
+        assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
+        assert!(m.estimate_jumps.count >= 10, "{:?}", m.estimate_jumps);
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        assert!(cov >= 0.95, "coverage on the seafloor {cov}");
+        // The estimate stays within the fixes' accuracy (0.5 m) of the truth.
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e < 0.6, "{t:?}");
+        let nominal = plan.path_length_m / 0.3;
+        assert!(m.mission_time_s <= 1.3 * nominal, "{}", m.mission_time_s);
+    }
+
     fn coverage(o: &SimOutcome, plan: &planner::Plan) -> f64 {
         crate::output::report::flown_coverage(plan, &o.metrics.trajectory).coverage
     }

@@ -96,6 +96,10 @@ pub struct Report {
     /// The same judged on the vehicle's unfiltered estimate (LOCAL_POSITION_NED as it came).
     pub raw_funnel_violations: u64,
     pub max_raw_error_ratio: f64,
+    /// Estimate jumps (changes of the estimate its velocity does not explain: acoustic
+    /// fixes, resets) taken into the reference and returned (`control::jumps`): count,
+    /// largest jump and largest shift at once, m.
+    pub estimate_jumps: crate::control::jumps::JumpFigures,
     /// The odometry's white noise the measurement filter measured or was told, and the
     /// control steps it filtered (0: the odometry was used as it came).
     pub measurement_noise: crate::control::filter::NoiseFigures,
@@ -241,6 +245,7 @@ pub const FLIGHT_RECORD: &[&str] = &[
     "truth_steps",
     "raw_funnel_violations",
     "max_raw_error_ratio",
+    "estimate_jumps",
     "measurement_noise",
     "filtered_steps",
 ];
@@ -469,6 +474,7 @@ pub fn build(plan: &Plan, outcome: &FlightOutcome, ctx: &ReportContext, out_dir:
         funnel_violations: m.funnel_violations,
         raw_funnel_violations: m.raw_funnel_violations,
         max_raw_error_ratio: m.max_raw_error_ratio,
+        estimate_jumps: m.estimate_jumps,
         measurement_noise: m.measurement_noise,
         filtered_steps: m.filtered_steps,
         velocity_funnel_breaks: m.velocity_funnel_breaks,

@@ -166,10 +166,16 @@ mod tests {
         // Prior 1 m per axis, fix 1 m: innovation variance 4 m² over both axes, a 5σ gate
         // passes |innovation|² < 100 m².
         let mut kf = Kf::new(Vector2::zeros(), Vector2::zeros(), 1.0, 1.0);
-        assert!(kf.update_position_gated(Vector2::new(9.9, 0.0), 1.0, 5.0).is_some());
+        assert!(
+            kf.update_position_gated(Vector2::new(9.9, 0.0), 1.0, 5.0)
+                .is_some()
+        );
         let mut kf = Kf::new(Vector2::zeros(), Vector2::zeros(), 1.0, 1.0);
         let before = kf;
-        assert!(kf.update_position_gated(Vector2::new(10.1, 0.0), 1.0, 5.0).is_none());
+        assert!(
+            kf.update_position_gated(Vector2::new(10.1, 0.0), 1.0, 5.0)
+                .is_none()
+        );
         assert_eq!(kf, before);
     }
 

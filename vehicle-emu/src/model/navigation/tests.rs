@@ -558,9 +558,16 @@ fn the_output_predictor_spreads_a_correction_over_ekf3s_time_constant() {
     }
     let first = at_50ms.unwrap();
     let lag = 0.3 * (1.0 - (-0.05f64 / tau).exp());
-    assert!(first < 1.2 * lag && first > 0.8 * lag, "{first} after 50 ms vs {lag}");
+    assert!(
+        first < 1.2 * lag && first > 0.8 * lag,
+        "{first} after 50 ms vs {lag}"
+    );
     // The integral leaves a small overshoot that decays with the PI's slow pole (≈ 2.2 s).
-    assert!((out.pos_m.x - 0.3).abs() < 0.015, "{} after 3 s", out.pos_m.x);
+    assert!(
+        (out.pos_m.x - 0.3).abs() < 0.015,
+        "{} after 3 s",
+        out.pos_m.x
+    );
     assert!(peak < 0.33, "overshoot to {peak}");
     // It integrates the IMU between corrections: steady motion is reported unchanged.
     let mut moving = OutputPredictor::new(Vector2::zeros(), Vector2::new(0.5, 0.0));
