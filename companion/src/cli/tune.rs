@@ -72,6 +72,13 @@ pub struct TuneArgs {
     /// swaths together is derived from it (≥ 2·e95/footprint), and --verify flies it.
     #[arg(long, value_name = "M", value_parser = values::number_in(0.0, 100.0, "m"))]
     pub nav_error_m: Option<f64>,
+    /// Navigation preset of the vehicle ("perfect", "dvl-a50", "dvl-a50+ugps"; default: the
+    /// `[navigation]` of --vehicle-params): its error budget (`vehicle_emu::model::navigation::
+    /// budget`) sets the noise the floor of ρ_p∞ accounts for and the side overlap, and
+    /// --verify flies it. The DVL's altitude is the vehicle file's `floor_depth_m` minus the
+    /// survey depth.
+    #[arg(long, value_parser = navigation_preset, value_name = "PRESET")]
+    pub navigation: Option<vehicle_emu::model::navigation::Preset>,
     /// Print the verdict as JSON.
     #[arg(long)]
     pub json: bool,
@@ -117,7 +124,40 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
         real_vehicle.environment.odometry_pos_noise_std_m = p;
         real_vehicle.environment.odometry_vel_noise_std_mps = v;
     }
+    if let Some(p) = a.navigation {
+        real_vehicle.navigation = vehicle_emu::model::navigation::NavigationSection {
+            preset: p,
+            ..Default::default()
+        };
+    }
+    let nav = navigation_budget(&m, &controller, &real_vehicle)?;
+    if let Some(n) = &nav {
+        // What reaches the law of the estimate's error, as white noise: the DVL's velocity
+        // noise, and (with fixes) what of a fix's correction stays below the jump absorber's
+        // threshold, taken as its 3σ. Larger declared or vehicle-file figures stand.
+        let e = &mut real_vehicle.environment;
+        e.odometry_pos_noise_std_m = e.odometry_pos_noise_std_m.max(n.pos_noise_std_m);
+        e.odometry_vel_noise_std_mps = e.odometry_vel_noise_std_mps.max(n.vel_noise_std_mps);
+    }
+    let overlap = match (a.nav_error_m, &nav) {
+        (None, Some(n)) => {
+            let fp = plan_footprint_m(&m)?;
+            let o = tune::overlap_for_navigation(n.neighbour_error_m, fp)
+                .map_err(|r| anyhow!("--navigation {}: {r}", n.preset))?;
+            m.planner.overlap = o;
+            Some(serde_json::json!({
+                "navigation": n.preset,
+                "budget": n.budget,
+                "neighbour_error_m": n.neighbour_error_m,
+                "footprint_m": fp,
+                "overlap": o,
+                "displacement_m": n.budget.cross_track_m,
+            }))
+        }
+        _ => None,
+    };
     let overlap = match a.nav_error_m {
+        None => overlap,
         Some(e) => {
             let fp = plan_footprint_m(&m)?;
             let o =
@@ -125,7 +165,6 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
             m.planner.overlap = o;
             Some(serde_json::json!({"nav_error_95_m": e, "footprint_m": fp, "overlap": o}))
         }
-        None => None,
     };
     let plan = plan_mission(&m, None)?;
     let compensate = m.vehicle.actuator.compensation != Compensation::Off;
@@ -289,11 +328,25 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
             given.filtered_pos_std_m
         );
         if let Some(o) = &overlap {
-            let _ = writeln!(
-                out,
-                "  side overlap for the navigation: {} (95 % cross-track error {} m, footprint {} m); path {:.1} m",
-                o["overlap"], o["nav_error_95_m"], o["footprint_m"], plan.path_length_m
-            );
+            if o.get("navigation").is_some() {
+                let _ = writeln!(
+                    out,
+                    "  navigation {}: side overlap {} (neighbouring sweeps {:.3} m apart in error, footprint {} m); path {:.1} m; \
+                     the survey as a whole may be displaced by up to {:.2} m, lost at its edges whatever the overlap",
+                    o["navigation"],
+                    o["overlap"],
+                    o["neighbour_error_m"].as_f64().unwrap_or(0.0),
+                    o["footprint_m"],
+                    plan.path_length_m,
+                    o["displacement_m"].as_f64().unwrap_or(0.0)
+                );
+            } else {
+                let _ = writeln!(
+                    out,
+                    "  side overlap for the navigation: {} (95 % cross-track error {} m, footprint {} m); path {:.1} m",
+                    o["overlap"], o["nav_error_95_m"], o["footprint_m"], plan.path_length_m
+                );
+            }
         }
         if let Some(v) = &verification {
             let _ = writeln!(out, "verification flight (in-process emulator): {v}");
@@ -314,6 +367,103 @@ fn plan_footprint_m(m: &Mission) -> Result<f64> {
     let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
         .map_err(|e| anyhow!("{e}"))?;
     Ok(loaded.workspace.footprint_m)
+}
+
+/// The navigation's error budget over a mission, as `tune` uses it.
+struct NavigationBudget {
+    preset: &'static str,
+    budget: vehicle_emu::model::navigation::budget::ErrorBudget,
+    /// Cross-track error between neighbouring sweeps, m: the rotation and scale over one
+    /// sweep spacing plus the random walk over the time between them (what opens gaps
+    /// between swaths; the whole budget, `budget.cross_track_m`, displaces the survey as a
+    /// whole and is lost at its edges, which overlap does not recover).
+    neighbour_error_m: f64,
+    pos_noise_std_m: f64,
+    vel_noise_std_mps: f64,
+}
+
+/// The budget of `vehicle`'s `[navigation]` over `m`'s plan (`None` for `perfect`).
+fn navigation_budget(
+    m: &Mission,
+    controller: &crate::config::controller::ControllerConfig,
+    vehicle: &vehicle_emu::model::params::VehicleParams,
+) -> Result<Option<NavigationBudget>> {
+    use vehicle_emu::model::navigation::{
+        NavigationModel,
+        budget::{SurveyGeometry, error_budget},
+    };
+    let model = vehicle
+        .navigation
+        .resolve()
+        .map_err(|(k, why)| anyhow!("{k}: {why}"))?;
+    let NavigationModel::Estimated(em) = &model else {
+        return Ok(None);
+    };
+    let plan = plan_mission(m, None)?;
+    let cruise = controller.guidance.cruise_speed_mps;
+    let depth = m
+        .vehicle
+        .depth_m
+        .unwrap_or(crate::config::mission::DEFAULT_SURVEY_DEPTH_M);
+    let extent_m = plan
+        .path
+        .iter()
+        .map(|p| p[0].hypot(p[1]))
+        .fold(0.0, f64::max);
+    let duration_s = plan.path_length_m / cruise;
+    let g = SurveyGeometry {
+        extent_m,
+        speed_mps: cruise,
+        duration_s,
+        altitude_m: vehicle.environment.floor_depth_m - depth,
+    };
+    let budget = error_budget(&model, &g).map_err(|e| {
+        anyhow!(
+            "--navigation {}: {e} (the floor is the vehicle file's environment.floor_depth_m = {} m,              the survey at {depth} m)",
+            vehicle.navigation.preset.name(),
+            vehicle.environment.floor_depth_m
+        )
+    })?;
+    let fp = plan_footprint_m(m)?;
+    let sweeps = plan.num_sweeps.max(1) as f64;
+    let pair_s = (2.0 * plan.path_length_m / sweeps / cruise).min(duration_s);
+    let share = if duration_s > 0.0 {
+        pair_s / duration_s
+    } else {
+        1.0
+    };
+    let neighbour_error_m =
+        (budget.rotation_rad + budget.scale_factor_error) * fp + budget.random_m * share.sqrt();
+    let vel_noise_std_mps = em.dvl.velocity_noise_std_mps;
+    let pos_noise_std_m = if em.fixes.enabled && controller.jumps.enabled {
+        controller.jumps.min_jump_m / 3.0
+    } else if em.fixes.enabled {
+        em.fixes.noise_std_m.max(em.filter.fix_noise_floor_m) / 3.0
+    } else {
+        vel_noise_std_mps / budget.dvl_rate_hz.max(1.0)
+    };
+    Ok(Some(NavigationBudget {
+        preset: vehicle.navigation.preset.name(),
+        budget,
+        neighbour_error_m,
+        pos_noise_std_m,
+        vel_noise_std_mps,
+    }))
+}
+
+/// `--navigation PRESET`.
+fn navigation_preset(s: &str) -> Result<vehicle_emu::model::navigation::Preset, String> {
+    use vehicle_emu::model::navigation::Preset;
+    Preset::ALL
+        .into_iter()
+        .find(|p| p.name() == s)
+        .ok_or_else(|| {
+            let names: Vec<&str> = Preset::ALL.iter().map(|p| p.name()).collect();
+            format!(
+                "unknown navigation preset {s:?}: one of {}",
+                names.join(", ")
+            )
+        })
 }
 
 /// `--odometry-noise POS_M,VEL_MPS`.
