@@ -50,10 +50,15 @@ const OFF_TABLE: &str = "vehicle/bluerov2-14v.toml";
 
 /// The emulator flying the vehicle file `params/<vehicle>`.
 fn emulator_of(vehicle: &str, port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
+    emulator_of_file(&common::params(vehicle), port, pace, current)
+}
+
+/// The emulator flying the vehicle file at `vehicle`.
+fn emulator_of_file(vehicle: &Path, port: u16, pace: Pace, current: Option<&str>) -> ChildGuard {
     let mut cmd = Command::new(bin("vehicle-emu"));
     cmd.args(["--out", &format!("udpout:127.0.0.1:{port}")])
         .arg("--params")
-        .arg(common::params(vehicle));
+        .arg(vehicle);
     match pace {
         Pace::Lockstep => cmd.arg("--lockstep"),
         Pace::Paced(s) => cmd.args(["--speedup", &s.to_string()]),
@@ -435,6 +440,44 @@ fn box_mission_off_the_table_holds_its_funnels_and_thrust_limits_at_the_vehicle(
     assert!(f(&r, "coverage_true") >= 0.9, "{r}");
     assert!(r["coverage_true_reason"].is_null(), "{r}");
     assert!(f(&r, "max_estimate_error_m") < 0.05, "{r}");
+}
+
+/// A vehicle that does not stream its truth (`[navigation] stream_truth = false`, as SITL
+/// with its sim-state messages stopped, or a real BlueROV2): the companion completes the box
+/// and reports `coverage_true: null` with the reason, and the estimate's coverage only.
+#[test]
+fn without_simstate_the_report_says_there_is_no_true_coverage_and_why() {
+    let _g = HEAVY.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let plan = box_plan(dir.path());
+    let shipped = std::fs::read_to_string(common::params("vehicle/bluerov2.toml")).unwrap();
+    assert!(
+        shipped.contains("\n[navigation]\n"),
+        "the shipped file has [navigation]"
+    );
+    let vehicle = dir.path().join("no-truth.toml");
+    std::fs::write(
+        &vehicle,
+        shipped.replace("\n[navigation]\n", "\n[navigation]\nstream_truth = false\n"),
+    )
+    .unwrap();
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let _emu = emulator_of_file(&vehicle, port, Pace::Lockstep, None);
+    let r = run_to_report(
+        companion_run(&plan, port, &out, &[]),
+        &out,
+        "box (no SIMSTATE)",
+        None,
+    );
+    assert_eq!(r["completed"], Value::Bool(true));
+    assert!(f(&r, "coverage") >= 0.9, "{r}");
+    assert!(r["coverage_true"].is_null(), "{r}");
+    let why = r["coverage_true_reason"]
+        .as_str()
+        .unwrap_or_else(|| panic!("{r}"));
+    assert!(why.contains("SIMSTATE"), "{why}");
+    assert!(r["max_estimate_error_m"].is_null(), "{r}");
 }
 
 #[test]

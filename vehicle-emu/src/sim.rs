@@ -381,6 +381,7 @@ impl Sim {
             pos_ned_m: [p.x, p.y, p.z],
             vel_ned_mps: [v.x, v.y, v.z],
             truth: self.truth_telemetry(),
+            stream_truth: self.vehicle.navigation.streams_truth(),
             position_available: self.position_available(),
             odom_noise_ned: None,
             pwm: self.pwm,

@@ -849,6 +849,28 @@ mod tests {
         f.vehicle.environment.floor_depth_m = 4.0;
     }
 
+    /// Issue 16's CI flight on `dvl-a50` (2 m above a 4 m floor, dead reckoning on the DVL):
+    /// the box completes inside section 4.3's funnels on the estimate, the true coverage is
+    /// reported from the emulator's SIMSTATE, and it is below the estimate's, as drift makes it.
+    #[test]
+    fn the_box_on_dead_reckoning_holds_its_funnels_and_reports_a_lower_true_coverage() {
+        let (o, plan) = fly_box(|f| {
+            f.vehicle.navigation.preset = vehicle_emu::model::navigation::Preset::DvlA50;
+            f.vehicle.environment.floor_depth_m = 4.0;
+        });
+        let m = &o.metrics;
+        assert_eq!(o.ending, Ending::Completed);
+        assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov_true = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        let cov = coverage(&o, &plan);
+        assert!(cov >= 0.98, "coverage {cov}");
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e > 0.01, "the estimate drifted: {t:?}");
+        assert!(cov_true < cov, "true {cov_true} vs estimated {cov}");
+        assert!(cov_true > 0.9, "true {cov_true}");
+    }
+
     /// Issue 16: each fix moves the estimate (EKF3's output predictor spreads it over about
     /// half a second, not more). Taken into the reference in pieces (`control::jumps`), the
     /// fixes break no funnel and the true track stays on the path, on time. (On this short

@@ -394,6 +394,8 @@ pub struct Telemetry {
     pub vel_ned_mps: [f64; 3],
     /// The truth, for SIMSTATE and SIM_STATE.
     pub truth: TruthTelemetry,
+    /// SIMSTATE and SIM_STATE are sent (`[navigation] stream_truth`, default true).
+    pub stream_truth: bool,
     /// The EKF has a position: LOCAL_POSITION_NED and GPS_GLOBAL_ORIGIN may be sent.
     pub position_available: bool,
     /// Odometry noise drawn by the sim for this LOCAL_POSITION_NED (position m, velocity
@@ -617,6 +619,8 @@ pub fn build(id: u32, sim: &Telemetry) -> Option<MavMessage> {
             yawspeed: est.rates_radps[2] as f32,
         }),
         // SITL's `SIM::simstate_send`: attitude, accelerometer, body rates, lat/lng in degE7.
+        SIMSTATE_DATA::ID if !sim.stream_truth => return None,
+        SIM_STATE_DATA::ID if !sim.stream_truth => return None,
         SIMSTATE_DATA::ID => {
             let tr = &sim.truth;
             let (lat, lng) = ned_to_latlon_e7(sim, tr.pos_ned_m[0], tr.pos_ned_m[1]);
@@ -802,8 +806,16 @@ mod tests {
         assert_eq!(count(&mut sched, 3_000_000), 10, "10 Hz over one second");
         sched.set_interval(id, 0, 4_000_000);
         assert_eq!(count(&mut sched, 4_000_000), 0);
-        // REQUEST_MESSAGE builds it from any snapshot.
-        assert!(build(id, &Telemetry::default()).is_some());
+        // REQUEST_MESSAGE builds it from any snapshot that streams the truth, and neither
+        // SIM_STATE nor SIMSTATE from one that does not (`[navigation] stream_truth = false`).
+        let truth = Telemetry {
+            stream_truth: true,
+            ..Default::default()
+        };
+        assert!(build(id, &truth).is_some());
+        assert!(build(SIMSTATE_DATA::ID, &truth).is_some());
+        assert!(build(id, &Telemetry::default()).is_none());
+        assert!(build(SIMSTATE_DATA::ID, &Telemetry::default()).is_none());
     }
 
     /// Samples fall on boot + k·interval whenever the request arrives, so that two runs

@@ -608,6 +608,18 @@ pub struct NavigationSection {
     pub imu: ImuOverrides,
     pub fixes: FixOverrides,
     pub filter: FilterOverrides,
+    /// Stream the truth as ArduPilot SITL does (SIMSTATE in EXTRA1, SIM_STATE on request).
+    /// Absent: true. false: neither is sent, as SITL with `set_stop_MAVLink_sim_state` (and as
+    /// a real vehicle): clients then have the estimate only.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stream_truth: Option<bool>,
+}
+
+impl NavigationSection {
+    /// Whether SIMSTATE and SIM_STATE are sent (`stream_truth`, default true).
+    pub fn streams_truth(&self) -> bool {
+        self.stream_truth.unwrap_or(true)
+    }
 }
 
 impl NavigationSection {
