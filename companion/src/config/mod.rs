@@ -19,6 +19,7 @@ pub mod failsafe;
 pub mod filter;
 pub mod jumps;
 pub mod mission;
+pub mod takeover;
 pub mod timeouts;
 pub mod vehicle;
 
