@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::model::battery::BatteryParams;
 use crate::model::environment::EnvironmentParams;
 use crate::model::mixer::MixerParams;
 use crate::model::navigation::params::NavigationSection;
@@ -30,6 +31,11 @@ pub struct VehicleParams {
     /// The six thrusters in SERVO order (motor 1..6 of the mixer table).
     pub thrusters: [ThrusterGeometry; 6],
     pub t200: T200Params,
+    /// The battery behind the thrusters (optional): absent, they run at the voltage of the
+    /// `[t200]` table, as before; present, its voltage sags under their current and scales
+    /// their thrust (`model::battery`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub battery: Option<BatteryParams>,
     pub mixer: MixerParams,
     pub environment: EnvironmentParams,
     pub integrator: IntegratorParams,
@@ -91,7 +97,9 @@ pub struct HydrodynamicParams {
     pub munk_moment_factor: f64,
 }
 
-/// Where one thruster sits and which way its positive (1500–1900 µs) thrust pushes.
+/// Where one thruster sits and which way its positive (1500–1900 µs) thrust pushes, and
+/// how this one unit differs from the `[t200]` table (each override optional: absent, the
+/// table's value).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ThrusterGeometry {
@@ -99,6 +107,56 @@ pub struct ThrusterGeometry {
     pub position_m: [f64; 3],
     /// Direction of the force for positive thrust, body frame (normalised on use).
     pub direction: [f64; 3],
+    /// Factor on this thruster's thrust, both ways, in [0, 2]: a worn or fouled propeller, a
+    /// damaged blade, a weaker motor. Absent: 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gain: Option<f64>,
+    /// This ESC's dead band half-width, µs (over `t200.dead_band_us`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dead_band_us: Option<f64>,
+    /// This thruster's linear share of the curve, 0..1 (over `t200.linear_fraction`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub linear_fraction: Option<f64>,
+    /// This thruster's lag, s, > 0 (over `t200.time_constant_s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub time_constant_s: Option<f64>,
+}
+
+impl ThrusterGeometry {
+    /// A thruster of the table at `position_m`, pushing along `direction`.
+    pub const fn new(position_m: [f64; 3], direction: [f64; 3]) -> Self {
+        ThrusterGeometry {
+            position_m,
+            direction,
+            gain: None,
+            dead_band_us: None,
+            linear_fraction: None,
+            time_constant_s: None,
+        }
+    }
+
+    /// The table this thruster follows: `table` with its overrides.
+    pub fn t200(&self, table: &T200Params) -> T200Params {
+        T200Params {
+            dead_band_us: self.dead_band_us.unwrap_or(table.dead_band_us),
+            linear_fraction: self.linear_fraction.unwrap_or(table.linear_fraction),
+            time_constant_s: self.time_constant_s.unwrap_or(table.time_constant_s),
+            ..*table
+        }
+    }
+
+    /// Its factor on the table's thrust (1 without a `gain`).
+    pub fn gain(&self) -> f64 {
+        self.gain.unwrap_or(1.0)
+    }
+
+    /// Whether it differs from the table at all.
+    pub fn has_overrides(&self) -> bool {
+        self.gain.is_some()
+            || self.dead_band_us.is_some()
+            || self.linear_fraction.is_some()
+            || self.time_constant_s.is_some()
+    }
 }
 
 /// Fixed-step integrator settings.
@@ -148,30 +206,12 @@ const S: f64 = std::f64::consts::FRAC_1_SQRT_2;
 /// Standard BlueROV2 vectored frame: horizontals at ±45° (directions from the mixer's
 /// forward/lateral factors), verticals pushing down for positive thrust.
 pub const BLUEROV2_THRUSTERS: [ThrusterGeometry; 6] = [
-    ThrusterGeometry {
-        position_m: [0.156, 0.111, 0.0],
-        direction: [-S, S, 0.0],
-    },
-    ThrusterGeometry {
-        position_m: [0.156, -0.111, 0.0],
-        direction: [-S, -S, 0.0],
-    },
-    ThrusterGeometry {
-        position_m: [-0.156, 0.111, 0.0],
-        direction: [S, S, 0.0],
-    },
-    ThrusterGeometry {
-        position_m: [-0.156, -0.111, 0.0],
-        direction: [S, -S, 0.0],
-    },
-    ThrusterGeometry {
-        position_m: [0.0, 0.109, -0.066],
-        direction: [0.0, 0.0, 1.0],
-    },
-    ThrusterGeometry {
-        position_m: [0.0, -0.109, -0.066],
-        direction: [0.0, 0.0, 1.0],
-    },
+    ThrusterGeometry::new([0.156, 0.111, 0.0], [-S, S, 0.0]),
+    ThrusterGeometry::new([0.156, -0.111, 0.0], [-S, -S, 0.0]),
+    ThrusterGeometry::new([-0.156, 0.111, 0.0], [S, S, 0.0]),
+    ThrusterGeometry::new([-0.156, -0.111, 0.0], [S, -S, 0.0]),
+    ThrusterGeometry::new([0.0, 0.109, -0.066], [0.0, 0.0, 1.0]),
+    ThrusterGeometry::new([0.0, -0.109, -0.066], [0.0, 0.0, 1.0]),
 ];
 
 impl Default for VehicleParams {
@@ -181,6 +221,7 @@ impl Default for VehicleParams {
             hydrodynamics: HydrodynamicParams::default(),
             thrusters: BLUEROV2_THRUSTERS,
             t200: T200Params::default(),
+            battery: None,
             mixer: MixerParams::default(),
             environment: EnvironmentParams::default(),
             integrator: IntegratorParams::default(),
@@ -295,6 +336,28 @@ impl VehicleParams {
         for (i, t) in self.thrusters.iter().enumerate() {
             finite(&format!("thrusters[{i}].position_m"), &t.position_m)?;
             finite(&format!("thrusters[{i}].direction"), &t.direction)?;
+            if let Some(g) = t.gain
+                && !(g.is_finite() && (0.0..=2.0).contains(&g))
+            {
+                return Err((
+                    format!("thrusters[{i}].gain"),
+                    format!("must be in [0, 2], got {g}"),
+                ));
+            }
+            if let Some(v) = t.dead_band_us {
+                non_negative(&format!("thrusters[{i}].dead_band_us"), v)?;
+            }
+            if let Some(v) = t.time_constant_s {
+                positive(&format!("thrusters[{i}].time_constant_s"), v)?;
+            }
+            if let Some(a) = t.linear_fraction
+                && !(0.0..=1.0).contains(&a)
+            {
+                return Err((
+                    format!("thrusters[{i}].linear_fraction"),
+                    format!("must be in 0..1, got {a}"),
+                ));
+            }
             let n = t.direction.iter().map(|x| x * x).sum::<f64>().sqrt();
             if n < 1e-9 {
                 return Err((
@@ -322,6 +385,9 @@ impl VehicleParams {
                 "t200.linear_fraction".to_owned(),
                 format!("must be in 0..1, got {}", t.linear_fraction),
             ));
+        }
+        if let Some(b) = &self.battery {
+            b.validate()?;
         }
         for (i, m) in self.mixer.motors.iter().enumerate() {
             finite(
@@ -485,6 +551,49 @@ mod tests {
             err.contains("veh.toml") && err.contains("navigation.fixes.rate_hz"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn thruster_overrides_and_the_battery_are_optional_and_checked() {
+        let text = "[[thrusters]]\nposition_m = [0.156, 0.111, 0.0]\n\
+             direction = [-0.7071067811865476, 0.7071067811865476, 0.0]\ngain = 0.8\n\
+             dead_band_us = 30.0\nlinear_fraction = 0.2\ntime_constant_s = 0.2\n";
+        let mut five = String::new();
+        for t in &BLUEROV2_THRUSTERS[1..] {
+            five += &format!(
+                "[[thrusters]]\nposition_m = {:?}\ndirection = {:?}\n",
+                t.position_m, t.direction
+            );
+        }
+        let p = from_toml_str(&format!("{text}{five}[battery]\n"), "veh.toml").unwrap();
+        let t = p.thrusters[0];
+        assert_eq!(t.gain(), 0.8);
+        let table = t.t200(&p.t200);
+        assert_eq!(
+            (
+                table.dead_band_us,
+                table.linear_fraction,
+                table.time_constant_s
+            ),
+            (30.0, 0.2, 0.2)
+        );
+        assert!(!p.thrusters[1].has_overrides());
+        assert_eq!(p.thrusters[1].t200(&p.t200), p.t200);
+        assert_eq!(p.battery, Some(BatteryParams::default()));
+        let bad = format!("{}{five}", text.replace("gain = 0.8", "gain = 3.0"));
+        let err = from_toml_str(&bad, "veh.toml").unwrap_err().to_string();
+        assert!(
+            err.contains("veh.toml") && err.contains("thrusters[0].gain"),
+            "{err}"
+        );
+        let err = from_toml_str("[battery]\ninternal_resistance_ohm = -1\n", "veh.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("battery.internal_resistance_ohm"), "{err}");
+        let err = from_toml_str("[battery]\nvoltage = 14\n", "veh.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("voltage"), "{err}");
     }
 
     #[test]

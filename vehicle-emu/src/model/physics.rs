@@ -27,6 +27,7 @@
 
 use nalgebra::{Matrix3, Matrix6, Quaternion, UnitQuaternion, Vector3, Vector6};
 
+use crate::model::battery::BatteryParams;
 use crate::model::environment::EnvSample;
 use crate::model::params::VehicleParams;
 use crate::model::thrusters::{T200Params, steady_thrust_n};
@@ -153,7 +154,14 @@ pub struct Model {
     allocation: Matrix6<f64>,
     mass_matrix: Matrix6<f64>,
     mass_inv: Matrix6<f64>,
-    t200: T200Params,
+    /// Each thruster's table: `[t200]` with that thruster's overrides.
+    t200: [T200Params; 6],
+    /// Each thruster's factor on its table's thrust (`thrusters[i].gain`).
+    gain: [f64; 6],
+    /// 1 / each thruster's time constant, 1/s.
+    inv_tc: [f64; 6],
+    /// The battery and the full forward thrust its current is charged against, N.
+    battery: Option<(BatteryParams, f64)>,
     /// Default step, s.
     dt_s: f64,
 }
@@ -213,7 +221,10 @@ impl Model {
             allocation,
             mass_matrix,
             mass_inv,
-            t200: p.t200,
+            t200: p.thrusters.map(|t| t.t200(&p.t200)),
+            gain: p.thrusters.map(|t| t.gain()),
+            inv_tc: p.thrusters.map(|t| 1.0 / t.t200(&p.t200).time_constant_s),
+            battery: p.battery.map(|b| (b, p.t200.max_forward_thrust_n)),
             dt_s: p.dt_s(),
         }
     }
@@ -239,10 +250,41 @@ impl Model {
         &self.allocation
     }
 
-    /// Steady (bollard) thrust of each thruster for the six PWMs, N.
+    /// Steady (bollard) thrust of each thruster for the six PWMs at its table's voltage, N:
+    /// its own table (the overrides) times its gain.
     #[inline]
     pub fn steady_thrusts_n(&self, pwm_us: &[u16; 6]) -> [f64; 6] {
-        pwm_us.map(|pwm| steady_thrust_n(f64::from(pwm), &self.t200))
+        self.steady_thrusts_at_n(pwm_us, 1.0)
+    }
+
+    /// `steady_thrusts_n` times a supply factor (the battery's [`Self::supply_scale`]).
+    #[inline]
+    pub fn steady_thrusts_at_n(&self, pwm_us: &[u16; 6], supply_scale: f64) -> [f64; 6] {
+        let mut out = [0.0; 6];
+        for i in 0..6 {
+            out[i] =
+                supply_scale * self.gain[i] * steady_thrust_n(f64::from(pwm_us[i]), &self.t200[i]);
+        }
+        out
+    }
+
+    /// The battery's terminal voltage with the thrusters delivering `thrust_n`, V; `None`
+    /// without a `[battery]`.
+    #[inline]
+    pub fn battery_voltage_v(&self, thrust_n: &[f64; 6]) -> Option<f64> {
+        self.battery
+            .as_ref()
+            .map(|(b, max_n)| b.terminal_voltage_v(thrust_n, *max_n))
+    }
+
+    /// Factor on the tables' thrust from the battery's voltage with the thrusters
+    /// delivering `thrust_n` (1 without a `[battery]`).
+    #[inline]
+    pub fn supply_scale(&self, thrust_n: &[f64; 6]) -> f64 {
+        match &self.battery {
+            Some((b, max_n)) => b.thrust_scale(b.terminal_voltage_v(thrust_n, *max_n)),
+            None => 1.0,
+        }
     }
 
     /// Body wrench [force N; moment N·m] of the given thruster thrusts.
@@ -328,10 +370,9 @@ impl Model {
 
         let p_dot = r * v;
         let q_dot = x.q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
-        let inv_tc = 1.0 / self.t200.time_constant_s;
         let mut t_dot = [0.0; 6];
         for i in 0..6 {
-            t_dot[i] = (steady_n[i] - x.t[i]) * inv_tc;
+            t_dot[i] = (steady_n[i] - x.t[i]) * self.inv_tc[i];
         }
         X {
             p: p_dot,
@@ -342,7 +383,8 @@ impl Model {
     }
 
     /// Advances the state by `dt_s` (one RK4 step) with the PWMs and the environment held
-    /// constant over the step.
+    /// constant over the step; with a battery, its voltage (and so the thrust the ESCs aim
+    /// for) is the one the thrust delivered at the start of the step draws.
     pub fn step(
         &self,
         s: &VehicleState,
@@ -350,7 +392,7 @@ impl Model {
         env: &EnvSample,
         dt_s: f64,
     ) -> VehicleState {
-        let steady = self.steady_thrusts_n(pwm_us);
+        let steady = self.steady_thrusts_at_n(pwm_us, self.supply_scale(&s.thrust_n));
         let x0 = X {
             p: s.pos_ned_m,
             q: *s.att.quaternion(),

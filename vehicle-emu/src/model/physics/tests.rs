@@ -644,3 +644,111 @@ fn random_commands_keep_the_state_finite_and_within_thrust_limits() {
         assert!(s.pos_ned_m.iter().all(|x| x.is_finite()));
     }
 }
+
+/// A sagging battery: at full forward demand the thrusters settle on less thrust than the
+/// table gives, by the power law of the voltage they sag to; unloaded at the table's
+/// voltage, nothing changes.
+#[test]
+fn a_sagging_battery_gives_less_thrust_at_full_demand() {
+    let table = with_net_buoyancy(0.0);
+    let pwm = pwm_for(AxisDemand {
+        forward: 1.0,
+        ..Default::default()
+    });
+    let settle = |p: &VehicleParams| {
+        let model = Model::new(p);
+        // Held still (thrust only: the lag settles in 10 time constants).
+        let mut s = deep(10.0);
+        for _ in 0..(1.0 / model.dt_s()) as usize {
+            let next = model.step(&s, &pwm, &env(), model.dt_s());
+            s.thrust_n = next.thrust_n;
+        }
+        (s.thrust_n, model.battery_voltage_v(&s.thrust_n))
+    };
+    let (full, none) = settle(&table);
+    assert_eq!(none, None);
+    let mut tired = table.clone();
+    tired.battery = Some(crate::model::battery::BatteryParams {
+        open_circuit_voltage_v: 15.0,
+        internal_resistance_ohm: 0.03,
+        ..Default::default()
+    });
+    let (sagged, v) = settle(&tired);
+    let v = v.unwrap();
+    assert!(
+        v < 15.0 - 1.0,
+        "four horizontals at full sag the pack: {v} V"
+    );
+    let b = tired.battery.unwrap();
+    for i in 0..4 {
+        assert!(full[i].abs() > 40.0, "thruster {i} at full: {}", full[i]);
+        let ratio = sagged[i] / full[i];
+        assert!(ratio < 0.9, "thruster {i}: {ratio}");
+        assert!(
+            (ratio - b.thrust_scale(v)).abs() < 1e-3,
+            "thruster {i}: {ratio}"
+        );
+    }
+    // A fresh battery at the table's voltage with no resistance is the table.
+    let mut ideal = table.clone();
+    ideal.battery = Some(crate::model::battery::BatteryParams {
+        internal_resistance_ohm: 0.0,
+        ..Default::default()
+    });
+    let (same, _) = settle(&ideal);
+    for i in 0..6 {
+        assert!((same[i] - full[i]).abs() < 1e-9);
+    }
+}
+
+/// A per-thruster gain changes that thruster's thrust and no other's; its lag, dead band and
+/// curve overrides act on it alone too.
+#[test]
+fn a_per_thruster_gain_changes_only_that_thruster() {
+    let table = VehicleParams::default();
+    let pwm = pwm_for(AxisDemand {
+        forward: 0.6,
+        lateral: 0.2,
+        throttle: 0.3,
+        ..Default::default()
+    });
+    let base = Model::new(&table).steady_thrusts_n(&pwm);
+    for k in 0..6 {
+        let mut p = table.clone();
+        p.thrusters[k].gain = Some(0.1);
+        let t = Model::new(&p).steady_thrusts_n(&pwm);
+        for i in 0..6 {
+            if i == k {
+                assert!(
+                    (t[i] - 0.1 * base[i]).abs() < 1e-12,
+                    "{k}: {} vs {}",
+                    t[i],
+                    base[i]
+                );
+                assert!(base[i].abs() > 1.0, "thruster {i} pushes: {}", base[i]);
+            } else {
+                assert_eq!(t[i], base[i], "gain on {k} changed thruster {i}");
+            }
+        }
+    }
+    // A wider dead band on thruster 3 silences it at a small demand, the others still push.
+    let small = [1540u16; 6];
+    let mut p = table.clone();
+    p.thrusters[2].dead_band_us = Some(45.0);
+    let t = Model::new(&p).steady_thrusts_n(&small);
+    assert_eq!(t[2], 0.0);
+    assert!(
+        t.iter().enumerate().all(|(i, f)| i == 2 || *f > 0.0),
+        "{t:?}"
+    );
+    // A slower thruster 1 lags behind the others.
+    let mut p = with_net_buoyancy(0.0);
+    p.thrusters[0].time_constant_s = Some(0.3);
+    let model = Model::new(&p);
+    let s = run(&model, deep(10.0), &pwm, &env(), 0.1, model.dt_s());
+    let steady = model.steady_thrusts_n(&pwm);
+    let r0 = s.thrust_n[0] / steady[0];
+    let r1 = s.thrust_n[1] / steady[1];
+    assert!((r0 - (1.0 - (-0.1f64 / 0.3).exp())).abs() < 1e-6, "{r0}");
+    assert!((r1 - (1.0 - (-1.0f64).exp())).abs() < 1e-6, "{r1}");
+}
