@@ -5,7 +5,9 @@
 //!   no vehicle is given ([`fly`]);
 //! - `tune FILE`: condition (10) on the mission's plan, a proposal, an in-process verification ([`tune`]);
 //! - `report RUN_DIR`: rebuild report.json/svg and funnel.svg from a run folder;
-//! - `upload FILE.plan`: the MAVLink mission protocol, up and back.
+//! - `upload FILE.plan`: the MAVLink mission protocol, up and back;
+//! - `campaign FILE --vehicles N --seed S`: N perturbed vehicles fly the mission in-process ([`campaign`]; exit
+//!   4 when its goal is not met).
 //!
 //! Every value typed is checked by clap before anything starts (`mavedge::cli::values`, the parsers the edge's
 //! three binaries share), and every key of a file by its section's `validate`.
@@ -14,6 +16,7 @@
 //! position, arming refused); 2 aborted in flight (failsafe, pilot took over, stalled, time limit); 3
 //! completed but the funnel was broken; 130 Ctrl-C (or SIGTERM / SIGHUP).
 
+pub mod campaign;
 pub mod fly;
 pub mod tune;
 
@@ -75,6 +78,10 @@ pub enum Cmd {
         #[arg(long)]
         controller: Option<PathBuf>,
     },
+    /// Fly the mission on N perturbed vehicles (thrusters, battery, current, navigation drawn
+    /// from documented ranges), in-process and in lockstep, in parallel: campaign.json and
+    /// campaign.svg.
+    Campaign(campaign::CampaignArgs),
     /// Upload a QGroundControl .plan of waypoints (`planner plan --qgc`) with the MAVLink
     /// mission protocol, then download it back and compare.
     Upload {
@@ -140,6 +147,9 @@ pub fn main() -> i32 {
 async fn dispatch(cli: Cli) -> Result<i32> {
     match cli.cmd {
         Cmd::Tune(a) => tune::run(&a),
+        Cmd::Campaign(a) => tokio::task::spawn_blocking(move || campaign::run(&a))
+            .await
+            .map_err(|e| anyhow::anyhow!("the campaign failed: {e}"))?,
         Cmd::Report {
             run_dir,
             controller,

@@ -12,6 +12,7 @@
 //!   the watchdog it sets.
 
 mod check;
+pub mod campaign;
 pub mod controller;
 pub mod dive;
 pub mod emulator;

@@ -3,6 +3,7 @@
 //! link, `simloop` against an in-process emulator), how it ended (`outcome`), the control
 //! path's latency (`latency`), and condition (10) on its plan (`tune`).
 
+pub mod campaign;
 pub mod latency;
 pub mod outcome;
 pub mod run;
