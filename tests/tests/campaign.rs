@@ -42,8 +42,15 @@ fn campaign(args: &[&str], out: &Path) -> (i32, Value, String) {
         )
     });
     let svg = std::fs::read_to_string(out.join("campaign.svg")).expect("campaign.svg");
-    assert!(svg.starts_with("<svg") && svg.contains("coverage_true"), "{svg}");
-    (o.status.code().unwrap_or(-1), serde_json::from_str(&json).unwrap(), stdout)
+    assert!(
+        svg.starts_with("<svg") && svg.contains("coverage_true"),
+        "{svg}"
+    );
+    (
+        o.status.code().unwrap_or(-1),
+        serde_json::from_str(&json).unwrap(),
+        stdout,
+    )
 }
 
 #[test]
@@ -52,7 +59,17 @@ fn the_same_seed_gives_the_same_table_on_one_thread_and_on_two() {
     let m = box_mission(dir.path());
     let m = m.to_str().unwrap();
     let args = |jobs: &'static str| {
-        [m, "--vehicles", "3", "--seed", "11", "--jobs", jobs, "--navigation", "dvl-a50"]
+        [
+            m,
+            "--vehicles",
+            "3",
+            "--seed",
+            "11",
+            "--jobs",
+            jobs,
+            "--navigation",
+            "dvl-a50",
+        ]
     };
     let (code1, one, _) = campaign(&args("1"), &dir.path().join("j1"));
     let (code2, two, _) = campaign(&args("2"), &dir.path().join("j2"));
@@ -64,8 +81,10 @@ fn the_same_seed_gives_the_same_table_on_one_thread_and_on_two() {
     let rows = one["rows"].as_array().unwrap();
     assert_eq!(rows.len(), 3);
     // Three different vehicles, each flown to an ending with its figures.
-    let seeds: std::collections::BTreeSet<_> =
-        rows.iter().map(|r| r["perturbation"]["seed"].as_u64().unwrap()).collect();
+    let seeds: std::collections::BTreeSet<_> = rows
+        .iter()
+        .map(|r| r["perturbation"]["seed"].as_u64().unwrap())
+        .collect();
     assert_eq!(seeds.len(), 3);
     for r in rows {
         assert!(r["verdict"].is_string());
@@ -75,10 +94,23 @@ fn the_same_seed_gives_the_same_table_on_one_thread_and_on_two() {
     }
     // A different seed, different vehicles.
     let (_, other, _) = campaign(
-        &[m, "--vehicles", "1", "--seed", "12", "--jobs", "1", "--navigation", "dvl-a50"],
+        &[
+            m,
+            "--vehicles",
+            "1",
+            "--seed",
+            "12",
+            "--jobs",
+            "1",
+            "--navigation",
+            "dvl-a50",
+        ],
         &dir.path().join("s12"),
     );
-    assert_ne!(other["rows"][0]["perturbation"], one["rows"][0]["perturbation"]);
+    assert_ne!(
+        other["rows"][0]["perturbation"],
+        one["rows"][0]["perturbation"]
+    );
 }
 
 /// One horizontal thruster at a tenth of its thrust: the companion still inverts the table.
@@ -144,16 +176,33 @@ fn bad_input_is_named() {
     let c = dir.path().join("c.toml");
     std::fs::write(&c, "[campaign]\nthruster_gain = [1.2, 0.8]\n").unwrap();
     let o = Command::new(common::bin("companion"))
-        .args(["campaign", m.to_str().unwrap(), "--vehicles", "1", "--seed", "1"])
+        .args([
+            "campaign",
+            m.to_str().unwrap(),
+            "--vehicles",
+            "1",
+            "--seed",
+            "1",
+        ])
         .arg("--campaign")
         .arg(&c)
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("c.toml") && err.contains("campaign.thruster_gain"), "{err}");
+    assert!(
+        err.contains("c.toml") && err.contains("campaign.thruster_gain"),
+        "{err}"
+    );
     let o = Command::new(common::bin("companion"))
-        .args(["campaign", m.to_str().unwrap(), "--vehicles", "1", "--seed", "1"])
+        .args([
+            "campaign",
+            m.to_str().unwrap(),
+            "--vehicles",
+            "1",
+            "--seed",
+            "1",
+        ])
         .args(["--navigation", "gps"])
         .output()
         .unwrap();

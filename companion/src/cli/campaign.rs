@@ -21,17 +21,22 @@ fn preset(s: &str) -> Result<Preset, String> {
         .find(|p| p.name() == s)
         .ok_or_else(|| {
             let names: Vec<_> = Preset::ALL.iter().map(|p| p.name()).collect();
-            format!("'{s}': unknown navigation preset (one of {})", names.join(", "))
+            format!(
+                "'{s}': unknown navigation preset (one of {})",
+                names.join(", ")
+            )
         })
 }
 
 /// `companion campaign`'s arguments.
 #[derive(clap::Args, Clone)]
-#[command(after_help = "Exit status: 0 when at least goal_fraction (0.95) of the vehicles complete \
+#[command(
+    after_help = "Exit status: 0 when at least goal_fraction (0.95) of the vehicles complete \
 with the funnel held and reach coverage_true >= goal_coverage_true (0.95) (both in the campaign \
 file); 4 when fewer do; 1 when it cannot start (bad input). Each vehicle's own verdict and exit \
 status (as `companion mission` gives them) are in campaign.json. Flights log only their warnings; \
-the table says how each ended.")]
+the table says how each ended."
+)]
 pub struct CampaignArgs {
     /// Mission TOML (params/missions/*.toml) or a workspace.
     pub file: PathBuf,
@@ -193,7 +198,11 @@ pub fn run(a: &CampaignArgs) -> Result<i32> {
         s.goal_coverage_true,
         100.0 * s.fraction,
         100.0 * s.goal_fraction,
-        if s.goal_met { "goal met" } else { "GOAL NOT MET" },
+        if s.goal_met {
+            "goal met"
+        } else {
+            "GOAL NOT MET"
+        },
         s.exit_statuses,
         c.wall_time_s,
         c.jobs,

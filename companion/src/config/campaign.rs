@@ -95,13 +95,48 @@ impl CampaignParams {
     fn ranges(&self) -> [(&'static str, &Range, f64, f64); 8] {
         [
             ("thruster_gain", &self.thruster_gain, 0.0, 2.0),
-            ("thruster_dead_band_us", &self.thruster_dead_band_us, 0.0, 200.0),
-            ("thruster_linear_fraction", &self.thruster_linear_fraction, 0.0, 1.0),
-            ("thruster_time_constant_s", &self.thruster_time_constant_s, 1e-3, 10.0),
-            ("battery_open_circuit_voltage_v", &self.battery_open_circuit_voltage_v, 1.0, 60.0),
-            ("battery_internal_resistance_ohm", &self.battery_internal_resistance_ohm, 0.0, 1.0),
-            ("current_mps", &self.current_mps, 0.0, vehicle_emu::model::params::MAX_CURRENT_MPS),
-            ("current_variation_mps", &self.current_variation_mps, 0.0, 2.0),
+            (
+                "thruster_dead_band_us",
+                &self.thruster_dead_band_us,
+                0.0,
+                200.0,
+            ),
+            (
+                "thruster_linear_fraction",
+                &self.thruster_linear_fraction,
+                0.0,
+                1.0,
+            ),
+            (
+                "thruster_time_constant_s",
+                &self.thruster_time_constant_s,
+                1e-3,
+                10.0,
+            ),
+            (
+                "battery_open_circuit_voltage_v",
+                &self.battery_open_circuit_voltage_v,
+                1.0,
+                60.0,
+            ),
+            (
+                "battery_internal_resistance_ohm",
+                &self.battery_internal_resistance_ohm,
+                0.0,
+                1.0,
+            ),
+            (
+                "current_mps",
+                &self.current_mps,
+                0.0,
+                vehicle_emu::model::params::MAX_CURRENT_MPS,
+            ),
+            (
+                "current_variation_mps",
+                &self.current_variation_mps,
+                0.0,
+                2.0,
+            ),
         ]
     }
 
@@ -169,7 +204,10 @@ mod tests {
     fn bad_ranges_are_named_with_the_file() {
         let o = Path::new("c.toml");
         let e = from_toml_str("[campaign]\nthruster_gain = [1.1, 0.9]\n", o).unwrap_err();
-        assert!(e.contains("c.toml") && e.contains("campaign.thruster_gain"), "{e}");
+        assert!(
+            e.contains("c.toml") && e.contains("campaign.thruster_gain"),
+            "{e}"
+        );
         let e = from_toml_str("[campaign]\ncurrent_mps = [0.0, 9.0]\n", o).unwrap_err();
         assert!(e.contains("campaign.current_mps"), "{e}");
         let e = from_toml_str("[campaign]\nthruster_gian = [1, 1]\n", o).unwrap_err();

@@ -9,10 +9,11 @@
 //!   report;
 //! - `vehicle` (`[vehicle]`, `[vehicle.actuator]`), `emulator` (`[emulator]`), `timeouts` (`[timeouts]`),
 //!   `dive` (`[dive]`), `failsafe` (`[failsafe]`); `[watchdog]` is `crate::control::WatchdogParams`, beside
-//!   the watchdog it sets.
+//!   the watchdog it sets;
+//! - `campaign`: the robustness campaign's ranges and goal (`params/campaign/*.toml`, `[campaign]`).
 
-mod check;
 pub mod campaign;
+mod check;
 pub mod controller;
 pub mod dive;
 pub mod emulator;

@@ -72,7 +72,11 @@ pub struct Perturbation {
 fn vehicle_seed(campaign_seed: u64, index: usize) -> u64 {
     let mut z = campaign_seed
         .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-        .wrapping_add((index as u64).wrapping_add(1).wrapping_mul(0xD1B5_4A32_D192_ED03));
+        .wrapping_add(
+            (index as u64)
+                .wrapping_add(1)
+                .wrapping_mul(0xD1B5_4A32_D192_ED03),
+        );
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -105,7 +109,12 @@ impl NavigationSpread {
 
 impl Perturbation {
     /// Vehicle `index` of the campaign `campaign_seed`: every value drawn from its range.
-    pub fn draw(c: &CampaignParams, nav: &NavigationSpread, campaign_seed: u64, index: usize) -> Self {
+    pub fn draw(
+        c: &CampaignParams,
+        nav: &NavigationSpread,
+        campaign_seed: u64,
+        index: usize,
+    ) -> Self {
         let seed = vehicle_seed(campaign_seed, index);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let thrusters = std::array::from_fn(|_| ThrusterDraw {
@@ -115,8 +124,7 @@ impl Perturbation {
             time_constant_s: uniform(&mut rng, &c.thruster_time_constant_s),
         });
         let battery_open_circuit_voltage_v = uniform(&mut rng, &c.battery_open_circuit_voltage_v);
-        let battery_internal_resistance_ohm =
-            uniform(&mut rng, &c.battery_internal_resistance_ohm);
+        let battery_internal_resistance_ohm = uniform(&mut rng, &c.battery_internal_resistance_ohm);
         let speed = uniform(&mut rng, &c.current_mps);
         let heading = rng.gen_range(0.0..std::f64::consts::TAU);
         let current_variation_mps = uniform(&mut rng, &c.current_variation_mps);
@@ -150,7 +158,12 @@ impl Perturbation {
         for (i, t) in self.thrusters.iter().enumerate() {
             for (name, key, r, v) in [
                 ("gain", "thruster_gain", &c.thruster_gain, t.gain),
-                ("dead_band_us", "thruster_dead_band_us", &c.thruster_dead_band_us, t.dead_band_us),
+                (
+                    "dead_band_us",
+                    "thruster_dead_band_us",
+                    &c.thruster_dead_band_us,
+                    t.dead_band_us,
+                ),
                 (
                     "linear_fraction",
                     "thruster_linear_fraction",
@@ -362,7 +375,12 @@ pub fn verdict(ending: &Ending, violations: u64, steps: u64, max_ratio: f64) -> 
     }
 }
 
-fn row(setup: &CampaignSetup, index: usize, p: Perturbation, flown: Result<SimOutcome, String>) -> CampaignRow {
+fn row(
+    setup: &CampaignSetup,
+    index: usize,
+    p: Perturbation,
+    flown: Result<SimOutcome, String>,
+) -> CampaignRow {
     let o = match flown {
         Ok(o) => o,
         Err(e) => {
@@ -413,7 +431,11 @@ fn row(setup: &CampaignSetup, index: usize, p: Perturbation, flown: Result<SimOu
 /// Draws vehicle `index` and flies it (lockstep, in-process).
 pub fn fly_one(setup: &CampaignSetup, index: usize) -> CampaignRow {
     let p = Perturbation::draw(&setup.params, &setup.navigation, setup.seed, index);
-    let vehicle = p.apply(&setup.vehicle, &setup.navigation, setup.params.floor_depth_m);
+    let vehicle = p.apply(
+        &setup.vehicle,
+        &setup.navigation,
+        setup.params.floor_depth_m,
+    );
     let flown = vehicle
         .validate()
         .map_err(|(k, r)| format!("perturbed vehicle: `{k}` {r}"))
@@ -430,7 +452,11 @@ pub fn fly_one(setup: &CampaignSetup, index: usize) -> CampaignRow {
 pub fn summarise(setup: &CampaignSetup, rows: &[CampaignRow]) -> CampaignSummary {
     let n = rows.len();
     let succeeded = rows.iter().filter(|r| r.success).count();
-    let fraction = if n == 0 { 0.0 } else { succeeded as f64 / n as f64 };
+    let fraction = if n == 0 {
+        0.0
+    } else {
+        succeeded as f64 / n as f64
+    };
     let mut exit_statuses = [0usize; 4];
     for r in rows {
         if let Some(c) = exit_statuses.get_mut(r.exit_status as usize) {
@@ -518,9 +544,14 @@ mod tests {
             let nav = NavigationSpread::of(preset);
             for i in 0..300 {
                 let p = Perturbation::draw(&c, &nav, 7, i);
-                p.check(&c, &nav).unwrap_or_else(|e| panic!("{preset:?} vehicle {i}: {e}"));
+                p.check(&c, &nav)
+                    .unwrap_or_else(|e| panic!("{preset:?} vehicle {i}: {e}"));
                 let v = p.apply(&VehicleParams::default(), &nav, Some(4.0));
-                assert!(v.validate().is_ok(), "{preset:?} vehicle {i}: {:?}", v.validate());
+                assert!(
+                    v.validate().is_ok(),
+                    "{preset:?} vehicle {i}: {:?}",
+                    v.validate()
+                );
                 assert_eq!(v.navigation.preset, preset);
             }
         }
@@ -529,7 +560,10 @@ mod tests {
         let mut p = Perturbation::draw(&c, &nav, 7, 0);
         p.thrusters[3].gain = 0.1;
         let e = p.check(&c, &nav).unwrap_err();
-        assert!(e.contains("thrusters[3].gain") && e.contains("thruster_gain"), "{e}");
+        assert!(
+            e.contains("thrusters[3].gain") && e.contains("thruster_gain"),
+            "{e}"
+        );
         let mut p = Perturbation::draw(&c, &nav, 7, 0);
         p.navigation.as_mut().unwrap().dvl_scale_factor_error = 0.05;
         assert!(p.check(&c, &nav).unwrap_err().contains("dvl-a50"));

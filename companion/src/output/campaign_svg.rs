@@ -43,12 +43,21 @@ struct Strip<'a> {
 }
 
 fn panel(out: &mut String, y0: f64, s: &Strip) {
-    let data: Vec<f64> = s.values.iter().filter_map(|(v, _)| *v).filter(|v| v.is_finite()).collect();
+    let data: Vec<f64> = s
+        .values
+        .iter()
+        .filter_map(|(v, _)| *v)
+        .filter(|v| v.is_finite())
+        .collect();
     let (lo, hi) = s.range.unwrap_or_else(|| {
         let lo = data.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = data.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let hi = s.line.map_or(hi, |(l, _)| hi.max(l));
-        if lo.is_finite() { nice_span(lo.min(hi), hi) } else { (0.0, 1.0) }
+        if lo.is_finite() {
+            nice_span(lo.min(hi), hi)
+        } else {
+            (0.0, 1.0)
+        }
     });
     let x = |v: f64| LEFT + (v.clamp(lo, hi) - lo) / (hi - lo) * (W - LEFT - RIGHT);
     let mid = y0 + PANEL_H / 2.0;
@@ -163,14 +172,20 @@ pub fn svg(c: &Campaign) -> String {
         Strip {
             title: "saturated steps, surge".into(),
             values: rows.iter().map(|r| (Some(r.saturation[0]), r)).collect(),
-            range: Some((0.0, rows.iter().map(|r| r.saturation[0]).fold(0.1, f64::max))),
+            range: Some((
+                0.0,
+                rows.iter().map(|r| r.saturation[0]).fold(0.1, f64::max),
+            )),
             line: None,
             fmt: pct,
         },
         Strip {
             title: "saturated steps, sway".into(),
             values: rows.iter().map(|r| (Some(r.saturation[1]), r)).collect(),
-            range: Some((0.0, rows.iter().map(|r| r.saturation[1]).fold(0.1, f64::max))),
+            range: Some((
+                0.0,
+                rows.iter().map(|r| r.saturation[1]).fold(0.1, f64::max),
+            )),
             line: None,
             fmt: pct,
         },
@@ -192,7 +207,11 @@ pub fn svg(c: &Campaign) -> String {
         s.vehicles,
         100.0 * s.fraction,
         100.0 * s.goal_fraction,
-        if s.goal_met { "GOAL MET" } else { "GOAL NOT MET" }
+        if s.goal_met {
+            "GOAL MET"
+        } else {
+            "GOAL NOT MET"
+        }
     );
     let _ = writeln!(
         out,
