@@ -34,7 +34,7 @@ fn preset(s: &str) -> Result<Preset, String> {
     after_help = "Exit status: 0 when at least goal_fraction (0.95) of the vehicles complete \
 with the funnel held and reach coverage_true >= goal_coverage_true (0.95) (both in the campaign \
 file); 4 when fewer do; 1 when it cannot start (bad input). Each vehicle's own verdict and exit \
-status (as `companion mission` gives them) are in campaign.json. Flights log only their warnings; \
+status (as `companion mission` gives them) are in campaign.json. Flights log only their errors; \
 the table says how each ended."
 )]
 pub struct CampaignArgs {

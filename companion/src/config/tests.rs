@@ -256,6 +256,23 @@ fn every_shipped_key_is_a_field_and_every_default_a_key() {
         checked.insert(f);
     }
 
+    // Campaign files: default.toml is the compiled-in `[campaign]`; the others read back as written.
+    let f = p.join("campaign/default.toml");
+    let c = crate::config::campaign::CampaignFile::default();
+    assert_eq!(crate::config::campaign::load(&f).unwrap(), c.campaign);
+    check(&f, serde_json::to_value(&c).unwrap(), true, &[]);
+    checked.insert(f);
+    for e in std::fs::read_dir(p.join("campaign")).unwrap() {
+        let f = e.unwrap().path();
+        if checked.contains(&f) || f.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let campaign = crate::config::campaign::load(&f).unwrap_or_else(|e| panic!("{e}"));
+        let file = crate::config::campaign::CampaignFile { campaign };
+        check(&f, serde_json::to_value(&file).unwrap(), false, &[]);
+        checked.insert(f);
+    }
+
     // Nothing shipped goes unchecked.
     fn all_files(d: &Path, out: &mut Vec<PathBuf>) {
         for e in std::fs::read_dir(d).unwrap() {

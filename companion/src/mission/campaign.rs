@@ -488,8 +488,8 @@ pub fn summarise(setup: &CampaignSetup, rows: &[CampaignRow]) -> CampaignSummary
 }
 
 /// Flies the campaign on `jobs` threads; `done` is told of each row as it finishes (in any
-/// order); the rows come back in vehicle order. Each worker logs only warnings and errors of
-/// its flights (the campaign says what each one did).
+/// order); the rows come back in vehicle order. Each flight logs only its errors (the table says
+/// what each one did); a flight that panics is a row with a harness error, not a crash.
 pub fn run(setup: &CampaignSetup, jobs: usize, done: &(dyn Fn(&CampaignRow) + Sync)) -> Campaign {
     let wall = std::time::Instant::now();
     let jobs = jobs.clamp(1, setup.vehicles.max(1));
@@ -498,23 +498,44 @@ pub fn run(setup: &CampaignSetup, jobs: usize, done: &(dyn Fn(&CampaignRow) + Sy
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(|| {
-                let quiet = tracing_subscriber::fmt()
-                    .with_max_level(tracing::Level::WARN)
-                    .with_writer(std::io::stderr)
-                    .finish();
-                tracing::subscriber::with_default(quiet, || {
-                    loop {
-                        let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= setup.vehicles {
-                            break;
-                        }
-                        let r = tracing::warn_span!("vehicle", i).in_scope(|| fly_one(setup, i));
-                        done(&r);
-                        if let Ok(mut rows) = rows.lock() {
-                            rows[i] = Some(r);
-                        }
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= setup.vehicles {
+                        break;
                     }
-                });
+                    // The flight logs its errors only (to stderr, under its vehicle's span):
+                    // every vehicle's start-up warnings would bury the table, which says
+                    // how each flight ended.
+                    let quiet = tracing_subscriber::fmt()
+                        .with_max_level(tracing::Level::ERROR)
+                        .with_writer(std::io::stderr)
+                        .finish();
+                    let r = tracing::subscriber::with_default(quiet, || {
+                        tracing::error_span!("vehicle", i).in_scope(|| {
+                            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                                fly_one(setup, i)
+                            }))
+                            .unwrap_or_else(|e| {
+                                let what = e
+                                    .downcast_ref::<&str>()
+                                    .map(|s| s.to_string())
+                                    .or_else(|| e.downcast_ref::<String>().cloned())
+                                    .unwrap_or_default();
+                                let p = Perturbation::draw(
+                                    &setup.params,
+                                    &setup.navigation,
+                                    setup.seed,
+                                    i,
+                                );
+                                row(setup, i, p, Err(format!("the flight panicked: {what}")))
+                            })
+                        })
+                    });
+                    done(&r);
+                    if let Ok(mut rows) = rows.lock() {
+                        rows[i] = Some(r);
+                    }
+                }
             });
         }
     });
