@@ -90,6 +90,7 @@ pub fn run(a: &CampaignArgs) -> Result<i32> {
     sp.timeouts = m.timeouts.clone();
     sp.dive = m.dive.clone();
     sp.failsafe = m.failsafe.clone();
+    sp.takeover = m.takeover.clone();
     sp.actuator = crate::mission::supervisor::ActuatorSetup {
         params: m.vehicle.actuator.clone(),
         vehicle: m.actuator_vehicle.clone(),

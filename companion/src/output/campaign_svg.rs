@@ -7,7 +7,7 @@
 use crate::mission::campaign::{Campaign, CampaignRow};
 use std::fmt::Write;
 
-const W: f64 = 760.0;
+const W: f64 = 900.0;
 const LEFT: f64 = 170.0;
 const RIGHT: f64 = 30.0;
 const PANEL_H: f64 = 70.0;
@@ -52,7 +52,8 @@ fn panel(out: &mut String, y0: f64, s: &Strip) {
     let (lo, hi) = s.range.unwrap_or_else(|| {
         let lo = data.iter().copied().fold(f64::INFINITY, f64::min);
         let hi = data.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let hi = s.line.map_or(hi, |(l, _)| hi.max(l));
+        // The reference line is always on the axis, not clamped to its edge.
+        let (lo, hi) = s.line.map_or((lo, hi), |(l, _)| (lo.min(l), hi.max(l)));
         if lo.is_finite() {
             nice_span(lo.min(hi), hi)
         } else {
@@ -199,7 +200,7 @@ pub fn svg(c: &Campaign) -> String {
     let _ = writeln!(out, r##"<rect width="100%" height="100%" fill="white"/>"##);
     let _ = writeln!(
         out,
-        r##"<text x="10" y="22" font-size="15">Campaign: {} vehicles, seed {}, navigation {}: {} of {} succeeded ({:.1} %, goal {:.0} %): {}</text>"##,
+        r##"<text x="10" y="22" font-size="15">{} vehicles, seed {}, navigation {}: {} of {} succeeded ({:.1} %, goal {:.0} %): {}</text>"##,
         s.vehicles,
         s.seed,
         esc(s.navigation),
@@ -215,7 +216,7 @@ pub fn svg(c: &Campaign) -> String {
     );
     let _ = writeln!(
         out,
-        r##"<text x="10" y="42" font-size="11" fill="#555">success = completed, funnel held and coverage_true &#8805; {:.2}. Green circle: success; red cross: failure (hover for the verdict). Exit statuses 0/1/2/3: {:?}</text>"##,
+        r##"<text x="10" y="42" font-size="11" fill="#555">success = completed, funnel held, coverage_true &#8805; {:.2}. Green: success; red cross: failure (hover: verdict). Exit statuses 0/1/2/3: {:?}</text>"##,
         s.goal_coverage_true, s.exit_statuses
     );
     for (k, strip) in strips.iter().enumerate() {
