@@ -22,7 +22,7 @@ fn esc(s: &str) -> String {
 
 /// A "nice" upper bound for an axis starting at `lo`.
 fn nice_span(lo: f64, hi: f64) -> (f64, f64) {
-    if !(hi > lo) {
+    if hi.is_nan() || lo.is_nan() || hi <= lo {
         return (lo, lo + 1.0);
     }
     let span = hi - lo;
