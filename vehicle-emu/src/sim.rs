@@ -393,6 +393,7 @@ impl Sim {
             origin_lon_deg: self.cfg.origin_lon_deg,
             origin_alt_m: self.cfg.origin_alt_m,
             unix_start_us: self.cfg.unix_start_us,
+            mission_current: self.mission.mission_current(),
         }
     }
 

@@ -28,6 +28,8 @@ pub const STREAMED: &[(u32, Stream)] = &[
     (SCALED_PRESSURE2_DATA::ID, Stream::RawSens),
     (SYS_STATUS_DATA::ID, Stream::ExtStat),
     (NAMED_VALUE_FLOAT_DATA::ID, Stream::ExtStat),
+    // MSG_CURRENT_WAYPOINT in ArduSub's `STREAM_EXTENDED_STATUS_msgs`.
+    (MISSION_CURRENT_DATA::ID, Stream::ExtStat),
     (SERVO_OUTPUT_RAW_DATA::ID, Stream::RcChan),
     (RC_CHANNELS_DATA::ID, Stream::RcChan),
     (GLOBAL_POSITION_INT_DATA::ID, Stream::Position),
@@ -412,6 +414,8 @@ pub struct Telemetry {
     pub origin_alt_m: f64,
     /// Unix time at boot, µs (0: not known).
     pub unix_start_us: u64,
+    /// MISSION_CURRENT as the mission store has it.
+    pub mission_current: MISSION_CURRENT_DATA,
 }
 
 /// The truth as ArduPilot SITL's `sitl_fdm` state has it, for SIMSTATE and SIM_STATE.
@@ -528,6 +532,7 @@ pub fn build(id: u32, sim: &Telemetry) -> Option<MavMessage> {
                 ..Default::default()
             })
         }
+        MISSION_CURRENT_DATA::ID => MavMessage::MISSION_CURRENT(sim.mission_current.clone()),
         NAMED_VALUE_FLOAT_DATA::ID => MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
             time_boot_ms: t_ms,
             value: sim.pilot_gain as f32,

@@ -439,6 +439,9 @@ fn request_floods_do_not_amplify() {
 #[allow(deprecated)]
 fn mission_messages_for_another_vehicle_are_not_ours() {
     let mut sim = Sim::new(SimConfig::default(), Default::default());
+    // Past the boot-time NO_SPACE.
+    sim.run_until(crate::protocol::mission_store::MISSION_INIT_MS * 1000);
+    sim.drain_outbox().for_each(drop);
     let count = |target_system| {
         MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
             count: 3,
@@ -707,7 +710,8 @@ fn a_stalled_upload_is_asked_again_each_second_and_cancelled_at_eight() {
         requests.iter().all(|&r| r < cancelled[0]),
         "no request after the cancel"
     );
-    assert!(sim.mission.items().is_empty(), "nothing stored");
+    // ArduPilot writes each item as it arrives: item 0 stays, nothing after it.
+    assert_eq!(sim.mission.items().len(), 1, "what was written stays");
 }
 
 fn lockstep_set(value: f32) -> MavMessage {
