@@ -225,10 +225,10 @@ pub fn keep(it: &MISSION_ITEM_INT_DATA) -> Result<MISSION_ITEM_INT_DATA, MavMiss
 /// (`convert_MISSION_ITEM_to_MISSION_ITEM_INT`): latitude and longitude checked in degrees,
 /// then multiplied by 1e7 in f32.
 pub fn from_float(it: &MISSION_ITEM_DATA) -> Result<MISSION_ITEM_INT_DATA, MavMissionResult> {
-    if !(it.x.abs() <= 90.0) {
+    if it.x.is_nan() || it.x.abs() > 90.0 {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM5_X);
     }
-    if !(it.y.abs() <= 180.0) {
+    if it.y.is_nan() || it.y.abs() > 180.0 {
         return Err(MavMissionResult::MAV_MISSION_INVALID_PARAM6_Y);
     }
     Ok(MISSION_ITEM_INT_DATA {
