@@ -5,7 +5,9 @@
 mod common;
 
 use common::{ChildGuard, bin, free_udp_port};
-use companion::link::upload::{UploadOptions, differences, download, items_from_plan, upload};
+use companion::link::upload::{
+    UploadOptions, compare, differences, download, items_from_plan, upload, upload_when_ready,
+};
 use companion::link::{Endpoint, Link, LinkConfig};
 use geo::{Contains, Distance, Euclidean};
 use geodesy::{GeoOrigin, TangentPlane};
@@ -63,8 +65,23 @@ fn a_plan_uploaded_to_the_emulator_downloads_as_the_same_items() {
         .unwrap();
         link.wait_vehicle(Duration::from_secs(10)).await.unwrap();
         let opts = UploadOptions::default();
-        upload(&mut link, &items, &opts).await.unwrap();
+        // Right after the first heartbeat the emulator answers NO_SPACE, as ArduSub does while
+        // its mission storage is not up; the upload is asked again until it is accepted.
+        let mut retries = 0;
+        upload_when_ready(&mut link, &items, &opts, |_| retries += 1)
+            .await
+            .unwrap();
+        assert!(retries >= 1, "NO_SPACE at boot");
         let back = download(&mut link, &opts).await.unwrap();
+        // As ArduSub keeps them: no acceptance radius, the non-INT frame; said in one line.
+        assert!(back[1..].iter().all(|i| i.param2 == 0.0
+            && i.frame
+                == mavlink::dialects::ardupilotmega::MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT));
+        let line = compare(&items, &back).ignored_line().unwrap();
+        assert!(
+            line.contains("param2 (acceptance radius) on 24 items"),
+            "{line}"
+        );
         assert_eq!(back.len(), items.len());
         assert!(
             differences(&items, &back).is_empty(),
