@@ -61,6 +61,12 @@ pub struct MissionFile {
     pub dive: Dive,
     #[serde(default)]
     pub failsafe: Failsafe,
+    #[serde(default)]
+    pub takeover: crate::config::takeover::Takeover,
+    /// `[replan]`: replanning around what the sonar finds, with `--world` on the embedded
+    /// emulator (`crate::mission::replanning::ReplanParams`).
+    #[serde(default)]
+    pub replan: crate::mission::replanning::ReplanParams,
 }
 
 /// Where a set of parameters came from: a file the user named, or the values compiled into the binary.
@@ -135,6 +141,8 @@ pub struct Mission {
     pub timeouts: Timeouts,
     pub dive: Dive,
     pub failsafe: Failsafe,
+    pub takeover: crate::config::takeover::Takeover,
+    pub replan: crate::mission::replanning::ReplanParams,
     /// The vehicle model of `[vehicle.actuator]` (its `[t200]` override applied).
     pub actuator_vehicle: VehicleParams,
     /// What was read.
@@ -197,7 +205,9 @@ impl MissionFile {
         self.watchdog.validate()?;
         self.timeouts.validate()?;
         self.dive.validate()?;
-        self.failsafe.validate()
+        self.failsafe.validate()?;
+        self.takeover.validate()?;
+        self.replan.validate()
     }
 }
 
@@ -225,6 +235,9 @@ pub fn load_controller(
     }
     if let Some(f) = &section.filter {
         c.filter = f.clone();
+    }
+    if let Some(j) = &section.jumps {
+        c.jumps = j.clone();
     }
     Ok((c, source))
 }
@@ -311,6 +324,8 @@ impl Mission {
             timeouts: file.timeouts,
             dive: file.dive,
             failsafe: file.failsafe,
+            takeover: file.takeover,
+            replan: file.replan,
             actuator_vehicle,
         })
     }

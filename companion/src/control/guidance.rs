@@ -112,6 +112,8 @@ struct Track {
     s: f64,
     speed_mps: f64,
     holding: bool,
+    /// Rejoins inserted after a takeover: (first inserted vertex, count), in order.
+    inserted: Vec<(usize, usize)>,
 }
 
 fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -249,6 +251,24 @@ impl Guidance {
             .map_or(0.0, |t| *t.s_at.last().unwrap_or(&0.0))
     }
 
+    /// What is left of the path ahead of the target, from the target's position to the
+    /// end (the plan's path before the first sample), metres in NED. What a replanner
+    /// compares a new obstacle with.
+    pub fn remaining_path(&self) -> Vec<[f64; 2]> {
+        let Some(t) = &self.track else {
+            return self.plan_path.clone();
+        };
+        match self.params.mode {
+            GuidanceMode::Waypoint => t.waypoints[t.wp.min(t.waypoints.len() - 1)..].to_vec(),
+            GuidanceMode::Cruise => {
+                let (here, _, seg) = Self::point_at(t, t.s);
+                let mut out = vec![here];
+                out.extend(t.pts.iter().skip(seg + 1).copied());
+                out
+            }
+        }
+    }
+
     fn build_track(&self, start: [f64; 2]) -> Track {
         let plan = dedup(&self.plan_path);
         let approach = dist(start, plan[0]) > self.acceptance_m;
@@ -292,7 +312,63 @@ impl Guidance {
             s: 0.0,
             speed_mps: 0.0,
             holding: false,
+            inserted: Vec::new(),
         }
+    }
+
+    /// Flies on from `pos` after someone else moved the vehicle (a takeover; cruise mode):
+    /// the target restarts where the vehicle is and goes straight back to where it left off
+    /// on the path, stops there (a corner: fresh funnels when `reset_at_corners`), and
+    /// continues along the rest of the path. So the first funnel after the resume starts
+    /// around the vehicle, as at a waypoint, wherever the pilot left it; nothing of the path
+    /// is skipped. Within the acceptance radius of the target, or in waypoint mode (each
+    /// waypoint already starts a funnel where the vehicle is), nothing changes.
+    pub fn rejoin(&mut self, pos: [f64; 2]) {
+        if self.params.mode != GuidanceMode::Cruise || !pos.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let Some(track) = self.track.as_mut() else {
+            return;
+        };
+        let (here, _, k) = Self::point_at(track, track.s);
+        if dist(pos, here) <= self.acceptance_m || track.pts.len() < 2 {
+            return;
+        }
+        let mut pts = track.pts[..=k].to_vec();
+        let at = pts.len();
+        if dist(here, track.pts[k]) > 1e-9 {
+            pts.push(here);
+        }
+        let from = pts.len();
+        pts.push(pos);
+        pts.push(here);
+        let rejoin_at = pts.len() - 1;
+        let n_inserted = pts.len() - at;
+        // Where the target left off coincides with the next vertex: that vertex is the
+        // rejoin point itself.
+        let at_vertex = dist(here, track.pts[k + 1]) <= 1e-9;
+        let rest = &track.pts[k + 1 + at_vertex as usize..];
+        let dropped = at_vertex as usize;
+        pts.extend_from_slice(rest);
+        let mut s_at = vec![0.0];
+        for w in pts.windows(2) {
+            s_at.push(s_at.last().unwrap() + dist(w[0], w[1]));
+        }
+        let mut stops = corner_stops(&pts, self.params.corner_angle_deg);
+        stops.push(rejoin_at);
+        stops.sort_unstable();
+        stops.dedup();
+        track.next_stop = stops
+            .iter()
+            .position(|&i| i > from)
+            .unwrap_or(stops.len() - 1);
+        track.s = s_at[from];
+        track.pts = pts;
+        track.s_at = s_at;
+        track.stops = stops;
+        track.speed_mps = 0.0;
+        track.holding = false;
+        track.inserted.push((at, n_inserted - dropped));
     }
 
     fn rho_p(&self, t_s: f64) -> [f64; 2] {
@@ -384,6 +460,15 @@ impl Guidance {
     }
 
     fn leg_at(&self, track: &Track, vertex: usize) -> Option<usize> {
+        let mut vertex = vertex;
+        // Undo the rejoins, latest first: their own vertices are transit.
+        for &(at, n) in track.inserted.iter().rev() {
+            if vertex >= at + n {
+                vertex -= n;
+            } else if vertex >= at {
+                return None;
+            }
+        }
         vertex
             .checked_sub(track.plan_offset)
             .and_then(|k| self.vertex_leg.get(k).copied().flatten())
@@ -720,6 +805,42 @@ mod tests {
             w.t_end_s,
             f.t_end_s
         );
+    }
+
+    #[test]
+    fn a_rejoin_after_a_takeover_starts_at_the_vehicle_and_skips_nothing() {
+        let ppc = PpcParams::default();
+        let params = GuidanceParams::default();
+        let path = lawnmower();
+        let mut g = Guidance::new(&path, &[], &ppc, &params).unwrap();
+        let mut plant = Plant::realistic(0.3);
+        let before = fly(&mut plant, &ppc, &mut g, 40.0, 0.05);
+        assert!(before.t_end_s.is_nan(), "finished before the takeover");
+        let left_off = before.guid.last().unwrap().target.pos_ned_m;
+        let progress = before.guid.last().unwrap().progress;
+        // The pilot moves the vehicle 1.8 m off the path and lets go.
+        plant.pos_ned_m[1] += 1.8;
+        plant.pos_ned_m[0] -= 0.5;
+        let at = plant.pos_ned_m;
+        g.rejoin(at);
+        // Fresh funnels at the resume (fly starts a new state).
+        let after = fly(&mut plant, &ppc, &mut g, 2000.0, 0.05);
+        assert!(after.t_end_s.is_finite(), "did not finish after the rejoin");
+        check_funnels(&after, &ppc);
+        let first = after.guid[0].target.pos_ned_m;
+        assert!(
+            dist(first, at) < 0.05,
+            "the target restarts at the vehicle: {first:?}"
+        );
+        // It goes back to where it left off before going on.
+        let back = after
+            .guid
+            .iter()
+            .map(|o| dist(o.target.pos_ned_m, left_off))
+            .fold(f64::INFINITY, f64::min);
+        assert!(back < 1e-6, "never back where it left off ({back} m)");
+        assert!(after.guid[0].progress <= progress + 0.2);
+        assert!(after.guid.last().unwrap().done);
     }
 
     #[test]

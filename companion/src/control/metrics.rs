@@ -29,6 +29,11 @@ pub struct FlightMetrics {
     /// Times the mission re-armed and went on after the vehicle's failsafe disarmed it
     /// (`after_failsafe_disarm = "resume"`).
     pub failsafe_resumes: u32,
+    /// Times someone else took control (another GCS's pilot input, a mode we did not ask
+    /// for): the mission paused silent.
+    pub takeovers: u32,
+    /// Pauses an operator asked for (COMMAND_LONG, the page).
+    pub pauses: u32,
     pub odometry_rate_hz: Option<f64>,
     pub pilot_gain: Option<f64>,
     /// τ_max that cannot be reached at the vehicle's pilot gain (MANUAL_CONTROL): [surge, sway].
@@ -50,6 +55,8 @@ pub struct FlightMetrics {
     pub max_raw_error_ratio: f64,
     /// Control steps in which the unfiltered estimate was outside ρ_p on some axis.
     pub raw_funnel_violations: u64,
+    /// Estimate jumps taken into the reference (`control::jumps`).
+    pub estimate_jumps: crate::control::jumps::JumpFigures,
     /// Flown trajectory (x, y) in local NED, one point per control step.
     #[serde(skip)]
     pub trajectory: Vec<[f64; 2]>,
