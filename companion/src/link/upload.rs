@@ -401,7 +401,8 @@ pub fn compare(sent: &[MISSION_ITEM_INT_DATA], got: &[MISSION_ITEM_INT_DATA]) ->
                 a.x, a.y, b.x, b.y
             ));
         }
-        if !((a.z - b.z).abs() < ALTITUDE_STORED_M * 1.01) {
+        let dz = (a.z - b.z).abs();
+        if dz.is_nan() || dz >= ALTITUDE_STORED_M * 1.01 {
             wrong.push(format!("altitude {} m came back as {} m", a.z, b.z));
         }
         if frame_meaning(a.frame) != frame_meaning(b.frame) {

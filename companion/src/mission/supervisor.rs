@@ -74,12 +74,12 @@ use crate::link::{MSG_ID_ATTITUDE, MSG_ID_LOCAL_POSITION_NED, lockstep};
 use crate::mission::outcome::{
     AbortReason, Ending, LockstepUse, PauseRecord, StartFailure, TakeoverRecord,
 };
-use crate::mission::tune::{self, FunnelCheck, TuneInputs};
-use crate::output::recorder::StepLog;
-use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
 use crate::mission::replanning::{
     ReplanAsk, ReplanDone, ReplanLog, ReplanRecord, cuts_path, length_m,
 };
+use crate::mission::tune::{self, FunnelCheck, TuneInputs};
+use crate::output::recorder::StepLog;
+use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage, MavResult};
 use planner::replan::DiscoveredObstacle;
 use planner::types::Leg;
 use std::panic::AssertUnwindSafe;
