@@ -14,5 +14,6 @@ pub mod mission;
 pub mod output;
 #[cfg(test)]
 mod testkit;
+pub mod web;
 /// The .tlog writer and reader live in the shared edge.
 pub use mavedge::tlog;

@@ -91,6 +91,12 @@ pub struct FlyArgs {
     /// No progress line.
     #[arg(long)]
     pub quiet: bool,
+    /// Serve the live mission page on ADDR:PORT (e.g. 0.0.0.0:8720 on the vehicle, a
+    /// port BlueOS does not use); off by default. Reading is open; pause / resume / abort
+    /// need the token printed at start. With `mission`, the embedded emulator is then
+    /// flown over UDP (not in-process).
+    #[arg(long, value_name = "ADDR:PORT")]
+    pub web: Option<std::net::SocketAddr>,
     /// After the vehicle's failsafe disarmed it across a link gap: end the mission (exit
     /// 2), or re-arm in ALT_HOLD and continue (`[failsafe] after_failsafe_disarm`).
     #[arg(long, value_enum)]
@@ -364,7 +370,12 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
             None,
         ),
         // Lockstep as fast as possible, nobody watching the wire: in-process.
-        None if lockstep && speedup.is_none() && extra.is_none() && signing.is_none() => {
+        None if lockstep
+            && speedup.is_none()
+            && extra.is_none()
+            && signing.is_none()
+            && fly.web.is_none() =>
+        {
             let mut sim = vehicle_emu::sim::SimConfig {
                 speedup: 0.0,
                 ..Default::default()
@@ -541,6 +552,7 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
     run_ctx.watchdog = f.watchdog.clone();
     run_ctx.parameters = f.files.clone();
     report::write_context(&out_dir, &run_ctx)?;
+    let mut page: Option<crate::web::WebHandle> = None;
     let outcome = match f.at {
         Vehicle::Link { endpoint, emu } => {
             let mut opts = RunOptions::new(endpoint, sp, out_dir.clone());
@@ -548,8 +560,38 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             opts.supervisor.own_ids = (opts.link.gcs_sysid, opts.link.gcs_compid);
             opts.progress = !fly.quiet;
             opts.signing_key = fly.signing_key()?;
-            opts.coverage_water = Some(water);
-            let outcome = run::fly(&f.plan.path, &f.plan.legs, &opts, interrupted).await;
+            opts.coverage_water = Some(water.clone());
+            if let Some(addr) = fly.web {
+                let token = crate::web::new_token()
+                    .with_context(|| "cannot read /dev/urandom for the page's token")?;
+                let view = crate::web::MissionView::new(
+                    &f.plan.workspace.name,
+                    &water.0,
+                    &f.plan.path,
+                    f.plan.workspace.footprint_m,
+                );
+                let h = crate::web::start(addr, view, Some(water.clone()), token)
+                    .await
+                    .with_context(|| format!("--web {addr}: cannot serve the mission page"))?;
+                // On stdout, before anything else: whoever started us needs it to act.
+                let _ = writeln!(
+                    std::io::stdout(),
+                    "mission page: http://{}/  token: {}",
+                    h.addr,
+                    h.token
+                );
+                let _ = std::io::stdout().flush();
+                info!(addr = %h.addr, "mission page served");
+                page = Some(h);
+            }
+            let outcome = run::fly_with_page(
+                &f.plan.path,
+                &f.plan.legs,
+                &opts,
+                interrupted,
+                page.as_mut(),
+            )
+            .await;
             if let Some(h) = emu {
                 stop_emulator(h).await;
             }
@@ -611,6 +653,10 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         Ending::Aborted(r) => format!("ABORTED: {r}"),
         Ending::NotStarted(f) => format!("NOT STARTED: {f}"),
     };
+    if let Some(p) = page {
+        p.verdict(&verdict);
+        p.shutdown().await;
+    }
     // The last line says how it ended; a closed stdout must not turn the exit status into
     // a panic's.
     let _ = writeln!(

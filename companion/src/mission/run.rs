@@ -85,18 +85,34 @@ pub async fn fly(
     opts: &RunOptions,
     interrupted: Arc<AtomicBool>,
 ) -> Result<FlightOutcome, RunError> {
+    fly_with_page(path, legs, opts, interrupted, None).await
+}
+
+/// As [`fly`], with the live mission page (`--web`): the recorder thread feeds it, and its
+/// pause / resume / abort requests go into the supervisor as the page's
+/// ([`Requester::Page`]), answered with the supervisor's result.
+pub async fn fly_with_page(
+    path: &[[f64; 2]],
+    legs: &[Leg],
+    opts: &RunOptions,
+    interrupted: Arc<AtomicBool>,
+    page: Option<&mut crate::web::WebHandle>,
+) -> Result<FlightOutcome, RunError> {
+    let feed = page.as_ref().map(|p| p.feed());
+    let mut page_requests = page.and_then(|p| p.requests.take());
     let mut sup = Supervisor::new(path, legs, opts.supervisor.clone()).map_err(RunError::Plan)?;
     std::fs::create_dir_all(&opts.out_dir).map_err(io_err(&opts.out_dir))?;
     let tlog_path = opts.out_dir.join("telemetry.tlog");
     let csv_path = opts.out_dir.join("control.csv");
     let tlog = Tlog::create(&tlog_path).map_err(io_err(&tlog_path))?;
-    let mut recorder = Recorder::start(
+    let mut recorder = Recorder::start_with_page(
         &csv_path,
         ProgressSetup {
             wanted: opts.progress,
             water: opts.coverage_water.clone(),
         },
         DEFAULT_CAPACITY,
+        feed,
     )
     .map_err(io_err(&csv_path))?;
     let mut link = Link::open(opts.endpoint, opts.link.clone(), Some(tlog)).await?;
@@ -110,8 +126,11 @@ pub async fn fly(
         answered_rx: None,
         failure: None,
         ending: None,
+        page_replies: std::collections::HashMap::new(),
     };
     let start = Instant::now();
+    let mut next_page_id = 0u64;
+    let mut last_status: Option<Instant> = None;
     sup.start(0.0);
     let mut cmds = Vec::new();
     let mut interrupt_sent = false;
@@ -148,7 +167,39 @@ pub async fn fly(
                 &mut cmds,
             );
         }
+        // The page's requests, as the supervisor's operator requests.
+        while let Some(req) = page_requests.as_mut().and_then(|r| r.try_recv().ok()) {
+            next_page_id += 1;
+            driver.page_replies.insert(next_page_id, req.reply);
+            sup.handle(
+                &view,
+                Event::Operator(req.action.request(next_page_id)),
+                &mut cmds,
+            );
+        }
         driver.execute(&mut cmds, &mut link, &mut recorder).await;
+        // After the setpoint went out: the page's status, a few Hz, never waiting.
+        if page_requests.is_some()
+            && last_status.is_none_or(|t| t.elapsed() >= crate::web::STATUS_PERIOD)
+        {
+            last_status = Some(Instant::now());
+            recorder.status(crate::web::Status {
+                phase: sup.phase_name().to_string(),
+                armed: link.vehicle.armed,
+                frames_in: link.vehicle.frames,
+                odometry_age_s: link
+                    .odometry_received_at()
+                    .and_then(|t| SystemTime::now().duration_since(t).ok())
+                    .map(|d| d.as_secs_f64()),
+                rtt_ms: link.timesync.rtt_s().map(|s| s * 1e3),
+                true_pos_m: link.vehicle.true_pos_ned_m(),
+                pose: link.vehicle.odometry.map(|o| {
+                    let p = o.pos_ned_m;
+                    [p[0], p[1], p[2], link.vehicle.yaw_rad.unwrap_or(0.0)]
+                }),
+                takeovers: sup.takeovers().len(),
+            });
+        }
     }
     link.set_keepalive(None);
     link.flush();
@@ -192,6 +243,11 @@ struct Driver {
     /// A send that failed, for the supervisor's next event.
     failure: Option<String>,
     ending: Option<Ending>,
+    /// The page's requests waiting for the supervisor's answer, by request number.
+    page_replies: std::collections::HashMap<
+        u64,
+        tokio::sync::oneshot::Sender<(mavlink::dialects::ardupilotmega::MavResult, String)>,
+    >,
 }
 
 impl Driver {
@@ -261,8 +317,11 @@ impl Driver {
                             .await
                             .map(|_| ())
                     }
-                    Requester::Page { .. } => {
+                    Requester::Page { id } => {
                         info!(%to, ?result, "{text}");
+                        if let Some(reply) = self.page_replies.remove(&id) {
+                            let _ = reply.send((result, text));
+                        }
                         Ok(())
                     }
                 },

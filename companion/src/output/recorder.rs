@@ -33,6 +33,8 @@ pub const DEFAULT_CAPACITY: usize = 4096;
 enum Msg {
     Step(Box<StepLog>),
     Flush,
+    /// The run loop's status for the live page (`crate::web`).
+    Status(Box<crate::web::Status>),
 }
 
 /// The writer thread's handle; see the module doc.
@@ -58,11 +60,22 @@ impl Recorder {
         progress: ProgressSetup,
         capacity: usize,
     ) -> std::io::Result<Recorder> {
+        Self::start_with_page(csv_path, progress, capacity, None)
+    }
+
+    /// As [`Recorder::start`], also feeding the live mission page (`--web`) from the
+    /// writer's thread.
+    pub fn start_with_page(
+        csv_path: &Path,
+        progress: ProgressSetup,
+        capacity: usize,
+        page: Option<crate::web::LiveFeed>,
+    ) -> std::io::Result<Recorder> {
         let csv = ControlCsv::create(csv_path)?;
         let (tx, rx) = sync_channel(capacity.max(1));
         let thread = std::thread::Builder::new()
             .name("recorder".into())
-            .spawn(move || write_loop(rx, csv, progress))?;
+            .spawn(move || write_loop(rx, csv, progress, page))?;
         Ok(Recorder {
             tx: Some(tx),
             dropped: 0,
@@ -99,6 +112,14 @@ impl Recorder {
         }
     }
 
+    /// Hands the live page the run loop's status (never blocks: dropped when the queue
+    /// is full, the next one follows).
+    pub fn status(&mut self, status: crate::web::Status) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.try_send(Msg::Status(Box::new(status)));
+        }
+    }
+
     /// Rows dropped so far.
     pub fn dropped(&self) -> u64 {
         self.dropped
@@ -122,7 +143,12 @@ impl Drop for Recorder {
     }
 }
 
-fn write_loop(rx: Receiver<Msg>, mut csv: ControlCsv, setup: ProgressSetup) -> u64 {
+fn write_loop(
+    rx: Receiver<Msg>,
+    mut csv: ControlCsv,
+    setup: ProgressSetup,
+    mut page: Option<crate::web::LiveFeed>,
+) -> u64 {
     let mut progress = Progress::new(setup.wanted);
     let mut trajectory: Vec<[f64; 2]> = Vec::new();
     let mut failed = false;
@@ -143,11 +169,22 @@ fn write_loop(rx: Receiver<Msg>, mut csv: ControlCsv, setup: ProgressSetup) -> u
                     trajectory: &trajectory,
                 };
                 progress.tick(&snapshot, setup.water.as_ref());
+                if let Some(p) = &mut page {
+                    p.step(&s);
+                }
             }
             Msg::Flush => {
                 let _ = csv.flush();
             }
+            Msg::Status(st) => {
+                if let Some(p) = &mut page {
+                    p.status(&st);
+                }
+            }
         }
+    }
+    if let Some(p) = &mut page {
+        p.finish();
     }
     let _ = csv.flush();
     progress.finish();

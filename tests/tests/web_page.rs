@@ -1,0 +1,279 @@
+//! End to end: the live mission page (`--web`, issue 21 items 3 and 4) over real HTTP on
+//! loopback, against a real emulator process in lockstep, paced (`--speedup`) so that the
+//! page has a mission to watch. The page is read as a browser would (GET /, the SSE
+//! stream), BlueOS's helper's `/register_service` is checked, an action without the token
+//! is refused and changes nothing, pause with the token stops the flown steps and the
+//! vehicle, resume flies on, and the mission completes with the funnel held.
+
+mod common;
+
+use common::{ChildGuard, bin, free_udp_port};
+use serde_json::Value;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{SocketAddr, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// Three 6 m sweeps 1 m apart, as plan.json.
+fn small_plan(dir: &Path) -> PathBuf {
+    let path = [
+        [0.5, 0.5],
+        [6.5, 0.5],
+        [6.5, 1.5],
+        [0.5, 1.5],
+        [0.5, 2.5],
+        [6.5, 2.5],
+    ];
+    let plan = serde_json::json!({
+        "workspace": {"name": "small", "footprint_m": 1.0,
+            "boundary": [[0.0, 0.0], [7.0, 0.0], [7.0, 3.0], [0.0, 3.0]], "obstacles": []},
+        "decomposition": "none", "transitions": "straight", "num_sweeps": 3, "num_turns": 2,
+        "sweep_length_m": 18.0, "transition_length_m": 2.0, "path_length_m": 20.0,
+        "path": path, "legs": [], "cells": [], "sweeps": [], "planned_coverage": 1.0,
+        "transitions_leaving_free_water": 0, "closed": false, "timings_ms": {}
+    });
+    let p = dir.join("plan.json");
+    std::fs::write(&p, serde_json::to_string(&plan).unwrap()).unwrap();
+    p
+}
+
+/// One HTTP/1.1 request, `Connection: close`: (status, headers, body).
+fn http(addr: SocketAddr, method: &str, path: &str, token: Option<&str>) -> (u16, String, String) {
+    let mut s = TcpStream::connect(addr).unwrap();
+    let auth = token
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
+    write!(
+        s,
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\n{auth}Content-Length: 0\r\nConnection: close\r\n\r\n"
+    )
+    .unwrap();
+    let mut raw = String::new();
+    s.read_to_string(&mut raw).unwrap();
+    let (head, body) = raw.split_once("\r\n\r\n").unwrap_or((&raw, ""));
+    let code = head.split(' ').nth(1).unwrap().parse().unwrap();
+    (code, head.to_string(), body.to_string())
+}
+
+/// The page's SSE stream, one update (a `data:` line) at a time.
+struct Events(BufReader<TcpStream>);
+
+impl Events {
+    fn open(addr: SocketAddr) -> Self {
+        let mut s = TcpStream::connect(addr).unwrap();
+        write!(
+            s,
+            "GET /api/events HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n"
+        )
+        .unwrap();
+        Events(BufReader::new(s))
+    }
+
+    /// The next update; None when the server closed the stream.
+    fn next(&mut self) -> Option<Value> {
+        let mut line = String::new();
+        loop {
+            line.clear();
+            if self.0.read_line(&mut line).ok()? == 0 {
+                return None;
+            }
+            // Chunked transfer: the data lines are whole inside the chunks axum writes.
+            if let Some(d) = line.trim_end().strip_prefix("data: ") {
+                return serde_json::from_str(d).ok();
+            }
+        }
+    }
+
+    /// Updates until `f` holds (at most `n`), the track points as they came.
+    fn until(&mut self, n: usize, track: &mut Vec<Value>, f: impl Fn(&Value) -> bool) -> Value {
+        for _ in 0..n {
+            let u = self.next().expect("the stream ended");
+            let from = u["track_from"].as_u64().unwrap() as usize;
+            assert_eq!(
+                from,
+                track.len(),
+                "the stream sends each track point once, in order"
+            );
+            track.extend(u["track"].as_array().unwrap().iter().cloned());
+            if f(&u) {
+                return u;
+            }
+        }
+        panic!("no such update in {n}");
+    }
+}
+
+fn pose(u: &Value) -> [f64; 2] {
+    [
+        u["pose"][0].as_f64().unwrap(),
+        u["pose"][1].as_f64().unwrap(),
+    ]
+}
+
+#[test]
+fn the_page_shows_the_mission_and_its_token_gates_pause_and_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = small_plan(dir.path());
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let _emu = ChildGuard(
+        Command::new(bin("vehicle-emu"))
+            .args(["--out", &format!("udpout:127.0.0.1:{port}"), "--lockstep"])
+            .args(["--speedup", "8"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut comp = ChildGuard(
+        Command::new(bin("companion"))
+            .args(["run", "--plan"])
+            .arg(&plan)
+            .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
+            .args(["--web", "127.0.0.1:0", "--quiet", "--max-time", "600"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut stdout = BufReader::new(comp.0.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    // "mission page: http://127.0.0.1:PORT/  token: HEX"
+    let addr: SocketAddr = first
+        .split("http://")
+        .nth(1)
+        .and_then(|r| r.split('/').next())
+        .unwrap_or_else(|| panic!("{first:?}"))
+        .parse()
+        .unwrap();
+    let token = first.rsplit("token: ").next().unwrap().trim().to_string();
+    assert_eq!(token.len(), 32, "{first:?}");
+
+    // The page, with the title BlueOS's helper shows, its assets compiled in.
+    let (code, head, body) = http(addr, "GET", "/", None);
+    assert_eq!(code, 200);
+    assert!(
+        head.to_ascii_lowercase()
+            .contains("content-type: text/html")
+    );
+    assert!(body.contains("<title>subsweep mission</title>"), "{body}");
+    for asset in ["/page.js", "/page.css", "/icon.svg"] {
+        assert_eq!(http(addr, "GET", asset, None).0, 200, "{asset}");
+    }
+    // BlueOS's ServiceMetadata.
+    let (code, _, body) = http(addr, "GET", "/register_service", None);
+    assert_eq!(code, 200);
+    let meta: Value = serde_json::from_str(&body).unwrap();
+    for field in [
+        "name",
+        "description",
+        "icon",
+        "company",
+        "version",
+        "webpage",
+        "api",
+    ] {
+        assert!(
+            meta[field].as_str().is_some_and(|s| !s.is_empty()),
+            "{field}: {meta}"
+        );
+    }
+    assert_eq!(meta["works_in_relative_paths"], true);
+    let (_, _, body) = http(addr, "GET", "/api/mission", None);
+    let mission: Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(mission["path"].as_array().unwrap().len(), 6);
+    assert_eq!(mission["rings"][0].as_array().unwrap().len(), 5);
+
+    // Flying: the coverage rises and the track grows, on the stream.
+    let mut ev = Events::open(addr);
+    let mut track = Vec::new();
+    let early = ev.until(4000, &mut track, |u| {
+        u["phase"] == "fly" && u["coverage"].as_f64().is_some_and(|c| c > 0.0)
+    });
+    let n0 = track.len();
+    let c0 = early["coverage"].as_f64().unwrap();
+    let later = ev.until(4000, &mut track, |u| {
+        u["coverage"].as_f64().unwrap() > c0 + 0.05
+    });
+    assert!(track.len() > n0, "the track grew");
+    assert!(later["link"]["frames_in"].as_u64().unwrap() > 0);
+    assert!(later["funnel_margin"][0].as_f64().unwrap() > 0.0);
+
+    // Without the token (or with a wrong one): refused, nothing changes.
+    let steps_before = later["steps"].as_u64().unwrap();
+    for t in [None, Some("0000")] {
+        let (code, _, body) = http(addr, "POST", "/api/pause", t);
+        assert_eq!(code, 401, "{body}");
+        let (code, _, _) = http(addr, "POST", "/api/abort", t);
+        assert_eq!(code, 401);
+    }
+    let u = ev.until(4000, &mut track, |u| {
+        u["steps"].as_u64().unwrap() > steps_before + 20
+    });
+    assert_eq!(u["phase"], "fly", "still flying after the refused actions");
+
+    // With the token: paused; no flown step while paused, and the vehicle stops.
+    let (code, _, body) = http(addr, "POST", "/api/pause", Some(&token));
+    assert_eq!(code, 200, "{body}");
+    let p = ev.until(400, &mut track, |u| u["phase"] == "paused");
+    let steps_paused = p["steps"].as_u64().unwrap();
+    let mut poses = Vec::new();
+    for _ in 0..12 {
+        let u = ev.until(1, &mut track, |_| true);
+        assert_eq!(u["phase"], "paused");
+        assert_eq!(
+            u["steps"].as_u64().unwrap(),
+            steps_paused,
+            "no control step while paused"
+        );
+        poses.push(pose(&u));
+    }
+    let (a, b) = (poses[6], poses[11]);
+    let moved = (a[0] - b[0]).hypot(a[1] - b[1]);
+    assert!(
+        moved < 0.15,
+        "the vehicle stopped: {moved:.3} m over the last updates"
+    );
+
+    // Resume with the token: it flies on and completes, funnel held.
+    let (code, _, body) = http(addr, "POST", "/api/resume", Some(&token));
+    assert_eq!(code, 200, "{body}");
+    let f = ev.until(400, &mut track, |u| u["phase"] == "fly");
+    assert!(f["steps"].as_u64().unwrap() >= steps_paused);
+    let done = ev.until(100_000, &mut track, |u| u["verdict"].is_string());
+    assert!(
+        done["verdict"]
+            .as_str()
+            .unwrap()
+            .contains("completed, funnel held"),
+        "{done}"
+    );
+    let mut rest = String::new();
+    stdout.read_to_string(&mut rest).unwrap();
+    let status = comp.0.wait().unwrap();
+    assert_eq!(status.code(), Some(0), "{rest}");
+    assert!(
+        rest.trim_end()
+            .lines()
+            .last()
+            .unwrap()
+            .contains("completed, funnel held")
+    );
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["funnel_violations"], 0);
+    assert_eq!(
+        report["pauses"].as_array().unwrap().len(),
+        1,
+        "{}",
+        report["pauses"]
+    );
+    // The figure the README reports (page open).
+    eprintln!(
+        "control_latency_ms with the page open: {}",
+        report["control_latency_ms"]
+    );
+}
