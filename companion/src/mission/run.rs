@@ -173,7 +173,7 @@ pub async fn fly_with_page(
             driver.page_replies.insert(next_page_id, req.reply);
             sup.handle(
                 &view,
-                Event::Operator(req.action.request(next_page_id)),
+                Event::Operator(page_request(req.action, next_page_id)),
                 &mut cmds,
             );
         }
@@ -232,6 +232,17 @@ pub async fn fly_with_page(
         takeovers: flown.takeovers,
         pauses: flown.pauses,
     })
+}
+
+/// The supervisor's request for the page's `action`, request number `id`.
+fn page_request(action: crate::web::PageAction, id: u64) -> OperatorRequest {
+    use crate::web::PageAction;
+    let by = Requester::Page { id };
+    match action {
+        PageAction::Pause => OperatorRequest::Pause(by),
+        PageAction::Resume => OperatorRequest::Resume(by),
+        PageAction::Abort => OperatorRequest::Abort(by),
+    }
 }
 
 /// The driver's side of the loop: what the commands need besides the link.

@@ -170,7 +170,7 @@ fn write_loop(
                 };
                 progress.tick(&snapshot, setup.water.as_ref());
                 if let Some(p) = &mut page {
-                    p.step(&s);
+                    p.step(&s.row, s.waypoints_total, s.max_error_ratio);
                 }
             }
             Msg::Flush => {

@@ -13,7 +13,7 @@
 //! Reading is open; acting is not: `POST /api/pause|resume|abort` needs
 //! `Authorization: Bearer TOKEN` (the token printed at start; 401 otherwise, nothing
 //! changes). An accepted request goes into the mission supervisor as an operator request
-//! from [`Requester::Page`], under the same rules as a COMMAND_LONG (a resume needs
+//! from `Requester::Page`, under the same rules as a COMMAND_LONG (a resume needs
 //! `[takeover] quiet_s` of quiet since a takeover), and the HTTP answer carries the
 //! supervisor's result (200 accepted, 409 otherwise).
 //!
@@ -21,7 +21,6 @@
 //! (`bluerobotics/BlueOS:core/services/helper/main.py`), and `/`'s `<title>` is the name
 //! the helper shows.
 
-use crate::mission::supervisor::{OperatorRequest, Requester};
 use axum::Router;
 use axum::extract::State;
 use axum::http::{HeaderMap, StatusCode, header};
@@ -169,18 +168,6 @@ pub enum PageAction {
     Abort,
 }
 
-impl PageAction {
-    /// The supervisor's request for this action from page request `id`.
-    pub fn request(self, id: u64) -> OperatorRequest {
-        let by = Requester::Page { id };
-        match self {
-            PageAction::Pause => OperatorRequest::Pause(by),
-            PageAction::Resume => OperatorRequest::Resume(by),
-            PageAction::Abort => OperatorRequest::Abort(by),
-        }
-    }
-}
-
 /// An action from the page with where its answer goes.
 pub struct PageRequest {
     pub action: PageAction,
@@ -192,19 +179,31 @@ pub struct LiveFeed {
     tx: watch::Sender<Live>,
     shared: Arc<Shared>,
     water: Option<(geo::Polygon<f64>, f64)>,
-    /// Every flown position (for coverage), not thinned.
-    all: Vec<[f64; 2]>,
+    /// The flown positions for coverage (thinned to a fifth of the footprint radius).
+    all: Vec<geo::Coord<f64>>,
     last_coverage: Option<Instant>,
     coverage_len: usize,
     live: Live,
 }
 
 impl LiveFeed {
-    /// One flown step.
-    pub fn step(&mut self, s: &crate::output::recorder::StepLog) {
-        let r = &s.row;
+    /// One flown step: its control.csv row, the waypoint count and max |e|/ρ_p so far.
+    pub fn step(
+        &mut self,
+        r: &crate::output::csvlog::ControlRecord,
+        waypoints_total: usize,
+        max_error_ratio: f64,
+    ) {
         let p = [r.x_m, r.y_m];
-        self.all.push(p);
+        // For coverage: thinned to a fifth of the footprint radius, as the report's.
+        let keep = self.water.as_ref().map_or(0.0, |w| w.1 / 5.0);
+        if self
+            .all
+            .last()
+            .is_none_or(|q| (q.x - p[0]).hypot(q.y - p[1]) >= keep)
+        {
+            self.all.push(geo::Coord { x: p[0], y: p[1] });
+        }
         {
             let mut t = self.shared.track.lock().unwrap_or_else(|e| e.into_inner());
             if t.est
@@ -219,7 +218,7 @@ impl LiveFeed {
         l.t_s = r.t_s;
         l.pose = Some([r.x_m, r.y_m, r.z_m, r.yaw_rad]);
         l.waypoint = r.waypoint_index;
-        l.waypoints = s.waypoints_total;
+        l.waypoints = waypoints_total;
         for i in 0..2 {
             l.funnel_margin[i] = if r.rho_p_m[i] > 0.0 {
                 1.0 - r.e_m[i].abs() / r.rho_p_m[i]
@@ -232,7 +231,7 @@ impl LiveFeed {
                 0.0
             };
         }
-        l.max_error_ratio = s.max_error_ratio;
+        l.max_error_ratio = max_error_ratio;
         l.steps += 1;
         if let Some((poly, radius)) = &self.water
             && self.all.len() != self.coverage_len
@@ -240,8 +239,7 @@ impl LiveFeed {
                 .last_coverage
                 .is_none_or(|t| t.elapsed() >= COVERAGE_PERIOD)
         {
-            let pts = crate::output::report::decimate(&self.all, radius / 5.0);
-            l.coverage = Some(planner::coverage::coverage(poly, &pts, *radius).coverage);
+            l.coverage = Some(planner::coverage::coverage(poly, &self.all, *radius).coverage);
             self.coverage_len = self.all.len();
             self.last_coverage = Some(Instant::now());
         }
@@ -279,8 +277,8 @@ impl LiveFeed {
         if let Some((poly, radius)) = &self.water
             && !self.all.is_empty()
         {
-            let pts = crate::output::report::decimate(&self.all, radius / 5.0);
-            self.live.coverage = Some(planner::coverage::coverage(poly, &pts, *radius).coverage);
+            self.live.coverage =
+                Some(planner::coverage::coverage(poly, &self.all, *radius).coverage);
         }
         self.publish();
     }
