@@ -12,6 +12,7 @@ pub mod actuator;
 pub mod filter;
 pub mod guidance;
 pub mod invariants;
+pub mod jumps;
 pub mod metrics;
 pub mod ppc;
 pub mod watchdog;
@@ -23,6 +24,7 @@ use crate::config::controller::{ControllerConfig, LatencyParams, PpcParams};
 use crate::control::actuator::ActuatorModel;
 use crate::control::filter::MeasurementFilter;
 use crate::control::guidance::{Guidance, GuidanceError};
+use crate::control::jumps::JumpAbsorber;
 use crate::control::ppc::{Measurement, PpcOutput, PpcState};
 use crate::control::watchdog::Watchdog;
 use crate::output::csvlog::ControlRecord;
@@ -119,6 +121,8 @@ pub struct Controller {
     state: PpcState,
     /// The odometry as guidance and the law see it.
     filter: MeasurementFilter,
+    /// Estimate jumps taken into the reference, before the filter.
+    jumps: JumpAbsorber,
     latency: LatencyParams,
     /// The link's filtered round trip, as the caller last set it.
     rtt_s: Option<f64>,
@@ -127,6 +131,9 @@ pub struct Controller {
     t_start_s: Option<f64>,
     /// A reset by [`Controller::reset_funnel`] not yet in a control.csv row.
     reset_pending: bool,
+    /// Holding station on this point (while the rest of the survey is replanned).
+    hold_ned_m: Option<[f64; 2]>,
+    controller_config: ControllerConfig,
     pub metrics: FlightMetrics,
 }
 
@@ -150,11 +157,14 @@ impl Controller {
             cruise_speed_mps: controller.guidance.cruise_speed_mps,
             state: PpcState::new(0.0),
             filter: MeasurementFilter::new(controller.filter.clone()),
+            jumps: JumpAbsorber::new(controller.jumps.clone()),
             latency: controller.latency.clone(),
             rtt_s: None,
             true_pos_ned_m: None,
             t_start_s: None,
             reset_pending: false,
+            hold_ned_m: None,
+            controller_config: controller.clone(),
             metrics: FlightMetrics {
                 latency: LatencyMetrics::new(controller.latency.compensate),
                 ..FlightMetrics::default()
@@ -231,6 +241,70 @@ impl Controller {
         self.guidance.rejoin(pos_ned_m);
     }
 
+    /// Holds station on `point_ned_m` from `t_s` on: the target is the point at rest, with
+    /// fresh funnels at it (as at a waypoint), and the stall watchdog does not count the
+    /// hold as a stall. Ends with [`Controller::replace_path`].
+    pub fn hold(&mut self, point_ned_m: [f64; 2], t_s: f64) {
+        self.hold_ned_m = Some(point_ned_m);
+        self.reset_funnel(t_s);
+    }
+
+    /// Whether the controller is holding station.
+    pub fn holding(&self) -> Option<[f64; 2]> {
+        self.hold_ned_m
+    }
+
+    /// What is left of the path ahead of the target (see `Guidance::remaining_path`).
+    pub fn remaining_path(&self) -> Vec<[f64; 2]> {
+        self.guidance.remaining_path()
+    }
+
+    /// Flies `path` from here on (a replanned rest of the survey): guidance starts on it
+    /// as on a new plan (its first sample restarts the funnels, as at a waypoint), the
+    /// hold ends, the stall watchdog counts from `t_s` and the time limit becomes the
+    /// time flown so far plus the new path's own limit.
+    pub fn replace_path(
+        &mut self,
+        path: &[[f64; 2]],
+        legs: &[Leg],
+        t_s: f64,
+    ) -> Result<(), GuidanceError> {
+        let c = &self.controller_config;
+        let g = Guidance::new(path, legs, &c.ppc, &c.guidance)?;
+        self.guidance = g;
+        self.hold_ned_m = None;
+        // Progress is measured along the new path from here.
+        self.watchdog = Watchdog::new(self.watchdog_params.clone());
+        self.watchdog.restart(t_s);
+        let new_len: f64 = path
+            .windows(2)
+            .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+            .sum();
+        let t_start = self.t_start_s.unwrap_or(t_s);
+        self.metrics.time_limit_s = (t_s - t_start)
+            + self
+                .watchdog_params
+                .time_limit_for(new_len, self.cruise_speed_mps);
+        Ok(())
+    }
+
+    /// Guidance's output while holding station on `p`: the point at rest, the progress
+    /// where it was.
+    fn hold_output(&self, p: [f64; 2]) -> crate::control::guidance::GuidanceOutput {
+        let m = &self.metrics;
+        crate::control::guidance::GuidanceOutput {
+            target: crate::control::ppc::Target::waypoint(p),
+            reset_funnel: false,
+            waypoint_index: m.waypoints_done,
+            waypoints_total: m.waypoints_total,
+            progress: 0.0,
+            leg: None,
+            error_ratio: 0.0,
+            speed_factor: 0.0,
+            done: false,
+        }
+    }
+
     /// One step on one odometry sample. `reach` is the largest axis demand the setpoint
     /// message carries now (the pilot gain for MANUAL_CONTROL, 1 for RC override).
     pub fn step(
@@ -244,7 +318,12 @@ impl Controller {
         // Guidance, law and watchdogs judge the filtered sample; the flown track (coverage,
         // distance) and control.csv's x/y stay the vehicle's own estimate.
         let raw = *meas;
-        let meas = &self.filter.update(&raw);
+        // An estimate jump is taken into the reference (`control::jumps`) before the filter
+        // measures the noise; guidance and the law fly on the estimate minus that shift.
+        let rho_v_inf = self.ppc.rho_v_inf[0].min(self.ppc.rho_v_inf[1]);
+        let absorbed = self.jumps.update(&raw, self.filter.noise(), rho_v_inf);
+        self.metrics.estimate_jumps = self.jumps.figures;
+        let meas = &self.filter.update(&absorbed);
         self.metrics.measurement_noise = self.filter.noise();
         self.metrics.filtered_steps = self.filter.filtered_samples;
         let t_s = meas.t_s;
@@ -259,7 +338,10 @@ impl Controller {
                 t_s
             }
         };
-        let g = self.guidance.update(meas);
+        let g = match self.hold_ned_m {
+            Some(p) => self.hold_output(p),
+            None => self.guidance.update(meas),
+        };
         let m = &mut self.metrics;
         m.waypoints_total = g.waypoints_total;
         m.waypoints_done = g.waypoint_index;
@@ -283,14 +365,25 @@ impl Controller {
             return idle(Verdict::Completed);
         }
         let progress_m = g.progress * self.guidance.track_length_m();
-        let verdict = self.watchdog.check(
-            t_s,
-            progress_m,
-            m.mission_time_s,
-            m.time_limit_s,
-            g.waypoint_index,
-            g.waypoints_total,
-        );
+        // Holding station is no stall: the watchdog restarts when the new path comes.
+        let verdict = if self.hold_ned_m.is_some() {
+            if m.mission_time_s > m.time_limit_s {
+                Verdict::TimeLimit {
+                    limit_s: m.time_limit_s,
+                }
+            } else {
+                Verdict::Fly
+            }
+        } else {
+            self.watchdog.check(
+                t_s,
+                progress_m,
+                m.mission_time_s,
+                m.time_limit_s,
+                g.waypoint_index,
+                g.waypoints_total,
+            )
+        };
         if verdict != Verdict::Fly {
             return idle(verdict);
         }
@@ -378,6 +471,81 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A planar point mass at heading north (body = NED) under the actuator's force, with
+    /// linear and quadratic drag (about a BlueROV2's in surge), and an estimate that is the
+    /// truth plus `offset(t)`. Flies a 30 m sweep north at section 4.3's parameters; returns
+    /// the controller and the true east position at the end.
+    fn fly_with_estimate_offset(
+        jumps: bool,
+        offset: impl Fn(f64) -> [f64; 2],
+    ) -> (Controller, f64, Verdict) {
+        let mut cfg = ControllerConfig::default();
+        cfg.jumps.enabled = jumps;
+        let vehicle = vehicle_emu::model::params::VehicleParams::default();
+        let actuator = ActuatorModel::new(&vehicle, true, 0.0);
+        let path = [[0.0, 0.0], [30.0, 0.0]];
+        let mut c = Controller::new(&path, &[], &cfg, actuator, WatchdogParams::default())
+            .expect("a controller");
+        let (mass_kg, lin, quad) = (19.9, 5.0, 20.0);
+        let (mut p, mut v) = ([0.0f64, -offset(0.0)[1]], [0.0f64; 2]);
+        let dt = 0.05;
+        let mut verdict = Verdict::Fly;
+        for k in 0..4000u32 {
+            let t = k as f64 * dt;
+            let o = offset(t);
+            let meas = Measurement {
+                t_s: t,
+                pos_ned_m: [p[0] + o[0], p[1] + o[1]],
+                vel_ned_mps: v,
+                yaw_rad: 0.0,
+            };
+            let out = c.step((t * 1000.0) as u32, &meas, 2.0, 1.0);
+            verdict = out.verdict;
+            if verdict != Verdict::Fly {
+                break;
+            }
+            let u = [out.demand.forward, out.demand.lateral];
+            for _ in 0..10 {
+                let f = c.actuator().force_n(u);
+                for i in 0..2 {
+                    let a = (f[i] - lin * v[i] - quad * v[i] * v[i].abs()) / mass_kg;
+                    v[i] += a * dt / 10.0;
+                    p[i] += v[i] * dt / 10.0;
+                }
+            }
+        }
+        (c, p[1], verdict)
+    }
+
+    /// Issue 16: an aiding correction (a fix, an EKF position reset) steps the estimate by
+    /// 0.3 m across the sweep mid-way: before it the estimate was 0.3 m off, so the true
+    /// track was. Taken into the reference, the step breaks no funnel and the vehicle then
+    /// converges onto the path; given to the law as error it breaks section 4.3's 0.1 m
+    /// funnel.
+    #[test]
+    fn a_step_in_the_estimate_mid_sweep_breaks_no_funnel_and_the_vehicle_converges_to_the_path() {
+        let offset = |t: f64| if t < 40.0 { [0.0, -0.3] } else { [0.0, 0.0] };
+        let (c, east_m, verdict) = fly_with_estimate_offset(true, offset);
+        assert_eq!(verdict, Verdict::Completed);
+        let m = &c.metrics;
+        assert_eq!(m.funnel_violations, 0, "max |e|/ρ {}", m.max_error_ratio);
+        assert_eq!(m.estimate_jumps.count, 1, "{:?}", m.estimate_jumps);
+        assert!(
+            (m.estimate_jumps.max_m - 0.3).abs() < 0.01,
+            "{:?}",
+            m.estimate_jumps
+        );
+        // The true track is on the path at the end of the sweep (the shift returned).
+        assert!(east_m.abs() < 0.05, "{east_m} m off the path");
+        assert_eq!(c.jumps.shift_m(), [0.0, 0.0]);
+
+        let (c, _, _) = fly_with_estimate_offset(false, offset);
+        assert!(
+            c.metrics.funnel_violations > 0,
+            "the law took the step as error"
+        );
+    }
 
     #[test]
     fn a_demand_is_clipped_to_the_reach_and_says_so() {

@@ -49,6 +49,10 @@ pub struct RunOptions {
     pub coverage_water: Option<(geo::Polygon<f64>, f64)>,
     /// MAVLink 2 signing: sign what we send, accept only validly signed frames.
     pub signing_key: Option<mavedge::SigningKey>,
+    /// Replanning around what the sonar finds (with `supervisor.replan_sonar_hz`): the
+    /// obstacle map and the replanner run here, the replans on a thread of their own
+    /// and delivered when ready while the vehicle holds station.
+    pub replan: Option<crate::mission::replanning::ReplanSetup>,
 }
 
 impl RunOptions {
@@ -64,6 +68,7 @@ impl RunOptions {
             progress: true,
             coverage_water: None,
             signing_key: None,
+            replan: None,
         }
     }
 }
@@ -127,7 +132,16 @@ pub async fn fly_with_page(
         failure: None,
         ending: None,
         page_replies: std::collections::HashMap::new(),
+        asks: Vec::new(),
     };
+    let mut watch = opts
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ObstacleWatch::new);
+    let mut worker = opts
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ReplanWorker::start);
     let start = Instant::now();
     let mut next_page_id = 0u64;
     let mut last_status: Option<Instant> = None;
@@ -158,6 +172,21 @@ pub async fn fly_with_page(
             ),
             (Err(e), None) => sup.handle(&view, Event::LinkFailed(&e.to_string()), &mut cmds),
             (Ok(_), None) => sup.handle(&view, Event::Tick, &mut cmds),
+        }
+        // The sonar into the obstacle map; its news to the supervisor.
+        if let (
+            Ok(Some((h, mavlink::dialects::ardupilotmega::MavMessage::OBSTACLE_DISTANCE(m)))),
+            Some(w),
+        ) = (&got, watch.as_mut())
+            && link.vehicle.is_vehicle(h)
+            && let Some(obs) = w.scan(m, &link.vehicle)
+        {
+            sup.handle(&view, Event::Obstacles(&obs), &mut cmds);
+        }
+        if let Some(w) = worker.as_mut()
+            && let Some(r) = w.try_answer()
+        {
+            sup.handle(&view, Event::Replanned(&r), &mut cmds);
         }
         if !interrupt_sent && interrupted.load(Ordering::SeqCst) {
             interrupt_sent = true;
@@ -200,6 +229,12 @@ pub async fn fly_with_page(
                 takeovers: sup.takeovers().len(),
             });
         }
+        for ask in driver.asks.drain(..) {
+            match worker.as_mut() {
+                Some(w) => w.submit(ask),
+                None => tracing::error!("a replan was asked for without a replanner"),
+            }
+        }
     }
     link.set_keepalive(None);
     link.flush();
@@ -227,6 +262,7 @@ pub async fn fly_with_page(
         control_latency: driver.latency.summary(),
         log: LogStats { rows, dropped },
         statustexts: link.vehicle.statustexts.clone(),
+        replans: flown.replans,
         tlog_path,
         csv_path,
         takeovers: flown.takeovers,
@@ -259,6 +295,8 @@ struct Driver {
         u64,
         tokio::sync::oneshot::Sender<(mavlink::dialects::ardupilotmega::MavResult, String)>,
     >,
+    /// Replans the supervisor asked for, for the worker.
+    asks: Vec<crate::mission::replanning::ReplanAsk>,
 }
 
 impl Driver {
@@ -336,6 +374,10 @@ impl Driver {
                         Ok(())
                     }
                 },
+                Command::Replan(ask) => {
+                    self.asks.push(*ask);
+                    Ok(())
+                }
             };
             if let Err(e) = sent {
                 self.failure.get_or_insert_with(|| e.to_string());

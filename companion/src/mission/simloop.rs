@@ -67,6 +67,11 @@ pub struct SimFlight {
     pub loop_delay_s: f64,
     /// The link between companion and vehicle (default: none, instant and lossless).
     pub link: LinkModel,
+    /// Replanning around what the sonar finds (with `supervisor.replan_sonar_hz`): the
+    /// obstacle map runs in the loop, each replan on a worker thread, its answer
+    /// delivered `hold_s` of vehicle time after the ask (the loop waits for the worker if
+    /// it is slower), so a flight stays a function of its seed.
+    pub replan: Option<crate::mission::replanning::ReplanSetup>,
 }
 
 /// One direction of a simulated link.
@@ -224,6 +229,7 @@ impl SimFlight {
             max_sim_s: 100_000.0,
             loop_delay_s: 0.0,
             link: LinkModel::default(),
+            replan: None,
         }
     }
 }
@@ -246,6 +252,10 @@ pub struct SimOutcome {
     /// The thrust that reached the vehicle: every setpoint as the vehicle read it, every
     /// SERVO_OUTPUT_RAW through the vehicle's own thrusters.
     pub delivered: DeliveredThrust,
+    /// Contacts of the hull with the world, as the Sim counted them.
+    pub contacts: u64,
+    /// The replans flown around discovered obstacles.
+    pub replans: crate::mission::replanning::ReplanLog,
 }
 
 /// Our header on the emulator's link 0 (the companion's GCS identity).
@@ -313,6 +323,8 @@ struct Companion<'t, T: Taps> {
     seq: u8,
     /// Messages sent, for the link counters.
     sent: u64,
+    /// Replans the supervisor asked for, for the worker.
+    asks: Vec<crate::mission::replanning::ReplanAsk>,
     taps: &'t mut T,
 }
 
@@ -367,6 +379,7 @@ impl<T: Taps> Companion<'_, T> {
                 Command::Silence(on) => self.silent = on,
                 // The in-process vehicle has no GCS to tell: the Say beside it logs it.
                 Command::StatusText { .. } => {}
+                Command::Replan(ask) => self.asks.push(*ask),
             }
         }
     }
@@ -381,6 +394,7 @@ struct Loop {
     messages: [u64; 2],
     heartbeats_out: u64,
     statustexts: Vec<crate::link::StatusText>,
+    contacts: u64,
 }
 
 /// Flies `path` in-process; see the module doc. An error is a harness failure (bad
@@ -402,6 +416,8 @@ pub fn fly(path: &[[f64; 2]], legs: &[Leg], f: &SimFlight) -> Result<SimOutcome,
         sim_time_s: l.sim_time_s,
         link_lost: l.link_lost,
         delivered: taps.delivered,
+        contacts: l.contacts,
+        replans: l.flown.replans,
     })
 }
 
@@ -432,8 +448,23 @@ fn run_loop<T: Taps>(
         answered: 0,
         seq: 0,
         sent: 0,
+        asks: Vec::new(),
         taps,
     };
+    let mut watch = f
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ObstacleWatch::new);
+    let mut worker = f
+        .replan
+        .as_ref()
+        .map(crate::mission::replanning::ReplanWorker::start);
+    let hold_us = f
+        .replan
+        .as_ref()
+        .map_or(0, |r| (r.params.hold_s * 1e6) as u64);
+    // The replan in progress: when its answer is due (vehicle time, µs).
+    let mut replan_due_us: Option<u64> = None;
     let mut down = Channel::new(f.link.down, f.link.seed ^ 0x444f_574e);
     let assumed_gain = f.supervisor.assumed_pilot_gain;
     let mut vehicle_header = sim.header();
@@ -514,8 +545,20 @@ fn run_loop<T: Taps>(
                 rtt_s: timesync.rtt_s(),
             };
             sup.handle(&view, Event::Heard(msg), &mut cmds);
+            // The sonar into the obstacle map; its news to the supervisor.
+            if let (MavMessage::OBSTACLE_DISTANCE(m), Some(w)) = (msg, watch.as_mut())
+                && let Some(obs) = w.scan(m, &vehicle)
+            {
+                sup.handle(&view, Event::Obstacles(&obs), &mut cmds);
+            }
             let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
             c.execute(&mut cmds, &mut sim, &vehicle, gain);
+            for ask in c.asks.drain(..) {
+                if let Some(w) = worker.as_mut() {
+                    w.submit(ask);
+                    replan_due_us = Some(now_us + hold_us);
+                }
+            }
             // The keep-alive answers each sample nobody answered.
             if vehicle.odometry_count > c.answered
                 && let Some(d) = c.keepalive
@@ -528,6 +571,24 @@ fn run_loop<T: Taps>(
         }
         if sup.is_done() {
             break;
+        }
+        if let (Some(due), Some(w)) = (replan_due_us, worker.as_mut())
+            && now_us >= due
+        {
+            replan_due_us = None;
+            let r = w.wait();
+            let view = View {
+                wall_s,
+                vehicle: &vehicle,
+                rtt_s: timesync.rtt_s(),
+            };
+            sup.handle(&view, Event::Replanned(&r), &mut cmds);
+            let gain = vehicle.pilot_gain.unwrap_or(assumed_gain);
+            c.execute(&mut cmds, &mut sim, &vehicle, gain);
+            for ask in c.asks.drain(..) {
+                w.submit(ask);
+                replan_due_us = Some(now_us + hold_us);
+            }
         }
         let interrupt = !interrupt_sent && now_us.is_multiple_of(1000) && c.taps.interrupted();
         if !heard_any || interrupt {
@@ -557,6 +618,7 @@ fn run_loop<T: Taps>(
         messages: [received, sent],
         heartbeats_out,
         statustexts: vehicle.statustexts,
+        contacts: sim.surroundings.contacts().count(),
     })
 }
 
@@ -664,6 +726,7 @@ pub fn fly_recorded(
         control_latency: None,
         log: LogStats { rows, dropped },
         statustexts: l.statustexts,
+        replans: l.flown.replans,
         tlog_path,
         csv_path,
         takeovers: l.flown.takeovers,
@@ -854,6 +917,57 @@ mod tests {
         f.supervisor.depth_m = m.vehicle.depth_m;
         tweak(&mut f);
         (fly(&plan.path, &plan.legs, &f).unwrap(), plan)
+    }
+
+    /// The box on `dvl-a50+ugps` 2 m above a 4 m floor: 1 Hz acoustic fixes move the
+    /// estimate by decimetres the vehicle never flew.
+    fn on_acoustic_fixes(f: &mut SimFlight) {
+        f.vehicle.navigation.preset = vehicle_emu::model::navigation::Preset::DvlA50Ugps;
+        f.vehicle.environment.floor_depth_m = 4.0;
+    }
+
+    /// Issue 16's CI flight on `dvl-a50` (2 m above a 4 m floor, dead reckoning on the DVL):
+    /// the box completes inside section 4.3's funnels on the estimate, the true coverage is
+    /// reported from the emulator's SIMSTATE, and it is below the estimate's, as drift makes it.
+    #[test]
+    fn the_box_on_dead_reckoning_holds_its_funnels_and_reports_a_lower_true_coverage() {
+        let (o, plan) = fly_box(|f| {
+            f.vehicle.navigation.preset = vehicle_emu::model::navigation::Preset::DvlA50;
+            f.vehicle.environment.floor_depth_m = 4.0;
+        });
+        let m = &o.metrics;
+        assert_eq!(o.ending, Ending::Completed);
+        assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov_true = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        let cov = coverage(&o, &plan);
+        assert!(cov >= 0.98, "coverage {cov}");
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e > 0.01, "the estimate drifted: {t:?}");
+        assert!(cov_true < cov, "true {cov_true} vs estimated {cov}");
+        assert!(cov_true > 0.9, "true {cov_true}");
+    }
+
+    /// Issue 16: each fix moves the estimate (EKF3's output predictor spreads it over about
+    /// half a second, not more). Taken into the reference in pieces (`control::jumps`), the
+    /// fixes break no funnel and the true track stays on the path, on time. (On this short
+    /// box the spread corrections alone reach |e|/ρ = 0.75 without the absorber; the step
+    /// that breaks the funnel without it is `control::tests`' mid-sweep step.)
+    #[test]
+    fn the_box_holds_its_funnels_through_acoustic_fixes_taken_into_the_reference() {
+        let (o, plan) = fly_box(on_acoustic_fixes);
+        let m = &o.metrics;
+        assert_eq!(o.ending, Ending::Completed);
+        assert_eq!(m.funnel_violations, 0, "max |e|/rho {}", m.max_error_ratio);
+        assert!(m.estimate_jumps.count >= 10, "{:?}", m.estimate_jumps);
+        let t = crate::output::report::truth_summary(&plan, m);
+        let cov = t.coverage_true.unwrap_or_else(|| panic!("{:?}", t.reason));
+        assert!(cov >= 0.95, "coverage on the seafloor {cov}");
+        // The estimate stays within the fixes' accuracy (0.5 m) of the truth.
+        let max_e = t.max_estimate_error_m.unwrap();
+        assert!(max_e < 0.6, "{t:?}");
+        let nominal = plan.path_length_m / 0.3;
+        assert!(m.mission_time_s <= 1.3 * nominal, "{}", m.mission_time_s);
     }
 
     fn coverage(o: &SimOutcome, plan: &planner::Plan) -> f64 {
