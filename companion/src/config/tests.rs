@@ -3,6 +3,8 @@
 //! it with the compiled-in default as its value (a field whose default is "absent" must be shown as a
 //! commented-out key, `# key = …` or `# [section.key]`, so the file still documents it).
 
+#![cfg(test)]
+
 use crate::config::controller::ControllerConfig;
 use crate::config::mission::MissionFile;
 use serde_json::Value;

@@ -2,6 +2,8 @@
 //! the workspace, sweeps lie in free water one footprint apart, neighbouring cells' sweeps
 //! neither overlap nor leave gaps, and free water is covered.
 
+#![cfg(test)]
+
 use crate::freespace::FreeSpace;
 use crate::types::{Cell, Decomposition, Point, Sweep, Workspace};
 use geo::{

@@ -1,6 +1,8 @@
 //! Replan tests: hand-made situations with one answer each, and the offline flights of
 //! issue 18's acceptance worlds (seeded, on the paper's seed workspaces).
 
+#![cfg(test)]
+
 use super::offline::{self, TrialOptions, WorldOptions};
 use super::*;
 use crate::decompose::checks::{SEEDS, check_sweeps_in_free_water, seed_workspace};

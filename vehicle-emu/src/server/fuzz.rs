@@ -13,6 +13,7 @@
 //! request from the peer in the next datagram is answered (no stall); the sim's queues, the
 //! lockstep deferral, the mission store and the signing streams stay within their bounds.
 
+#![cfg(test)]
 // SET_MODE and REQUEST_DATA_STREAM are deprecated in MAVLink; GCSs still send them.
 #![allow(deprecated)]
 // `..Default::default()` stands for the MAVLink 2 extension fields some builds add.

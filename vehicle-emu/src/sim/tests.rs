@@ -1,5 +1,7 @@
 //! The sim as a whole: the protocol handlers composed with the autopilot and the model, on simulated time.
 
+#![cfg(test)]
+
 use super::*;
 use crate::autopilot::FORCE_ARM_MAGIC;
 use crate::protocol::mission_store::{REQUEST_RESEND_MS, UPLOAD_TIMEOUT_MS};

@@ -2,6 +2,8 @@
 //! driven at a wall stops at it and slides along it, lands on a low obstacle, passes over
 //! it when high enough, never tunnels, touches the floor; one event per approach).
 
+#![cfg(test)]
+
 use super::*;
 use crate::model::environment::EnvSample;
 use crate::model::mixer::{AxisDemand, MixerParams, mix, output_to_pwm};
