@@ -38,6 +38,10 @@ pub const FIRMWARE_DEAD_BAND_PARAM: &str = "MOT_DZ_PWM";
 /// the edge can fall 1 µs inside the dead band and give nothing.
 pub const QUANTISATION_MARGIN_US: f64 = 1.0;
 
+/// Width in axis demand to which [`ActuatorModel::command_for`] solves each axis: 1e-12 of
+/// full stick is 4e-10 µs of PWM, far below the microsecond ArduSub truncates to.
+pub const AXIS_TOLERANCE: f64 = 1e-12;
+
 /// What lies between an axis demand and the body force; see the module doc.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActuatorModel {
@@ -209,26 +213,79 @@ impl ActuatorModel {
         u
     }
 
-    /// Bisection on axis `a` of `u` for the force `target` (N).
+    /// The demand on axis `a` of `u` whose force on that axis is `target` (N): the edge of
+    /// `{x : force ≥ target}` for a positive target, of `{x : force < target}` for a
+    /// negative one, to [`AXIS_TOLERANCE`] in demand.
+    ///
+    /// The axis force is monotone in its own demand, so the root is bracketed from the
+    /// start; false position with the Illinois modification converges superlinearly on the
+    /// smooth part of the thrust curve (about 10 evaluations where a bisection to the same
+    /// width takes 40), and a bisection step whenever the bracket fails to halve over two
+    /// steps keeps the worst case that of the bisection (the dead band's flat edge).
     fn solve_axis(&self, a: usize, mut u: [f64; 2], target: f64) -> f64 {
         let (mut lo, mut hi) = if target > 0.0 {
             (0.0, 1.0)
         } else {
             (-1.0, 0.0)
         };
-        u[a] = if target > 0.0 { hi } else { lo };
-        if (target > 0.0 && self.force_n(u)[a] <= target)
-            || (target < 0.0 && self.force_n(u)[a] >= target)
-        {
-            return u[a]; // beyond full authority: as much as there is
+        let mut g = |x: f64| {
+            u[a] = x;
+            self.force_n(u)[a] - target
+        };
+        // g(lo) < 0 ≤ g(hi) throughout, as a bisection keeps it: the end at full authority
+        // is evaluated first and gives as much as there is when it cannot reach the target.
+        let (mut g_lo, mut g_hi);
+        if target > 0.0 {
+            g_hi = g(hi);
+            if g_hi <= 0.0 {
+                return hi; // beyond full authority: as much as there is
+            }
+            g_lo = g(lo);
+        } else {
+            g_lo = g(lo);
+            if g_lo >= 0.0 {
+                return lo; // beyond full authority: as much as there is
+            }
+            g_hi = g(hi);
         }
-        for _ in 0..48 {
-            let mid = 0.5 * (lo + hi);
-            u[a] = mid;
-            if self.force_n(u)[a] < target {
-                lo = mid;
+        if g_lo >= 0.0 || g_hi < 0.0 {
+            // The zero-demand end already reaches the target (the other axis's thrust
+            // spills over onto this one): the edge is at zero demand on this axis, where a
+            // bisection of the same tolerance ends.
+            return if target > 0.0 {
+                AXIS_TOLERANCE
             } else {
-                hi = mid;
+                -AXIS_TOLERANCE
+            };
+        }
+        // Which end false position kept last time (−1 lo, +1 hi), for Illinois' halving.
+        let mut kept = 0i8;
+        let mut width_before = [f64::INFINITY; 2];
+        while hi - lo > AXIS_TOLERANCE {
+            let width = hi - lo;
+            let x = if width > 0.5 * width_before[1] || g_hi == g_lo {
+                0.5 * (lo + hi)
+            } else {
+                // Strictly inside the bracket: g_lo < 0 ≤ g_hi.
+                let t = hi - g_hi * (hi - lo) / (g_hi - g_lo);
+                if t > lo && t < hi { t } else { 0.5 * (lo + hi) }
+            };
+            width_before = [width, width_before[0]];
+            let gx = g(x);
+            if gx < 0.0 {
+                lo = x;
+                g_lo = gx;
+                if kept == 1 {
+                    g_hi *= 0.5;
+                }
+                kept = 1;
+            } else {
+                hi = x;
+                g_hi = gx;
+                if kept == -1 {
+                    g_lo *= 0.5;
+                }
+                kept = -1;
             }
         }
         // The end nearer zero force in the dead band would give nothing: take the end on
@@ -314,6 +371,71 @@ mod tests {
             }
         }
         assert!(worst > 0.0);
+    }
+
+    /// The Gauss–Seidel passes of `command_for` with the axis solved by a plain 48-step
+    /// bisection: what `command_for` computed before its false-position solve.
+    fn command_by_bisection(m: &ActuatorModel, tau: [f64; 2]) -> [f64; 2] {
+        let target = [tau[0] * m.full_force_n[0], tau[1] * m.full_force_n[1]];
+        let mut u = [0.0; 2];
+        for _ in 0..12 {
+            let before = u;
+            for a in 0..2 {
+                u[a] = if target[a] == 0.0 {
+                    0.0
+                } else {
+                    let t = target[a];
+                    let (mut lo, mut hi) = if t > 0.0 { (0.0, 1.0) } else { (-1.0, 0.0) };
+                    let mut w = u;
+                    w[a] = if t > 0.0 { hi } else { lo };
+                    let f = m.force_n(w)[a];
+                    if (t > 0.0 && f <= t) || (t < 0.0 && f >= t) {
+                        w[a]
+                    } else {
+                        for _ in 0..48 {
+                            w[a] = 0.5 * (lo + hi);
+                            if m.force_n(w)[a] < t {
+                                lo = w[a];
+                            } else {
+                                hi = w[a];
+                            }
+                        }
+                        if t > 0.0 { hi } else { lo }
+                    }
+                };
+            }
+            if (u[0] - before[0]).abs() + (u[1] - before[1]).abs() < 1e-7 {
+                break;
+            }
+        }
+        u
+    }
+
+    #[test]
+    fn the_axis_solve_finds_the_bisections_answer() {
+        // Over the whole demand square (both signs, combined axes, beyond full authority,
+        // the dead band's edge) and for a firmware-offset model: the same demand as the
+        // bisection to within 1e-9 of full stick (0.4 nµs of PWM), and the same force.
+        let v = vehicle();
+        for m in [
+            ActuatorModel::new(&v, true, 0.0),
+            ActuatorModel::new(&v, true, 10.0),
+        ] {
+            let mut worst: f64 = 0.0;
+            for i in -60..=60 {
+                for j in -60..=60 {
+                    let tau = [i as f64 / 50.0, j as f64 / 55.0 + 0.0013 * i as f64];
+                    let fast = m.command_for(tau);
+                    let slow = command_by_bisection(&m, tau);
+                    for a in 0..2 {
+                        let d = (fast[a] - slow[a]).abs();
+                        worst = worst.max(d);
+                        assert!(d < 1e-9, "tau {tau:?}: {fast:?} vs bisection {slow:?}");
+                    }
+                }
+            }
+            assert!(worst < 1e-9, "{worst}");
+        }
     }
 
     #[test]
