@@ -5,10 +5,15 @@
 //!
 //! Cheap on CI: the install reuses this test run's build (`--debug` or not as the test was built, the same
 //! `--target-dir`, `--locked --offline`), so it links and copies; it builds nothing that the tests did not.
+//! That holds for `companion` and `planner`, whose dependencies resolve to the same features alone as in
+//! the workspace. `vehicle-emu` and `faultrelay` alone resolve `futures` (and through it the mavlink crates)
+//! without the companion's features, so installing them rebuilds the dialect: about two minutes each on
+//! CI's two cores. The default test runs their workspace builds from the empty folder instead; the
+//! `#[ignore]`d one installs them too (`cargo test -p subsweep-tests --test install -- --ignored`).
 
 mod common;
 
-use common::{free_udp_port, params, repo_root};
+use common::{bin as workspace_bin, free_udp_port, params, repo_root};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -80,14 +85,19 @@ fn installed_binaries_fly_from_an_empty_folder_with_the_compiled_in_defaults() {
     let root = tempfile::tempdir().unwrap();
     let empty = tempfile::tempdir().unwrap();
     let t0 = Instant::now();
-    for package in ["companion", "vehicle-emu", "faultrelay", "planner"] {
+    for package in ["companion", "planner"] {
         install(package, root.path());
     }
     let install_s = t0.elapsed().as_secs_f64();
-    let bin = |name: &str| root.path().join("bin").join(name);
-    for name in ["companion", "vehicle-emu", "subsweep-relay", "planner"] {
-        assert!(bin(name).is_file(), "{name} not installed");
+    let installed = |name: &str| root.path().join("bin").join(name);
+    for name in ["companion", "planner"] {
+        assert!(installed(name).is_file(), "{name} not installed");
     }
+    // The emulator and the relay as the workspace built them (installed by the ignored test below).
+    let bin = |name: &str| match name {
+        "vehicle-emu" | "subsweep-relay" => workspace_bin(name),
+        n => installed(n),
+    };
 
     // The left seed mission, from the checkout, flown from an empty folder.
     let left = params("missions/left.toml");
@@ -177,10 +187,33 @@ fn installed_binaries_fly_from_an_empty_folder_with_the_compiled_in_defaults() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    emulator_and_relay_run(&bin("vehicle-emu"), &bin("subsweep-relay"), empty.path());
+    eprintln!(
+        "install: {install_s:.1} s for companion and planner; whole test {:.1} s",
+        t0.elapsed().as_secs_f64()
+    );
+}
+
+/// `cargo install` of the emulator and the relay: they install and run from an empty folder with
+/// a bare environment. Ignored by default: each rebuilds the mavlink dialect (see the module doc).
+#[test]
+#[ignore]
+fn emulator_and_relay_install_and_run_from_an_empty_folder() {
+    let root = tempfile::tempdir().unwrap();
+    let empty = tempfile::tempdir().unwrap();
+    for package in ["vehicle-emu", "faultrelay"] {
+        install(package, root.path());
+    }
+    let bin = |name: &str| root.path().join("bin").join(name);
+    emulator_and_relay_run(&bin("vehicle-emu"), &bin("subsweep-relay"), empty.path());
+}
+
+/// The emulator runs 5 s of simulated time from `dir` and the relay floods it briefly.
+fn emulator_and_relay_run(emulator: &Path, relay: &Path, dir: &Path) {
     let port = free_udp_port().to_string();
     let out = run_installed(
-        &bin("vehicle-emu"),
-        empty.path(),
+        emulator,
+        dir,
         &[
             "--out",
             &format!("udpout:127.0.0.1:{port}"),
@@ -199,8 +232,8 @@ fn installed_binaries_fly_from_an_empty_folder_with_the_compiled_in_defaults() {
     let summary: Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(summary["sim_time_s"].as_f64().unwrap() >= 5.0, "{summary}");
     let out = run_installed(
-        &bin("subsweep-relay"),
-        empty.path(),
+        relay,
+        dir,
         &[
             "flood",
             "--target",
@@ -216,9 +249,5 @@ fn installed_binaries_fly_from_an_empty_folder_with_the_compiled_in_defaults() {
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
-    );
-    eprintln!(
-        "install: {install_s:.1} s for four packages; whole test {:.1} s",
-        t0.elapsed().as_secs_f64()
     );
 }

@@ -182,10 +182,10 @@ pub fn run(a: &CampaignArgs) -> Result<i32> {
         b.finish_and_clear();
     }
     let json = out_dir.join("campaign.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&c)?)
+    crate::output::atomic::write(&json, serde_json::to_string_pretty(&c)?)
         .with_context(|| format!("cannot write {}", json.display()))?;
     let svg = out_dir.join("campaign.svg");
-    std::fs::write(&svg, campaign_svg::svg(&c))
+    crate::output::atomic::write(&svg, campaign_svg::svg(&c))
         .with_context(|| format!("cannot write {}", svg.display()))?;
     let s = &c.summary;
     let _ = writeln!(

@@ -404,8 +404,8 @@ pub fn setpoint_name(kind: SetpointKind) -> &'static str {
 /// Writes context.json into `out_dir` (before the flight).
 pub fn write_context(out_dir: &Path, ctx: &RunContext) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
-    std::fs::write(
-        out_dir.join("context.json"),
+    crate::output::atomic::write(
+        &out_dir.join("context.json"),
         serde_json::to_string_pretty(ctx).map_err(std::io::Error::other)?,
     )
 }
@@ -610,8 +610,8 @@ pub fn write_all(
     trajectory: &[[f64; 2]],
 ) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
-    std::fs::write(
-        out_dir.join("plan.json"),
+    crate::output::atomic::write(
+        &out_dir.join("plan.json"),
         plan_json(plan).map_err(std::io::Error::other)?,
     )?;
     let rows = match csvlog::read(&report.files.control_csv) {
@@ -634,14 +634,14 @@ fn write_report_files(
     trajectory: &[[f64; 2]],
     rows: &[ControlRecord],
 ) -> std::io::Result<()> {
-    std::fs::write(
-        out_dir.join("report.json"),
+    crate::output::atomic::write(
+        &out_dir.join("report.json"),
         serde_json::to_string_pretty(json).map_err(std::io::Error::other)?,
     )?;
-    std::fs::write(out_dir.join("report.svg"), svg(plan, report, trajectory))?;
+    crate::output::atomic::write(&out_dir.join("report.svg"), svg(plan, report, trajectory))?;
     if !rows.is_empty() {
-        std::fs::write(
-            out_dir.join("funnel.svg"),
+        crate::output::atomic::write(
+            &out_dir.join("funnel.svg"),
             crate::output::funnel_svg::svg(
                 rows,
                 report.tau_max,
