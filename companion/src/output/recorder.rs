@@ -8,12 +8,18 @@
 //! flight against a free-running vehicle drops the row and counts it (control.csv then
 //! says less, the flight is unharmed); a flight in lockstep waits instead, since there the
 //! vehicle's clock waits with it and nothing is lost.
+//!
+//! In lockstep the steps go over in batches (up to [`BATCH_STEPS`], or whatever has
+//! gathered after [`BATCH_WALL`] of wall time): one hand-over per step cost the embedded
+//! mission about a tenth of its CPU in thread switches and queue locking. A free-running
+//! flight hands each step over at once, so that a slow writer can only cost it rows.
 
 use crate::output::csvlog::{ControlCsv, ControlRecord};
 use crate::output::progress::{Progress, Snapshot};
 use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 use tracing::warn;
 
 /// One flown control step as the logs take it.
@@ -30,8 +36,16 @@ pub struct StepLog {
 /// flight, far more than a disk stall, and 1.3 MB.
 pub const DEFAULT_CAPACITY: usize = 4096;
 
+/// Most steps a lockstep batch holds (1.6 s of a 20 Hz flight).
+pub const BATCH_STEPS: usize = 32;
+
+/// Longest wall time a step waits in a lockstep batch, so that the progress display and
+/// the live page stay current however slowly the vehicle's clock runs.
+pub const BATCH_WALL: Duration = Duration::from_millis(50);
+
 enum Msg {
     Step(Box<StepLog>),
+    Steps(Vec<StepLog>),
     Flush,
     /// The run loop's status for the live page (`crate::web`).
     Status(Box<crate::web::Status>),
@@ -40,6 +54,9 @@ enum Msg {
 /// The writer thread's handle; see the module doc.
 pub struct Recorder {
     tx: Option<SyncSender<Msg>>,
+    /// Lockstep steps not yet handed over, and when the first of them came.
+    batch: Vec<StepLog>,
+    batch_since: Option<Instant>,
     dropped: u64,
     thread: Option<JoinHandle<u64>>,
 }
@@ -78,6 +95,8 @@ impl Recorder {
             .spawn(move || write_loop(rx, csv, progress, page))?;
         Ok(Recorder {
             tx: Some(tx),
+            batch: Vec::with_capacity(BATCH_STEPS),
+            batch_since: None,
             dropped: 0,
             thread: Some(thread),
         })
@@ -86,10 +105,21 @@ impl Recorder {
     /// Hands one step to the writer. With `wait` (lockstep) a full queue blocks until there
     /// is room; otherwise the step is dropped and counted.
     pub fn record(&mut self, step: Box<StepLog>, wait: bool) {
+        if self.tx.is_none() {
+            return;
+        }
+        if wait {
+            let since = *self.batch_since.get_or_insert_with(Instant::now);
+            self.batch.push(*step);
+            if self.batch.len() >= BATCH_STEPS || since.elapsed() >= BATCH_WALL {
+                self.send_batch();
+            }
+            return;
+        }
+        // Free-running: what waits in a batch (from a lockstep stretch) goes first, in order.
+        self.send_batch();
         let Some(tx) = &self.tx else { return };
-        let r = if wait {
-            tx.send(Msg::Step(step)).map_err(|_| ())
-        } else {
+        let r = {
             match tx.try_send(Msg::Step(step)) {
                 Ok(()) => Ok(()),
                 Err(TrySendError::Full(_)) => {
@@ -105,8 +135,24 @@ impl Recorder {
         }
     }
 
-    /// Asks the writer to flush what it has (never blocks).
+    /// Hands the lockstep batch over (blocking until there is room, as lockstep waits).
+    fn send_batch(&mut self) {
+        self.batch_since = None;
+        if self.batch.is_empty() {
+            return;
+        }
+        let steps = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH_STEPS));
+        if let Some(tx) = &self.tx
+            && tx.send(Msg::Steps(steps)).is_err()
+        {
+            self.tx = None;
+        }
+    }
+
+    /// Asks the writer to flush what it has (never blocks on the writer's disk; a
+    /// lockstep batch is handed over first).
     pub fn flush(&mut self) {
+        self.send_batch();
         if let Some(tx) = &self.tx {
             let _ = tx.try_send(Msg::Flush);
         }
@@ -115,6 +161,7 @@ impl Recorder {
     /// Hands the live page the run loop's status (never blocks: dropped when the queue
     /// is full, the next one follows).
     pub fn status(&mut self, status: crate::web::Status) {
+        self.send_batch();
         if let Some(tx) = &self.tx {
             let _ = tx.try_send(Msg::Status(Box::new(status)));
         }
@@ -128,6 +175,7 @@ impl Recorder {
     /// Lets the writer finish what is queued, flushes control.csv, ends the progress
     /// display; returns (rows written, rows dropped).
     pub fn finish(mut self) -> (u64, u64) {
+        self.send_batch();
         self.tx = None;
         let rows = self.thread.take().and_then(|t| t.join().ok()).unwrap_or(0);
         (rows, self.dropped)
@@ -136,6 +184,7 @@ impl Recorder {
 
 impl Drop for Recorder {
     fn drop(&mut self) {
+        self.send_batch();
         self.tx = None;
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -143,52 +192,74 @@ impl Drop for Recorder {
     }
 }
 
+/// The writer thread's state: control.csv, the trajectory so far, the displays.
+struct Writer {
+    csv: ControlCsv,
+    failed: bool,
+    trajectory: Vec<[f64; 2]>,
+    progress: Progress,
+    water: Option<(geo::Polygon<f64>, f64)>,
+    page: Option<crate::web::LiveFeed>,
+}
+
+impl Writer {
+    fn take(&mut self, s: &StepLog) {
+        if !self.failed
+            && let Err(e) = self.csv.write(&s.row)
+        {
+            warn!("writing control.csv failed: {e}; no more rows are written");
+            self.failed = true;
+        }
+        self.trajectory.push([s.row.x_m, s.row.y_m]);
+        let snapshot = Snapshot {
+            t_s: s.row.t_s,
+            waypoint: s.row.waypoint_index,
+            waypoints: s.waypoints_total,
+            error_ratio: s.error_ratio,
+            max_error_ratio: s.max_error_ratio,
+            trajectory: &self.trajectory,
+        };
+        self.progress.tick(&snapshot, self.water.as_ref());
+        if let Some(p) = &mut self.page {
+            p.step(&s.row, s.waypoints_total, s.max_error_ratio);
+        }
+    }
+}
+
 fn write_loop(
     rx: Receiver<Msg>,
-    mut csv: ControlCsv,
+    csv: ControlCsv,
     setup: ProgressSetup,
-    mut page: Option<crate::web::LiveFeed>,
+    page: Option<crate::web::LiveFeed>,
 ) -> u64 {
-    let mut progress = Progress::new(setup.wanted);
-    let mut trajectory: Vec<[f64; 2]> = Vec::new();
-    let mut failed = false;
+    let mut w = Writer {
+        csv,
+        failed: false,
+        trajectory: Vec::new(),
+        progress: Progress::new(setup.wanted),
+        water: setup.water,
+        page,
+    };
     for msg in rx {
         match msg {
-            Msg::Step(s) => {
-                if !failed && let Err(e) = csv.write(&s.row) {
-                    warn!("writing control.csv failed: {e}; no more rows are written");
-                    failed = true;
-                }
-                trajectory.push([s.row.x_m, s.row.y_m]);
-                let snapshot = Snapshot {
-                    t_s: s.row.t_s,
-                    waypoint: s.row.waypoint_index,
-                    waypoints: s.waypoints_total,
-                    error_ratio: s.error_ratio,
-                    max_error_ratio: s.max_error_ratio,
-                    trajectory: &trajectory,
-                };
-                progress.tick(&snapshot, setup.water.as_ref());
-                if let Some(p) = &mut page {
-                    p.step(&s.row, s.waypoints_total, s.max_error_ratio);
-                }
-            }
+            Msg::Step(s) => w.take(&s),
+            Msg::Steps(steps) => steps.iter().for_each(|s| w.take(s)),
             Msg::Flush => {
-                let _ = csv.flush();
+                let _ = w.csv.flush();
             }
             Msg::Status(st) => {
-                if let Some(p) = &mut page {
+                if let Some(p) = &mut w.page {
                     p.status(&st);
                 }
             }
         }
     }
-    if let Some(p) = &mut page {
+    if let Some(p) = &mut w.page {
         p.finish();
     }
-    let _ = csv.flush();
-    progress.finish();
-    csv.rows()
+    let _ = w.csv.flush();
+    w.progress.finish();
+    w.csv.rows()
 }
 
 #[cfg(test)]
@@ -247,5 +318,28 @@ mod tests {
             crate::output::csvlog::read(&path).unwrap().len() as u64,
             rows
         );
+    }
+
+    /// A lockstep stretch (batched) followed by a free-running one: every row arrives, in
+    /// order, and a batch shorter than BATCH_STEPS is not lost at the end.
+    #[test]
+    fn lockstep_batches_and_free_running_steps_keep_their_order() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("control.csv");
+        let mut r = Recorder::start(&path, quiet(), 64).unwrap();
+        for k in 0..(BATCH_STEPS as u64 + 5) {
+            r.record(step(k), true);
+        }
+        for k in (BATCH_STEPS as u64 + 5)..(BATCH_STEPS as u64 + 10) {
+            r.record(step(k), false);
+        }
+        for k in (BATCH_STEPS as u64 + 10)..(BATCH_STEPS as u64 + 13) {
+            r.record(step(k), true);
+        }
+        let n = BATCH_STEPS as u64 + 13;
+        assert_eq!(r.finish(), (n, 0));
+        let rows = crate::output::csvlog::read(&path).unwrap();
+        assert_eq!(rows.len() as u64, n);
+        assert!(rows.windows(2).all(|w| w[1].x_m == w[0].x_m + 1.0));
     }
 }
