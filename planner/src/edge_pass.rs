@@ -213,6 +213,7 @@ mod tests {
             polygon: poly,
             origin: None,
             source: "test".into(),
+            boundary_open_water: false,
         }
     }
 

@@ -363,6 +363,15 @@ pub fn plan_fleet(ws_in: &Workspace, opts: &PlanOptions) -> Result<FleetPlan, Pl
     if let Some(f) = opts.footprint_m {
         ws.footprint_m = f;
     }
+    if n > 1 && crate::margin::applies(&ws, opts.boundary_margin_m) {
+        return Err(PlanError::Options {
+            detail: format!(
+                "boundary_margin_m = {} m with {n} vehicles: a fleet's regions are not grown \
+                 yet; plan one vehicle, or set boundary_margin_m = 0",
+                opts.boundary_margin_m
+            ),
+        });
+    }
     let tm = opts.time_model();
     let single_opts = PlanOptions {
         vehicles: 1,
@@ -466,6 +475,7 @@ pub fn plan_fleet(ws_in: &Workspace, opts: &PlanOptions) -> Result<FleetPlan, Pl
                     polygon: r.clone(),
                     origin: ws.origin,
                     source: ws.source.clone(),
+                    boundary_open_water: false,
                 };
                 let o = PlanOptions {
                     start: Some(dock_list[a[k]]),

@@ -11,6 +11,7 @@ pub mod edge_pass;
 pub mod fleet;
 pub mod freespace;
 pub mod gtsp;
+pub mod margin;
 pub mod pipeline;
 pub mod replan;
 pub mod sortie;

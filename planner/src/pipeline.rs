@@ -64,6 +64,15 @@ pub struct PlanOptions {
     /// apart. A vehicle whose navigation drifts by e across the track needs at least
     /// 2e/footprint for the true swaths to leave no gap (`companion tune` derives it).
     pub overlap: f64,
+    /// Margin past an open-water boundary, metres, ≥ 0 ([`crate::margin`]): when the
+    /// workspace says its outer boundary is open water (`boundary_open_water = true`),
+    /// the boundary is grown outward by this much (obstacles unchanged) and the whole
+    /// pipeline runs on the grown area, so that a survey displaced as a whole by up to
+    /// this much (dead reckoning: `companion tune --navigation` bounds it) still covers
+    /// the original area; coverage is measured against the original area. Default 0:
+    /// the boundary is a wall, the plan stays inside it. Ignored, with a note, on a
+    /// workspace whose boundary is a wall.
+    pub boundary_margin_m: f64,
     /// Seed of the GTSP search: the same seed gives the same plan.
     pub seed: u64,
     /// Budget of the GTSP search, iterations; default [`default_gtsp_iterations`] (500 +
@@ -128,6 +137,7 @@ impl Default for PlanOptions {
             edge_pass_min_gain: 2.0,
             edge_pass_min_fill: 0.25,
             overlap: 0.0,
+            boundary_margin_m: 0.0,
             seed: 1,
             gtsp_iterations: None,
             time_limit_s: None,
@@ -214,6 +224,8 @@ pub enum PlanError {
     },
     #[error("planner options: {detail}")]
     Options { detail: String },
+    #[error(transparent)]
+    Margin(#[from] crate::margin::MarginError),
     #[error("workspace {name}: sorties: {source}")]
     Sortie {
         name: String,
@@ -249,7 +261,7 @@ pub fn plan_region(
     progress: bool,
 ) -> Result<Plan, PlanError> {
     let mut timings_ms = BTreeMap::new();
-    let notes = Vec::new();
+    let mut notes = Vec::new();
     let mut clock = Instant::now();
     let mut lap = |name: &str, timings: &mut BTreeMap<String, f64>| {
         timings.insert(name.to_string(), clock.elapsed().as_secs_f64() * 1e3);
@@ -257,12 +269,45 @@ pub fn plan_region(
     };
     check_options(opts)?;
 
-    // 1. Workspace (footprint override) and free space.
-    let mut ws = ws_in.clone();
+    // 1. Workspace (footprint override), grown past an open-water boundary by the
+    // margin, and free space. `area` is what the plan covers and is measured against;
+    // `ws` what it is planned on.
+    let mut area = ws_in.clone();
     if let Some(f) = opts.footprint_m {
-        ws.footprint_m = f;
+        area.footprint_m = f;
     }
+    let margin_m = if crate::margin::applies(&area, opts.boundary_margin_m) {
+        if transit.is_some() {
+            return Err(PlanError::Options {
+                detail: format!(
+                    "boundary_margin_m = {} m with several vehicles: a fleet's regions are \
+                     not grown yet; plan one vehicle, or set boundary_margin_m = 0",
+                    opts.boundary_margin_m
+                ),
+            });
+        }
+        opts.boundary_margin_m
+    } else {
+        if opts.boundary_margin_m > 0.0 {
+            let note = format!(
+                "boundary_margin_m = {} m not applied: the boundary of {} is a wall \
+                 (set boundary_open_water = true in the workspace file if it is open water)",
+                opts.boundary_margin_m, area.name
+            );
+            tracing::warn!("{note}");
+            notes.push(note);
+        }
+        0.0
+    };
+    let ws = crate::margin::grow_boundary(&area, margin_m)?;
+    let area_fs;
     let fs = FreeSpace::new(&ws);
+    let cover_fs: &FreeSpace = if margin_m > 0.0 {
+        area_fs = FreeSpace::with_clearance(&area.polygon, area.footprint_m / 2.0);
+        &area_fs
+    } else {
+        &fs
+    };
     let transit_fs;
     let tfs: &FreeSpace = match transit {
         Some(t) => {
@@ -300,8 +345,8 @@ pub fn plan_region(
     let edge_pass_indices: Vec<usize> = (base_sweeps.len()..sweeps.len()).collect();
     let sweeps = &sweeps;
     let set = SweepSet {
-        ws: &ws,
-        fs: &fs,
+        ws: &area,
+        fs: cover_fs,
         region: &region,
         cells: &dec.cells,
         sweeps,
@@ -311,6 +356,10 @@ pub fn plan_region(
     };
     let mut plan = plan_sweeps_in(&set, tfs, opts, progress, timings_ms, notes)?;
     plan.decomposition_winner = dec.winner.clone();
+    if margin_m > 0.0 {
+        plan.boundary_margin_m = margin_m;
+        plan.planned_boundary = Some(polygon_serde::ring_to_vec(ws.polygon.exterior()));
+    }
     Ok(plan)
 }
 
@@ -609,6 +658,8 @@ fn plan_sweeps_in(
         tour_cost_m: tour.cost,
         seed: opts.seed,
         notes,
+        boundary_margin_m: 0.0,
+        planned_boundary: None,
         sorties,
     })
 }
@@ -646,6 +697,12 @@ fn check_options(opts: &PlanOptions) -> Result<(), PlanError> {
             "overlap must be a fraction of the footprint in [0, {}], got {}",
             crate::sweep::MAX_OVERLAP,
             opts.overlap
+        ));
+    }
+    if !(opts.boundary_margin_m.is_finite() && opts.boundary_margin_m >= 0.0) {
+        return bad(format!(
+            "boundary_margin_m must be a non-negative number of metres, got {}",
+            opts.boundary_margin_m
         ));
     }
     if !(0.0..=1.0).contains(&opts.edge_pass_min_fill) {

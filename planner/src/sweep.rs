@@ -449,6 +449,7 @@ mod tests {
             polygon: poly,
             origin: None,
             source: "test".into(),
+            boundary_open_water: false,
         }
     }
 

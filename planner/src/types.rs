@@ -26,6 +26,11 @@ pub struct Workspace {
     pub origin: Option<GeoOrigin>,
     /// Where it came from (file path), for error messages and reports.
     pub source: String,
+    /// The outer boundary is open water (the survey area's edge is a line drawn on the
+    /// chart, not a quay or a shore): `[planner] boundary_margin_m` may plan past it
+    /// ([`crate::margin`]). False (the default of every input form): the boundary is a
+    /// wall and the plan stays inside it.
+    pub boundary_open_water: bool,
 }
 
 /// One cell of a decomposition, swept in its own best direction.
@@ -174,10 +179,22 @@ pub struct Plan {
     /// transitions).
     #[serde(default)]
     pub notes: Vec<String>,
+    /// The margin the plan was grown by past an open-water boundary, metres
+    /// ([`crate::margin`]); 0 when the boundary is a wall or no margin was asked.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub boundary_margin_m: f64,
+    /// With a margin: the grown boundary the plan was made in (`workspace` stays the
+    /// original area, which coverage is measured against).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub planned_boundary: Option<Vec<[f64; 2]>>,
     /// With an endurance (`[planner] endurance_s`): the tour cut into sorties from the
     /// dock, each with its own path ([`crate::sortie`]); absent otherwise.
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub sorties: Option<SortiePlan>,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 fn default_length_basis() -> LengthBasis {

@@ -70,6 +70,13 @@ pub struct InputArgs {
     /// Sweeps R only: no edge passes along shallow edges (the paper's plan).
     #[arg(long)]
     pub no_edge_passes: bool,
+    /// Side overlap of neighbouring sweeps, a fraction of the footprint (`[planner] overlap`).
+    #[arg(long, value_name = "FRACTION")]
+    pub overlap: Option<f64>,
+    /// Plan past an open-water boundary by this many metres (`[planner]
+    /// boundary_margin_m`; the workspace must say `boundary_open_water = true`).
+    #[arg(long, value_name = "M")]
+    pub boundary_margin: Option<f64>,
     /// Seed of the GTSP search (same seed, same plan).
     #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
@@ -194,6 +201,12 @@ impl InputArgs {
         }
         if self.no_edge_passes {
             o.edge_passes = false;
+        }
+        if let Some(v) = self.overlap {
+            o.overlap = v;
+        }
+        if let Some(m) = self.boundary_margin {
+            o.boundary_margin_m = m;
         }
         if let Some(s) = self.seed {
             o.seed = s;

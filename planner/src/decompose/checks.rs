@@ -20,6 +20,7 @@ pub(crate) fn workspace(name: &str, polygon: Polygon<f64>, footprint_m: f64) -> 
         polygon,
         origin: None,
         source: name.into(),
+        boundary_open_water: false,
     }
 }
 

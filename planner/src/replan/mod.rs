@@ -435,6 +435,7 @@ fn part_workspace(survey: &Survey, water: &MultiPolygon<f64>, k: usize) -> Works
         polygon: remainder::tidy(&water.0[k], 0.0),
         origin: ws.origin,
         source: ws.source.clone(),
+        boundary_open_water: false,
     }
 }
 

@@ -13,6 +13,9 @@ struct WorkspaceToml {
     boundary: Vec<[f64; 2]>,
     #[serde(default)]
     obstacles: Vec<Vec<[f64; 2]>>,
+    /// The boundary is open water, not a wall ([`crate::types::Workspace::boundary_open_water`]).
+    #[serde(default)]
+    boundary_open_water: bool,
 }
 
 /// Parses and validates a TOML workspace held in `text`; `file` names it in errors.
@@ -23,5 +26,7 @@ pub fn load_toml_str(text: &str, file: &str, opts: &LoadOptions) -> Result<Loade
     })?;
     let footprint = raw.footprint_m.unwrap_or(DEFAULT_FOOTPRINT_M);
     let rings = RawRings::plain(raw.boundary, raw.obstacles);
-    build(&raw.name, footprint, rings, None, file, opts, Vec::new())
+    let mut loaded = build(&raw.name, footprint, rings, None, file, opts, Vec::new())?;
+    loaded.workspace.boundary_open_water = raw.boundary_open_water;
+    Ok(loaded)
 }

@@ -77,6 +77,7 @@ pub(super) fn build(
         polygon,
         origin,
         source: file.to_string(),
+        boundary_open_water: false,
     };
     check_free_space(&workspace, file, &mut notes)?;
     Ok(Loaded { workspace, notes })
