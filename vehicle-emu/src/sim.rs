@@ -184,11 +184,7 @@ impl Sim {
         let navigation = Navigation::new(
             &nav_model,
             vehicle.environment.seed,
-            &Truth::of(
-                &state,
-                nalgebra::Vector3::zeros(),
-                vehicle.environment.floor_depth_m,
-            ),
+            &Truth::over(&state, nalgebra::Vector3::zeros(), surroundings.floor()),
         );
         Sim {
             cfg,
@@ -323,13 +319,9 @@ impl Sim {
     }
 
     /// What is true now, as the navigation's sensors and SIMSTATE/SIM_STATE see it (the floor:
-    /// `environment.floor_depth_m`).
+    /// the world file's `[floor]` under the vehicle, else `environment.floor_depth_m`).
     pub fn truth(&self) -> Truth {
-        Truth::of(
-            &self.state,
-            self.accel_ned_mps2,
-            self.vehicle.environment.floor_depth_m,
-        )
+        Truth::over(&self.state, self.accel_ned_mps2, self.surroundings.floor())
     }
 
     /// What the navigation believes now: what LOCAL_POSITION_NED, GLOBAL_POSITION_INT and

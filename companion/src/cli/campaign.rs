@@ -64,6 +64,15 @@ pub struct CampaignArgs {
     /// companion keeps its own table (`[vehicle.actuator]`).
     #[arg(long, value_name = "FILE")]
     pub vehicle_params: Option<PathBuf>,
+    /// Side overlap of the sweeps, a fraction of the footprint (`[planner] overlap`;
+    /// `companion tune --navigation` derives it).
+    #[arg(long, value_name = "FRACTION", value_parser = mavedge::cli::values::number_in(0.0, planner::sweep::MAX_OVERLAP, ""))]
+    pub overlap: Option<f64>,
+    /// Plan this many metres past an open-water boundary (`[planner] boundary_margin_m`;
+    /// `companion tune --navigation` derives it; the workspace must say
+    /// `boundary_open_water = true`).
+    #[arg(long, value_name = "M", value_parser = mavedge::cli::values::number_in(0.0, 1000.0, "m"))]
+    pub boundary_margin: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -71,7 +80,13 @@ pub struct CampaignArgs {
 
 /// Runs the campaign; the exit status as `--help` says.
 pub fn run(a: &CampaignArgs) -> Result<i32> {
-    let m = Mission::load(&a.file)?;
+    let mut m = Mission::load(&a.file)?;
+    if let Some(o) = a.overlap {
+        m.planner.overlap = o;
+    }
+    if let Some(b) = a.boundary_margin {
+        m.planner.boundary_margin_m = b;
+    }
     let params = match &a.campaign {
         Some(p) => crate::config::campaign::load(p).map_err(|e| anyhow!(e))?,
         None => Default::default(),

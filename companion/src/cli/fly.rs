@@ -80,6 +80,15 @@ pub struct FlyArgs {
     /// Fly the funnels `companion tune` proposes when condition (10) fails for the given ones.
     #[arg(long)]
     pub auto_tune: bool,
+    /// `companion mission`: side overlap of the sweeps, a fraction of the footprint
+    /// (`[planner] overlap`; `companion tune --navigation` derives it).
+    #[arg(long, value_name = "FRACTION", value_parser = values::number_in(0.0, planner::sweep::MAX_OVERLAP, ""))]
+    pub overlap: Option<f64>,
+    /// `companion mission`: plan this many metres past an open-water boundary (`[planner]
+    /// boundary_margin_m`; `companion tune --navigation` derives it from the displacement
+    /// bound; the workspace must say `boundary_open_water = true`).
+    #[arg(long, value_name = "M", value_parser = values::number_in(0.0, 1000.0, "m"))]
+    pub boundary_margin: Option<f64>,
     /// MAVLink 2 signing key: a file of 32 bytes, or of 64 hex digits. What we send is
     /// signed; unsigned, wrongly signed and replayed telemetry is ignored.
     #[arg(long, value_name = "FILE", conflicts_with = "signing_passphrase")]
@@ -276,6 +285,13 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
         .with_context(|| format!("cannot read plan {}", plan.display()))?;
     let plan_v: Plan = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a subsweep plan.json", plan.display()))?;
+    if fly.overlap.is_some() || fly.boundary_margin.is_some() {
+        return Err(anyhow!(
+            "--overlap and --boundary-margin plan a mission's workspace (`companion mission`); \
+             `run --plan` flies {} as it was planned",
+            plan.display()
+        ));
+    }
     let mut s = MissionFile::default();
     fly.apply(
         &mut s.vehicle,
@@ -337,6 +353,12 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         &mut m.timeouts,
         &mut m.failsafe,
     )?;
+    if let Some(o) = fly.overlap {
+        m.planner.overlap = o;
+    }
+    if let Some(b) = fly.boundary_margin {
+        m.planner.boundary_margin_m = b;
+    }
     let (controller, controller_source) =
         fly.controller((m.controller.clone(), m.files.controller.clone()))?;
     m.files.controller = controller_source;

@@ -166,6 +166,27 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
             Some(serde_json::json!({"nav_error_95_m": e, "footprint_m": fp, "overlap": o}))
         }
     };
+    // The survey displaced as a whole (the budget's displacement bound) loses the strip along
+    // the boundary whatever the overlap: past an open-water boundary, plan that far beyond it.
+    let margin = match (&nav, &overlap) {
+        (Some(n), Some(_)) if a.nav_error_m.is_none() => {
+            let margin_m = margin_for_displacement(n.budget.cross_track_m);
+            let open_water = workspace_open_water(&m)?;
+            let without_m = plan_mission(&m, None)?.path_length_m;
+            if open_water {
+                m.planner.boundary_margin_m = margin_m;
+            }
+            Some(serde_json::json!({
+                "boundary_margin_m": margin_m,
+                "displacement_m": n.budget.cross_track_m,
+                "boundary_open_water": open_water,
+                "applied": open_water,
+                "path_length_without_m": without_m,
+                "key": "[planner] boundary_margin_m",
+            }))
+        }
+        _ => None,
+    };
     let plan = plan_mission(&m, None)?;
     let compensate = m.vehicle.actuator.compensation != Compensation::Off;
     let actuator =
@@ -260,6 +281,7 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
             "proposal": proposal,
             "proposal_check": proposed,
             "overlap": overlap,
+            "boundary_margin": margin,
             "verification": verification,
         });
         let _ = writeln!(out, "{}", serde_json::to_string_pretty(&v)?);
@@ -348,6 +370,28 @@ pub fn run(a: &TuneArgs) -> Result<i32> {
                 );
             }
         }
+        if let Some(g) = &margin {
+            let margin_m = g["boundary_margin_m"].as_f64().unwrap_or(0.0);
+            let without = g["path_length_without_m"].as_f64().unwrap_or(0.0);
+            if g["applied"].as_bool() == Some(true) {
+                let _ = writeln!(
+                    out,
+                    "  boundary margin {margin_m:.1} m past the open-water boundary (the displacement bound): \
+                     path {:.1} m with it, {without:.1} m without (+{:.0} %); fly it with `[planner] \
+                     boundary_margin_m = {margin_m:.1}` in the mission (and `overlap = {}`)",
+                    plan.path_length_m,
+                    100.0 * (plan.path_length_m / without.max(1e-9) - 1.0),
+                    m.planner.overlap
+                );
+            } else {
+                let _ = writeln!(
+                    out,
+                    "  boundary margin {margin_m:.1} m would recover the displaced strip, but the workspace's \
+                     boundary is a wall: not planned (if it is open water, set `boundary_open_water = true` in \
+                     the workspace file and `[planner] boundary_margin_m = {margin_m:.1}` in the mission)"
+                );
+            }
+        }
         if let Some(v) = &verification {
             let _ = writeln!(out, "verification flight (in-process emulator): {v}");
         }
@@ -367,6 +411,19 @@ fn plan_footprint_m(m: &Mission) -> Result<f64> {
     let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
         .map_err(|e| anyhow!("{e}"))?;
     Ok(loaded.workspace.footprint_m)
+}
+
+/// The boundary margin for a survey displaced by up to `displacement_m`: the bound rounded
+/// up to the next 0.1 m.
+pub(crate) fn margin_for_displacement(displacement_m: f64) -> f64 {
+    ((displacement_m * 10.0 - 1e-9).ceil() / 10.0).max(0.0)
+}
+
+/// Whether the mission's workspace says its boundary is open water.
+fn workspace_open_water(m: &Mission) -> Result<bool> {
+    let loaded = planner::workspace::load(&m.workspace_path, &Default::default())
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok(loaded.workspace.boundary_open_water)
 }
 
 /// The navigation's error budget over a mission, as `tune` uses it.
@@ -469,4 +526,17 @@ fn navigation_preset(s: &str) -> Result<vehicle_emu::model::navigation::Preset, 
 /// `--odometry-noise POS_M,VEL_MPS`.
 fn odometry_noise(s: &str) -> Result<[f64; 2], String> {
     values::numbers(s, ["position m", "velocity m/s"])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::margin_for_displacement;
+
+    #[test]
+    fn the_margin_is_the_displacement_bound_rounded_up() {
+        assert_eq!(margin_for_displacement(2.1), 2.1);
+        assert_eq!(margin_for_displacement(2.13), 2.2);
+        assert_eq!(margin_for_displacement(4.41), 4.5);
+        assert_eq!(margin_for_displacement(0.0), 0.0);
+    }
 }

@@ -1033,6 +1033,7 @@ mod tests {
             polygon: geo::Rect::new((0.0, 0.0), (10.0, 2.0)).to_polygon(),
             origin: None,
             source: String::new(),
+            boundary_open_water: false,
         };
         let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
         let mut m = FlightMetrics::default();
@@ -1159,6 +1160,7 @@ mod tests {
             polygon: geo::Rect::new((0.0, 0.0), (4.0, 3.0)).to_polygon(),
             origin: None,
             source: String::new(),
+            boundary_open_water: false,
         };
         let plan = planner::pipeline::plan(&ws, &Default::default()).unwrap();
         let cfg = vehicle_emu::server::EmuConfig {

@@ -46,6 +46,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 
 use crate::model::physics::VehicleState;
+use crate::model::world::Floor;
 use filter::Kf;
 pub use params::{
     DvlParams, EstimatedModel, FilterParams, FixParams, HeadingParams, ImuParams, NavigationModel,
@@ -89,6 +90,15 @@ impl Truth {
             att: state.att,
             altitude_m: floor_depth_m - state.pos_ned_m.z,
         }
+    }
+
+    /// The truth of the physics state over `floor` (a world file's `[floor]`, else the
+    /// vehicle file's flat `environment.floor_depth_m`): the altitude the DVL ranges is the
+    /// floor under the vehicle's own position, so the world's floor sets its range mode and
+    /// its bottom lock.
+    pub fn over(state: &VehicleState, accel_ned_mps2: Vector3<f64>, floor: &Floor) -> Truth {
+        let p = state.pos_ned_m;
+        Self::of(state, accel_ned_mps2, floor.depth_at_m(p.x, p.y))
     }
 
     /// What an accelerometer at the body origin reads, m/s² (body FRD): the specific force

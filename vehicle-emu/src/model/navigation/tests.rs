@@ -617,3 +617,58 @@ fn with_fixes_the_reported_position_moves_with_the_reported_velocity() {
         "largest inconsistency over 50 ms {worst} m against the filter's {worst_kf} m"
     );
 }
+
+#[test]
+fn the_dvl_ranges_the_world_files_floor_not_the_vehicle_files() {
+    use crate::model::physics::VehicleState;
+    use crate::model::world::{Floor, World};
+    let m = NavigationModel::Estimated(model(Preset::DvlA50));
+    let at_2_m = VehicleState::at_rest(Vector3::new(3.0, -4.0, 2.0), 0.0);
+    // The vehicle file's floor at 50 m; a world file's `[floor]` at 4 m, at 70 m, or none.
+    let hover_over = |world: Option<Floor>| {
+        let floor = World::empty(world).floor_or(50.0);
+        let t = Truth::over(&at_2_m, Vector3::zeros(), &floor);
+        let mut nav = Navigation::new(&m, 1, &t);
+        for _ in 0..4000 {
+            nav.step(&t, 0.0025);
+        }
+        (t.altitude_m, nav.counters())
+    };
+    // 2 m above a 4 m world floor: mode 1, 10 Hz.
+    let (alt, c) = hover_over(Some(Floor::Flat { depth_m: 4.0 }));
+    assert_eq!(alt, 2.0);
+    assert_eq!(c.range_mode, Some(1));
+    assert!((100..=101).contains(&c.dvl_reports), "{c:?}");
+    // Without a world, the vehicle file's 50 m: 48 m up, mode 4 at 2–4 Hz.
+    let (alt, c) = hover_over(None);
+    assert_eq!(alt, 48.0);
+    assert_eq!(c.range_mode, Some(4));
+    assert!(c.dvl_reports.abs_diff(30) <= 1, "{c:?}");
+    // A world floor at 70 m is beyond the A50's 50 m: no bottom lock, no report.
+    let (alt, c) = hover_over(Some(Floor::Flat { depth_m: 70.0 }));
+    assert_eq!(alt, 68.0);
+    assert_eq!((c.dvl_reports, c.range_mode), (0, None));
+    assert!(c.dvl_no_lock > 0);
+}
+
+#[test]
+fn the_emulator_takes_the_dvls_altitude_from_the_world_floor() {
+    use crate::model::params::VehicleParams;
+    use crate::model::world::{Floor, World};
+    use crate::sim::{Sim, SimConfig};
+    let mut vehicle = VehicleParams::default();
+    vehicle.navigation.preset = Preset::DvlA50;
+    vehicle.environment.floor_depth_m = 50.0;
+    let sim = |world: Option<World>| {
+        let cfg = SimConfig {
+            world,
+            ..SimConfig::default()
+        };
+        Sim::new(cfg, vehicle.clone())
+    };
+    let plain = sim(None);
+    let z = plain.truth().pos_ned_m.z;
+    assert_eq!(plain.truth().altitude_m, 50.0 - z);
+    let shallow = sim(Some(World::empty(Some(Floor::Flat { depth_m: 4.0 }))));
+    assert_eq!(shallow.truth().altitude_m, 4.0 - z);
+}
