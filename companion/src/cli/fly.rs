@@ -691,32 +691,17 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     let funnel_held = rep.funnel_violations == 0;
-    let mut verdict = match &rep.ending {
-        Ending::Completed if funnel_held => "completed, funnel held".to_string(),
-        Ending::Completed => format!(
-            "completed, FUNNEL BROKEN ({} of {} steps outside rho_p, max |e|/rho {:.2})",
-            rep.funnel_violations, outcome.metrics.steps, rep.max_error_ratio
-        ),
-        Ending::Interrupted => "interrupted".to_string(),
-        Ending::Aborted(r) => format!("ABORTED: {r}"),
-        Ending::NotStarted(f) => format!("NOT STARTED: {f}"),
-    };
-    // A contact is a failed survey, whatever else happened.
-    let contact_failed = rep.contacts > 0 && !matches!(rep.ending, Ending::Aborted(_));
-    if contact_failed {
-        verdict = format!(
-            "FAILED: {} CONTACT(S) with the world; {verdict}",
-            rep.contacts
-        );
-    }
-    if rep.contacts > 0 || !rep.replans.is_empty() || f.replan.is_some() {
-        verdict.push_str(&format!(
-            "; {} replans, contacts {}, reachable coverage {:.3}",
-            rep.replans.len(),
-            rep.contacts,
-            rep.coverage_reachable
-        ));
-    }
+    let (verdict, contact_failed) =
+        crate::output::verdict::verdict(&crate::output::verdict::VerdictFacts {
+            ending: &rep.ending,
+            funnel_violations: rep.funnel_violations,
+            control_steps: outcome.metrics.steps,
+            max_error_ratio: rep.max_error_ratio,
+            contacts: rep.contacts,
+            replans: rep.replans.len(),
+            coverage_reachable: rep.coverage_reachable,
+            replanning: f.replan.is_some(),
+        });
     if let Some(p) = page {
         p.verdict(&verdict);
         p.shutdown().await;

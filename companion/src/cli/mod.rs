@@ -4,7 +4,8 @@
 //! - `mission FILE`: plan a mission file (or a bare workspace) and fly it, against the embedded emulator when
 //!   no vehicle is given ([`fly`]);
 //! - `tune FILE`: condition (10) on the mission's plan, a proposal, an in-process verification ([`tune`]);
-//! - `report RUN_DIR`: rebuild report.json/svg and funnel.svg from a run folder;
+//! - `report RUN_DIR`: rebuild report.json/svg and funnel.svg from a run folder; with `--serve [ADDR:PORT]`, show
+//!   the finished run in the mission page instead, read-only ([`report_page`]);
 //! - `upload FILE.plan`: the MAVLink mission protocol, up and back;
 //! - `campaign FILE --vehicles N --seed S`: N perturbed vehicles fly the mission in-process ([`campaign`]; exit
 //!   4 when its goal is not met).
@@ -18,6 +19,7 @@
 
 pub mod campaign;
 pub mod fly;
+pub mod report_page;
 pub mod tune;
 
 use crate::config::controller::{ControllerConfig, GuidanceMode};
@@ -77,6 +79,11 @@ pub enum Cmd {
         /// compiled-in section 4.3 values).
         #[arg(long)]
         controller: Option<PathBuf>,
+        /// Do not rebuild: open the finished run (report.json, plan.json, control.csv) in
+        /// the mission page on ADDR:PORT (default 127.0.0.1:8720), read-only, until Ctrl-C.
+        #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1,
+              default_missing_value = report_page::DEFAULT_SERVE, conflicts_with = "controller")]
+        serve: Option<std::net::SocketAddr>,
     },
     /// Fly the mission on N perturbed vehicles (thrusters, battery, current, navigation drawn
     /// from documented ranges), in-process and in lockstep, in parallel: campaign.json and
@@ -152,7 +159,13 @@ async fn dispatch(cli: Cli) -> Result<i32> {
             .map_err(|e| anyhow::anyhow!("the campaign failed: {e}"))?,
         Cmd::Report {
             run_dir,
+            serve: Some(addr),
+            ..
+        } => report_page::serve(&run_dir, addr).await,
+        Cmd::Report {
+            run_dir,
             controller,
+            serve: None,
         } => {
             let fallback = match controller {
                 Some(p) => {

@@ -20,6 +20,11 @@
 //! BlueOS: `GET /register_service` answers the helper's `ServiceMetadata`
 //! (`bluerobotics/BlueOS:core/services/helper/main.py`), and `/`'s `<title>` is the name
 //! the helper shows.
+//!
+//! A finished run opens in the same page, read-only ([`finished`]: `companion report
+//! RUN_DIR --serve`).
+
+pub mod finished;
 
 use axum::Router;
 use axum::extract::State;
@@ -67,6 +72,9 @@ pub struct MissionView {
     /// Sensor footprint width, m.
     pub footprint_m: f64,
     pub version: &'static str,
+    /// Set for a finished run (`companion report RUN_DIR --serve`): why the page is
+    /// read-only. The page then hides its controls; actions are refused.
+    pub finished: Option<String>,
 }
 
 impl MissionView {
@@ -80,6 +88,7 @@ impl MissionView {
             path: path.to_vec(),
             footprint_m,
             version: env!("CARGO_PKG_VERSION"),
+            finished: None,
         }
     }
 }
@@ -152,6 +161,8 @@ struct Shared {
     live: watch::Receiver<Live>,
     track: Mutex<Tracks>,
     requests: mpsc::Sender<PageRequest>,
+    /// A finished run: every action is refused (the mission is over).
+    read_only: bool,
 }
 
 #[derive(Default)]
@@ -354,6 +365,17 @@ pub async fn start(
     water: Option<(geo::Polygon<f64>, f64)>,
     token: String,
 ) -> std::io::Result<WebHandle> {
+    start_with(addr, mission, water, token, false).await
+}
+
+/// [`start`], or with `read_only` a page whose actions are all refused (a finished run).
+async fn start_with(
+    addr: SocketAddr,
+    mission: MissionView,
+    water: Option<(geo::Polygon<f64>, f64)>,
+    token: String,
+    read_only: bool,
+) -> std::io::Result<WebHandle> {
     let listener = tokio::net::TcpListener::bind(addr).await?;
     let addr = listener.local_addr()?;
     let (tx, rx) = watch::channel(Live {
@@ -367,6 +389,7 @@ pub async fn start(
         live: rx,
         track: Mutex::new(Tracks::default()),
         requests: req_tx,
+        read_only,
     });
     let app = router(shared.clone());
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
@@ -553,6 +576,14 @@ fn answer(code: StatusCode, accepted: bool, result: &str, text: &str) -> Respons
 }
 
 async fn act(s: Arc<Shared>, headers: HeaderMap, action: PageAction) -> Response {
+    if s.read_only {
+        return answer(
+            StatusCode::CONFLICT,
+            false,
+            "MISSION_OVER",
+            "the mission is over: this is the report of a finished run, read-only",
+        );
+    }
     if !authorized(&s, &headers) {
         return answer(
             StatusCode::UNAUTHORIZED,

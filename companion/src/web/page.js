@@ -77,7 +77,8 @@ function show(u) {
     ? `N ${u.pose[0].toFixed(1)} m  E ${u.pose[1].toFixed(1)} m  depth ${u.pose[2].toFixed(1)} m  yaw ${(u.pose[3] * 180 / Math.PI).toFixed(0)}°`
     : "–";
   const l = u.link;
-  $("link").textContent = `${l.armed ? "ARMED" : "disarmed"} · ${l.frames_in} frames` +
+  if (mission && mission.finished) $("link").textContent = "– (finished run)";
+  else $("link").textContent = `${l.armed ? "ARMED" : "disarmed"} · ${l.frames_in} frames` +
     (l.odometry_age_s == null ? "" : ` · odometry ${l.odometry_age_s.toFixed(1)} s ago`) +
     (l.rtt_ms == null ? "" : ` · rtt ${l.rtt_ms.toFixed(0)} ms`);
   const v = $("verdict");
@@ -112,6 +113,12 @@ window.onresize = draw;
 fetch("api/mission").then((r) => r.json()).then((m) => {
   mission = m;
   $("name").textContent = m.name + " — subsweep";
+  if (m.finished) {
+    // A finished run (companion report RUN_DIR --serve): nothing to act on.
+    $("controls").style.display = "none";
+    $("finished").hidden = false;
+    $("finished").textContent = m.finished;
+  }
   draw();
   const es = new EventSource("api/events");
   es.onmessage = (e) => show(JSON.parse(e.data));

@@ -2,7 +2,9 @@
 //! pymavlink venv are, and the repository paths of params/ and shared/.
 #![allow(dead_code)]
 
+pub mod cdp;
 pub mod sitl_client;
+pub mod web;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
