@@ -173,10 +173,14 @@ fn a_person_at_the_page_sees_the_mission_and_drives_it() {
 
     // RESUME, then ABORT, each with the token: the page shows the honest verdict.
     page.eval(r#"document.getElementById("answer").textContent = ""; document.getElementById("resume").click()"#);
+    let answer = page.until(200, "the resume's answer", |p| {
+        let a = p.text("answer");
+        (!a.is_empty()).then_some(a)
+    });
+    assert!(answer.contains("MAV_RESULT_ACCEPTED"), "{answer}");
     page.until(400, "flying again", |p| {
         p.text("phase").starts_with("fly").then_some(())
     });
-    assert!(page.text("answer").contains("MAV_RESULT_ACCEPTED"));
     page.eval(r#"document.getElementById("answer").textContent = ""; document.getElementById("abort").click()"#);
     let verdict = page.until(1200, "the verdict", |p| {
         let v = p.text("verdict");
