@@ -2,8 +2,8 @@
 //! report.json and report.svg (`report`), funnel.svg (`funnel_svg`), the terminal progress
 //! line (`progress`), the thrust that reached the vehicle read back from its frames
 //! (`delivered`), and the writer thread that keeps them off the control path
-//! (`recorder`); a campaign's campaign.svg (`campaign_svg`). Each file is written whole or not
-//! at all (`atomic`).
+//! (`recorder`); a campaign's campaign.svg (`campaign_svg`); the verdict a mission ends on
+//! (`verdict`). Each file is written whole or not at all (`atomic`).
 
 pub mod atomic;
 pub mod campaign_svg;
@@ -13,3 +13,4 @@ pub mod funnel_svg;
 pub mod progress;
 pub mod recorder;
 pub mod report;
+pub mod verdict;
