@@ -4,7 +4,7 @@
 //! vehicle-emu [--out udpout:127.0.0.1:14550] [--out udpin:0.0.0.0:14551] [--speedup 10]
 //!             [--lockstep [--lockstep-timeout 2]]
 //!             [--params params/vehicle/bluerov2.toml] [--current 0.2,-0.1] [--seed 1]
-//!             [--origin -35.36,149.16] [--home-depth 2] [--pos-delay 41] [--set NAME=VALUE]
+//!             [--origin -35.36,149.16] [--home-depth 2] [--home 10,20] [--pos-delay 41] [--set NAME=VALUE]
 //!             [--world params/worlds/quay-ahead.toml]
 //!             [--signing-key FILE | --signing-passphrase TEXT]
 //! vehicle-emu bench [--sim-seconds 120]
@@ -180,6 +180,10 @@ struct RunArgs {
     /// Depth of the vehicle at boot, m.
     #[arg(long, default_value_t = 0.0, value_parser = values::number_in(0.0, 10_000.0, "m"))]
     home_depth: f64,
+    /// Where the vehicle is put in the water, north,east in m of the local frame (a
+    /// fleet's or a sortie's dock). Default 0,0.
+    #[arg(long, value_parser = values::north_east, allow_hyphen_values = true)]
+    home: Option<[f64; 2]>,
     /// Seconds after boot before LOCAL_POSITION_NED is sent (SIM_POS_DELAY; ArduSub SITL ~41).
     #[arg(long, value_parser = values::number_in(0.0, 86_400.0, "s"))]
     pos_delay: Option<f64>,
@@ -247,6 +251,9 @@ fn config(a: &RunArgs) -> anyhow::Result<EmuConfig> {
         cfg.sim.world = Some(world);
     }
     cfg.sim.home_depth_m = a.home_depth;
+    if let Some(h) = a.home {
+        cfg.sim.home_ned_m = h;
+    }
     if let Some(d) = a.pos_delay {
         cfg.sim.pos_delay_s = d;
     }

@@ -68,6 +68,9 @@ pub struct SimConfig {
     pub origin_alt_m: f64,
     /// Depth of the vehicle at boot, m.
     pub home_depth_m: f64,
+    /// Where the vehicle is put in the water, [north, east] m in the local frame (a fleet's
+    /// or a sortie's dock; `--home`). Default the origin.
+    pub home_ned_m: [f64; 2],
     /// SIM_POS_DELAY at boot, s: LOCAL_POSITION_NED only after this (SITL: ~41 s).
     pub pos_delay_s: f64,
     /// Reported as SIM_SPEEDUP (0 = as fast as possible).
@@ -93,6 +96,7 @@ impl Default for SimConfig {
             origin_lon_deg: 149.165_230,
             origin_alt_m: 0.0,
             home_depth_m: 0.0,
+            home_ned_m: [0.0, 0.0],
             pos_delay_s: 41.0,
             speedup: 1.0,
             unix_start_us: 0,
@@ -162,7 +166,10 @@ impl Sim {
         let surroundings =
             Surroundings::new(cfg.world.clone(), &vehicle, streams::BOOT_MS as f64 * 1e-3);
         let model = Model::new(&vehicle);
-        let state = VehicleState::at_rest(nalgebra::Vector3::new(0.0, 0.0, cfg.home_depth_m), 0.0);
+        let state = VehicleState::at_rest(
+            nalgebra::Vector3::new(cfg.home_ned_m[0], cfg.home_ned_m[1], cfg.home_depth_m),
+            0.0,
+        );
         let dt_us = (model.dt_s() * 1.0e6).round().max(1.0) as u64;
         let joystick = Joystick::new(&params);
         let n_links = cfg.n_links.max(1);

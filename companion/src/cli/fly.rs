@@ -223,7 +223,7 @@ impl FlyArgs {
 /// Where the flight's vehicle is.
 // One per process, built once and moved into the flight: the size difference costs nothing.
 #[allow(clippy::large_enum_variant)]
-enum Vehicle {
+pub(crate) enum Vehicle {
     /// Over a MAVLink link: a real vehicle, SITL, a separate emulator, or the embedded one
     /// on loopback (stopped after the flight).
     Link {
@@ -248,7 +248,7 @@ impl Vehicle {
 }
 
 /// Everything a flight needs, resolved.
-struct Flight {
+pub(crate) struct Flight {
     plan: Plan,
     controller: ControllerConfig,
     /// Where the vehicle is.
@@ -330,6 +330,24 @@ pub async fn run_plan(plan: &Path, fly: &FlyArgs, lockstep: bool) -> Result<i32>
 /// `companion mission FILE`: plans the mission's workspace and flies it, against the embedded emulator when
 /// no vehicle endpoint is given.
 pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i32> {
+    let (m, origin) = load_mission(file, fly).await?;
+    let plan = plan_mission(&m, origin)?;
+    info!(
+        sweeps = plan.num_sweeps,
+        path_length_m = format!("{:.1}", plan.path_length_m),
+        planned_coverage = format!("{:.3}", plan.planned_coverage),
+        "plan ready"
+    );
+    let flight = prepare(&m, plan, fly, emu, &Placement::default()).await?;
+    execute(flight, fly).await
+}
+
+/// The mission file with the flags over it (the controller of `--controller` in
+/// `controller`), and the vehicle's origin where a lon/lat workspace needs it.
+pub(crate) async fn load_mission(
+    file: &Path,
+    fly: &FlyArgs,
+) -> Result<(Mission, Option<geodesy::GeoOrigin>)> {
     let mut m = Mission::load(file)?;
     fly.apply(
         &mut m.vehicle,
@@ -339,23 +357,46 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
     )?;
     let (controller, controller_source) =
         fly.controller((m.controller.clone(), m.files.controller.clone()))?;
+    m.controller = controller;
     m.files.controller = controller_source;
     info!(workspace = %m.workspace_path.display(), "planning");
     // A lon/lat workspace is placed about the vehicle's EKF origin; the embedded
     // emulator instead takes the workspace's own origin.
     let origin = match &m.vehicle.connect {
         Some(c) if crate::link::origin::is_lonlat(&m.workspace_path) => {
-            Some(vehicle_origin(c, &m.vehicle, &m.timeouts).await?)
+            let first = c.split(',').next().unwrap_or(c);
+            Some(vehicle_origin(first, &m.vehicle, &m.timeouts).await?)
         }
         _ => None,
     };
-    let plan = plan_mission(&m, origin)?;
-    info!(
-        sweeps = plan.num_sweeps,
-        path_length_m = format!("{:.1}", plan.path_length_m),
-        planned_coverage = format!("{:.3}", plan.planned_coverage),
-        "plan ready"
-    );
+    Ok((m, origin))
+}
+
+/// What a survey (one sortie, one vehicle of a fleet) sets over the mission for its flight.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Placement {
+    /// The embedded emulator puts the vehicle in the water here (its dock), [north, east] m.
+    pub home_ned_m: Option<[f64; 2]>,
+    /// The embedded emulator's SYSID_THISMAV (a fleet's vehicle id).
+    pub sysid: Option<u8>,
+    /// This vehicle's endpoint instead of the mission's `connect` (one of a fleet's).
+    pub connect: Option<String>,
+}
+
+/// The flight of `plan` as the mission and the flags set it up: where the vehicle is (a
+/// link, or the embedded emulator in-process or on loopback), its sections.
+pub(crate) async fn prepare(
+    m: &Mission,
+    plan: Plan,
+    fly: &FlyArgs,
+    emu: &EmulatorArgs,
+    place: &Placement,
+) -> Result<Flight> {
+    let mut m = m.clone();
+    if let Some(c) = &place.connect {
+        m.vehicle.connect = Some(c.clone());
+    }
+    let controller = m.controller.clone();
     let speedup = if emu.realtime { Some(1.0) } else { emu.speedup };
     let lockstep = !emu.no_lockstep;
     // Lockstep: paced only when asked; without lockstep the mission file's pace.
@@ -427,6 +468,12 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
                 sim.origin_lon_deg = o.lon_deg;
             }
             sim.world = world.clone();
+            if let Some(h) = place.home_ned_m {
+                sim.home_ned_m = h;
+            }
+            if let Some(id) = place.sysid {
+                sim.sysid = id;
+            }
             let mut vehicle = match &emu.vehicle_params {
                 Some(p) => vehicle_emu::model::params::load(p)?,
                 None => vehicle_emu::model::params::VehicleParams::default(),
@@ -454,6 +501,8 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
                 origin: plan.origin,
                 signing,
                 world: world.clone(),
+                home_ned_m: place.home_ned_m,
+                sysid: place.sysid,
             };
             let (endpoint, handle) = start_emulator(&embedded)
                 .await
@@ -488,7 +537,7 @@ pub async fn mission(file: &Path, fly: &FlyArgs, emu: &EmulatorArgs) -> Result<i
         files: m.files,
         replan,
     };
-    execute(flight, fly).await
+    Ok(flight)
 }
 
 /// The EKF origin of the vehicle at `connect`, on a short link of its own.
@@ -514,7 +563,7 @@ async fn vehicle_origin(
     )
 }
 
-fn default_out_dir() -> PathBuf {
+pub(crate) fn default_out_dir() -> PathBuf {
     let stamp = chrono::Local::now().format("%Y%m%d-%H%M%S");
     let mut dir = PathBuf::from("runs").join(stamp.to_string());
     let mut i = 1;
@@ -528,6 +577,23 @@ fn default_out_dir() -> PathBuf {
 /// Flies, then (the embedded emulator stopped at once: it would only hold or idle) writes
 /// the report.
 async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
+    Ok(execute_flown(f, fly).await?.code)
+}
+
+/// What one flight left: its exit code, report and tracks (for a survey's or a fleet's
+/// union).
+pub(crate) struct Flown {
+    pub code: i32,
+    pub report: report::Report,
+    /// The estimate's track, one point per control step.
+    pub trajectory: Vec<[f64; 2]>,
+    /// The flight's last line, after its workspace name.
+    pub verdict: String,
+    pub out_dir: PathBuf,
+}
+
+/// [`execute`], returning what was flown.
+pub(crate) async fn execute_flown(f: Flight, fly: &FlyArgs) -> Result<Flown> {
     let out_dir = fly.out.clone().unwrap_or_else(default_out_dir);
     std::fs::create_dir_all(&out_dir)
         .with_context(|| format!("cannot create output folder {}", out_dir.display()))?;
@@ -734,10 +800,17 @@ async fn execute(f: Flight, fly: &FlyArgs) -> Result<i32> {
         rep.max_error_ratio,
         out_dir.join("report.svg").display()
     );
-    Ok(if contact_failed {
+    let code = if contact_failed {
         2
     } else {
         outcome.ending.exit_code(funnel_held)
+    };
+    Ok(Flown {
+        code,
+        report: rep,
+        trajectory: outcome.metrics.trajectory,
+        verdict,
+        out_dir,
     })
 }
 
@@ -778,6 +851,10 @@ struct EmbeddedEmulator {
     signing: Option<mavedge::SigningKey>,
     /// The world (`--world`).
     world: Option<vehicle_emu::model::world::World>,
+    /// Where the vehicle is put in the water (a sortie's or a fleet vehicle's dock).
+    home_ned_m: Option<[f64; 2]>,
+    /// SYSID_THISMAV (a fleet's vehicle id).
+    sysid: Option<u8>,
 }
 
 /// Starts our emulator in-process, listening on a free loopback port; we connect to it.
@@ -797,6 +874,12 @@ async fn start_emulator(
         cfg.sim.origin_lon_deg = o.lon_deg;
     }
     cfg.sim.world = e.world.clone();
+    if let Some(h) = e.home_ned_m {
+        cfg.sim.home_ned_m = h;
+    }
+    if let Some(id) = e.sysid {
+        cfg.sim.sysid = id;
+    }
     if let Some(x) = &e.extra_out {
         cfg.endpoints
             .push(x.parse().map_err(|e| anyhow!("--emu-out {x}: {e}"))?);

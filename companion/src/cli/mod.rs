@@ -2,7 +2,8 @@
 //!
 //! - `run --plan plan.json`: fly a plan from `planner plan` ([`fly`]);
 //! - `mission FILE`: plan a mission file (or a bare workspace) and fly it, against the embedded emulator when
-//!   no vehicle is given ([`fly`]);
+//!   no vehicle is given ([`fly`]); `--sortie K|next` one sortie of a survey, `--vehicles N` a fleet
+//!   ([`survey`]);
 //! - `tune FILE`: condition (10) on the mission's plan, a proposal, an in-process verification ([`tune`]);
 //! - `report RUN_DIR`: rebuild report.json/svg and funnel.svg from a run folder;
 //! - `upload FILE.plan`: the MAVLink mission protocol, up and back;
@@ -18,6 +19,7 @@
 
 pub mod campaign;
 pub mod fly;
+pub mod survey;
 pub mod tune;
 
 use crate::config::controller::{ControllerConfig, GuidanceMode};
@@ -65,6 +67,8 @@ pub enum Cmd {
         fly: fly::FlyArgs,
         #[command(flatten)]
         emulator: fly::EmulatorArgs,
+        #[command(flatten)]
+        survey: survey::SurveyArgs,
     },
     /// Check the saturation condition (10) of the mission's funnels on its plan and vehicle;
     /// propose the tightest feasible funnels when it fails.
@@ -183,6 +187,13 @@ async fn dispatch(cli: Cli) -> Result<i32> {
             file,
             fly,
             emulator,
+            survey,
+        } if survey.wanted() => survey::run(&file, &fly, &emulator, &survey).await,
+        Cmd::Mission {
+            file,
+            fly,
+            emulator,
+            ..
         } => fly::mission(&file, &fly, &emulator).await,
         Cmd::Upload {
             plan,

@@ -2,7 +2,8 @@
 //! report.json and report.svg (`report`), funnel.svg (`funnel_svg`), the terminal progress
 //! line (`progress`), the thrust that reached the vehicle read back from its frames
 //! (`delivered`), and the writer thread that keeps them off the control path
-//! (`recorder`); a campaign's campaign.svg (`campaign_svg`).
+//! (`recorder`); a campaign's campaign.svg (`campaign_svg`); a survey flown in parts, sortie by sortie
+//! (survey.json) or by a fleet (its report.json/svg) (`survey`).
 
 pub mod campaign_svg;
 pub mod csvlog;
@@ -11,3 +12,4 @@ pub mod funnel_svg;
 pub mod progress;
 pub mod recorder;
 pub mod report;
+pub mod survey;
