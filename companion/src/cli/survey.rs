@@ -137,7 +137,8 @@ fn load_workspace(m: &Mission, origin: Option<geodesy::GeoOrigin>) -> Result<pla
 
 fn write_json<T: serde::Serialize>(path: &Path, v: &T) -> Result<()> {
     let text = serde_json::to_string_pretty(v)?;
-    std::fs::write(path, text).with_context(|| format!("cannot write {}", path.display()))
+    crate::output::atomic::write(path, text)
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn say(line: &str) {
@@ -544,7 +545,7 @@ async fn fleet(
     write_json(&out.join("report.json"), &rep)?;
     let planned: Vec<Vec<[f64; 2]>> = plans.iter().map(|p| p.path.clone()).collect();
     let svg_path = out.join("report.svg");
-    std::fs::write(&svg_path, fleet_svg(&water, &rep, &planned, &flown_xy))
+    crate::output::atomic::write(&svg_path, fleet_svg(&water, &rep, &planned, &flown_xy))
         .with_context(|| format!("cannot write {}", svg_path.display()))?;
     let truth = coverage_true.map_or(String::new(), |c| format!(" (true {c:.3})"));
     say(&format!(

@@ -3,8 +3,10 @@
 //! line (`progress`), the thrust that reached the vehicle read back from its frames
 //! (`delivered`), and the writer thread that keeps them off the control path
 //! (`recorder`); a campaign's campaign.svg (`campaign_svg`); a survey flown in parts, sortie by sortie
-//! (survey.json) or by a fleet (its report.json/svg) (`survey`).
+//! (survey.json) or by a fleet (its report.json/svg) (`survey`). Each file is written whole or not
+//! at all (`atomic`).
 
+pub mod atomic;
 pub mod campaign_svg;
 pub mod csvlog;
 pub mod delivered;
