@@ -558,7 +558,13 @@ mod tests {
             funnel_violations: 0,
         };
         let t1 = Tracks::new(&low, &low, 1.0);
-        s.add(attempt(1, true), &[t1.clone()], &water, 1.0, &plan);
+        s.add(
+            attempt(1, true),
+            std::slice::from_ref(&t1),
+            &water,
+            1.0,
+            &plan,
+        );
         assert!((s.coverage - 0.5).abs() < 0.02, "{}", s.coverage);
         assert_eq!((s.done.clone(), s.next), (vec![1], Some(2)));
         // Sortie 2 aborted half way: counted in the union, not done, flown next again.
