@@ -3,7 +3,8 @@
 //! line (`progress`), the thrust that reached the vehicle read back from its frames
 //! (`delivered`), and the writer thread that keeps them off the control path
 //! (`recorder`); a campaign's campaign.svg (`campaign_svg`); the verdict a mission ends on
-//! (`verdict`). Each file is written whole or not at all (`atomic`).
+//! (`verdict`); a survey flown in parts, sortie by sortie (survey.json) or by a fleet (its
+//! report.json/svg) (`survey`). Each file is written whole or not at all (`atomic`).
 
 pub mod atomic;
 pub mod campaign_svg;
@@ -13,4 +14,5 @@ pub mod funnel_svg;
 pub mod progress;
 pub mod recorder;
 pub mod report;
+pub mod survey;
 pub mod verdict;
