@@ -17,6 +17,7 @@
 use crate::autopilot::failsafe::{
     Failsafe, FailsafeAction, GCS_CHECK_PERIOD_MS, PILOT_CHECK_PERIOD_MS,
 };
+use crate::autopilot::mode_auto::{self, Event as AutoEvent, NavInput};
 use crate::autopilot::param_table::{P, ParamError, ParamTable};
 use crate::autopilot::{
     Autopilot, ButtonAction, Estimate, Joystick, Mode, N_CHANNELS, NEUTRAL_CHANNELS,
@@ -43,8 +44,8 @@ use mavedge::ardusub::{PWM_HALF_RANGE_US, PWM_NEUTRAL_US};
 use mavlink::MavHeader;
 use mavlink::MessageData;
 use mavlink::dialects::ardupilotmega::{
-    AUTOPILOT_VERSION_DATA, GPS_GLOBAL_ORIGIN_DATA, LOCAL_POSITION_NED_DATA, MavMessage, MavResult,
-    MavSeverity,
+    AUTOPILOT_VERSION_DATA, GPS_GLOBAL_ORIGIN_DATA, LOCAL_POSITION_NED_DATA,
+    MISSION_ITEM_REACHED_DATA, MavMessage, MavResult, MavSeverity, MissionState,
 };
 
 /// Why SIM_LOCKSTEP cannot be written on an emulator started without lockstep (the end of its
@@ -475,9 +476,16 @@ impl Sim {
         let dt_s = self.dt_us as f64 * 1e-6;
         let chans = self.channels();
         let est = self.estimate();
+        let nav = self.navigation_estimate();
+        self.autopilot.set_navigation(NavInput {
+            pos_ned_m: nav.pos_ned_m,
+            vel_ned_mps: nav.vel_ned_mps,
+            position_ok: self.position_available(),
+        });
         let demand =
             self.autopilot
                 .update(now_ms, &chans, &est, self.joystick.gain, &self.params, dt_s);
+        self.auto_output();
         self.pwm = if self.autopilot.armed {
             mixer::mix(&demand, &self.vehicle.mixer).map(mixer::output_to_pwm)
         } else {
@@ -503,6 +511,33 @@ impl Sim {
             self.navigation.step(&truth, dt_s);
         }
         self.run_timers();
+    }
+
+    /// What AUTO said and did this period: its STATUSTEXTs, MISSION_CURRENT's seq and state, and
+    /// MISSION_ITEM_REACHED to every link (`send_mission_item_reached_message`).
+    fn auto_output(&mut self) {
+        let (texts, events) = self.autopilot.take_auto_output();
+        for t in texts {
+            self.outbox.say(t.severity, &t.text);
+        }
+        for e in events {
+            match e {
+                AutoEvent::Current(seq) => self
+                    .mission
+                    .set_flying(seq, MissionState::MISSION_STATE_ACTIVE),
+                AutoEvent::Reached(seq) => {
+                    tracing::info!(seq, "mission item reached");
+                    self.outbox.broadcast(MavMessage::MISSION_ITEM_REACHED(
+                        MISSION_ITEM_REACHED_DATA { seq },
+                    ));
+                }
+                AutoEvent::Complete => {
+                    let seq = self.mission.mission_current().seq;
+                    self.mission
+                        .set_flying(seq, MissionState::MISSION_STATE_COMPLETE);
+                }
+            }
+        }
     }
 
     /// Steps until simulated time reaches `t_us`.
@@ -740,11 +775,26 @@ impl Sim {
     fn set_mode(&mut self, number: u32) -> MavResult {
         let est = self.estimate();
         let now_ms = self.now_ms();
-        commands::accepted(
+        let was_auto = self.autopilot.mode == Mode::Auto;
+        if number == Mode::Auto.number() && !was_auto {
+            let origin = geodesy::GeoOrigin {
+                lat_deg: self.cfg.origin_lat_deg,
+                lon_deg: self.cfg.origin_lon_deg,
+            };
+            let items = mode_auto::items_from_mission(self.mission.items(), origin);
             self.autopilot
-                .set_mode(number, &est, now_ms, self.outbox.texts())
-                .is_ok(),
-        )
+                .load_mission(items, self.mission.resume_seq());
+        }
+        let ok = self
+            .autopilot
+            .set_mode_with(number, &est, now_ms, &self.params, self.outbox.texts())
+            .is_ok();
+        self.auto_output();
+        if was_auto && self.autopilot.mode != Mode::Auto {
+            // ModeAuto::exit → mission.stop(): MISSION_CURRENT shows it paused.
+            self.mission.stop_flying();
+        }
+        commands::accepted(ok)
     }
 
     fn arm(&mut self, check: bool) -> bool {

@@ -10,9 +10,15 @@
 //! `Attitude.cpp` (`get_pilot_desired_climb_rate`), `AP_Arming`, `GCS_MAVLink_Sub.cpp`.
 
 pub mod failsafe;
+pub mod mode_auto;
 pub mod param_table;
+pub mod pos_control;
+pub mod wpnav;
 
+use crate::autopilot::mode_auto::{Event as AutoEvent, Item, ModeAuto, NavInput};
 use crate::autopilot::param_table::{P, ParamTable};
+use crate::autopilot::pos_control::{PosControlParams, PosControlXy};
+use crate::autopilot::wpnav::WpNavParams;
 use crate::model::mixer::AxisDemand;
 use mavlink::dialects::ardupilotmega::MavSeverity;
 
@@ -23,7 +29,9 @@ pub use mavedge::ardusub::Mode;
 /// a number it has no mode for.
 pub fn mode_from_number(n: u32) -> Result<Mode, ModeRefusal> {
     match Mode::from_number(n) {
-        Some(m @ (Mode::Stabilize | Mode::AltHold | Mode::Surface | Mode::Manual)) => Ok(m),
+        Some(m @ (Mode::Stabilize | Mode::AltHold | Mode::Surface | Mode::Manual | Mode::Auto)) => {
+            Ok(m)
+        }
         Some(_) => Err(ModeRefusal::NotEmulated(n)),
         None => Err(ModeRefusal::Unknown(n)),
     }
@@ -36,6 +44,8 @@ pub enum ModeRefusal {
     NotEmulated(u32),
     /// No ArduSub mode has this number.
     Unknown(u32),
+    /// The mode's `init` failed (AUTO: no position estimate, or no mission).
+    InitFailed(u32),
 }
 
 /// A STATUSTEXT to send to every link.
@@ -378,6 +388,16 @@ pub struct Autopilot {
     vel_z_integral: f64,
     /// Last demand sent to the mixer (for telemetry).
     pub last_demand: AxisDemand,
+    /// The navigation estimate the position modes fly on ([`Autopilot::set_navigation`]).
+    nav: NavInput,
+    /// The mission AUTO would fly, with the seq to resume from ([`Autopilot::load_mission`]).
+    mission: (Vec<Item>, Option<u16>),
+    /// AUTO while in AUTO.
+    auto: Option<ModeAuto>,
+    pos_xy: PosControlXy,
+    /// What the position modes said and did since [`Autopilot::take_auto_output`].
+    auto_texts: Vec<Text>,
+    auto_events: Vec<AutoEvent>,
 }
 
 impl Autopilot {
@@ -393,7 +413,37 @@ impl Autopilot {
             climbing: false,
             vel_z_integral: 0.0,
             last_demand: AxisDemand::default(),
+            nav: NavInput::default(),
+            mission: (Vec::new(), None),
+            auto: None,
+            pos_xy: PosControlXy::default(),
+            auto_texts: Vec::new(),
+            auto_events: Vec::new(),
         }
+    }
+
+    /// The navigation estimate for this period (LOCAL_POSITION_NED's, before its noise).
+    pub fn set_navigation(&mut self, nav: NavInput) {
+        self.nav = nav;
+    }
+
+    /// The stored mission as AUTO reads it (without home) and MISSION_CURRENT's seq to resume
+    /// from; taken by the next change to AUTO.
+    pub fn load_mission(&mut self, items: Vec<Item>, resume_seq: Option<u16>) {
+        self.mission = (items, resume_seq);
+    }
+
+    /// STATUSTEXTs and mission events of the position modes since the last call.
+    pub fn take_auto_output(&mut self) -> (Vec<Text>, Vec<AutoEvent>) {
+        (
+            std::mem::take(&mut self.auto_texts),
+            std::mem::take(&mut self.auto_events),
+        )
+    }
+
+    /// AUTO's mission runner while in AUTO.
+    pub fn auto(&self) -> Option<&ModeAuto> {
+        self.auto.as_ref()
     }
 
     /// `set_mode`: the mode's init resets its controllers to the current state.
@@ -402,6 +452,18 @@ impl Autopilot {
         number: u32,
         est: &Estimate,
         now_ms: u64,
+        texts: &mut Vec<Text>,
+    ) -> Result<Mode, ModeRefusal> {
+        self.set_mode_with(number, est, now_ms, &ParamTable::new(1), texts)
+    }
+
+    /// [`Autopilot::set_mode`] with the parameters the position modes start from (WPNAV_*).
+    pub fn set_mode_with(
+        &mut self,
+        number: u32,
+        est: &Estimate,
+        now_ms: u64,
+        params: &ParamTable,
         texts: &mut Vec<Text>,
     ) -> Result<Mode, ModeRefusal> {
         let mode = match mode_from_number(number) {
@@ -416,6 +478,32 @@ impl Autopilot {
                 return Err(e);
             }
         };
+        if mode == Mode::Auto && self.mode != Mode::Auto {
+            let (items, resume) = std::mem::take(&mut self.mission);
+            match ModeAuto::start(
+                items,
+                resume,
+                &self.nav,
+                est.yaw_rad,
+                WpNavParams::from_table(params),
+                &mut self.auto_texts,
+                &mut self.auto_events,
+            ) {
+                Ok(a) => self.auto = Some(a),
+                Err(why) => {
+                    tracing::warn!(?why, "AUTO refused");
+                    texts.push(Text::new(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Flight mode change failed",
+                    ));
+                    return Err(ModeRefusal::InitFailed(number));
+                }
+            }
+            self.pos_xy.reset();
+        }
+        if mode != Mode::Auto {
+            self.auto = None;
+        }
         if mode != self.mode {
             self.reset_controllers(est, now_ms);
             tracing::info!(from = self.mode.name(), to = mode.name(), "mode change");
@@ -466,6 +554,10 @@ impl Autopilot {
         }
         self.armed = true;
         self.reset_controllers(est, now_ms);
+        if let Some(a) = self.auto.as_mut() {
+            a.restart_leg(&self.nav, est.yaw_rad);
+            self.pos_xy.reset();
+        }
         texts.push(Text::new(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
         tracing::info!(now_ms, "armed");
         Ok(())
@@ -512,6 +604,7 @@ impl Autopilot {
                 forward,
                 lateral,
             },
+            Mode::Auto => self.auto_run(now_ms, est, gain, params, dt_s),
             // STABILIZE, ALT_HOLD, SURFACE: `mode_from_number` admits no other mode.
             _ => {
                 let (roll, pitch, yaw) = self.attitude(now_ms, chans, est, gain);
@@ -617,6 +710,70 @@ impl Autopilot {
         let err = vel_down_target - est.vel_down_mps;
         self.vel_z_integral = (self.vel_z_integral + err * dt_s).clamp(-0.5, 0.5);
         (-(g.vel_z_p * err + g.vel_z_i * self.vel_z_integral)).clamp(-1.0, 1.0)
+    }
+
+    /// `auto_wp_run`: the mission's navigator, the position controller to forward/lateral
+    /// (`translate_wpnav_rp`), the depth to the target's, level, heading from the mission.
+    fn auto_run(
+        &mut self,
+        now_ms: u64,
+        est: &Estimate,
+        gain: f64,
+        params: &ParamTable,
+        dt_s: f64,
+    ) -> AxisDemand {
+        let Some(auto) = self.auto.as_mut() else {
+            return AxisDemand::default();
+        };
+        let nav = self.nav;
+        let (target, heading) = auto.update(
+            now_ms,
+            &nav,
+            dt_s,
+            &mut self.auto_texts,
+            &mut self.auto_events,
+        );
+        let pc = PosControlParams::from_table(params);
+        let xy = self.pos_xy.update(
+            &target,
+            nav.pos_ned_m,
+            nav.vel_ned_mps,
+            est.yaw_rad,
+            &pc,
+            dt_s,
+        );
+        let wp = auto.wpnav.params;
+        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
+            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
+        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
+        self.depth_target_m = target.pos_ned_m.z;
+        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
+        let yaw = self.yaw_to(heading, est);
+        AxisDemand {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            forward: xy.forward,
+            lateral: xy.lateral,
+        }
+    }
+
+    /// The vertical speed loop of [`Autopilot::depth`] alone: PI on the speed error → throttle.
+    fn vel_down_to_throttle(&mut self, vel_down_target: f64, est: &Estimate, dt_s: f64) -> f64 {
+        let g = self.gains;
+        let err = vel_down_target - est.vel_down_mps;
+        self.vel_z_integral = (self.vel_z_integral + err * dt_s).clamp(-0.5, 0.5);
+        (-(g.vel_z_p * err + g.vel_z_i * self.vel_z_integral)).clamp(-1.0, 1.0)
+    }
+
+    /// Yaw demand holding `heading_rad` (`input_euler_angle_roll_pitch_yaw`).
+    fn yaw_to(&mut self, heading_rad: f64, est: &Estimate) -> f64 {
+        let g = self.gains;
+        self.heading_target_rad = heading_rad;
+        let rate =
+            (g.angle_p * wrap_pi(heading_rad - est.yaw_rad)).clamp(-g.yaw_rate_max, g.yaw_rate_max);
+        (g.rate_yaw_ff * rate + g.rate_yaw_p * (rate - est.rates_radps[2])).clamp(-1.0, 1.0)
     }
 
     /// Depth being held (m, positive down), for tests and telemetry.

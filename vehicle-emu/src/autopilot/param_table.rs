@@ -84,6 +84,16 @@ params! {
         "cm/s max descent in depth hold (0 = PILOT_SPEED_UP)";
     PilotSpeedUp = "PILOT_SPEED_UP", 200.0, 20.0, 500.0, Int16, false,
         "cm/s max ascent in depth hold";
+    PscPosxyP = "PSC_POSXY_P", 1.0, 0.5, 2.0, Real32, false,
+        "1/s horizontal position error to velocity (AC_PosControl, ArduSub default 1.0)";
+    PscPoszP = "PSC_POSZ_P", 3.0, 1.0, 3.0, Real32, false,
+        "1/s vertical position error to climb rate in AUTO/GUIDED/POSHOLD (ArduSub default 3.0)";
+    PscVelxyI = "PSC_VELXY_I", 0.5, 0.02, 1.0, Real32, false,
+        "1/s² horizontal velocity error integral to acceleration (ArduSub default 0.5)";
+    PscVelxyImax = "PSC_VELXY_IMAX", 1000.0, 0.0, 4500.0, Real32, false,
+        "cm/s² most acceleration the velocity integrator gives (default 1000)";
+    PscVelxyP = "PSC_VELXY_P", 1.0, 0.1, 6.0, Real32, false,
+        "1/s horizontal velocity error to acceleration (ArduSub default 1.0)";
     RcOverrideTime = "RC_OVERRIDE_TIME", 3.0, -1.0, 120.0, Real32, false,
         "s an RC override stays valid (-1 never expires, 0 disables overrides)";
     SimCurrentD = "SIM_CURRENT_D", 0.0, -2.0, 2.0, Real32, false, "m/s water current, down";
@@ -104,6 +114,20 @@ params! {
     SysidThismav = "SYSID_THISMAV", 1.0, 1.0, 255.0, Int16, false, "this vehicle's system id";
     ThrDz = "THR_DZ", 100.0, 0.0, 400.0, Int16, false,
         "PWM dead zone around mid throttle in depth hold (scaled by the pilot gain)";
+    WpnavAccel = "WPNAV_ACCEL", 250.0, 50.0, 500.0, Real32, false,
+        "cm/s² horizontal acceleration of AUTO/GUIDED legs (AC_WPNav default 250)";
+    WpnavAccelZ = "WPNAV_ACCEL_Z", 100.0, 50.0, 500.0, Real32, false,
+        "cm/s² vertical acceleration of AUTO/GUIDED legs (default 100)";
+    WpnavJerk = "WPNAV_JERK", 1.0, 1.0, 20.0, Real32, false,
+        "m/s³ horizontal jerk of the legs' S-curves (default 1)";
+    WpnavRadius = "WPNAV_RADIUS", 200.0, 5.0, 1000.0, Real32, false,
+        "cm: a waypoint with a delay is reached within this distance (default 200)";
+    WpnavSpeed = "WPNAV_SPEED", 1000.0, 20.0, 2000.0, Real32, false,
+        "cm/s horizontal speed between waypoints (AC_WPNav default 1000)";
+    WpnavSpeedDn = "WPNAV_SPEED_DN", 150.0, 10.0, 500.0, Real32, false,
+        "cm/s descent speed between waypoints (default 150)";
+    WpnavSpeedUp = "WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, Real32, false,
+        "cm/s climb speed between waypoints (default 250)";
 }
 
 /// ArduPilot's telemetry stream groups, per link as `SRn_<name>`.

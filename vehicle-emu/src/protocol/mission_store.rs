@@ -101,6 +101,8 @@ pub struct MissionStore {
     upload: Option<Upload>,
     /// Home returned as item 0: (lat e7, lon e7).
     home_e7: (i32, i32),
+    /// The state of a mission AUTO has flown (ACTIVE, COMPLETE, PAUSED), None: never started.
+    flight: Option<MissionState>,
 }
 
 /// Whether `msg` belongs to the mission protocol (what [`MissionStore::handle`] takes).
@@ -207,6 +209,7 @@ impl MissionStore {
                 }
                 // `mission.truncate(count)`.
                 self.items.truncate(m.count as usize);
+                self.flight = None;
                 if m.count == 0 {
                     self.complete(link, from, out);
                     return true;
@@ -267,6 +270,7 @@ impl MissionStore {
                 }
                 self.items.clear();
                 self.current = None;
+                self.flight = None;
                 out.reply(link, ack(MavMissionResult::MAV_MISSION_ACCEPTED));
             }
             MavMessage::MISSION_SET_CURRENT(s) => {
@@ -430,21 +434,48 @@ impl MissionStore {
         })
     }
 
-    /// MISSION_CURRENT as ArduPilot's `send_mission_current` fills it for a mission that is not
-    /// being flown: seq the current navigation command (0 when none, `get_current_nav_index`),
-    /// total the items without home, state NO_MISSION or NOT_STARTED, mission_mode 0 (not in
-    /// AUTO).
+    /// AUTO flies navigation command `seq` (or has finished the mission, `state` COMPLETE):
+    /// MISSION_CURRENT follows it.
+    pub fn set_flying(&mut self, seq: u16, state: MissionState) {
+        self.current = Some(seq);
+        self.flight = Some(state);
+    }
+
+    /// AUTO left before the end (`AP_Mission::stop`): PAUSED where it was.
+    pub fn stop_flying(&mut self) {
+        if self.flight == Some(MissionState::MISSION_STATE_ACTIVE) {
+            self.flight = Some(MissionState::MISSION_STATE_PAUSED);
+        }
+    }
+
+    /// Where AUTO resumes (`start_or_resume` with MIS_RESTART 0): the current command unless the
+    /// mission was completed.
+    pub fn resume_seq(&self) -> Option<u16> {
+        match self.flight {
+            Some(MissionState::MISSION_STATE_COMPLETE) => None,
+            _ => self.current,
+        }
+    }
+
+    /// MISSION_CURRENT as ArduPilot's `send_mission_current` fills it: seq the current
+    /// navigation command (0 when none, `get_current_nav_index`), total the items without home,
+    /// state NO_MISSION or NOT_STARTED until AUTO flies it, then ACTIVE / PAUSED / COMPLETE;
+    /// mission_mode 1 while in AUTO ([`MissionStore::set_flying`]), else 0.
     pub fn mission_current(&self) -> MISSION_CURRENT_DATA {
         let total = self.items.len().saturating_sub(1) as u16;
+        let mission_state = match (total, self.flight) {
+            (0, _) => MissionState::MISSION_STATE_NO_MISSION,
+            (_, Some(s)) => s,
+            _ => MissionState::MISSION_STATE_NOT_STARTED,
+        };
         MISSION_CURRENT_DATA {
             seq: self.current.unwrap_or(0),
             total,
-            mission_state: if total == 0 {
-                MissionState::MISSION_STATE_NO_MISSION
-            } else {
-                MissionState::MISSION_STATE_NOT_STARTED
-            },
-            mission_mode: 0,
+            mission_state,
+            mission_mode: u8::from(matches!(
+                self.flight,
+                Some(MissionState::MISSION_STATE_ACTIVE | MissionState::MISSION_STATE_COMPLETE)
+            )),
             ..Default::default()
         }
     }

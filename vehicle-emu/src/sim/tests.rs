@@ -1197,3 +1197,171 @@ fn a_dvl_vehicle_reports_its_estimate_and_simstate_the_truth() {
         "{max_err_m} m off after {travelled} m, expected {expected_m} m"
     );
 }
+
+/// Uploads `items` (item 0 home first) as a GCS would: MISSION_COUNT, then each MISSION_ITEM_INT
+/// the vehicle requests, until its MISSION_ACK.
+#[allow(deprecated, clippy::needless_update)] // MISSION_COUNT's extension fields
+fn upload(sim: &mut Sim, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
+    sim.handle(
+        0,
+        &gcs(),
+        &MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: items.len() as u16,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    for _ in 0..10 * items.len() + 10 {
+        let out: Vec<_> = sim.drain_outbox().collect();
+        for o in out {
+            match o.msg {
+                MavMessage::MISSION_REQUEST(r) => {
+                    let mut it = items[r.seq as usize].clone();
+                    it.seq = r.seq;
+                    it.target_system = 1;
+                    it.target_component = 1;
+                    sim.handle(0, &gcs(), &MavMessage::MISSION_ITEM_INT(it));
+                }
+                MavMessage::MISSION_ACK(a) => return a.mavtype,
+                _ => {}
+            }
+        }
+    }
+    panic!("no MISSION_ACK");
+}
+
+/// A waypoint `n`, `e` metres from the sim's origin at `depth_m`, as a ground station sends it.
+fn waypoint(sim: &Sim, n: f64, e: f64, depth_m: f64) -> MISSION_ITEM_INT_DATA {
+    let plane = geodesy::TangentPlane::new(geodesy::GeoOrigin {
+        lat_deg: sim.cfg.origin_lat_deg,
+        lon_deg: sim.cfg.origin_lon_deg,
+    });
+    let (lon, lat) = plane.to_geodetic(n, e);
+    MISSION_ITEM_INT_DATA {
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        x: geodesy::deg_to_e7(lat),
+        y: geodesy::deg_to_e7(lon),
+        z: -depth_m as f32,
+        param2: 0.3,
+        autocontinue: 1,
+        ..Default::default()
+    }
+}
+
+/// Distance from `p` to the segment `a`–`b` (horizontal).
+fn to_segment(p: [f64; 2], a: [f64; 2], b: [f64; 2]) -> f64 {
+    let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 {
+        (((p[0] - a[0]) * dx + (p[1] - a[1]) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    ((p[0] - a[0] - t * dx).powi(2) + (p[1] - a[1] - t * dy).powi(2)).sqrt()
+}
+
+/// AUTO flies an uploaded 6 m square at WPNAV_SPEED 30 cm/s, WPNAV_RADIUS 30 cm on the real
+/// BlueROV2 model: every item reached in order with MISSION_ITEM_REACHED and "Reached command #N",
+/// MISSION_CURRENT following and COMPLETE at the end, never faster than WPNAV_SPEED, on the track
+/// but for the overshoot at each corner (the target stops there; the velocity integrator carrying
+/// the drag does not: 0.70 m here, ArduSub SITL's right-seed maximum was 0.67 m at this speed).
+#[test]
+fn auto_flies_an_uploaded_square_as_ardusub() {
+    let cfg = SimConfig {
+        home_depth_m: 2.0,
+        pos_delay_s: 1.0,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    sim.set_param("WPNAV_SPEED", 30.0).unwrap();
+    sim.set_param("WPNAV_RADIUS", 30.0).unwrap();
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    let corners = [[0.0, 0.0], [6.0, 0.0], [6.0, 6.0], [0.0, 6.0], [0.0, 0.0]];
+    let mut items = vec![waypoint(&sim, 0.0, 0.0, 0.0)];
+    for c in corners {
+        items.push(waypoint(&sim, c[0], c[1], 2.0));
+    }
+    assert_eq!(
+        upload(&mut sim, &items),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    sim.handle(0, &gcs(), &set_mode_cmd(3.0));
+    assert_eq!(sim.autopilot.mode, Mode::Auto);
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed);
+    let (mut reached, mut texts_seen, mut currents) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut max_speed, mut max_off): (f64, f64) = (0.0, 0.0);
+    let mut corner_cut = [f64::INFINITY; 5];
+    let mut worst = ([0.0, 0.0], 0.0);
+    let mut offs = Vec::new();
+    let t0 = sim.time_us();
+    while sim.time_us() - t0 < 200_000_000
+        && sim.mission.mission_current().mission_state != MissionState::MISSION_STATE_COMPLETE
+    {
+        let t = sim.time_us();
+        if t.is_multiple_of(1_000_000) {
+            sim.handle(0, &gcs(), &hb());
+        }
+        if t.is_multiple_of(100_000) {
+            // A GCS in AUTO keeps the pilot-input failsafe fed with neutral sticks.
+            sim.handle(0, &gcs(), &manual(0, 500));
+        }
+        sim.step();
+        for o in sim.drain_outbox() {
+            match o.msg {
+                MavMessage::MISSION_ITEM_REACHED(r) => reached.push(r.seq),
+                MavMessage::MISSION_CURRENT(c) => currents.push(c.seq),
+                MavMessage::STATUSTEXT(s) => texts_seen.push(s.text.to_str().unwrap().to_string()),
+                _ => {}
+            }
+        }
+        let v = sim.vel_ned_mps();
+        max_speed = max_speed.max((v[0] * v[0] + v[1] * v[1]).sqrt());
+        let p = [sim.state.pos_ned_m.x, sim.state.pos_ned_m.y];
+        let off = (0..4)
+            .map(|k| to_segment(p, corners[k], corners[k + 1]))
+            .fold(f64::INFINITY, f64::min);
+        if corners
+            .iter()
+            .all(|c| ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sqrt() > 2.5)
+        {
+            offs.push(off);
+        }
+        if off > max_off {
+            max_off = off;
+            worst = (p, (sim.time_us() - t0) as f64 * 1e-6);
+        }
+        for (k, c) in corners.iter().enumerate() {
+            corner_cut[k] =
+                corner_cut[k].min(((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2)).sqrt());
+        }
+    }
+    let secs = (sim.time_us() - t0) as f64 * 1e-6;
+    println!(
+        "square: {secs:.1} s, max speed {max_speed:.3} m/s, max off-track {max_off:.3} m at {worst:?}, closest to corners {corner_cut:?}"
+    );
+    assert_eq!(reached, vec![1, 2, 3, 4, 5], "{texts_seen:?}");
+    assert!(texts_seen.iter().any(|t| t == "Reached command #5"));
+    assert!(texts_seen.iter().any(|t| t == "Mission: 3 WP"));
+    assert!(
+        currents.contains(&3) && currents.contains(&5),
+        "{currents:?}"
+    );
+    assert_eq!(sim.mission.mission_current().mission_mode, 1);
+    // 24 m at 0.3 m/s is 80 s, plus the stop and start at each corner.
+    assert!(secs > 80.0 && secs < 140.0, "{secs}");
+    assert!(max_speed <= 0.3 * 1.05, "{max_speed}");
+    offs.sort_by(f64::total_cmp);
+    let p95 = offs[offs.len() * 95 / 100];
+    // Measured 0.094 m: the velocity integrator wound along the last leg is across this one
+    // and unwinds at PSC_VELXY_I; the middle of the legs is where that has settled.
+    println!("cross-track p95 {p95:.3} m more than 2.5 m from the corners");
+    assert!(p95 < 0.15, "cross-track p95 {p95} m away from the corners");
+    assert!(max_off < 1.0, "off the track by {max_off} m");
+    // Corners 1..3 passed within the radius (the vehicle lags the target into each stop).
+    for c in &corner_cut[1..4] {
+        assert!(*c < 0.3, "{corner_cut:?}");
+    }
+}
