@@ -34,6 +34,7 @@ use crate::protocol::lockstep::{Hold, Lockstep};
 use crate::protocol::mission_store::MissionStore;
 use crate::protocol::outbox::{Addressee, Outbox, Outgoing, Sender};
 use crate::protocol::params::ParamProtocol;
+use crate::protocol::position_target;
 use crate::protocol::rc::{FromGcs, RcOverrides};
 use crate::protocol::sensors;
 use crate::protocol::signing::{SetupSigning, SigningSetup};
@@ -650,6 +651,9 @@ impl Sim {
         if let Some(req) = commands::decode(from, msg, us, &mut self.counters) {
             self.command(&req);
         }
+        if let Some(t) = position_target::decode(from, msg, us, &mut self.counters) {
+            self.position_target(&t);
+        }
         if let Some(change) = self.param_protocol.handle(
             from,
             msg,
@@ -678,6 +682,30 @@ impl Sim {
             self.outbox.reply(link, reply);
         }
         self.outbox.flush_texts();
+    }
+
+    /// A SET_POSITION_TARGET_* for GUIDED, from the navigation estimate's position and heading
+    /// (ignored outside GUIDED, as ArduSub does).
+    fn position_target(&mut self, t: &position_target::PositionTarget) {
+        if self.autopilot.mode != Mode::Guided {
+            return;
+        }
+        let nav = self.navigation_estimate();
+        let origin = geodesy::GeoOrigin {
+            lat_deg: self.cfg.origin_lat_deg,
+            lon_deg: self.cfg.origin_lon_deg,
+        };
+        let here = [nav.pos_ned_m.x, nav.pos_ned_m.y, nav.pos_ned_m.z];
+        let now_ms = self.now_ms();
+        match t.resolve(here, nav.yaw_rad, origin) {
+            (Some(p), _) => {
+                self.autopilot.guided_set_destination(p);
+            }
+            (None, Some(v)) => {
+                self.autopilot.guided_set_velocity(v, now_ms);
+            }
+            (None, None) => {}
+        }
     }
 
     /// Pilot input accepted from the GCS: the joystick, the failsafe timers, the buttons.

@@ -29,9 +29,14 @@ pub use mavedge::ardusub::Mode;
 /// a number it has no mode for.
 pub fn mode_from_number(n: u32) -> Result<Mode, ModeRefusal> {
     match Mode::from_number(n) {
-        Some(m @ (Mode::Stabilize | Mode::AltHold | Mode::Surface | Mode::Manual | Mode::Auto)) => {
-            Ok(m)
-        }
+        Some(
+            m @ (Mode::Stabilize
+            | Mode::AltHold
+            | Mode::Surface
+            | Mode::Manual
+            | Mode::Auto
+            | Mode::Guided),
+        ) => Ok(m),
         Some(_) => Err(ModeRefusal::NotEmulated(n)),
         None => Err(ModeRefusal::Unknown(n)),
     }
@@ -394,6 +399,8 @@ pub struct Autopilot {
     mission: (Vec<Item>, Option<u16>),
     /// AUTO while in AUTO.
     auto: Option<ModeAuto>,
+    /// GUIDED's navigator and its velocity target while in GUIDED.
+    guided: Option<Guided>,
     pos_xy: PosControlXy,
     /// What the position modes said and did since [`Autopilot::take_auto_output`].
     auto_texts: Vec<Text>,
@@ -416,6 +423,7 @@ impl Autopilot {
             nav: NavInput::default(),
             mission: (Vec::new(), None),
             auto: None,
+            guided: None,
             pos_xy: PosControlXy::default(),
             auto_texts: Vec::new(),
             auto_events: Vec::new(),
@@ -503,6 +511,21 @@ impl Autopilot {
         }
         if mode != Mode::Auto {
             self.auto = None;
+        }
+        if mode == Mode::Guided && self.mode != Mode::Guided {
+            // ModeGuided::init: needs a position; starts holding the stopping point.
+            if !self.nav.position_ok {
+                texts.push(Text::new(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Flight mode change failed",
+                ));
+                return Err(ModeRefusal::InitFailed(number));
+            }
+            self.guided = Some(Guided::new(&self.nav, est.yaw_rad, params));
+            self.pos_xy.reset();
+        }
+        if mode != Mode::Guided {
+            self.guided = None;
         }
         if mode != self.mode {
             self.reset_controllers(est, now_ms);
@@ -605,6 +628,7 @@ impl Autopilot {
                 lateral,
             },
             Mode::Auto => self.auto_run(now_ms, est, gain, params, dt_s),
+            Mode::Guided => self.guided_run(now_ms, est, gain, params, dt_s),
             // STABILIZE, ALT_HOLD, SURFACE: `mode_from_number` admits no other mode.
             _ => {
                 let (roll, pitch, yaw) = self.attitude(now_ms, chans, est, gain);
@@ -759,6 +783,110 @@ impl Autopilot {
         }
     }
 
+    /// GUIDED: `guided_pos_control_run` on the navigator, or `guided_vel_control_run` (the
+    /// velocity target dropped after [`GUIDED_VEL_TIMEOUT_MS`] without a new one).
+    fn guided_run(
+        &mut self,
+        now_ms: u64,
+        est: &Estimate,
+        gain: f64,
+        params: &ParamTable,
+        dt_s: f64,
+    ) -> AxisDemand {
+        let Some(g) = self.guided.as_mut() else {
+            return AxisDemand::default();
+        };
+        let nav = self.nav;
+        let target = match g.velocity {
+            Some((v, since_ms)) if now_ms.saturating_sub(since_ms) <= GUIDED_VEL_TIMEOUT_MS => {
+                g.hold += v * dt_s;
+                wpnav::Target {
+                    pos_ned_m: g.hold,
+                    vel_ned_mps: v,
+                    ..Default::default()
+                }
+            }
+            Some(_) => {
+                // Timed out: stop where the target is.
+                g.velocity = None;
+                wpnav::Target {
+                    pos_ned_m: g.hold,
+                    ..Default::default()
+                }
+            }
+            None if g.velocity_mode => wpnav::Target {
+                pos_ned_m: g.hold,
+                ..Default::default()
+            },
+            None => g.wpnav.update(nav.pos_ned_m, nav.vel_ned_mps, dt_s),
+        };
+        let heading = g.heading_rad;
+        let pc = PosControlParams::from_table(params);
+        let xy = self.pos_xy.update(
+            &target,
+            nav.pos_ned_m,
+            nav.vel_ned_mps,
+            est.yaw_rad,
+            &pc,
+            dt_s,
+        );
+        let wp = WpNavParams::from_table(params);
+        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
+            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
+        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
+        self.depth_target_m = target.pos_ned_m.z;
+        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
+        let yaw = self.yaw_to(heading, est);
+        AxisDemand {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            forward: xy.forward,
+            lateral: xy.lateral,
+        }
+    }
+
+    /// A position target for GUIDED (`guided_set_destination`, NED m; a velocity given with it
+    /// is not used: the leg's own profile sets the speed). False when not in GUIDED.
+    pub fn guided_set_destination(&mut self, pos_ned_m: [f64; 3]) -> bool {
+        let Some(g) = self.guided.as_mut() else {
+            return false;
+        };
+        let dest = nalgebra::Vector3::from(pos_ned_m);
+        if g.velocity_mode || !g.wpnav.reached() {
+            // From a velocity or an interrupted leg: start again from the stopping point.
+            let stop = wpnav::WpNav::stopping_point(
+                &g.wpnav.params,
+                self.nav.pos_ned_m,
+                self.nav.vel_ned_mps,
+            );
+            g.wpnav = wpnav::WpNav::new(g.wpnav.params, stop);
+        }
+        g.velocity = None;
+        g.velocity_mode = false;
+        g.wpnav.set_destination(dest, false);
+        true
+    }
+
+    /// A velocity target for GUIDED (`guided_set_velocity`, NED m/s) at `now_ms`.
+    pub fn guided_set_velocity(&mut self, vel_ned_mps: [f64; 3], now_ms: u64) -> bool {
+        let Some(g) = self.guided.as_mut() else {
+            return false;
+        };
+        if !g.velocity_mode {
+            g.hold = g.wpnav.target().pos_ned_m;
+        }
+        g.velocity_mode = true;
+        g.velocity = Some((nalgebra::Vector3::from(vel_ned_mps), now_ms));
+        true
+    }
+
+    /// GUIDED's navigator while in GUIDED.
+    pub fn guided(&self) -> Option<&Guided> {
+        self.guided.as_ref()
+    }
+
     /// The vertical speed loop of [`Autopilot::depth`] alone: PI on the speed error → throttle.
     fn vel_down_to_throttle(&mut self, vel_down_target: f64, est: &Estimate, dt_s: f64) -> f64 {
         let g = self.gains;
@@ -790,6 +918,35 @@ impl Autopilot {
 impl Default for Autopilot {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// GUIDED_POSVEL_TIMEOUT_MS: a velocity target lasts this long without a new one.
+pub const GUIDED_VEL_TIMEOUT_MS: u64 = 3000;
+
+/// GUIDED's state: the navigator for position targets, or a velocity target and the point it
+/// moves.
+#[derive(Debug, Clone)]
+pub struct Guided {
+    pub wpnav: wpnav::WpNav,
+    velocity_mode: bool,
+    velocity: Option<(nalgebra::Vector3<f64>, u64)>,
+    hold: nalgebra::Vector3<f64>,
+    /// The heading held (the one GUIDED was entered with: yaw targets are not read).
+    heading_rad: f64,
+}
+
+impl Guided {
+    fn new(nav: &NavInput, yaw_rad: f64, params: &ParamTable) -> Self {
+        let p = WpNavParams::from_table(params);
+        let stop = wpnav::WpNav::stopping_point(&p, nav.pos_ned_m, nav.vel_ned_mps);
+        Guided {
+            wpnav: wpnav::WpNav::new(p, stop),
+            velocity_mode: false,
+            velocity: None,
+            hold: stop,
+            heading_rad: yaw_rad,
+        }
     }
 }
 
@@ -838,7 +995,9 @@ mod tests {
         }
         assert_eq!(Mode::Manual.number(), 19);
         assert_eq!(Mode::AltHold.number(), 2);
-        assert_eq!(mode_from_number(4), Err(ModeRefusal::NotEmulated(4)));
+        assert_eq!(mode_from_number(16), Err(ModeRefusal::NotEmulated(16)));
+        assert_eq!(mode_from_number(3), Ok(Mode::Auto));
+        assert_eq!(mode_from_number(4), Ok(Mode::Guided));
         assert_eq!(mode_from_number(99), Err(ModeRefusal::Unknown(99)));
     }
 
@@ -1062,10 +1221,19 @@ mod tests {
         assert!(ap.depth_target_m() > 4.0);
         assert_eq!(ap.mode, Mode::AltHold);
         assert_eq!(
-            ap.set_mode(4, &est, 6000, &mut t),
-            Err(ModeRefusal::NotEmulated(4))
+            ap.set_mode(16, &est, 6000, &mut t),
+            Err(ModeRefusal::NotEmulated(16))
         );
         assert_eq!(t.last().unwrap().text, "Flight mode change failed");
+        // AUTO and GUIDED need a position estimate (none given here): their init fails.
+        assert_eq!(
+            ap.set_mode(3, &est, 6000, &mut t),
+            Err(ModeRefusal::InitFailed(3))
+        );
+        assert_eq!(
+            ap.set_mode(4, &est, 6000, &mut t),
+            Err(ModeRefusal::InitFailed(4))
+        );
         assert_eq!(ap.mode, Mode::AltHold);
     }
 }

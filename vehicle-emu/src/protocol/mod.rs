@@ -4,6 +4,7 @@
 //!
 //! - `rc`: MANUAL_CONTROL, RC_CHANNELS_OVERRIDE, the GCS's HEARTBEAT (only from SYSID_MYGCS);
 //! - `commands`: COMMAND_LONG/INT and SET_MODE decoded to a command for the vehicle, answered with COMMAND_ACK;
+//! - `position_target`: SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT as ArduSub's GUIDED takes them;
 //! - `params`: PARAM_REQUEST_LIST (a paced stream), PARAM_REQUEST_READ (a limit per instant), PARAM_SET;
 //! - `mission_store`: the MISSION_* upload, download and clear, with the upload's resend and timeout;
 //! - `streams`: the telemetry schedules per link, REQUEST_DATA_STREAM, and the message builders;
@@ -20,6 +21,7 @@ pub mod lockstep;
 pub mod mission_store;
 pub mod outbox;
 pub mod params;
+pub mod position_target;
 pub mod rc;
 pub mod sensors;
 pub mod signing;

@@ -1365,3 +1365,95 @@ fn auto_flies_an_uploaded_square_as_ardusub() {
         assert!(*c < 0.3, "{corner_cut:?}");
     }
 }
+
+fn position_target(frame: MavFrame, mask: u16, xyz: [f32; 3], v: [f32; 3]) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: frame,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        x: xyz[0],
+        y: xyz[1],
+        z: xyz[2],
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        ..Default::default()
+    })
+}
+
+/// GUIDED as ArduSub's: refused without a position estimate; a SET_POSITION_TARGET_LOCAL_NED
+/// position (pymavlink's position-only mask) is flown to and held; outside GUIDED it changes
+/// nothing; a velocity target moves the vehicle and stops 3 s after the last one.
+#[test]
+fn guided_flies_to_a_position_target_and_holds_it() {
+    let cfg = SimConfig {
+        home_depth_m: 2.0,
+        pos_delay_s: 5.0,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    sim.handle(0, &gcs(), &set_mode_cmd(4.0));
+    assert_ne!(sim.autopilot.mode, Mode::Guided, "no position yet");
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    sim.handle(0, &gcs(), &arm_cmd());
+    // Outside GUIDED a target changes nothing.
+    sim.handle(
+        0,
+        &gcs(),
+        &position_target(
+            MavFrame::MAV_FRAME_LOCAL_NED,
+            3576,
+            [5.0, 3.0, 2.5],
+            [0.0; 3],
+        ),
+    );
+    sim.handle(0, &gcs(), &set_mode_cmd(4.0));
+    assert_eq!(sim.autopilot.mode, Mode::Guided);
+    fly_sticks(&mut sim, 2.0, 0, 500, 0);
+    assert!(
+        sim.state.pos_ned_m.xy().norm() < 0.2,
+        "{:?}",
+        sim.state.pos_ned_m
+    );
+    sim.handle(
+        0,
+        &gcs(),
+        &position_target(
+            MavFrame::MAV_FRAME_LOCAL_NED,
+            3576,
+            [5.0, 3.0, 2.5],
+            [0.0; 3],
+        ),
+    );
+    fly_sticks(&mut sim, 40.0, 0, 500, 0);
+    let p = sim.state.pos_ned_m;
+    let off = (p - nalgebra::Vector3::new(5.0, 3.0, 2.5)).norm();
+    assert!(off < 0.3, "at {p:?}, {off} m from the target");
+    // A body-frame velocity target (forward 0.3 m/s, heading north), then silence: it stops.
+    sim.handle(
+        0,
+        &gcs(),
+        &position_target(
+            MavFrame::MAV_FRAME_BODY_NED,
+            3527,
+            [0.0; 3],
+            [0.3, 0.0, 0.0],
+        ),
+    );
+    let x0 = sim.state.pos_ned_m.x;
+    fly_sticks(&mut sim, 10.0, 0, 500, 0);
+    let moved = sim.state.pos_ned_m.x - x0;
+    assert!(
+        moved > 0.4 && moved < 1.5,
+        "moved {moved} m in 3 s of target and 7 s of timeout"
+    );
+    // The target moved 3 s × 0.3 m/s = 0.9 m, then stopped: the vehicle settles there.
+    fly_sticks(&mut sim, 20.0, 0, 500, 0);
+    let settled = sim.state.pos_ned_m.x - x0;
+    assert!(
+        (settled - 0.9).abs() < 0.3,
+        "settled {settled} m from the start, not 0.9"
+    );
+}
