@@ -26,6 +26,18 @@ from emu_interop import arm_with_retry, boot  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 M = mavutil.mavlink
+
+_observe = emu_interop.Gcs.observe
+
+
+def observe(self, msg):
+    """Gcs.observe, also keeping every MISSION_ITEM_REACHED (some arrive while a helper waits)."""
+    _observe(self, msg)
+    if msg.get_type() == "MISSION_ITEM_REACHED":
+        self.__dict__.setdefault("reached_log", []).append((self.t_ms, msg.seq))
+
+
+emu_interop.Gcs.observe = observe
 EARTH_R_M = 6378100.0  # ArduPilot's RADIUS_OF_EARTH
 
 
@@ -118,20 +130,20 @@ def fly(port, mission_fn, wpnav_speed, wpnav_radius, sim_limit_ms):
     while armed_ms is not None and g.t_ms - armed_ms < sim_limit_ms:
         for m in g.pump():
             t = m.get_type()
-            if t == "MISSION_ITEM_REACHED":
-                reached.append(m.seq)
-                reached_s.append(round((g.t_ms - armed_ms) / 1000.0, 1))
-                if m.seq == last_seq:
-                    end_ms = g.t_ms
-            elif t == "MISSION_CURRENT":
+            if t == "MISSION_CURRENT":
                 if not currents or currents[-1] != m.seq:
                     currents.append(m.seq)
             elif t == "SIMSTATE":
                 p = local(origin, m.lat * 1e-7, m.lng * 1e-7)
                 errs.append(min(to_segment(p, a, b) for a, b in zip(track, track[1:])))
-        if end_ms is not None:
+        log = g.__dict__.get("reached_log", [])
+        if any(seq == last_seq for (_, seq) in log):
+            end_ms = max(t for (t, seq) in log if seq == last_seq)
             break
     g.wait_sim(1000)
+    for (t, seq) in g.__dict__.get("reached_log", []):
+        reached.append(seq)
+        reached_s.append(None if armed_ms is None else round((t - armed_ms) / 1000.0, 1))
     state = g.last.get("MISSION_CURRENT")
     errs.sort()
     q = (lambda f: errs[min(len(errs) - 1, int(f * len(errs)))]) if errs else (lambda f: None)

@@ -65,7 +65,7 @@ impl WpNavParams {
             accel_mpss: accel,
             accel_z_mpss: cm(P::WpnavAccelZ).max(0.5),
             // "if (!is_positive(_wp_jerk)) _wp_jerk.set(get_wp_acceleration())"
-            jerk_mpsss: if jerk > 0.0 { jerk as f64 } else { accel },
+            jerk_mpsss: if jerk > 0.0 { jerk } else { accel },
             radius_m: cm(P::WpnavRadius).max(RADIUS_MIN_M),
             pos_xy_p: t.get(P::PscPosxyP) as f64,
         }

@@ -1231,7 +1231,9 @@ fn upload(sim: &mut Sim, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
     panic!("no MISSION_ACK");
 }
 
-/// A waypoint `n`, `e` metres from the sim's origin at `depth_m`, as a ground station sends it.
+/// A waypoint `n`, `e` metres from the sim's origin at `depth_m`, as a ground station sends it
+/// (QGroundControl's relative-altitude INT frame, deprecated in MAVLink, still what it sends).
+#[allow(deprecated)]
 fn waypoint(sim: &Sim, n: f64, e: f64, depth_m: f64) -> MISSION_ITEM_INT_DATA {
     let plane = geodesy::TangentPlane::new(geodesy::GeoOrigin {
         lat_deg: sim.cfg.origin_lat_deg,
@@ -1386,6 +1388,7 @@ fn position_target(frame: MavFrame, mask: u16, xyz: [f32; 3], v: [f32; 3]) -> Ma
 /// position (pymavlink's position-only mask) is flown to and held; outside GUIDED it changes
 /// nothing; a velocity target moves the vehicle and stops 3 s after the last one.
 #[test]
+#[allow(deprecated)] // MAV_FRAME_BODY_NED: what ArduSub takes
 fn guided_flies_to_a_position_target_and_holds_it() {
     let cfg = SimConfig {
         home_depth_m: 2.0,
@@ -1455,5 +1458,86 @@ fn guided_flies_to_a_position_target_and_holds_it() {
     assert!(
         (settled - 0.9).abs() < 0.3,
         "settled {settled} m from the start, not 0.9"
+    );
+}
+
+/// The acceptance flight in-process: the waypoints of a QGroundControl plan (SUBSWEEP_AUTO_WPS: a
+/// JSON list of [lat, lon, alt], e.g. from `planner plan … --qgc`) uploaded and flown in AUTO at
+/// WPNAV_SPEED 30 cm/s, WPNAV_RADIUS 30 cm; prints the mission time and the true cross-track error.
+/// `SUBSWEEP_AUTO_WPS=wps.json cargo test -p vehicle-emu --lib auto_plan -- --ignored --nocapture`.
+#[test]
+#[ignore]
+#[allow(deprecated)]
+fn auto_plan_from_env() {
+    let path = std::env::var("SUBSWEEP_AUTO_WPS").expect("SUBSWEEP_AUTO_WPS=FILE");
+    let wps: Vec<[f64; 3]> = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let cfg = SimConfig {
+        pos_delay_s: 1.0,
+        ..Default::default()
+    };
+    let mut sim = Sim::new(cfg, Default::default());
+    sim.set_param("WPNAV_SPEED", 30.0).unwrap();
+    sim.set_param("WPNAV_RADIUS", 30.0).unwrap();
+    fly_sticks(&mut sim, 3.0, 0, 500, 0);
+    let plane = geodesy::GeoOrigin {
+        lat_deg: sim.cfg.origin_lat_deg,
+        lon_deg: sim.cfg.origin_lon_deg,
+    };
+    let mut items = vec![waypoint(&sim, 0.0, 0.0, 0.0)];
+    let mut track = Vec::new();
+    for w in &wps {
+        items.push(MISSION_ITEM_INT_DATA {
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            x: geodesy::deg_to_e7(w[0]),
+            y: geodesy::deg_to_e7(w[1]),
+            z: w[2] as f32,
+            param2: 0.3,
+            autocontinue: 1,
+            ..Default::default()
+        });
+        track.push(geodesy::ardupilot_offset_m(plane, w[1], w[0]));
+    }
+    assert_eq!(
+        upload(&mut sim, &items),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    sim.handle(0, &gcs(), &set_mode_cmd(3.0));
+    sim.handle(0, &gcs(), &arm_cmd());
+    assert!(sim.autopilot.armed && sim.autopilot.mode == Mode::Auto);
+    let t0 = sim.time_us();
+    let mut errs = Vec::new();
+    let mut k = 0u64;
+    while sim.mission.mission_current().mission_state != MissionState::MISSION_STATE_COMPLETE
+        && sim.time_us() - t0 < 20_000_000_000
+    {
+        let t = sim.time_us();
+        if t.is_multiple_of(1_000_000) {
+            sim.handle(0, &gcs(), &hb());
+        }
+        if t.is_multiple_of(100_000) {
+            sim.handle(0, &gcs(), &manual(0, 500));
+        }
+        sim.step();
+        sim.drain_outbox().for_each(drop);
+        k += 1;
+        if k.is_multiple_of(40) && sim.mission.mission_current().seq >= 2 {
+            let p = [sim.state.pos_ned_m.x, sim.state.pos_ned_m.y];
+            let e = track
+                .windows(2)
+                .map(|w| to_segment(p, w[0], w[1]))
+                .fold(f64::INFINITY, f64::min);
+            errs.push(e);
+        }
+    }
+    let secs = (sim.time_us() - t0) as f64 * 1e-6;
+    errs.sort_by(f64::total_cmp);
+    let q = |f: f64| errs[((errs.len() as f64 * f) as usize).min(errs.len() - 1)];
+    println!(
+        "AUTO: {} waypoints, {secs:.0} s, cross-track p50 {:.3} p95 {:.3} max {:.3} m (true position, from item 1 on)",
+        wps.len(),
+        q(0.5),
+        q(0.95),
+        errs[errs.len() - 1]
     );
 }
