@@ -13,6 +13,7 @@ pub mod failsafe;
 pub mod mode_auto;
 pub mod param_table;
 pub mod pos_control;
+pub mod text;
 pub mod wpnav;
 
 use crate::autopilot::mode_auto::{Event as AutoEvent, Item, ModeAuto, NavInput};
@@ -53,21 +54,7 @@ pub enum ModeRefusal {
     InitFailed(u32),
 }
 
-/// A STATUSTEXT to send to every link.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Text {
-    pub severity: MavSeverity,
-    pub text: String,
-}
-
-impl Text {
-    pub fn new(severity: MavSeverity, text: impl Into<String>) -> Self {
-        Text {
-            severity,
-            text: text.into(),
-        }
-    }
-}
+pub use text::Text;
 
 /// What the AHRS would report: the truth state seen through ArduSub's frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]

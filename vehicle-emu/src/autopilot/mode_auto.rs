@@ -23,7 +23,7 @@
 //! Not emulated: splines, circles, NAV_LAND (surface), ROI, terrain frames; they are skipped as an
 //! unknown command is ("Skipping invalid cmd #id").
 
-use crate::autopilot::Text;
+use crate::autopilot::text::Text;
 use crate::autopilot::wpnav::{Target, WpNav, WpNavParams};
 use mavlink::dialects::ardupilotmega::{MISSION_ITEM_INT_DATA, MavCmd, MavFrame, MavSeverity};
 use nalgebra::Vector3;
