@@ -10,9 +10,16 @@
 //! `Attitude.cpp` (`get_pilot_desired_climb_rate`), `AP_Arming`, `GCS_MAVLink_Sub.cpp`.
 
 pub mod failsafe;
+pub mod mode_auto;
 pub mod param_table;
+pub mod pos_control;
+pub mod text;
+pub mod wpnav;
 
+use crate::autopilot::mode_auto::{Event as AutoEvent, Item, ModeAuto, NavInput};
 use crate::autopilot::param_table::{P, ParamTable};
+use crate::autopilot::pos_control::{PosControlParams, PosControlXy};
+use crate::autopilot::wpnav::WpNavParams;
 use crate::model::mixer::AxisDemand;
 use mavlink::dialects::ardupilotmega::MavSeverity;
 
@@ -23,7 +30,14 @@ pub use mavedge::ardusub::Mode;
 /// a number it has no mode for.
 pub fn mode_from_number(n: u32) -> Result<Mode, ModeRefusal> {
     match Mode::from_number(n) {
-        Some(m @ (Mode::Stabilize | Mode::AltHold | Mode::Surface | Mode::Manual)) => Ok(m),
+        Some(
+            m @ (Mode::Stabilize
+            | Mode::AltHold
+            | Mode::Surface
+            | Mode::Manual
+            | Mode::Auto
+            | Mode::Guided),
+        ) => Ok(m),
         Some(_) => Err(ModeRefusal::NotEmulated(n)),
         None => Err(ModeRefusal::Unknown(n)),
     }
@@ -36,23 +50,11 @@ pub enum ModeRefusal {
     NotEmulated(u32),
     /// No ArduSub mode has this number.
     Unknown(u32),
+    /// The mode's `init` failed (AUTO: no position estimate, or no mission).
+    InitFailed(u32),
 }
 
-/// A STATUSTEXT to send to every link.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Text {
-    pub severity: MavSeverity,
-    pub text: String,
-}
-
-impl Text {
-    pub fn new(severity: MavSeverity, text: impl Into<String>) -> Self {
-        Text {
-            severity,
-            text: text.into(),
-        }
-    }
-}
+pub use text::Text;
 
 /// What the AHRS would report: the truth state seen through ArduSub's frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -378,6 +380,18 @@ pub struct Autopilot {
     vel_z_integral: f64,
     /// Last demand sent to the mixer (for telemetry).
     pub last_demand: AxisDemand,
+    /// The navigation estimate the position modes fly on ([`Autopilot::set_navigation`]).
+    nav: NavInput,
+    /// The mission AUTO would fly, with the seq to resume from ([`Autopilot::load_mission`]).
+    mission: (Vec<Item>, Option<u16>),
+    /// AUTO while in AUTO.
+    auto: Option<ModeAuto>,
+    /// GUIDED's navigator and its velocity target while in GUIDED.
+    guided: Option<Guided>,
+    pos_xy: PosControlXy,
+    /// What the position modes said and did since [`Autopilot::take_auto_output`].
+    auto_texts: Vec<Text>,
+    auto_events: Vec<AutoEvent>,
 }
 
 impl Autopilot {
@@ -393,7 +407,38 @@ impl Autopilot {
             climbing: false,
             vel_z_integral: 0.0,
             last_demand: AxisDemand::default(),
+            nav: NavInput::default(),
+            mission: (Vec::new(), None),
+            auto: None,
+            guided: None,
+            pos_xy: PosControlXy::default(),
+            auto_texts: Vec::new(),
+            auto_events: Vec::new(),
         }
+    }
+
+    /// The navigation estimate for this period (LOCAL_POSITION_NED's, before its noise).
+    pub fn set_navigation(&mut self, nav: NavInput) {
+        self.nav = nav;
+    }
+
+    /// The stored mission as AUTO reads it (without home) and MISSION_CURRENT's seq to resume
+    /// from; taken by the next change to AUTO.
+    pub fn load_mission(&mut self, items: Vec<Item>, resume_seq: Option<u16>) {
+        self.mission = (items, resume_seq);
+    }
+
+    /// STATUSTEXTs and mission events of the position modes since the last call.
+    pub fn take_auto_output(&mut self) -> (Vec<Text>, Vec<AutoEvent>) {
+        (
+            std::mem::take(&mut self.auto_texts),
+            std::mem::take(&mut self.auto_events),
+        )
+    }
+
+    /// AUTO's mission runner while in AUTO.
+    pub fn auto(&self) -> Option<&ModeAuto> {
+        self.auto.as_ref()
     }
 
     /// `set_mode`: the mode's init resets its controllers to the current state.
@@ -402,6 +447,18 @@ impl Autopilot {
         number: u32,
         est: &Estimate,
         now_ms: u64,
+        texts: &mut Vec<Text>,
+    ) -> Result<Mode, ModeRefusal> {
+        self.set_mode_with(number, est, now_ms, &ParamTable::new(1), texts)
+    }
+
+    /// [`Autopilot::set_mode`] with the parameters the position modes start from (WPNAV_*).
+    pub fn set_mode_with(
+        &mut self,
+        number: u32,
+        est: &Estimate,
+        now_ms: u64,
+        params: &ParamTable,
         texts: &mut Vec<Text>,
     ) -> Result<Mode, ModeRefusal> {
         let mode = match mode_from_number(number) {
@@ -416,6 +473,47 @@ impl Autopilot {
                 return Err(e);
             }
         };
+        if mode == Mode::Auto && self.mode != Mode::Auto {
+            let (items, resume) = std::mem::take(&mut self.mission);
+            match ModeAuto::start(
+                items,
+                resume,
+                &self.nav,
+                est.yaw_rad,
+                WpNavParams::from_table(params),
+                &mut self.auto_texts,
+                &mut self.auto_events,
+            ) {
+                Ok(a) => self.auto = Some(a),
+                Err(why) => {
+                    tracing::warn!(?why, "AUTO refused");
+                    texts.push(Text::new(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Flight mode change failed",
+                    ));
+                    return Err(ModeRefusal::InitFailed(number));
+                }
+            }
+            self.pos_xy.reset();
+        }
+        if mode != Mode::Auto {
+            self.auto = None;
+        }
+        if mode == Mode::Guided && self.mode != Mode::Guided {
+            // ModeGuided::init: needs a position; starts holding the stopping point.
+            if !self.nav.position_ok {
+                texts.push(Text::new(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    "Flight mode change failed",
+                ));
+                return Err(ModeRefusal::InitFailed(number));
+            }
+            self.guided = Some(Guided::new(&self.nav, est.yaw_rad, params));
+            self.pos_xy.reset();
+        }
+        if mode != Mode::Guided {
+            self.guided = None;
+        }
         if mode != self.mode {
             self.reset_controllers(est, now_ms);
             tracing::info!(from = self.mode.name(), to = mode.name(), "mode change");
@@ -466,6 +564,10 @@ impl Autopilot {
         }
         self.armed = true;
         self.reset_controllers(est, now_ms);
+        if let Some(a) = self.auto.as_mut() {
+            a.restart_leg(&self.nav, est.yaw_rad);
+            self.pos_xy.reset();
+        }
         texts.push(Text::new(MavSeverity::MAV_SEVERITY_INFO, "Arming motors"));
         tracing::info!(now_ms, "armed");
         Ok(())
@@ -512,6 +614,8 @@ impl Autopilot {
                 forward,
                 lateral,
             },
+            Mode::Auto => self.auto_run(now_ms, est, gain, params, dt_s),
+            Mode::Guided => self.guided_run(now_ms, est, gain, params, dt_s),
             // STABILIZE, ALT_HOLD, SURFACE: `mode_from_number` admits no other mode.
             _ => {
                 let (roll, pitch, yaw) = self.attitude(now_ms, chans, est, gain);
@@ -619,6 +723,174 @@ impl Autopilot {
         (-(g.vel_z_p * err + g.vel_z_i * self.vel_z_integral)).clamp(-1.0, 1.0)
     }
 
+    /// `auto_wp_run`: the mission's navigator, the position controller to forward/lateral
+    /// (`translate_wpnav_rp`), the depth to the target's, level, heading from the mission.
+    fn auto_run(
+        &mut self,
+        now_ms: u64,
+        est: &Estimate,
+        gain: f64,
+        params: &ParamTable,
+        dt_s: f64,
+    ) -> AxisDemand {
+        let Some(auto) = self.auto.as_mut() else {
+            return AxisDemand::default();
+        };
+        let nav = self.nav;
+        let (target, heading) = auto.update(
+            now_ms,
+            &nav,
+            dt_s,
+            &mut self.auto_texts,
+            &mut self.auto_events,
+        );
+        let pc = PosControlParams::from_table(params);
+        let xy = self.pos_xy.update(
+            &target,
+            nav.pos_ned_m,
+            nav.vel_ned_mps,
+            est.yaw_rad,
+            &pc,
+            dt_s,
+        );
+        let wp = auto.wpnav.params;
+        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
+            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
+        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
+        self.depth_target_m = target.pos_ned_m.z;
+        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
+        let yaw = self.yaw_to(heading, est);
+        AxisDemand {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            forward: xy.forward,
+            lateral: xy.lateral,
+        }
+    }
+
+    /// GUIDED: `guided_pos_control_run` on the navigator, or `guided_vel_control_run` (the
+    /// velocity target dropped after [`GUIDED_VEL_TIMEOUT_MS`] without a new one).
+    fn guided_run(
+        &mut self,
+        now_ms: u64,
+        est: &Estimate,
+        gain: f64,
+        params: &ParamTable,
+        dt_s: f64,
+    ) -> AxisDemand {
+        let Some(g) = self.guided.as_mut() else {
+            return AxisDemand::default();
+        };
+        let nav = self.nav;
+        let target = match g.velocity {
+            Some((v, since_ms)) if now_ms.saturating_sub(since_ms) <= GUIDED_VEL_TIMEOUT_MS => {
+                g.hold += v * dt_s;
+                wpnav::Target {
+                    pos_ned_m: g.hold,
+                    vel_ned_mps: v,
+                    ..Default::default()
+                }
+            }
+            Some(_) => {
+                // Timed out: stop where the target is.
+                g.velocity = None;
+                wpnav::Target {
+                    pos_ned_m: g.hold,
+                    ..Default::default()
+                }
+            }
+            None if g.velocity_mode => wpnav::Target {
+                pos_ned_m: g.hold,
+                ..Default::default()
+            },
+            None => g.wpnav.update(nav.pos_ned_m, nav.vel_ned_mps, dt_s),
+        };
+        let heading = g.heading_rad;
+        let pc = PosControlParams::from_table(params);
+        let xy = self.pos_xy.update(
+            &target,
+            nav.pos_ned_m,
+            nav.vel_ned_mps,
+            est.yaw_rad,
+            &pc,
+            dt_s,
+        );
+        let wp = WpNavParams::from_table(params);
+        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
+            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
+        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
+        self.depth_target_m = target.pos_ned_m.z;
+        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
+        let yaw = self.yaw_to(heading, est);
+        AxisDemand {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            forward: xy.forward,
+            lateral: xy.lateral,
+        }
+    }
+
+    /// A position target for GUIDED (`guided_set_destination`, NED m; a velocity given with it
+    /// is not used: the leg's own profile sets the speed). False when not in GUIDED.
+    pub fn guided_set_destination(&mut self, pos_ned_m: [f64; 3]) -> bool {
+        let Some(g) = self.guided.as_mut() else {
+            return false;
+        };
+        let dest = nalgebra::Vector3::from(pos_ned_m);
+        if g.velocity_mode || !g.wpnav.reached() {
+            // From a velocity or an interrupted leg: start again from the stopping point.
+            let stop = wpnav::WpNav::stopping_point(
+                &g.wpnav.params,
+                self.nav.pos_ned_m,
+                self.nav.vel_ned_mps,
+            );
+            g.wpnav = wpnav::WpNav::new(g.wpnav.params, stop);
+        }
+        g.velocity = None;
+        g.velocity_mode = false;
+        g.wpnav.set_destination(dest, false);
+        true
+    }
+
+    /// A velocity target for GUIDED (`guided_set_velocity`, NED m/s) at `now_ms`.
+    pub fn guided_set_velocity(&mut self, vel_ned_mps: [f64; 3], now_ms: u64) -> bool {
+        let Some(g) = self.guided.as_mut() else {
+            return false;
+        };
+        if !g.velocity_mode {
+            g.hold = g.wpnav.target().pos_ned_m;
+        }
+        g.velocity_mode = true;
+        g.velocity = Some((nalgebra::Vector3::from(vel_ned_mps), now_ms));
+        true
+    }
+
+    /// GUIDED's navigator while in GUIDED.
+    pub fn guided(&self) -> Option<&Guided> {
+        self.guided.as_ref()
+    }
+
+    /// The vertical speed loop of [`Autopilot::depth`] alone: PI on the speed error → throttle.
+    fn vel_down_to_throttle(&mut self, vel_down_target: f64, est: &Estimate, dt_s: f64) -> f64 {
+        let g = self.gains;
+        let err = vel_down_target - est.vel_down_mps;
+        self.vel_z_integral = (self.vel_z_integral + err * dt_s).clamp(-0.5, 0.5);
+        (-(g.vel_z_p * err + g.vel_z_i * self.vel_z_integral)).clamp(-1.0, 1.0)
+    }
+
+    /// Yaw demand holding `heading_rad` (`input_euler_angle_roll_pitch_yaw`).
+    fn yaw_to(&mut self, heading_rad: f64, est: &Estimate) -> f64 {
+        let g = self.gains;
+        self.heading_target_rad = heading_rad;
+        let rate =
+            (g.angle_p * wrap_pi(heading_rad - est.yaw_rad)).clamp(-g.yaw_rate_max, g.yaw_rate_max);
+        (g.rate_yaw_ff * rate + g.rate_yaw_p * (rate - est.rates_radps[2])).clamp(-1.0, 1.0)
+    }
+
     /// Depth being held (m, positive down), for tests and telemetry.
     pub fn depth_target_m(&self) -> f64 {
         self.depth_target_m
@@ -633,6 +905,35 @@ impl Autopilot {
 impl Default for Autopilot {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// GUIDED_POSVEL_TIMEOUT_MS: a velocity target lasts this long without a new one.
+pub const GUIDED_VEL_TIMEOUT_MS: u64 = 3000;
+
+/// GUIDED's state: the navigator for position targets, or a velocity target and the point it
+/// moves.
+#[derive(Debug, Clone)]
+pub struct Guided {
+    pub wpnav: wpnav::WpNav,
+    velocity_mode: bool,
+    velocity: Option<(nalgebra::Vector3<f64>, u64)>,
+    hold: nalgebra::Vector3<f64>,
+    /// The heading held (the one GUIDED was entered with: yaw targets are not read).
+    heading_rad: f64,
+}
+
+impl Guided {
+    fn new(nav: &NavInput, yaw_rad: f64, params: &ParamTable) -> Self {
+        let p = WpNavParams::from_table(params);
+        let stop = wpnav::WpNav::stopping_point(&p, nav.pos_ned_m, nav.vel_ned_mps);
+        Guided {
+            wpnav: wpnav::WpNav::new(p, stop),
+            velocity_mode: false,
+            velocity: None,
+            hold: stop,
+            heading_rad: yaw_rad,
+        }
     }
 }
 
@@ -681,7 +982,9 @@ mod tests {
         }
         assert_eq!(Mode::Manual.number(), 19);
         assert_eq!(Mode::AltHold.number(), 2);
-        assert_eq!(mode_from_number(4), Err(ModeRefusal::NotEmulated(4)));
+        assert_eq!(mode_from_number(16), Err(ModeRefusal::NotEmulated(16)));
+        assert_eq!(mode_from_number(3), Ok(Mode::Auto));
+        assert_eq!(mode_from_number(4), Ok(Mode::Guided));
         assert_eq!(mode_from_number(99), Err(ModeRefusal::Unknown(99)));
     }
 
@@ -905,10 +1208,19 @@ mod tests {
         assert!(ap.depth_target_m() > 4.0);
         assert_eq!(ap.mode, Mode::AltHold);
         assert_eq!(
-            ap.set_mode(4, &est, 6000, &mut t),
-            Err(ModeRefusal::NotEmulated(4))
+            ap.set_mode(16, &est, 6000, &mut t),
+            Err(ModeRefusal::NotEmulated(16))
         );
         assert_eq!(t.last().unwrap().text, "Flight mode change failed");
+        // AUTO and GUIDED need a position estimate (none given here): their init fails.
+        assert_eq!(
+            ap.set_mode(3, &est, 6000, &mut t),
+            Err(ModeRefusal::InitFailed(3))
+        );
+        assert_eq!(
+            ap.set_mode(4, &est, 6000, &mut t),
+            Err(ModeRefusal::InitFailed(4))
+        );
         assert_eq!(ap.mode, Mode::AltHold);
     }
 }
