@@ -42,6 +42,10 @@ pub const QUANTISATION_MARGIN_US: f64 = 1.0;
 /// full stick is 4e-10 µs of PWM, far below the microsecond ArduSub truncates to.
 pub const AXIS_TOLERANCE: f64 = 1e-12;
 
+/// Half-width in demand of the bracket a later Gauss–Seidel pass tries first around the
+/// last pass's answer (the coupling between the axes moves it by far less).
+const NEAR_BRACKET: f64 = 1e-4;
+
 /// What lies between an axis demand and the body force; see the module doc.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ActuatorModel {
@@ -197,11 +201,14 @@ impl ActuatorModel {
         // bisection per axis is exact; the axes couple through the curve's nonlinearity
         // and the forward/reverse asymmetry, and a few Gauss–Seidel passes settle it.
         let mut u = [0.0; 2];
-        for _ in 0..12 {
+        for pass in 0..12 {
             let before = u;
             for a in 0..2 {
                 u[a] = if target[a] == 0.0 || !target[a].is_finite() {
                     0.0
+                } else if pass > 0 {
+                    // The last pass's answer is close: bracket the root around it first.
+                    self.solve_axis_near(a, u, target[a], before[a])
                 } else {
                     self.solve_axis(a, u, target[a])
                 };
@@ -223,7 +230,7 @@ impl ActuatorModel {
     /// width takes 40), and a bisection step whenever the bracket fails to halve over two
     /// steps keeps the worst case that of the bisection (the dead band's flat edge).
     fn solve_axis(&self, a: usize, mut u: [f64; 2], target: f64) -> f64 {
-        let (mut lo, mut hi) = if target > 0.0 {
+        let (lo, hi) = if target > 0.0 {
             (0.0, 1.0)
         } else {
             (-1.0, 0.0)
@@ -234,7 +241,7 @@ impl ActuatorModel {
         };
         // g(lo) < 0 ≤ g(hi) throughout, as a bisection keeps it: the end at full authority
         // is evaluated first and gives as much as there is when it cannot reach the target.
-        let (mut g_lo, mut g_hi);
+        let (g_lo, g_hi);
         if target > 0.0 {
             g_hi = g(hi);
             if g_hi <= 0.0 {
@@ -258,6 +265,48 @@ impl ActuatorModel {
                 -AXIS_TOLERANCE
             };
         }
+        self.refine_axis(a, u, target, [lo, hi], [g_lo, g_hi])
+    }
+
+    /// As [`Self::solve_axis`], first within ±[`NEAR_BRACKET`] of `near` (the previous
+    /// Gauss–Seidel pass's answer, which the coupling moves only a little): two
+    /// evaluations bracket the root there and a few more settle it. Falls back to the
+    /// whole half-range when the root is not in that bracket.
+    fn solve_axis_near(&self, a: usize, mut u: [f64; 2], target: f64, near: f64) -> f64 {
+        let (lim_lo, lim_hi) = if target > 0.0 {
+            (0.0, 1.0)
+        } else {
+            (-1.0, 0.0)
+        };
+        let lo = (near - NEAR_BRACKET).max(lim_lo);
+        let hi = (near + NEAR_BRACKET).min(lim_hi);
+        // Only strictly inside the half-range: its ends are solve_axis's special cases.
+        if lo > lim_lo && hi < lim_hi {
+            u[a] = lo;
+            let g_lo = self.force_n(u)[a] - target;
+            u[a] = hi;
+            let g_hi = self.force_n(u)[a] - target;
+            if g_lo < 0.0 && g_hi >= 0.0 {
+                return self.refine_axis(a, u, target, [lo, hi], [g_lo, g_hi]);
+            }
+        }
+        self.solve_axis(a, u, target)
+    }
+
+    /// Illinois false position with bisection safeguard on `[lo, hi]`, where
+    /// g(lo) < 0 ≤ g(hi) for g(x) = force on axis `a` at demand x − `target`.
+    fn refine_axis(
+        &self,
+        a: usize,
+        mut u: [f64; 2],
+        target: f64,
+        [mut lo, mut hi]: [f64; 2],
+        [mut g_lo, mut g_hi]: [f64; 2],
+    ) -> f64 {
+        let mut g = |x: f64| {
+            u[a] = x;
+            self.force_n(u)[a] - target
+        };
         // Which end false position kept last time (−1 lo, +1 hi), for Illinois' halving.
         let mut kept = 0i8;
         let mut width_before = [f64::INFINITY; 2];
