@@ -5,60 +5,11 @@
 
 mod common;
 
-use common::{ChildGuard, bin, free_udp_port, params, python, repo_root};
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Command, Stdio};
 
 /// Starts auto_mission.py with `args`, then the emulator sending to it at `speedup`.
 fn run(args: &[&str], speedup: f64, extra: &[&str]) -> Value {
-    let port = free_udp_port();
-    let script = repo_root().join("tests/python/auto_mission.py");
-    let mut py = Command::new(python())
-        .arg(&script)
-        .arg(args[0])
-        .arg(port.to_string())
-        .args(&args[1..])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start python");
-    let mut py_err = BufReader::new(py.stderr.take().unwrap());
-    let mut py_out = py.stdout.take().unwrap();
-    let mut py = ChildGuard(py);
-    let mut line = String::new();
-    loop {
-        line.clear();
-        let n = py_err.read_line(&mut line).expect("python stderr");
-        assert!(n > 0, "python exited before it was ready");
-        if line.trim() == "READY" {
-            break;
-        }
-    }
-    let emu = Command::new(bin("vehicle-emu"))
-        .args(["--out", &format!("udpout:127.0.0.1:{port}")])
-        .args(["--speedup", &speedup.to_string()])
-        .arg("--params")
-        .arg(params("vehicle/bluerov2.toml"))
-        .args(extra)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start vehicle-emu");
-    let _emu = ChildGuard(emu);
-    let mut out = String::new();
-    py_out.read_to_string(&mut out).expect("python stdout");
-    let mut rest = String::new();
-    let _ = py_err.read_to_string(&mut rest);
-    let status = py.0.wait().expect("python wait");
-    let v: Value = serde_json::from_str(out.trim())
-        .unwrap_or_else(|e| panic!("bad JSON: {e}: {out:?}\n{rest}"));
-    assert!(
-        status.success() && v.get("error").is_none(),
-        "{args:?} failed: {v}\n{rest}"
-    );
-    v
+    common::pyemu::run_against_emulator("auto_mission.py", args, speedup, extra)
 }
 
 /// A 6 m square uploaded by pymavlink in the first second after boot (NO_SPACE, "Only 0 items are

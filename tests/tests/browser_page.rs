@@ -13,11 +13,9 @@
 mod common;
 
 use common::cdp::{Browser, Page, chromium};
-use common::web::{page_address, small_plan};
-use common::{ChildGuard, bin, free_udp_port};
+use common::web::start_page_mission;
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Command, Stdio};
+use std::io::Read;
 
 /// Pixels of the canvas drawn in the estimated track's colour (the night theme's
 /// --est, #ffd23f, where the line is drawn opaque).
@@ -63,37 +61,8 @@ fn a_person_at_the_page_sees_the_mission_and_drives_it() {
     // The browser first: its start-up does not eat into the mission.
     let mut browser = Browser::launch(&exe, 1280, 800);
 
-    let dir = tempfile::tempdir().unwrap();
-    let plan = small_plan(dir.path());
-    let out = dir.path().join("run");
-    let port = free_udp_port();
-    let _emu = ChildGuard(
-        Command::new(bin("vehicle-emu"))
-            .args(["--out", &format!("udpout:127.0.0.1:{port}"), "--lockstep"])
-            .args(["--speedup", "4"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut comp = ChildGuard(
-        Command::new(bin("companion"))
-            .args(["run", "--plan"])
-            .arg(&plan)
-            .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
-            .args(["--web", "127.0.0.1:0", "--quiet", "--max-time", "600"])
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut stdout = BufReader::new(comp.0.stdout.take().unwrap());
-    let mut first = String::new();
-    stdout.read_line(&mut first).unwrap();
-    let (addr, token) = page_address(&first);
-    assert_eq!(token.len(), 32, "{first:?}");
+    let mut m = start_page_mission("4");
+    let (addr, token, out) = (m.addr, m.token.clone(), m.out.clone());
 
     let mut page = browser.open(&format!("http://{addr}/"));
     let title = page.until(200, "its title", |p| {
@@ -191,8 +160,8 @@ fn a_person_at_the_page_sees_the_mission_and_drives_it() {
     assert!(bad.as_str().unwrap().contains("bad"), "shown as a failure");
 
     let mut rest = String::new();
-    stdout.read_to_string(&mut rest).unwrap();
-    let status = comp.0.wait().unwrap();
+    m.stdout.read_to_string(&mut rest).unwrap();
+    let status = m.comp.0.wait().unwrap();
     assert_eq!(status.code(), Some(2), "aborted: exit 2\n{rest}");
     assert!(
         rest.trim_end().lines().last().unwrap().contains("ABORTED"),

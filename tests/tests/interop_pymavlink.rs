@@ -5,61 +5,13 @@
 
 mod common;
 
-use common::{ChildGuard, bin, free_udp_port, params, python, repo_root};
+use common::params;
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Command, Stdio};
 
 /// Starts the Python scenario, waits until its socket is bound, then starts the emulator
 /// sending to it; returns the scenario's JSON.
 fn run_scenario(scenario: &str, speedup: f64, extra: &[&str]) -> Value {
-    let port = free_udp_port();
-    let script = repo_root().join("tests/python/emu_interop.py");
-    let mut py = Command::new(python())
-        .arg(&script)
-        .arg(scenario)
-        .arg(port.to_string())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start python");
-    let mut py_err = BufReader::new(py.stderr.take().unwrap());
-    let mut py_out = py.stdout.take().unwrap();
-    let py = ChildGuard(py);
-    let mut line = String::new();
-    loop {
-        line.clear();
-        let n = py_err.read_line(&mut line).expect("python stderr");
-        assert!(n > 0, "python exited before it was ready");
-        if line.trim() == "READY" {
-            break;
-        }
-    }
-    let emu = Command::new(bin("vehicle-emu"))
-        .args(["--out", &format!("udpout:127.0.0.1:{port}")])
-        .args(["--speedup", &speedup.to_string()])
-        .arg("--params")
-        .arg(params("vehicle/bluerov2.toml"))
-        .args(extra)
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("start vehicle-emu");
-    let _emu = ChildGuard(emu);
-    let mut out = String::new();
-    py_out.read_to_string(&mut out).expect("python stdout");
-    let mut rest = String::new();
-    let _ = py_err.read_to_string(&mut rest);
-    let mut py = py;
-    let status = py.0.wait().expect("python wait");
-    let v: Value = serde_json::from_str(out.trim())
-        .unwrap_or_else(|e| panic!("bad JSON from {scenario}: {e}: {out:?}\n{rest}"));
-    assert!(
-        status.success() && v.get("error").is_none(),
-        "{scenario} failed: {v}\n{rest}"
-    );
-    v
+    common::pyemu::run_against_emulator("emu_interop.py", &[scenario], speedup, extra)
 }
 
 fn f(v: &Value, key: &str) -> f64 {

@@ -7,45 +7,14 @@
 
 mod common;
 
-use common::web::{Events, http, page_address, pose, small_plan};
-use common::{ChildGuard, bin, free_udp_port};
+use common::web::{Events, http, pose, start_page_mission};
 use serde_json::Value;
-use std::io::{BufRead, BufReader, Read};
-use std::process::{Command, Stdio};
+use std::io::Read;
 
 #[test]
 fn the_page_shows_the_mission_and_its_token_gates_pause_and_resume() {
-    let dir = tempfile::tempdir().unwrap();
-    let plan = small_plan(dir.path());
-    let out = dir.path().join("run");
-    let port = free_udp_port();
-    let _emu = ChildGuard(
-        Command::new(bin("vehicle-emu"))
-            .args(["--out", &format!("udpout:127.0.0.1:{port}"), "--lockstep"])
-            .args(["--speedup", "8"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut comp = ChildGuard(
-        Command::new(bin("companion"))
-            .args(["run", "--plan"])
-            .arg(&plan)
-            .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
-            .args(["--web", "127.0.0.1:0", "--quiet", "--max-time", "600"])
-            .arg("--out")
-            .arg(&out)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let mut stdout = BufReader::new(comp.0.stdout.take().unwrap());
-    let mut first = String::new();
-    stdout.read_line(&mut first).unwrap();
-    let (addr, token) = page_address(&first);
-    assert_eq!(token.len(), 32, "{first:?}");
+    let mut m = start_page_mission("8");
+    let (addr, token, out) = (m.addr, m.token.clone(), m.out.clone());
 
     // The page, with the title BlueOS's helper shows, its assets compiled in.
     let (code, head, body) = http(addr, "GET", "/", None);
@@ -147,8 +116,8 @@ fn the_page_shows_the_mission_and_its_token_gates_pause_and_resume() {
         "{done}"
     );
     let mut rest = String::new();
-    stdout.read_to_string(&mut rest).unwrap();
-    let status = comp.0.wait().unwrap();
+    m.stdout.read_to_string(&mut rest).unwrap();
+    let status = m.comp.0.wait().unwrap();
     assert_eq!(status.code(), Some(0), "{rest}");
     assert!(
         rest.trim_end()

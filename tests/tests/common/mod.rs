@@ -3,6 +3,7 @@
 #![allow(dead_code)]
 
 pub mod cdp;
+pub mod pyemu;
 pub mod sitl_client;
 pub mod web;
 

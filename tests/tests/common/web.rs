@@ -1,10 +1,69 @@
 //! The mission page's fixtures: a small plan, one HTTP/1.1 request, the SSE stream read
 //! one update at a time, and the page's address from the companion's first line.
 
+use super::{ChildGuard, bin, free_udp_port};
 use serde_json::Value;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::path::{Path, PathBuf};
+use std::process::{ChildStdout, Command, Stdio};
+
+/// A lockstep mission with its page: `vehicle-emu --lockstep --speedup S` and
+/// `companion run --web` on [`small_plan`], the page's address and token read from the
+/// companion's first line. The emulator and the folder live as long as this does.
+pub struct PageMission {
+    pub out: PathBuf,
+    pub addr: SocketAddr,
+    pub token: String,
+    pub comp: ChildGuard,
+    pub stdout: BufReader<ChildStdout>,
+    _emu: ChildGuard,
+    _dir: tempfile::TempDir,
+}
+
+/// Starts a [`PageMission`] with the emulator at `speedup`.
+pub fn start_page_mission(speedup: &str) -> PageMission {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = small_plan(dir.path());
+    let out = dir.path().join("run");
+    let port = free_udp_port();
+    let emu = ChildGuard(
+        Command::new(bin("vehicle-emu"))
+            .args(["--out", &format!("udpout:127.0.0.1:{port}"), "--lockstep"])
+            .args(["--speedup", speedup])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut comp = ChildGuard(
+        Command::new(bin("companion"))
+            .args(["run", "--plan"])
+            .arg(&plan)
+            .args(["--connect", &format!("udpin:127.0.0.1:{port}")])
+            .args(["--web", "127.0.0.1:0", "--quiet", "--max-time", "600"])
+            .arg("--out")
+            .arg(&out)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let mut stdout = BufReader::new(comp.0.stdout.take().unwrap());
+    let mut first = String::new();
+    stdout.read_line(&mut first).unwrap();
+    let (addr, token) = page_address(&first);
+    assert_eq!(token.len(), 32, "{first:?}");
+    PageMission {
+        out,
+        addr,
+        token,
+        comp,
+        stdout,
+        _emu: emu,
+        _dir: dir,
+    }
+}
 
 /// Three 6 m sweeps 1 m apart, as plan.json.
 pub fn small_plan(dir: &Path) -> PathBuf {
