@@ -723,6 +723,47 @@ impl Autopilot {
         (-(g.vel_z_p * err + g.vel_z_i * self.vel_z_integral)).clamp(-1.0, 1.0)
     }
 
+    /// A position target (AUTO's or GUIDED's) to the axes: the position controller to
+    /// forward/lateral (`translate_wpnav_rp`), the depth to the target's within the
+    /// navigator's climb and descent limits, level, the heading asked for.
+    #[allow(clippy::too_many_arguments)]
+    fn toward(
+        &mut self,
+        target: &wpnav::Target,
+        heading: f64,
+        wp: &WpNavParams,
+        now_ms: u64,
+        est: &Estimate,
+        gain: f64,
+        params: &ParamTable,
+        dt_s: f64,
+    ) -> AxisDemand {
+        let nav = self.nav;
+        let pc = PosControlParams::from_table(params);
+        let xy = self.pos_xy.update(
+            target,
+            nav.pos_ned_m,
+            nav.vel_ned_mps,
+            est.yaw_rad,
+            &pc,
+            dt_s,
+        );
+        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
+            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
+        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
+        self.depth_target_m = target.pos_ned_m.z;
+        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
+        let yaw = self.yaw_to(heading, est);
+        AxisDemand {
+            roll,
+            pitch,
+            yaw,
+            throttle,
+            forward: xy.forward,
+            lateral: xy.lateral,
+        }
+    }
+
     /// `auto_wp_run`: the mission's navigator, the position controller to forward/lateral
     /// (`translate_wpnav_rp`), the depth to the target's, level, heading from the mission.
     fn auto_run(
@@ -744,30 +785,8 @@ impl Autopilot {
             &mut self.auto_texts,
             &mut self.auto_events,
         );
-        let pc = PosControlParams::from_table(params);
-        let xy = self.pos_xy.update(
-            &target,
-            nav.pos_ned_m,
-            nav.vel_ned_mps,
-            est.yaw_rad,
-            &pc,
-            dt_s,
-        );
         let wp = auto.wpnav.params;
-        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
-            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
-        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
-        self.depth_target_m = target.pos_ned_m.z;
-        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
-        let yaw = self.yaw_to(heading, est);
-        AxisDemand {
-            roll,
-            pitch,
-            yaw,
-            throttle,
-            forward: xy.forward,
-            lateral: xy.lateral,
-        }
+        self.toward(&target, heading, &wp, now_ms, est, gain, params, dt_s)
     }
 
     /// GUIDED: `guided_pos_control_run` on the navigator, or `guided_vel_control_run` (the
@@ -808,30 +827,8 @@ impl Autopilot {
             None => g.wpnav.update(nav.pos_ned_m, nav.vel_ned_mps, dt_s),
         };
         let heading = g.heading_rad;
-        let pc = PosControlParams::from_table(params);
-        let xy = self.pos_xy.update(
-            &target,
-            nav.pos_ned_m,
-            nav.vel_ned_mps,
-            est.yaw_rad,
-            &pc,
-            dt_s,
-        );
         let wp = WpNavParams::from_table(params);
-        let vel_down = (pc.pos_z_p * (target.pos_ned_m.z - est.depth_m) + target.vel_ned_mps.z)
-            .clamp(-wp.speed_up_mps, wp.speed_dn_mps);
-        let throttle = self.vel_down_to_throttle(vel_down, est, dt_s);
-        self.depth_target_m = target.pos_ned_m.z;
-        let (roll, pitch, _) = self.attitude(now_ms, &NEUTRAL_CHANNELS, est, gain);
-        let yaw = self.yaw_to(heading, est);
-        AxisDemand {
-            roll,
-            pitch,
-            yaw,
-            throttle,
-            forward: xy.forward,
-            lateral: xy.lateral,
-        }
+        self.toward(&target, heading, &wp, now_ms, est, gain, params, dt_s)
     }
 
     /// A position target for GUIDED (`guided_set_destination`, NED m; a velocity given with it
