@@ -68,8 +68,8 @@ pub fn load(path: &Path, origin: GeoOrigin) -> Result<World, WorldError> {
     }
 }
 
-/// A world file as written in TOML. A workspace file is a world file: its `boundary` and
-/// `footprint_m` are accepted and ignored.
+/// A world file as written in TOML. A workspace file is a world file: its `boundary`,
+/// `footprint_m` and `boundary_open_water` are accepted and ignored.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct WorldToml {
@@ -80,6 +80,9 @@ struct WorldToml {
     /// The survey's boundary: ignored (the water goes on beyond it).
     #[serde(default, rename = "boundary")]
     _boundary: Option<Vec<[f64; 2]>>,
+    /// Whether the planner may plan past the boundary: the planner's concern.
+    #[serde(default, rename = "boundary_open_water")]
+    _boundary_open_water: Option<bool>,
     /// Each a ring `[[x, y], ...]` (to the surface) or a table
     /// `{ ring = [[x, y], ...], height_m = 2.0, name = "wreck" }`.
     #[serde(default)]
